@@ -1,0 +1,3 @@
+from kagura.runner.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""USD input and output: the stage helper, the one UsdSkel writer, readers and writer nodes."""

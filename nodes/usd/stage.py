@@ -1,0 +1,122 @@
+"""The stage helper every kagura writer uses, kagura's USD schemas, and validation.
+
+Every stage kagura writes is Y up, has metersPerUnit, timeCodesPerSecond = the animation's fps,
+start/end time codes and a default prim carrying ``KaguraProvenanceAPI`` (graph, node, cache
+key, kagura version). Stages are written atomically: a previous file is never half-replaced.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["register_schemas", "new_stage", "stamp_provenance", "apply_music", "save_stage",
+           "validate_stage"]
+
+_registered = False
+
+
+def _schema_dir() -> Path:
+    import kagura.usd_schemas as pkg
+
+    return Path(pkg.__file__).resolve().parent
+
+
+def register_schemas() -> None:
+    """Register kagura's codeless API schemas (usd_schemas/plugInfo.json) with USD, once."""
+    global _registered
+    if _registered:
+        return
+    from pxr import Plug
+
+    Plug.Registry().RegisterPlugins(str(_schema_dir()))
+    _registered = True
+
+
+def new_stage(*, fps: float = 24.0, start: float = 0.0, end: float = 0.0, up_axis: str = "Y",
+              meters_per_unit: float = 0.01, root: str = "Root", root_type: str = "Xform"):
+    """An in-memory stage with kagura's conventions and a default prim at ``/<root>``.
+
+    Parameters
+    ----------
+    fps : float
+        timeCodesPerSecond and framesPerSecond: one time code per animation frame.
+    start, end : float
+        startTimeCode and endTimeCode (frame numbers).
+    up_axis : {"Y", "Z"}
+    meters_per_unit : float
+        0.01 for centimetres (kagura's meshes and BVH dances), 1.0 for metres.
+    root, root_type : str
+        Name and type of the default prim (``SkelRoot`` for skinned characters).
+
+    Returns
+    -------
+    (stage, root_prim)
+    """
+    from pxr import Usd, UsdGeom
+
+    register_schemas()
+    stage = Usd.Stage.CreateInMemory()
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y if up_axis == "Y" else UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(stage, meters_per_unit)
+    stage.SetTimeCodesPerSecond(fps)
+    stage.SetFramesPerSecond(fps)
+    stage.SetStartTimeCode(start)
+    stage.SetEndTimeCode(end)
+    prim = stage.DefinePrim(f"/{root}", root_type)
+    stage.SetDefaultPrim(prim)
+    return stage, prim
+
+
+def stamp_provenance(prim, info: dict) -> None:
+    """Apply KaguraProvenanceAPI to `prim` with `info` (see kagura.runner.provenance())."""
+    register_schemas()
+    prim.ApplyAPI("KaguraProvenanceAPI")
+    fields = {"graph": "graph", "graphFile": "graph_file", "node": "node", "nodeType": "node_type",
+              "cacheKey": "cache_key", "version": "version"}
+    for attr, key in fields.items():
+        prim.GetAttribute(f"kagura:provenance:{attr}").Set(str(info.get(key, "")))
+
+
+def apply_music(prim, *, bpm: float, beat_times, downbeat_times=(), source: str = "") -> None:
+    """Apply KaguraMusicAPI: the tempo and beat times (seconds) the animation is timed to."""
+    from pxr import Vt
+
+    register_schemas()
+    prim.ApplyAPI("KaguraMusicAPI")
+    prim.GetAttribute("kagura:music:bpm").Set(float(bpm))
+    prim.GetAttribute("kagura:music:beatTimes").Set(Vt.DoubleArray([float(t) for t in beat_times]))
+    prim.GetAttribute("kagura:music:downbeatTimes").Set(Vt.DoubleArray([float(t) for t in downbeat_times]))
+    prim.GetAttribute("kagura:music:source").Set(str(source))
+
+
+def save_stage(stage, path, provenance: dict | None = None) -> Path:
+    """Stamp provenance on the default prim and write `stage` to `path` atomically.
+
+    The format follows the extension (.usda text, .usdc binary). Returns the path.
+    """
+    from kagura.runner import atomic_path
+
+    path = Path(path)
+    if provenance is not None:
+        stamp_provenance(stage.GetDefaultPrim(), provenance)
+    with atomic_path(path) as tmp:
+        if not stage.GetRootLayer().Export(str(tmp)):
+            raise OSError(f"USD could not write {path}")
+    return path
+
+
+def validate_stage(path_or_stage) -> list[str]:
+    """Every problem UsdValidation finds in a stage (all registered validators); [] when clean."""
+    from pxr import Usd, UsdValidation
+
+    register_schemas()
+    stage = Usd.Stage.Open(str(path_or_stage)) if isinstance(path_or_stage, (str, Path)) else path_or_stage
+    if stage is None:
+        return [f"{path_or_stage}: USD cannot open it"]
+    ctx = UsdValidation.ValidationContext(UsdValidation.ValidationRegistry().GetOrLoadAllValidators())
+    out = []
+    for e in ctx.Validate(stage):
+        if e.HasNoError():
+            continue
+        sites = ", ".join(str(s.GetPrim().GetPath()) for s in e.GetSites() if s.GetPrim()) if e.GetSites() else ""
+        out.append(f"{e.GetName()}: {e.GetMessage()}" + (f" ({sites})" if sites else ""))
+    return out

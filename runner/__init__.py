@@ -1,0 +1,13 @@
+"""kagura's graph engine: node declaration, port types, YAML graphs, cache and executors.
+
+This package knows nothing of any domain. Node packages import only what is exported here
+(and `kagura.runner.types`).
+"""
+from .errors import Diagnostic, GraphError, KaguraError
+from .io import atomic_path
+from .nodes import InputFile, OutputFile, Param, node
+from .progress import progress, provenance
+from .types import port_type
+
+__all__ = ["node", "Param", "InputFile", "OutputFile", "port_type", "progress", "provenance", "atomic_path",
+           "KaguraError", "GraphError", "Diagnostic"]

@@ -1,0 +1,88 @@
+"""The Python API: what the CLI does, for pipeline scripts and DCC shelves."""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from . import spec as S
+from .cache import Cache, default_cache_dir
+from .execute import RunResult, compute_keys, run_local
+from .io import atomic_path
+from .progress import Reporter
+
+__all__ = ["load", "validate", "run", "Result", "write_run_report"]
+
+Result = RunResult
+
+
+def load(path, params: dict | None = None, *, out="out", cwd=None) -> S.Graph:
+    """Load and validate a graph file (raises GraphError listing every problem)."""
+    return S.load_graph(path, params, out_dir=out, cwd=cwd)
+
+
+def validate(path, params: dict | None = None, *, out="out", cwd=None) -> list:
+    """Every problem of a graph file as a list of Diagnostics (empty when valid)."""
+    from .errors import GraphError
+
+    try:
+        load(path, params, out=out, cwd=cwd)
+    except GraphError as e:
+        return e.diagnostics
+    return []
+
+
+def run(graph, params: dict | None = None, *, out="out", cache="default", jobs: int = 1, force=(),
+        executor: str = "local", scheduler: str | None = None, reporter: Reporter | None = None,
+        run_report: bool = True) -> RunResult:
+    """Run a graph (a Graph or a path to one) and return its Result.
+
+    Parameters
+    ----------
+    graph : Graph or str or Path
+    params : dict, optional
+        Graph parameter overrides (only when `graph` is a path).
+    out : str or Path
+        Output folder: relative output paths resolve under it; ``run.json`` is written there.
+    cache : str, Path, Cache or None
+        Cache folder (``"default"``: ``$KAGURA_CACHE`` or the user cache dir); None disables it.
+    jobs : int
+        Independent branches run in parallel, at most this many at once.
+    force : iterable of str
+        Node names to rerun even when cached.
+    executor : {"local", "dask"}
+    """
+    if not isinstance(graph, S.Graph):
+        graph = load(graph, params, out=out)
+    if not isinstance(cache, Cache):
+        reporter_ = reporter
+        cache = Cache(default_cache_dir() if cache == "default" else cache,
+                      on_corrupt=lambda key, why: (reporter_ or Reporter()).line(
+                          f"warning: cache entry {key[:12]} failed verification ({why}); recomputing"))
+    t0 = time.perf_counter()
+    if executor == "local":
+        result = run_local(graph, cache, jobs=jobs, force=force, reporter=reporter)
+    elif executor == "dask":
+        from .dask_executor import run_dask
+
+        result = run_dask(graph, cache, scheduler=scheduler, jobs=jobs, force=force, reporter=reporter)
+    else:
+        raise ValueError(f"unknown executor {executor!r} (local or dask)")
+    result.seconds = time.perf_counter() - t0
+    if run_report:
+        write_run_report(result, Path(out))
+    return result
+
+
+def write_run_report(result: RunResult, out_dir: Path) -> Path:
+    """Write ``run.json``: one record per node (status, seconds, cache key, peak memory)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "run.json"
+    doc = {"graph": result.graph.name, "file": result.graph.file, "params": result.graph.params,
+           "ok": result.ok, "counts": result.counts(), "seconds": round(getattr(result, "seconds", 0.0), 4),
+           "cache": str(result.cache.root) if result.cache.enabled else None,
+           "nodes": [r.to_json() for r in result.records.values()]}
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(doc, indent=1, default=str))
+    return path

@@ -1,0 +1,245 @@
+"""The `kagura` command line."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+import textwrap
+from pathlib import Path
+
+EXIT_OK, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
+
+_DESCRIPTION = """\
+kagura runs YAML graphs of typed nodes that make musical character animation: blendshape
+rigs by Character Transfer, singing faces from a voice, dances mixed like a DJ set. Results
+are cached by content and written as USD stages.
+
+commands:
+   run        Run a graph (cached: an unchanged graph does no work)
+   validate   Check a graph without running it
+   nodes      List the node types
+   describe   Show one node type's ports, parameters and documentation
+   graph      Draw a graph's DAG (DOT, SVG or PNG)
+   cache      Inspect or clean the cache (info, gc, clear)
+   farm       Run one graph over a matrix of parameter rows on dask.distributed
+
+See 'kagura COMMAND --help' for a command's options.
+"""
+
+
+def _parse_duration(text: str) -> float:
+    m = re.fullmatch(r"(\d+(?:\.\d+)?)([smhdw]?)", text.strip())
+    if not m:
+        raise argparse.ArgumentTypeError(f"bad duration {text!r}: use e.g. 30d, 12h, 90m")
+    return float(m.group(1)) * {"": 1, "s": 1, "m": 60, "h": 3600, "d": 86400, "w": 604800}[m.group(2)]
+
+
+def _add_graph_args(p, out=True):
+    p.add_argument("graph", help="graph file (YAML)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a graph parameter (repeatable)")
+    if out:
+        p.add_argument("--out", default="out", help="output folder (default: out)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from kagura import __version__
+
+    parser = argparse.ArgumentParser(prog="kagura", usage="kagura [--version] [--help] COMMAND [ARGS]",
+                                     description=_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"kagura {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title=argparse.SUPPRESS)
+
+    p = sub.add_parser("run", help="run a graph", description="Run a graph. Exit code 0 when every node "
+                       "ran or was cached, 1 when a node failed, 2 when the graph is invalid.")
+    _add_graph_args(p)
+    p.add_argument("--cache", default=None, help="cache folder (default: $KAGURA_CACHE or the user cache dir)")
+    p.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
+    p.add_argument("-j", "--jobs", type=int, default=os.cpu_count() or 1, help="parallel branches (default: CPU count)")
+    p.add_argument("--force", action="append", default=[], metavar="NODE", help="rerun NODE even if cached (repeatable)")
+    p.add_argument("--executor", choices=("local", "dask"), default="local")
+    p.add_argument("--scheduler", default=None, help="dask scheduler address (default: a LocalCluster on 127.0.0.1)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
+
+    p = sub.add_parser("validate", help="check a graph without running it")
+    _add_graph_args(p)
+
+    sub.add_parser("nodes", help="list node types")
+
+    p = sub.add_parser("describe", help="show a node type's ports and parameters")
+    p.add_argument("type", help="node type name, e.g. mesh.deformation_transfer")
+
+    p = sub.add_parser("graph", help="draw a graph's DAG")
+    _add_graph_args(p, out=False)
+    p.add_argument("-o", "--output", default=None, help="file to write: .dot, .svg or .png (default: print DOT)")
+
+    p = sub.add_parser("cache", help="inspect or clean the cache")
+    p.add_argument("action", choices=("info", "gc", "clear"))
+    p.add_argument("--cache", default=None, help="cache folder")
+    p.add_argument("--older-than", type=_parse_duration, default=_parse_duration("30d"),
+                   help="with gc: remove entries older than this (default: 30d)")
+
+    p = sub.add_parser("farm", help="run a graph over a matrix of parameter rows on dask")
+    p.add_argument("graph")
+    p.add_argument("--matrix", required=True, help="YAML or CSV file of parameter rows, or NAME=GLOB")
+    p.add_argument("--out", default="out/farm", help="output folder: one subfolder per instance")
+    p.add_argument("--cache", default=None)
+    p.add_argument("--scheduler", default=None, help="dask scheduler address (default: a LocalCluster)")
+    p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: CPU count)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE")
+    p.add_argument("--retries", type=int, default=2, help="times a task is retried after its worker died")
+    return parser
+
+
+def _print_errors(e, stream=sys.stderr):
+    print(str(e), file=stream)
+
+
+def _cmd_run(args) -> int:
+    from .api import run
+    from .errors import GraphError
+    from .progress import Reporter
+    from .spec import parse_overrides, load_graph
+
+    reporter = Reporter(quiet=args.quiet)
+    try:
+        graph = load_graph(args.graph, parse_overrides(args.sets), out_dir=args.out)
+    except GraphError as e:
+        _print_errors(e)
+        return EXIT_INVALID
+    cache = None if args.no_cache else (args.cache or "default")
+    try:
+        result = run(graph, out=args.out, cache=cache, jobs=args.jobs, force=args.force,
+                     executor=args.executor, scheduler=args.scheduler, reporter=reporter)
+    except KeyError as e:
+        print(f"kagura run: {e.args[0]}", file=sys.stderr)
+        return EXIT_INVALID
+    c = result.counts()
+    print(f"{graph.name}: {c['ran']} ran, {c['cached']} cached, {c['failed']} failed, {c['skipped']} skipped "
+          f"in {result.seconds:.2f}s; report in {Path(args.out) / 'run.json'}", file=sys.stderr)
+    for rec in result.failed():
+        print(f"FAILED {rec.node} ({rec.type}) at {rec.location}: {rec.error}", file=sys.stderr)
+        if rec.traceback and not args.quiet:
+            print(textwrap.indent(rec.traceback.rstrip(), "    "), file=sys.stderr)
+    return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def _cmd_validate(args) -> int:
+    from .errors import GraphError
+    from .spec import load_graph, parse_overrides
+
+    try:
+        g = load_graph(args.graph, parse_overrides(args.sets), out_dir=args.out)
+    except GraphError as e:
+        _print_errors(e)
+        return EXIT_INVALID
+    print(f"{args.graph}: valid ({len(g.nodes)} nodes)")
+    return EXIT_OK
+
+
+def _cmd_nodes(args) -> int:
+    from .nodes import all_node_types, load_problems
+
+    types = all_node_types()
+    width = max((len(t.name) for t in types), default=10)
+    for t in types:
+        print(f"{t.name:<{width}}  {t.summary}")
+    for p in load_problems():
+        print(f"warning: could not load {p}", file=sys.stderr)
+    return EXIT_OK
+
+
+def _cmd_describe(args) -> int:
+    from .nodes import closest_names, get_node_type
+
+    t = get_node_type(args.type)
+    if t is None:
+        near = closest_names(args.type)
+        hint = f"; did you mean {' or '.join(near)}?" if near else "; `kagura nodes` lists them"
+        print(f"kagura describe: unknown node type {args.type!r}{hint}", file=sys.stderr)
+        return EXIT_INVALID
+    print(f"{t.name}  (version {t.version}{', live' if t.live else ''})\n")
+    print(textwrap.indent(t.doc or "(no documentation)", "  "))
+    print("\ninputs:")
+    for p in t.inputs.values():
+        print(f"  {p.name}: {p.type_name}{' (optional)' if p.optional else ''}")
+    print("outputs:")
+    for p in t.outputs.values():
+        print(f"  {p.name}: {p.type_name}")
+    print("params:")
+    for p in t.params.values():
+        default = "required" if p.required else f"default {p.default!r}"
+        bounds = ", ".join(f"{k} {v}" for k, v in (("≥", p.meta.ge), (">", p.meta.gt), ("≤", p.meta.le), ("<", p.meta.lt)) if v is not None)
+        kind = {"input_file": ", input file", "output_file": ", output file"}.get(p.kind, "")
+        print(f"  {p.name}: {p.type_text()} ({default}{', ' + bounds if bounds else ''}{kind})")
+        if p.meta.doc:
+            print(textwrap.indent(textwrap.fill(p.meta.doc, 80), "      "))
+    return EXIT_OK
+
+
+def _cmd_graph(args) -> int:
+    from .draw import draw_graph
+    from .errors import GraphError
+    from .spec import load_graph, parse_overrides
+
+    try:
+        g = load_graph(args.graph, parse_overrides(args.sets))
+    except GraphError as e:
+        _print_errors(e)
+        return EXIT_INVALID
+    text = draw_graph(g, args.output)
+    if args.output is None:
+        print(text)
+    else:
+        print(f"wrote {args.output}")
+    return EXIT_OK
+
+
+def _cmd_cache(args) -> int:
+    from .cache import Cache, default_cache_dir
+
+    cache = Cache(args.cache or default_cache_dir())
+    if args.action == "info":
+        entries = cache.entries()
+        total = sum(e.size for e in entries)
+        print(f"cache: {cache.root}\nentries: {len(entries)}\nsize: {total / 2**20:.1f} MiB")
+        by_type: dict = {}
+        for e in entries:
+            n, s = by_type.get(e.node_type, (0, 0))
+            by_type[e.node_type] = (n + 1, s + e.size)
+        for t, (n, s) in sorted(by_type.items(), key=lambda kv: -kv[1][1]):
+            print(f"  {t:<36} {n:>6} entries {s / 2**20:>10.1f} MiB")
+    elif args.action == "gc":
+        n, freed = cache.gc(args.older_than)
+        print(f"removed {n} entries ({freed / 2**20:.1f} MiB) from {cache.root}")
+    else:
+        n = cache.clear()
+        print(f"removed {n} entries from {cache.root}")
+    return EXIT_OK
+
+
+def _cmd_farm(args) -> int:
+    from .farm import farm_main
+
+    return farm_main(args)
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_INVALID
+    handler = {"run": _cmd_run, "validate": _cmd_validate, "nodes": _cmd_nodes, "describe": _cmd_describe,
+               "graph": _cmd_graph, "cache": _cmd_cache, "farm": _cmd_farm}[args.command]
+    try:
+        return handler(args)
+    except KeyboardInterrupt:
+        print("kagura: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

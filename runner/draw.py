@@ -1,0 +1,72 @@
+"""Draw a graph's DAG: DOT text, or SVG/PNG rendered with matplotlib (no Graphviz needed)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import networkx as nx
+
+from .io import atomic_path
+from .spec import Graph
+
+__all__ = ["to_dot", "draw_graph"]
+
+
+def _edges(g: Graph):
+    for name, inst in g.nodes.items():
+        for port, ref in inst.inputs.items():
+            for r in (ref if isinstance(ref, list) else [ref]):
+                yield r.node, name, f"{r.port} → {port}"
+
+
+def to_dot(g: Graph) -> str:
+    lines = [f'digraph "{g.name}" {{', "  rankdir=LR;", '  node [shape=box, style=rounded, fontname="Helvetica"];']
+    for name, inst in g.nodes.items():
+        lines.append(f'  "{name}" [label="{name}\\n{inst.type.name}"];')
+    for a, b, label in _edges(g):
+        lines.append(f'  "{a}" -> "{b}" [label="{label}", fontsize=9];')
+    lines.append("}")
+    return "\n".join(lines)
+
+
+def draw_graph(g: Graph, output: str | None = None) -> str:
+    """Return DOT text; with `output` ending in .dot/.svg/.png, also write that file."""
+    dot = to_dot(g)
+    if output is None:
+        return dot
+    out = Path(output)
+    if out.suffix == ".dot":
+        with atomic_path(out) as tmp:
+            tmp.write_text(dot + "\n")
+        return dot
+    if out.suffix not in (".svg", ".png"):
+        raise ValueError(f"{output}: use a .dot, .svg or .png file name")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    layers = list(nx.topological_generations(g.dag))
+    pos = {}
+    for x, layer in enumerate(layers):
+        for y, n in enumerate(sorted(layer)):
+            pos[n] = (x * 3.0, -(y - (len(layer) - 1) / 2) * 1.2)
+    fig_w = max(6, 3 * len(layers))
+    fig_h = max(3, 1.2 * max((len(l) for l in layers), default=1) + 1)
+    fig, ax = plt.subplots(figsize=(min(fig_w, 40), min(fig_h, 40)))
+    for a, b, label in _edges(g):
+        (x0, y0), (x1, y1) = pos[a], pos[b]
+        ax.annotate("", xy=(x1 - 1.0, y1), xytext=(x0 + 1.0, y0),
+                    arrowprops=dict(arrowstyle="->", color="#555", lw=1))
+        ax.text((x0 + x1) / 2, (y0 + y1) / 2 + 0.1, label, fontsize=7, ha="center", color="#333")
+    for n, (x, y) in pos.items():
+        ax.text(x, y, f"{n}\n{g.nodes[n].type.name}", ha="center", va="center", fontsize=8,
+                bbox=dict(boxstyle="round,pad=0.4", fc="#e8f0fe", ec="#3367d6"))
+    ax.set_xlim(-1.5, 3.0 * max(len(layers) - 1, 0) + 1.5)
+    ys = [y for _, y in pos.values()] or [0]
+    ax.set_ylim(min(ys) - 1, max(ys) + 1)
+    ax.set_axis_off()
+    ax.set_title(g.name)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, bbox_inches="tight", dpi=110, format=out.suffix[1:])
+    plt.close(fig)
+    return dot

@@ -1,0 +1,330 @@
+"""Cache keys and the local executor.
+
+Keys are Merkle hashes, as in Bazel, Nix and DVC: a node's key hashes its type, version, the
+digest of its module's source, its canonical parameters (the *content* of files it reads) and
+its inputs' keys. All keys of a graph are known before anything runs, so a fully cached graph
+costs a key computation and a manifest check per node.
+
+The local executor runs independent branches in a thread pool (numpy, scipy and torch release
+the GIL in their kernels), stops the dependants of a failed node and finishes the rest.
+"""
+from __future__ import annotations
+
+import contextvars
+import hashlib
+import json
+import os
+import threading
+import time
+import traceback
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import types as T
+from .cache import Cache
+from .progress import Reporter, current_node, current_run_info
+from .spec import Graph, NodeInstance, Ref
+
+__all__ = ["compute_keys", "NodeRecord", "RunResult", "run_local", "run_node", "FileDigests"]
+
+STATUSES = ("ran", "cached", "failed", "skipped")
+
+
+class FileDigests:
+    """Content digests of input files, memoised on (size, mtime) within a process."""
+
+    def __init__(self):
+        self._memo: dict = {}
+        self._lock = threading.Lock()
+
+    def __call__(self, path: str) -> str:
+        st = os.stat(path)
+        if os.path.isdir(path):
+            parts = []
+            for p in sorted(Path(path).rglob("*")):
+                if p.is_file():
+                    parts.append(f"{p.relative_to(path)}={self(str(p))}")
+            return hashlib.blake2b("\n".join(parts).encode(), digest_size=20).hexdigest()
+        sig = (path, st.st_size, st.st_mtime_ns)
+        with self._lock:
+            if sig in self._memo:
+                return self._memo[sig]
+        d = T.hash_file(path)
+        with self._lock:
+            self._memo[sig] = d
+        return d
+
+
+_DIGESTS = FileDigests()
+
+
+def _canonical_params(inst: NodeInstance, digests) -> dict:
+    out = {}
+    for name, value in sorted(inst.params.items()):
+        spec = inst.type.params[name]
+        if spec.kind == "input_file" and value is not None:
+            # content, not name: a moved or touched file does not rerun, an edited one does
+            out[name] = {"file_digest": digests(value) if os.path.exists(value) else f"missing:{value}"}
+        else:
+            out[name] = value
+    return out
+
+
+def compute_keys(graph: Graph, digests=_DIGESTS) -> dict[str, str]:
+    """Cache key of every node of `graph` (hex), in topological order."""
+    keys: dict[str, str] = {}
+    for name in graph.order():
+        inst = graph.nodes[name]
+        ins = {}
+        for port, ref in sorted(inst.inputs.items()):
+            refs = ref if isinstance(ref, list) else [ref]
+            texts = [f"{keys[r.node]}:{r.port}" for r in refs]
+            ins[port] = texts if isinstance(ref, list) else texts[0]
+        doc = {"type": inst.type.name, "version": inst.type.version, "code": inst.type.code_digest,
+               "params": _canonical_params(inst, digests), "inputs": ins}
+        blob = json.dumps(doc, sort_keys=True, separators=(",", ":"), default=str).encode()
+        keys[name] = hashlib.blake2b(blob, digest_size=20).hexdigest()
+    return keys
+
+
+@dataclass
+class NodeRecord:
+    node: str
+    type: str
+    status: str = "pending"
+    seconds: float = 0.0
+    key: str = ""
+    peak_rss_mb: float | None = None
+    error: str | None = None
+    traceback: str | None = None
+    location: str = ""
+
+    def to_json(self) -> dict:
+        d = {k: v for k, v in self.__dict__.items() if v is not None}
+        return d
+
+
+@dataclass
+class RunResult:
+    graph: Graph
+    records: dict
+    keys: dict
+    cache: Cache
+    values: dict = field(default_factory=dict)   # node -> {port: value} loaded or computed
+
+    @property
+    def ok(self) -> bool:
+        return all(r.status in ("ran", "cached") for r in self.records.values())
+
+    def counts(self) -> dict:
+        c = {s: 0 for s in STATUSES}
+        for r in self.records.values():
+            c[r.status] = c.get(r.status, 0) + 1
+        return c
+
+    def outputs_of(self, node: str) -> dict:
+        if node not in self.values:
+            rec = self.records[node]
+            if rec.status not in ("ran", "cached"):
+                raise KeyError(f"node {node!r} did not produce outputs (status: {rec.status})")
+            got = self.cache.get(self.keys[node])
+            if got is None:
+                raise KeyError(f"outputs of {node!r} are not in the cache")
+            self.values[node] = got
+        return self.values[node]
+
+    def __getitem__(self, ref: str):
+        """``result["node.port"]`` or a graph output name."""
+        if ref in self.graph.outputs:
+            r = self.graph.outputs[ref]
+            return self.outputs_of(r.node)[r.port]
+        node, port = ref.rsplit(".", 1)
+        return self.outputs_of(node)[port]
+
+    def failed(self) -> list[NodeRecord]:
+        return [r for r in self.records.values() if r.status == "failed"]
+
+
+class _RssSampler:
+    """Samples the process's resident memory so each node can report the peak while it ran.
+
+    With parallel branches this is the process-wide peak during the node's run, which is what
+    a farm operator sizes machines by."""
+
+    def __init__(self, interval=0.02):
+        self.interval = interval
+        self.active: dict[int, list] = {}
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        self.thread = None
+
+    @staticmethod
+    def rss_mb() -> float:
+        try:
+            with open("/proc/self/statm") as f:
+                return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+        except OSError:
+            return 0.0
+
+    def begin(self) -> list:
+        slot = [self.rss_mb()]
+        with self.lock:
+            self.active[id(slot)] = slot
+            if self.thread is None:
+                self.thread = threading.Thread(target=self._loop, daemon=True)
+                self.thread.start()
+        return slot
+
+    def end(self, slot) -> float:
+        with self.lock:
+            self.active.pop(id(slot), None)
+        return max(slot[0], self.rss_mb())
+
+    def _loop(self):
+        while not self.stop.wait(self.interval):
+            rss = self.rss_mb()
+            with self.lock:
+                for slot in self.active.values():
+                    if rss > slot[0]:
+                        slot[0] = rss
+
+
+_SAMPLER = _RssSampler()
+
+
+def _file_outputs_intact(outputs: dict) -> bool:
+    for v in outputs.values():
+        for f in (v if isinstance(v, list) else [v]):
+            if isinstance(f, T.File):
+                if not f.exists or (f.digest and T.hash_file(f.path) != f.digest):
+                    return False
+    return True
+
+
+def _stamp_files(outputs: dict):
+    for v in outputs.values():
+        for f in (v if isinstance(v, list) else [v]):
+            if isinstance(f, T.File):
+                if not f.exists:
+                    raise FileNotFoundError(f"the node returned {type(f).__name__}({f.path!r}) but did not write it")
+                f.digest = T.hash_file(f.path)
+
+
+def run_node(inst: NodeInstance, inputs: dict) -> dict:
+    """Call one node and check its outputs against its declared types."""
+    outputs = inst.type.call(inputs, dict(inst.params))
+    for port, spec in inst.type.outputs.items():
+        why = T.check_value(outputs[port], spec.type)
+        if why:
+            raise TypeError(f"output {port!r}: {why} (declared {spec.type_name})")
+    _stamp_files(outputs)
+    return outputs
+
+
+def _error_text(e: BaseException) -> tuple[str, str | None]:
+    from kagura.nodes.errors import InputError
+
+    if isinstance(e, (InputError, FileNotFoundError, PermissionError)):
+        return str(e), None
+    return f"{type(e).__name__}: {e}", traceback.format_exc()
+
+
+def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: Reporter | None = None,
+              keys: dict | None = None) -> RunResult:
+    """Run `graph` on this machine; returns a RunResult with one record per node."""
+    reporter = reporter or Reporter(quiet=True)
+    keys = keys or compute_keys(graph)
+    order = graph.order()
+    records = {n: NodeRecord(n, graph.nodes[n].type.name, key=keys[n],
+                             location=f"{graph.nodes[n].loc.file}:{graph.nodes[n].loc.line}") for n in order}
+    result = RunResult(graph, records, keys, cache)
+    force = set(force)
+    unknown = force - set(order)
+    if unknown:
+        raise KeyError(f"--force: no node named {', '.join(sorted(unknown))}")
+    # which nodes must run: not stored, forced, uncached type, or a written file gone/changed
+    to_run = []
+    for n in order:
+        inst = graph.nodes[n]
+        if n in force or not inst.type.cache or not cache.has(keys[n]):
+            to_run.append(n)
+            continue
+        if any(isinstance(s.item_type, type) and issubclass(s.item_type, T.File) for s in inst.type.outputs.values()):
+            got = cache.get(keys[n])
+            if got is None or not _file_outputs_intact(got):
+                to_run.append(n)
+                continue
+            result.values[n] = got
+        records[n].status = "cached"
+    run_set = set(to_run)
+    total = len(order)
+    done_count = [total - len(run_set)]
+    if done_count[0]:
+        reporter.line(f"{done_count[0]} of {total} nodes cached")
+
+    def load_inputs(inst: NodeInstance) -> dict:
+        ins = {}
+        for port, ref in inst.inputs.items():
+            refs = ref if isinstance(ref, list) else [ref]
+            vals = [result.outputs_of(r.node)[r.port] for r in refs]
+            ins[port] = vals if isinstance(ref, list) else vals[0]
+        return ins
+
+    def task(n: str):
+        inst = graph.nodes[n]
+        rec = records[n]
+        slot = _SAMPLER.begin()
+        t0 = time.perf_counter()
+        token = current_node.set((reporter, n))
+        info_token = current_run_info.set({"graph": graph.name, "graph_file": graph.file, "node": n,
+                                           "node_type": inst.type.name, "cache_key": keys[n]})
+        try:
+            outputs = run_node(inst, load_inputs(inst))
+            if inst.type.cache:
+                cache.put(keys[n], inst.type.name, outputs, {"node": n, "graph": graph.name})
+            result.values[n] = outputs
+            rec.status = "ran"
+        except BaseException as e:  # noqa: BLE001 - reported per node, the rest goes on
+            rec.status = "failed"
+            rec.error, rec.traceback = _error_text(e)
+            if isinstance(e, KeyboardInterrupt):
+                raise
+        finally:
+            current_node.reset(token)
+            current_run_info.reset(info_token)
+            rec.seconds = time.perf_counter() - t0
+            rec.peak_rss_mb = round(_SAMPLER.end(slot), 1)
+        return n
+
+    pending = [n for n in order if n in run_set]
+    waiting_on = {n: {u for u in graph.nodes[n].upstream() if u in run_set} for n in pending}
+    running = {}
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        while pending or running:
+            for n in list(pending):
+                if any(records[u].status in ("failed", "skipped") for u in graph.nodes[n].upstream()):
+                    records[n].status = "skipped"
+                    bad = [u for u in graph.nodes[n].upstream() if records[u].status in ("failed", "skipped")]
+                    records[n].error = f"skipped: upstream {', '.join(bad)} did not complete"
+                    pending.remove(n)
+                    done_count[0] += 1
+                    reporter.line(f"[{done_count[0]}/{total}] skipped {n}")
+                elif not waiting_on[n] and len(running) < max(1, jobs):
+                    pending.remove(n)
+                    ctx = contextvars.copy_context()
+                    running[pool.submit(ctx.run, task, n)] = n
+            if not running:
+                continue
+            finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+            for fut in finished:
+                n = running.pop(fut)
+                fut.result()
+                done_count[0] += 1
+                rec = records[n]
+                mem = f", peak {rec.peak_rss_mb:.0f} MB" if rec.peak_rss_mb else ""
+                reporter.line(f"[{done_count[0]}/{total}] {rec.status:<6} {n} ({rec.type}) {rec.seconds:.2f}s{mem}"
+                              + (f"\n    {rec.location}: {rec.error}" if rec.error else ""))
+                for m in pending:
+                    waiting_on[m].discard(n)
+    return result
