@@ -32,7 +32,7 @@ class Diagnostic:
             what.append(f"node '{self.node}'")
         if self.port:
             what.append(f"'{self.port}'")
-        head = f"{where}: " + (" ".join(what) + ": " if what else "")
+        head = f"{where}: " + (", ".join(what) + ": " if what else "")
         chain = "".join(f"\n    included from {f}:{ln} (node '{n}')" for f, ln, n in self.via)
         return head + self.message + chain
 

@@ -257,7 +257,22 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
                 continue
             result.values[n] = got
         records[n].status = "cached"
+    # a node that runs needs its cached inputs: load (and so verify) them now, and rerun any
+    # upstream whose entry turns out corrupt, transitively
     run_set = set(to_run)
+    work = list(to_run)
+    while work:
+        n = work.pop()
+        for u in graph.nodes[n].upstream():
+            if u in run_set or u in result.values:
+                continue
+            got = cache.get(keys[u])
+            if got is None:
+                run_set.add(u)
+                records[u].status = "pending"
+                work.append(u)
+            else:
+                result.values[u] = got
     total = len(order)
     done_count = [total - len(run_set)]
     if done_count[0]:

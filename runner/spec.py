@@ -101,6 +101,9 @@ class Graph:
 
 
 # --------------------------------------------------------------------------- YAML with lines
+_PLAIN_TAGS = {"tag:yaml.org,2002:map", "tag:yaml.org,2002:seq"}
+
+
 class _Doc:
     """Plain Python data composed from YAML plus the line of every key path."""
 
@@ -111,6 +114,9 @@ class _Doc:
 
     def build(self, node, path=()):
         self.lines.setdefault(path, node.start_mark.line + 1)
+        if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)) and node.tag not in _PLAIN_TAGS:
+            # mappings and sequences are built here, not by the SafeLoader: refuse tags ourselves
+            raise yaml.constructor.ConstructorError(None, None, f"tag {node.tag!r} is not allowed", node.start_mark)
         if isinstance(node, yaml.MappingNode):
             out = {}
             for k, v in node.value:
@@ -166,7 +172,7 @@ class _Loader:
     def load(self, file: Path, overrides: dict, via=(), prefix="", bindings=None):
         """Load `file`; returns (nodes dict, outputs {name: (Ref, type)}, meta) or None."""
         file = Path(file)
-        shown = os.path.relpath(file, self.cwd) if file.is_absolute() else str(file)
+        shown = _display_path(file, self.cwd)
         doc = _Doc(shown)
         if str(file.resolve()) in self.stack:
             self.err("subgraph includes itself: " + " -> ".join(self.stack + [str(file.resolve())]), None, via=via)
@@ -437,6 +443,14 @@ class _Loader:
                 self.err(f"file not found: {value}", doc, path, node=node, port=ps.name, via=via)
             return str(p)
         return str(p if p.is_absolute() else self.out_dir / p)
+
+
+def _display_path(file: Path, cwd: Path) -> str:
+    """A graph file as errors name it: relative to the working directory when inside it."""
+    try:
+        return str(file.resolve().relative_to(cwd))
+    except ValueError:
+        return str(file)
 
 
 def _refs_text(ref) -> str:

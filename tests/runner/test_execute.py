@@ -1,0 +1,170 @@
+"""Execution and caching: reruns, parallel branches, failures, run.json, file inputs/outputs."""
+import json
+import textwrap
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import kagura
+from kagura.runner.cache import Cache
+from kagura.runner.types import Track, decode, encode, fingerprint
+
+
+def graph(tmp_path, text, name="g.yaml"):
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(text).lstrip())
+    return p
+
+
+CHAIN = """
+    kagura: 1
+    params: {x: 1, y: 2}
+    nodes:
+      a: {type: test.const, params: {value: "${x}"}}
+      b: {type: test.const, params: {value: "${y}"}}
+      ab: {type: test.add, inputs: {a: a.value, b: b.value}}
+      c: {type: test.const, params: {value: 10}}
+      abc: {type: test.add, inputs: {a: ab.value, b: c.value}}
+      lone: {type: test.const, params: {value: 7}}
+"""
+
+
+def statuses(result):
+    return {n: r.status for n, r in result.records.items()}
+
+
+def test_second_run_executes_zero_nodes_and_one_param_reruns_its_descendants(tmp_path, cache_dir):
+    p = graph(tmp_path, CHAIN)
+    out = tmp_path / "out"
+    r1 = kagura.run(p, out=out, cache=cache_dir)
+    assert set(statuses(r1).values()) == {"ran"} and r1["abc.value"] == 13
+    r2 = kagura.run(p, out=out, cache=cache_dir)
+    assert set(statuses(r2).values()) == {"cached"} and r2["abc.value"] == 13
+    r3 = kagura.run(p, {"y": 5}, out=out, cache=cache_dir)
+    ran = {n for n, s in statuses(r3).items() if s == "ran"}
+    assert ran == {"b", "ab", "abc"} and r3["abc.value"] == 16
+    report = json.loads((out / "run.json").read_text())
+    assert {r["node"]: r["status"] for r in report["nodes"]}["b"] == "ran"
+    assert all({"status", "seconds", "key"} <= set(r) for r in report["nodes"])
+
+
+def test_force_reruns_one_node(tmp_path, cache_dir):
+    p = graph(tmp_path, CHAIN)
+    kagura.run(p, out=tmp_path / "o", cache=cache_dir)
+    r = kagura.run(p, out=tmp_path / "o", cache=cache_dir, force=["ab"])
+    assert {n for n, s in statuses(r).items() if s == "ran"} == {"ab"}
+
+
+def test_failure_skips_dependants_and_finishes_the_rest(tmp_path, cache_dir):
+    p = graph(tmp_path, """
+        kagura: 1
+        nodes:
+          a: {type: test.const}
+          bad: {type: test.fail, inputs: {a: a.value}}
+          after: {type: test.add, inputs: {a: bad.value, b: a.value}}
+          other: {type: test.add, inputs: {a: a.value, b: a.value}}
+    """)
+    r = kagura.run(p, out=tmp_path / "o", cache=cache_dir, jobs=2)
+    assert statuses(r) == {"a": "ran", "bad": "failed", "after": "skipped", "other": "ran"}
+    assert r.records["bad"].error == "bad frame 3 in input.csv"
+    assert r.records["bad"].location.endswith("g.yaml:4")
+    assert not r.ok
+    # nothing of the failed node was cached: a second run tries again
+    r2 = kagura.run(p, out=tmp_path / "o", cache=cache_dir)
+    assert statuses(r2)["bad"] == "failed" and statuses(r2)["other"] == "cached"
+
+
+def test_independent_branches_run_in_parallel(tmp_path):
+    p = graph(tmp_path, """
+        kagura: 1
+        nodes:
+          a: {type: test.const}
+          s1: {type: test.add, inputs: {a: a.value, b: a.value}, params: {delay: 0.6}}
+          s2: {type: test.add, inputs: {a: a.value, b: a.value}, params: {delay: 0.6}}
+          s3: {type: test.add, inputs: {a: a.value, b: a.value}, params: {delay: 0.6}}
+    """)
+    t0 = time.perf_counter()
+    kagura.run(p, out=tmp_path / "o", cache=None, jobs=3)
+    parallel = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    kagura.run(p, out=tmp_path / "o", cache=None, jobs=1)
+    serial = time.perf_counter() - t0
+    assert serial > 1.7 and parallel < 1.2, (serial, parallel)
+
+
+def test_input_file_content_is_the_key_not_its_mtime(tmp_path, cache_dir):
+    data = tmp_path / "n.txt"
+    data.write_text("4")
+    p = graph(tmp_path, f"""
+        kagura: 1
+        nodes:
+          r: {{type: test.read_text, params: {{path: {data}}}}}
+    """)
+    assert kagura.run(p, out=tmp_path / "o", cache=cache_dir)["r.value"] == 4
+    data.write_text("4")          # touched, same content
+    assert statuses(kagura.run(p, out=tmp_path / "o", cache=cache_dir)) == {"r": "cached"}
+    data.write_text("5")
+    r = kagura.run(p, out=tmp_path / "o", cache=cache_dir)
+    assert statuses(r) == {"r": "ran"} and r["r.value"] == 5
+
+
+def test_deleted_or_edited_output_file_is_rewritten(tmp_path, cache_dir):
+    p = graph(tmp_path, """
+        kagura: 1
+        nodes:
+          a: {type: test.const, params: {value: 3}}
+          w: {type: test.write_text, inputs: {value: a.value}, params: {path: three.txt}}
+    """)
+    out = tmp_path / "o"
+    r = kagura.run(p, out=out, cache=cache_dir)
+    f = r["w.file"]
+    assert f.path == str(out / "three.txt") and (out / "three.txt").read_text() == "3.0\n" and f.digest
+    assert statuses(kagura.run(p, out=out, cache=cache_dir))["w"] == "cached"
+    (out / "three.txt").unlink()
+    assert statuses(kagura.run(p, out=out, cache=cache_dir))["w"] == "ran"
+    (out / "three.txt").write_text("tampered")
+    assert statuses(kagura.run(p, out=out, cache=cache_dir))["w"] == "ran"
+    assert (out / "three.txt").read_text() == "3.0\n"
+
+
+def test_corrupt_entry_is_reported_and_recomputed(tmp_path, cache_dir):
+    p = graph(tmp_path, """
+        kagura: 1
+        nodes:
+          big: {type: test.big, params: {megabytes: 1}}
+          s: {type: test.track_sum, inputs: {track: big.track}}
+    """)
+    r = kagura.run(p, out=tmp_path / "o", cache=cache_dir)
+    expected = r["s.value"]
+    (npz,) = list(cache_dir.glob(f"entries/*/{r.keys['big']}/out-track.npz"))
+    data = npz.read_bytes()
+    npz.write_bytes(data[: len(data) // 2])          # truncated
+    warnings = []
+    cache = Cache(cache_dir, on_corrupt=lambda key, why: warnings.append((key, why)))
+    r2 = kagura.run(p, out=tmp_path / "o", cache=cache, force=["s"])
+    assert warnings and warnings[0][0] == r.keys["big"] and "digest" in warnings[0][1]
+    assert r2["s.value"] == expected
+    assert statuses(r2)["s"] == "ran"
+    assert cache.get(r.keys["big"]) is not None       # rewritten whole
+
+
+def test_fingerprint_includes_dtype_and_shape_and_roundtrips():
+    a = np.arange(6, dtype=np.float32)
+    t1 = Track(30.0, ["a", "b"], a.reshape(2, 3))
+    t2 = Track(30.0, ["a", "b"], a.reshape(3, 2))
+    t3 = Track(30.0, ["a", "b"], a.view(np.int32).reshape(2, 3))
+    assert len({fingerprint(t1), fingerprint(t2), fingerprint(t3)}) == 3
+    doc, arrays = encode(t1)
+    back = decode(doc, arrays)
+    assert isinstance(back, Track) and back.channels == ["a", "b"] and np.array_equal(back.values, t1.values)
+    with pytest.raises(TypeError, match="pickle"):
+        encode(Track(1.0, [], np.array([object()])))
+
+
+def test_python_api_reads_results_and_graph_outputs(tmp_path, cache_dir):
+    g = kagura.load(kagura.__file__.replace("kagura/__init__.py", "graphs/hello.yaml"), {"a": 1.0})
+    r = kagura.run(g, out=tmp_path / "o", cache=cache_dir)
+    assert r["total"] == 7.0 and r["sum.value"] == 7.0
+    assert kagura.validate(kagura.__file__.replace("kagura/__init__.py", "graphs/hello.yaml")) == []

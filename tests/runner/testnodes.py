@@ -1,0 +1,69 @@
+"""Node types for the engine's own tests (loaded with KAGURA_PLUGINS=tests.runner.testnodes)."""
+from __future__ import annotations
+
+import time
+from typing import Annotated, Literal, NamedTuple
+
+import numpy as np
+
+from kagura.nodes.errors import InputError
+from kagura.runner import InputFile, OutputFile, Param, atomic_path, node
+from kagura.runner.types import File, Track
+
+
+@node("test.const", output="value")
+def const(*, value: Annotated[float, Param("a number", ge=-100, le=100)] = 1.0) -> float:
+    """Emit a number."""
+    return float(value)
+
+
+@node("test.add", output="value")
+def add(a: float, b: float, *, delay: Annotated[float, Param("seconds to sleep", ge=0)] = 0.0) -> float:
+    """a + b, after an optional sleep (to observe parallel branches)."""
+    time.sleep(delay)
+    return a + b
+
+
+class Stats(NamedTuple):
+    mean: float
+    track: Track
+
+
+@node("test.stats")
+def stats(values: list[float], *, mode: Annotated[Literal["plain", "squared"], Param("how")] = "plain") -> Stats:
+    """Mean of numbers and a one-channel track of them."""
+    v = np.asarray(values, float) ** (2 if mode == "squared" else 1)
+    return Stats(float(v.mean()), Track(30.0, ["v"], v[:, None]))
+
+
+@node("test.fail", output="value")
+def fail(a: float, *, message: str = "bad frame 3 in input.csv") -> float:
+    """Always raises InputError."""
+    raise InputError(message)
+
+
+@node("test.big", output="track")
+def big(*, megabytes: Annotated[int, Param("size of the output", ge=1)] = 1, seed: int = 0) -> Track:
+    """A large random track (to make cache writes take time)."""
+    n = megabytes * 2**20 // 8
+    return Track(60.0, ["x"], np.random.default_rng(seed).random((n, 1)))
+
+
+@node("test.read_text", output="value")
+def read_text(*, path: Annotated[str, InputFile("a text file holding a number")]) -> float:
+    """The number in a text file."""
+    return float(open(path).read())
+
+
+@node("test.write_text", output="file")
+def write_text(value: float, *, path: Annotated[str, OutputFile("where to write")]) -> File:
+    """Write a number to a text file."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(f"{value}\n")
+    return File(path)
+
+
+@node("test.track_sum", output="value")
+def track_sum(track: Track) -> float:
+    """Sum of a track's values."""
+    return float(track.values.sum())
