@@ -1,0 +1,56 @@
+# kagura: two commands set up everything on a fresh Debian 12 machine.
+#   make demo   builds .venv and runs the demo graphs on generated assets (results in out/)
+#   make test   builds .venv and .venv-blender and runs the test suite
+# Both install what is missing, Debian packages included (apt-get, as root or with sudo).
+
+PYTHON ?= python3
+VENV := .venv
+BLENDER_VENV := .venv-blender
+PY := $(VENV)/bin/python
+KAGURA := $(VENV)/bin/kagura
+# torch first, pinned: the local CPU wheel; any other spec pulls a multi-GB CUDA build
+TORCH_SPEC ?= torch==2.13.0
+BPY_SPEC ?= bpy==5.0.1
+APT_PACKAGES := python3-venv libgl1 libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 \
+                libsm6 libice6 libxext6 libxcb1
+DEMO_GRAPHS ?= graphs/hello.yaml
+export KAGURA_CACHE ?= $(CURDIR)/.cache/kagura
+export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
+
+.PHONY: demo test bench deps clean
+
+deps: .deps-stamp
+.deps-stamp:
+	@missing=""; for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:$$missing"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+	fi
+	@touch $@
+
+$(VENV)/.installed: pyproject.toml setup.py .deps-stamp
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q "$(TORCH_SPEC)"
+	$(PY) -m pip install -q -e ".[test]"
+	@touch $@
+
+$(BLENDER_VENV)/.installed: .deps-stamp
+	$(PYTHON) -m venv $(BLENDER_VENV)
+	$(BLENDER_VENV)/bin/python -m pip install -q "$(BPY_SPEC)" usd-core
+	@touch $@
+
+demo: $(VENV)/.installed
+	@for g in $(DEMO_GRAPHS); do \
+	  echo "== kagura run $$g"; $(KAGURA) run $$g --out out -j 2 || exit 1; done
+	@echo "demo results in out/"
+
+test: $(VENV)/.installed $(BLENDER_VENV)/.installed
+	$(PY) -m pytest -q -p no:cacheprovider tests
+
+bench: $(VENV)/.installed
+	@for b in tests/benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b --json out/bench/$$(basename $$b .py).json || exit 1; done
+
+clean:
+	rm -rf out .cache .deps-stamp
