@@ -1,0 +1,392 @@
+"""The DanceDJ transition function (seed section 5.4, eq. 5.1).
+
+``E_trans(i, j) = w1 E_beat(i, j) + w2 E_pose(i, j)`` scores a transition from music beat
+``i`` of dance A to music beat ``j`` of dance B; lower is better. The pieces:
+
+- **Weight Effort** ``WE(f)``: the sum over joints of angular speed (seed fig. 5.3; Laban's
+  Weight Effort as used by Shiratori, Nakazawa & Ikeuchi 2006).
+- **Motion beats**: frames where WE is the minimum of a window one music beat period wide
+  (the dancer "hits" a pose and momentarily stops).
+- **E_beat** (seed 5.4.1, fig. 5.4): the motion beats, put on the music's beat axis and
+  smoothed with a Gaussian of sigma 0.1 beat, give a curve ``g`` in [0, 1] that is a row
+  of equal bumps when motion and music agree. ``E_beat(i, j) = 1 - g_A(i) g_B(j)``: zero
+  when both music beats carry a motion beat. (NOTES.md section 3 fixes sigma and the range;
+  the product of the two sides is kagura's reading, recorded in docs/dance_dj.md.)
+- **E_pose** (seed 5.4.2, Kovar, Gleicher & Pighin 2002): the RMS distance between the
+  point clouds of joint positions over a short window starting at each beat, after the
+  rigid motion about the vertical axis and the floor translation that aligns them best
+  (closed form). Normalised by a library-wide scale so w1 and w2 act on comparable units.
+
+Everything here is plain numpy on arrays: no clip classes, no runner.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from . import quat
+
+__all__ = [
+    "weight_effort",
+    "motion_beats",
+    "beats_from_motion",
+    "time_to_beat",
+    "beat_curve",
+    "e_beat",
+    "pose_windows",
+    "pose_distance",
+    "e_pose_scale",
+    "e_trans",
+    "rank_candidates",
+]
+
+
+def weight_effort(rotations: np.ndarray, fps: float, smooth_s: float = 0.0) -> np.ndarray:
+    """Weight Effort: the sum over joints of angular speed, per frame (seed fig. 5.3).
+
+    Parameters
+    ----------
+    rotations : np.ndarray [shape=(T, J, 4)]
+        Parent-local unit quaternions.
+    fps : float
+    smooth_s : float
+        Standard deviation in seconds of an optional Gaussian smoothing (0: none). Mocap
+        jitter adds spurious minima; procedural clips need none.
+
+    Returns
+    -------
+    we : np.ndarray [shape=(T,)]
+        Radians per second, summed over joints. Central differences inside the clip,
+        one-sided at its ends.
+    """
+    rotations = np.asarray(rotations, dtype=float)
+    T = len(rotations)
+    if T < 2:
+        raise InputError(f"Weight Effort needs at least 2 frames, got {T}")
+    step = quat.angle_between(rotations[:-1], rotations[1:]).sum(axis=1) * fps  # (T-1,)
+    we = np.empty(T)
+    we[0], we[-1] = step[0], step[-1]
+    # Central difference: the mean of the two one-frame speeds around a frame.
+    we[1:-1] = 0.5 * (step[:-1] + step[1:])
+    if smooth_s > 0:
+        from scipy.ndimage import gaussian_filter1d
+
+        we = gaussian_filter1d(we, smooth_s * fps, mode="nearest")
+    return we
+
+
+def motion_beats(we: np.ndarray, fps: float, beat_period_s) -> np.ndarray:
+    """Motion beats: frames where Weight Effort is lowest within one music beat period.
+
+    Parameters
+    ----------
+    we : np.ndarray [shape=(T,)]
+    fps : float
+    beat_period_s : float or np.ndarray [shape=(T,)]
+        The music's beat period (Shiratori et al. 2006 size the window by it); an array
+        gives a per-frame period for music with a changing tempo.
+
+    Returns
+    -------
+    frames : np.ndarray [shape=(M,), int64]
+        Sorted frame indices. A frame qualifies when it is the minimum of WE over the window
+        ``[f - P/2, f + P/2]`` (``P`` the period in frames) and that window lies inside the
+        clip, so at most one beat falls in any period and the clip's first and last half beat,
+        where the window is cut off, report none. A flat minimum reports its middle frame.
+    """
+    we = np.asarray(we, dtype=float)
+    T = len(we)
+    half = np.broadcast_to(np.maximum(np.round(np.asarray(beat_period_s, dtype=float) * fps / 2), 1), (T,)).astype(int)
+    if np.all(half == half[0]):
+        from scipy.ndimage import minimum_filter1d
+
+        lo = minimum_filter1d(we, 2 * half[0] + 1, mode="nearest")
+    else:
+        lo = np.array([we[max(f - h, 0):f + h + 1].min() for f, h in enumerate(half)])
+    f = np.arange(T)
+    inside = (f - half >= 0) & (f + half < T)
+    is_min = (we <= lo + 1e-12) & inside
+    # collapse runs of equal minima to their middle frame
+    out = []
+    run = []
+    for k in np.flatnonzero(is_min):
+        if run and k != run[-1] + 1:
+            out.append(run[len(run) // 2])
+            run = []
+        run.append(k)
+    if run:
+        out.append(run[len(run) // 2])
+    return np.asarray(out, dtype=np.int64)
+
+
+def beats_from_motion(we: np.ndarray, fps: float, bpm_range=(60.0, 180.0)) -> tuple[float, np.ndarray]:
+    """A beat grid from the motion alone, for dances that come without music or metadata.
+
+    Parameters
+    ----------
+    we : np.ndarray [shape=(T,)]
+    fps : float
+    bpm_range : (float, float)
+        Tempi considered.
+
+    Returns
+    -------
+    bpm : float
+        The tempo whose period maximises the autocorrelation of WE.
+    beat_times : np.ndarray [shape=(B,)]
+        A constant grid at that tempo, its phase placed where WE is lowest on average.
+
+    Notes
+    -----
+    Not in the seed (its dances all had music). A constant grid is a stand-in: E_beat then
+    measures how regular the motion beats are.
+    """
+    we = np.asarray(we, dtype=float)
+    x = we - we.mean()
+    if len(x) < 4 or not np.any(x):
+        raise InputError("cannot estimate a tempo from a motion without movement")
+    ac = np.correlate(x, x, mode="full")[len(x) - 1:]
+    lags = np.arange(len(ac))
+    lo = int(np.ceil(60.0 / bpm_range[1] * fps))
+    hi = min(int(np.floor(60.0 / bpm_range[0] * fps)), len(ac) - 1)
+    if hi <= lo:
+        raise InputError(f"the clip ({len(we) / fps:.2f} s) is too short to estimate a tempo")
+    lag = lo + int(np.argmax(ac[lo:hi + 1] / (len(x) - lags[lo:hi + 1])))
+    period = lag / fps
+    n = int(np.floor(len(we) / lag))
+    phase = int(np.argmin([we[p::lag][:n].mean() for p in range(lag)]))
+    times = (phase + lag * np.arange(int(np.floor((len(we) - 1 - phase) / lag)) + 1)) / fps
+    return 60.0 / period, times
+
+
+def time_to_beat(t: np.ndarray, beat_times: np.ndarray) -> np.ndarray:
+    """Position on the music's beat axis (beat 0 at ``beat_times[0]``), fractional.
+
+    Parameters
+    ----------
+    t : np.ndarray [shape=(N,)]
+        Seconds.
+    beat_times : np.ndarray [shape=(B,)], B >= 2, increasing.
+
+    Returns
+    -------
+    x : np.ndarray [shape=(N,)]
+        Linear between beats, extrapolated with the first and last beat period outside.
+    """
+    b = np.asarray(beat_times, dtype=float)
+    t = np.asarray(t, dtype=float)
+    if len(b) < 2:
+        raise InputError(f"a beat grid needs at least 2 beats, got {len(b)}")
+    x = np.interp(t, b, np.arange(len(b), dtype=float))
+    x = np.where(t < b[0], (t - b[0]) / (b[1] - b[0]), x)
+    return np.where(t > b[-1], len(b) - 1 + (t - b[-1]) / (b[-1] - b[-2]), x)
+
+
+def beat_curve(t: np.ndarray, motion_beat_times: np.ndarray, beat_times: np.ndarray,
+               sigma_beats: float = 0.1) -> np.ndarray:
+    """How close each time is to a motion beat, in music beats, as a Gaussian (seed fig. 5.4).
+
+    Parameters
+    ----------
+    t : np.ndarray [shape=(N,)]
+        Seconds at which to evaluate (music beat times for E_beat, frames for the figure).
+    motion_beat_times : np.ndarray [shape=(M,)]
+    beat_times : np.ndarray [shape=(B,)]
+        The music beat grid that defines the beat axis.
+    sigma_beats : float
+        Gaussian width in beats (the seed's 0.1).
+
+    Returns
+    -------
+    g : np.ndarray [shape=(N,)]
+        In [0, 1]: ``exp(-d^2 / (2 sigma^2))`` with ``d`` the distance in beats to the
+        nearest motion beat. When every music beat carries a motion beat, ``g`` sampled on the
+        music beats is all ones and ``g`` over time is a train of equal bumps.
+    """
+    x = time_to_beat(t, beat_times)
+    m = np.sort(time_to_beat(np.asarray(motion_beat_times, dtype=float), beat_times))
+    if len(m) == 0:
+        return np.zeros_like(x)
+    k = np.clip(np.searchsorted(m, x), 1, len(m)) if len(m) > 1 else np.ones_like(x, dtype=int)
+    d = np.abs(x - m[k - 1])
+    if len(m) > 1:
+        d = np.minimum(d, np.abs(x - m[np.minimum(k, len(m) - 1)]))
+    return np.exp(-0.5 * (d / sigma_beats) ** 2)
+
+
+def e_beat(g_a: np.ndarray, g_b: np.ndarray) -> np.ndarray:
+    """E_beat(i, j) = 1 - g_A(i) g_B(j): the beat term of eq. 5.1, in [0, 1].
+
+    Parameters
+    ----------
+    g_a : np.ndarray [shape=(Na,)]
+        :func:`beat_curve` of dance A at its music beats.
+    g_b : np.ndarray [shape=(Nb,)]
+
+    Returns
+    -------
+    e : np.ndarray [shape=(Na, Nb)]
+    """
+    return 1.0 - np.outer(g_a, g_b)
+
+
+def pose_windows(positions: np.ndarray, starts: np.ndarray, window: int, samples: int = 5,
+                 joint_weights: np.ndarray | None = None):
+    """Kovar point clouds: joint positions over a window after each start frame.
+
+    Parameters
+    ----------
+    positions : np.ndarray [shape=(T, J, 3)]
+        World joint positions (Y up).
+    starts : np.ndarray [shape=(N,)]
+        First frame of each window (frames past the end are clamped to the last frame).
+    window : int
+        Window length in frames (Kovar uses about a third of a second).
+    samples : int
+        Frames sampled evenly within the window (the cost grows linearly with it).
+    joint_weights : np.ndarray [shape=(J,)] or None
+        Per-joint weights (uniform when None).
+
+    Returns
+    -------
+    xz : np.ndarray [shape=(N, P), complex]
+        Horizontal coordinates ``x + i z``, centred per cloud and multiplied by the square
+        root of the weights (P = samples * J).
+    y : np.ndarray [shape=(N, P)]
+        Heights times the square roots of the weights.
+    total_weight : float
+        Sum of the weights of one cloud.
+
+    Notes
+    -----
+    A DJ crossfade plays both dances forward from the transition, so both windows start at
+    the transition beat (Kovar's windows straddle it: A's ends and B's starts there).
+    """
+    positions = np.asarray(positions, dtype=float)
+    T, J, _ = positions.shape
+    offs = np.round(np.linspace(0, max(window - 1, 0), samples)).astype(int)
+    frames = np.clip(np.asarray(starts)[:, None] + offs[None, :], 0, T - 1)  # (N, S)
+    w = np.ones(J) if joint_weights is None else np.asarray(joint_weights, dtype=float)
+    sw = np.sqrt(np.tile(w, samples) / 1.0)  # (P,)
+    cloud = positions[frames].reshape(len(frames), samples * J, 3)
+    wt = sw ** 2
+    c = cloud[..., 0] + 1j * cloud[..., 2]
+    c = c - (c * wt).sum(axis=1, keepdims=True) / wt.sum()
+    return c * sw, cloud[..., 1] * sw, float(wt.sum())
+
+
+def pose_distance(xz_a, y_a, xz_b, y_b, total_weight: float, block: int = 2048,
+                  return_yaw: bool = False, dtype=np.complex64):
+    """E_pose before normalisation: aligned RMS distance between every pair of clouds.
+
+    Parameters
+    ----------
+    xz_a, y_a : np.ndarray [shape=(Na, P)]
+        From :func:`pose_windows`.
+    xz_b, y_b : np.ndarray [shape=(Nb, P)]
+    total_weight : float
+    block : int
+        Rows per matrix product, bounding memory to ``block * Nb`` complex numbers.
+    return_yaw : bool
+        Also return the yaw (radians, about +Y) that best aligns cloud ``j`` of B onto cloud
+        ``i`` of A.
+    dtype : numpy complex dtype
+        complex64 halves time and memory; distances keep about 6 significant digits.
+
+    Returns
+    -------
+    d : np.ndarray [shape=(Na, Nb), float32]
+        ``sqrt(min_{theta, x0, z0} sum_p w_p |a_p - T(b_p)|^2 / sum_p w_p)`` in the units of
+        the positions, ``T`` a rotation by ``theta`` about the vertical plus a floor
+        translation ``(x0, z0)``.
+    yaw : np.ndarray [shape=(Na, Nb)], only with ``return_yaw``.
+
+    Notes
+    -----
+    Kovar, Gleicher & Pighin 2002, section 3.1, in complex form: with the horizontal parts
+    centred, the best rotation is ``-arg(sum conj(a) b)`` and the residual is
+    ``|a|^2 + |b|^2 - 2 |sum conj(a) b|`` plus the height term, so one matrix product gives
+    all pairs.
+    """
+    na = (np.abs(xz_a) ** 2).sum(axis=1) + (y_a ** 2).sum(axis=1)
+    nb = (np.abs(xz_b) ** 2).sum(axis=1) + (y_b ** 2).sum(axis=1)
+    B = np.ascontiguousarray(xz_b.T.astype(dtype))
+    YB = np.ascontiguousarray(y_b.T.astype(np.float32 if dtype == np.complex64 else float))
+    out = np.empty((len(xz_a), len(xz_b)), dtype=np.float32)
+    yaw = np.empty_like(out) if return_yaw else None
+    for s in range(0, len(xz_a), block):
+        A = np.conj(xz_a[s:s + block]).astype(dtype)
+        C = A @ B
+        cost = na[s:s + block, None] + nb[None, :] - 2.0 * np.abs(C) - 2.0 * (y_a[s:s + block].astype(YB.dtype) @ YB)
+        out[s:s + block] = np.sqrt(np.maximum(cost, 0.0) / total_weight)
+        if return_yaw:
+            # A rotation by phi about +Y maps x + iz to (x + iz) e^{-i phi}; the best
+            # complex factor is e^{-i arg C}, so phi = arg C.
+            yaw[s:s + block] = np.angle(C)
+    return (out, yaw) if return_yaw else out
+
+
+def e_pose_scale(distances: np.ndarray, percentile: float = 95.0) -> float:
+    """The library-wide distance that maps to E_pose = 1.
+
+    Parameters
+    ----------
+    distances : np.ndarray
+        Aligned RMS distances of all pairs of the library (any shape).
+    percentile : float
+
+    Returns
+    -------
+    scale : float
+        The given percentile, so E_pose spans [0, 1] for nearly every pair and the weights
+        w1, w2 of eq. 5.1 trade comparable quantities.
+    """
+    d = np.asarray(distances, dtype=float).ravel()
+    d = d[np.isfinite(d)]
+    s = float(np.percentile(d, percentile)) if len(d) else 0.0
+    return s if s > 0 else 1.0
+
+
+def e_trans(e_beat_ij: np.ndarray, e_pose_ij: np.ndarray, w1: float = 0.5, w2: float = 0.5) -> np.ndarray:
+    """Eq. 5.1: ``E_trans = w1 E_beat + w2 E_pose`` (weights in [0, 1], the pinch fader).
+
+    Parameters
+    ----------
+    e_beat_ij, e_pose_ij : np.ndarray [shape=(Na, Nb)]
+    w1, w2 : float
+
+    Returns
+    -------
+    e : np.ndarray [shape=(Na, Nb)]
+    """
+    if not (0.0 <= w1 <= 1.0 and 0.0 <= w2 <= 1.0):
+        raise InputError(f"transition weights must lie in [0, 1], got w1={w1}, w2={w2}")
+    return w1 * e_beat_ij + w2 * e_pose_ij
+
+
+def rank_candidates(cost_row: np.ndarray, k: int = 5, exclude: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` lowest-cost targets of one row of E_trans, best first.
+
+    Parameters
+    ----------
+    cost_row : np.ndarray [shape=(Nb,)]
+    k : int
+    exclude : np.ndarray [shape=(Nb,), bool] or None
+        Targets not allowed (for example beats too close to the end of B).
+
+    Returns
+    -------
+    index : np.ndarray [shape=(k',), int64]
+    cost : np.ndarray [shape=(k',)]
+        ``k' = min(k, allowed targets)``.
+    """
+    c = np.asarray(cost_row, dtype=float)
+    if exclude is not None:
+        c = np.where(exclude, np.inf, c)
+    n = int(np.isfinite(c).sum())
+    k = min(k, n)
+    if k <= 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+    idx = np.argpartition(c, k - 1)[:k] if k < len(c) else np.arange(len(c))
+    idx = idx[np.argsort(c[idx], kind="stable")]
+    return idx.astype(np.int64), c[idx]

@@ -1,0 +1,270 @@
+"""A dance library: clips on one skeleton, their music, their analysis, the transition table.
+
+A *library* is any object with the fields of kagura's ``MotionLibrary`` port type
+(``clips, bpm, beat_times, downbeat_times, weight_effort, motion_beats, beat_goodness,
+meta``); a *table* one with the fields of ``TransitionTable``. The builders here return
+those fields as dicts, so this module stays free of the runner.
+
+The transition table is E_pose of eq. 5.1 for every ordered pair of clips at beat
+resolution (seed 5.4.2 precomputes it "for every combination as a pre-process"), stored as
+one matrix over the concatenated beats of all clips; E_beat is separable and is recomputed
+from the per-beat goodness at query time, so a query with new weights (the pinch fader)
+costs one row.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from . import analysis
+from .skeleton import check_clip, clip_positions, map_to_skeleton, resample, skeleton_height
+
+__all__ = ["clip_music", "build_library", "transition_table", "e_trans_block", "candidates",
+           "timeline", "clip_index"]
+
+
+def clip_music(clip) -> dict | None:
+    """Music metadata of a clip (``meta["music"]``: bpm, beat_times, downbeat_times) or None."""
+    m = (clip.meta or {}).get("music")
+    if not m or "beat_times" not in m:
+        return None
+    return m
+
+
+def _regular_bpm(beats: np.ndarray) -> float:
+    # Slope of a line through (index, time): robust to one late or early beat, unlike the
+    # median period (which librosa's frame grid rounds: 117.45 for 120 BPM).
+    k = np.arange(len(beats))
+    return float(60.0 / np.polyfit(k, beats, 1)[0])
+
+
+def build_library(clips, music=None, fps: float | None = None, joint_map: dict | None = None,
+                  smooth_s: float = 0.0, name: str = "library") -> dict:
+    """Put clips on one skeleton and frame rate and analyse them (seed 5.4.1).
+
+    Parameters
+    ----------
+    clips : list of MotionClip-like
+        The first clip's skeleton is the library's.
+    music : list of (dict or None) or None
+        Per clip ``{"beat_times": [...], "bpm": float, "downbeat_times": [...]}`` (from beat
+        tracking its audio); None entries fall back to the clip's ``meta["music"]`` and then
+        to a tempo estimated from the motion (:func:`analysis.beats_from_motion`).
+    fps : float or None
+        Common frame rate (the first clip's when None); other clips are resampled.
+    joint_map : dict or None
+        ``{clip joint: library joint}`` applied to clips whose skeleton differs.
+    smooth_s : float
+        Weight Effort smoothing (seconds); 0.03-0.05 helps on noisy mocap.
+    name : str
+
+    Returns
+    -------
+    fields : dict
+        ``MotionLibrary`` fields. ``beat_goodness[c][k]`` is the E_beat curve ``g`` of clip
+        ``c`` at its music beat ``k``.
+
+    Raises
+    ------
+    InputError
+        No clips, a bad clip, clips on different skeletons without a map (listing the
+        differing joints), or two clips with the same name.
+    """
+    clips = list(clips)
+    if not clips:
+        raise InputError(f"{name}: a library needs at least one clip")
+    names = [c.name for c in clips]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"{name}: clip names must be unique; repeated: {dup}")
+    music = list(music) if music is not None else [None] * len(clips)
+    if len(music) != len(clips):
+        raise InputError(f"{name}: {len(clips)} clips but {len(music)} music entries")
+    for c in clips:
+        check_clip(c)
+    ref = clips[0]
+    fps = float(fps or ref.fps)
+    out_clips, bpm, beat_times, downbeats, wes, mbs, goods, sources = [], [], [], [], [], [], [], []
+    for c, m in zip(clips, music):
+        c = c if c is ref else map_to_skeleton(c, ref, joint_map if joint_map else None)
+        c = resample(c, fps)
+        we = analysis.weight_effort(c.rotations, fps, smooth_s)
+        m = m or clip_music(c)
+        if m is not None:
+            beats = np.asarray(m["beat_times"], dtype=float)
+            if len(beats) < 2:
+                raise InputError(f"{name}: clip {c.name!r}: its music has {len(beats)} beats; at least 2 are needed")
+            tempo = float(m.get("bpm") or _regular_bpm(beats))
+            db = np.asarray(m.get("downbeat_times", beats[::4]), dtype=float)
+            sources.append(m.get("source", "music"))
+        else:
+            tempo, beats = analysis.beats_from_motion(we, fps)
+            db = beats[::4]
+            sources.append("motion")
+        period = np.diff(beats)
+        # per-frame beat period, for music whose tempo drifts
+        t = np.arange(len(we)) / fps
+        per = np.interp(t, 0.5 * (beats[1:] + beats[:-1]), period) if len(period) > 1 else np.full(len(t), period[0])
+        mb = analysis.motion_beats(we, fps, per)
+        g = analysis.beat_curve(beats, mb / fps, beats)
+        out_clips.append(c)
+        bpm.append(tempo)
+        beat_times.append(beats)
+        downbeats.append(db)
+        wes.append(we)
+        mbs.append(mb)
+        goods.append(g)
+    return {"name": name, "clips": out_clips, "bpm": bpm, "beat_times": beat_times,
+            "downbeat_times": downbeats, "weight_effort": wes, "motion_beats": mbs,
+            "beat_goodness": goods,
+            "meta": {"fps": fps, "height": skeleton_height(ref), "smooth_s": smooth_s,
+                     "beat_source": sources, "sigma_beats": 0.1}}
+
+
+def clip_index(library, clip) -> int:
+    """Index of a clip given by index or name, with a clear error."""
+    names = [c.name for c in library.clips]
+    if isinstance(clip, (int, np.integer)):
+        if not 0 <= clip < len(names):
+            raise InputError(f"clip index {clip} is out of range (the library has {len(names)} clips)")
+        return int(clip)
+    if clip not in names:
+        raise InputError(f"no clip named {clip!r} in the library; clips: {', '.join(names)}")
+    return names.index(clip)
+
+
+def transition_table(library, window_s: float = 1.0 / 3.0, samples: int = 5, percentile: float = 95.0,
+                     joint_weights=None, on_progress=None) -> dict:
+    """E_pose (seed 5.4.2) between every pair of beats of every pair of clips.
+
+    Parameters
+    ----------
+    library : MotionLibrary-like
+    window_s : float
+        Kovar window length (a third of a second, as in Motion Graphs).
+    samples : int
+        Frames sampled in the window.
+    percentile : float
+        Of all distances, the one that maps to E_pose = 1 (:func:`analysis.e_pose_scale`).
+    joint_weights : np.ndarray [shape=(J,)] or None
+    on_progress : callable(int) or None
+        Called with the number of clips whose point clouds are done.
+
+    Returns
+    -------
+    fields : dict
+        ``TransitionTable`` fields: ``clip_names``, ``offsets`` [shape=(C + 1,)] (clip ``c``'s
+        beats are rows ``offsets[c]:offsets[c + 1]``), ``pose_distance`` [shape=(N, N),
+        float32] (aligned RMS distance, skeleton units), ``pose_scale``, ``beat_goodness``
+        [shape=(N,)], ``beat_times`` [shape=(N,)], ``meta``.
+    """
+    fps = library.meta["fps"]
+    window = max(int(round(window_s * fps)), 1)
+    xz, y, offsets = [], [], [0]
+    wsum = None
+    for c, (clip, beats) in enumerate(zip(library.clips, library.beat_times)):
+        starts = np.round(np.asarray(beats) * fps).astype(int)
+        pos = clip_positions(clip)
+        a, b, wsum = analysis.pose_windows(pos, starts, window, samples, joint_weights)
+        xz.append(a)
+        y.append(b)
+        offsets.append(offsets[-1] + len(starts))
+        if on_progress:
+            on_progress(c + 1)
+    XZ = np.concatenate(xz)
+    Y = np.concatenate(y)
+    dist = analysis.pose_distance(XZ, Y, XZ, Y, wsum)
+    return {"clip_names": [c.name for c in library.clips], "offsets": np.asarray(offsets, dtype=np.int64),
+            "pose_distance": dist, "pose_scale": analysis.e_pose_scale(dist, percentile),
+            "beat_goodness": np.concatenate([np.asarray(g, dtype=float) for g in library.beat_goodness]),
+            "beat_times": np.concatenate([np.asarray(b, dtype=float) for b in library.beat_times]),
+            "meta": {"window_s": window_s, "samples": samples, "percentile": percentile}}
+
+
+def _block(table, a: int, b: int):
+    o = table.offsets
+    return slice(int(o[a]), int(o[a + 1])), slice(int(o[b]), int(o[b + 1]))
+
+
+def e_trans_block(table, a: int, b: int, w1: float = 0.5, w2: float = 0.5, rows=None) -> np.ndarray:
+    """E_trans (eq. 5.1) from the beats of clip ``a`` to the beats of clip ``b``.
+
+    Parameters
+    ----------
+    table : TransitionTable-like
+    a, b : int
+        Clip indices.
+    w1, w2 : float
+        Weights of E_beat and E_pose.
+    rows : slice, int array or None
+        Beats of ``a`` to evaluate (all when None).
+
+    Returns
+    -------
+    e : np.ndarray [shape=(Na', Nb)]
+    """
+    ra, rb = _block(table, a, b)
+    idx = np.arange(ra.start, ra.stop)
+    if rows is not None:
+        idx = idx[rows]
+    ga = table.beat_goodness[idx]
+    gb = table.beat_goodness[rb]
+    e_pose = np.minimum(table.pose_distance[idx, rb] / table.pose_scale, 1.0)
+    return analysis.e_trans(analysis.e_beat(np.atleast_1d(ga), gb), np.atleast_2d(e_pose), w1, w2)
+
+
+def candidates(table, a: int, i: int, b: int, k: int = 5, w1: float = 0.5, w2: float = 0.5,
+               min_tail_beats: int = 4) -> list[dict]:
+    """Best transition targets from beat ``i`` of clip ``a`` into clip ``b`` (the CUE query).
+
+    Parameters
+    ----------
+    table : TransitionTable-like
+    a, i : int
+        Source clip and its music beat (deck A's current or next beat).
+    b : int
+        Target clip.
+    k : int
+        How many candidates.
+    w1, w2 : float
+        Eq. 5.1 weights.
+    min_tail_beats : int
+        Targets need this many beats of ``b`` after them (a transition into the last beat
+        would run out of dance at once).
+
+    Returns
+    -------
+    ranked : list of dict
+        Best first: ``{"beat": j, "time": seconds in b, "e_trans", "e_beat", "e_pose"}``.
+    """
+    na = int(table.offsets[a + 1] - table.offsets[a])
+    nb = int(table.offsets[b + 1] - table.offsets[b])
+    if not 0 <= i < na:
+        raise InputError(f"beat {i} is outside clip {table.clip_names[a]!r} (it has {na} beats)")
+    ra, rb = _block(table, a, b)
+    row = ra.start + i
+    gb = table.beat_goodness[rb]
+    e_b = 1.0 - table.beat_goodness[row] * gb
+    e_p = np.minimum(table.pose_distance[row, rb] / table.pose_scale, 1.0)
+    cost = w1 * e_b + w2 * e_p
+    exclude = np.arange(nb) > nb - 1 - min_tail_beats if nb > min_tail_beats else None
+    if a == b:
+        # jumping to the beat one is on is no transition
+        ex = np.zeros(nb, bool) if exclude is None else exclude.copy()
+        ex[i] = True
+        exclude = ex
+    idx, c = analysis.rank_candidates(cost, k, exclude)
+    bt = table.beat_times[rb]
+    return [{"beat": int(j), "time": float(bt[j]), "e_trans": float(cj), "e_beat": float(e_b[j]),
+             "e_pose": float(e_p[j])} for j, cj in zip(idx, c)]
+
+
+def timeline(table, a: int, b: int, w1: float = 0.5, w2: float = 0.5) -> np.ndarray:
+    """Per beat of clip ``a``, the best E_trans reachable in clip ``b`` (the deck timeline
+    colour of seed section 5.5: red large, blue small).
+
+    Returns
+    -------
+    best : np.ndarray [shape=(Na,)]
+    """
+    return e_trans_block(table, a, b, w1, w2).min(axis=1)

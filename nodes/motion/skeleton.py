@@ -1,0 +1,328 @@
+"""Skeletons: forward kinematics, resampling and mapping clips onto one skeleton.
+
+Functions here take *clips*: any object with the fields of kagura's ``MotionClip`` port type
+(``name, joint_names, parents, offsets, root_translation, rotations, fps, meta``). Functions
+that make a new clip from an old one return ``dataclasses.replace(clip, ...)``, so this module
+never imports the runner.
+
+Conventions
+- ``parents[0] == -1`` and ``parents[j] < j`` (a joint follows its parent, as in a BVH file).
+- ``root_translation[t]`` is the root joint's position in the world frame (it replaces
+  ``offsets[0]``); ``rotations[t, j]`` is joint ``j``'s rotation relative to its parent.
+- Optional per-frame translations of non-root joints (BVH joints with position channels)
+  live in ``meta["translations"]`` as ``{joint_name: (T, 3) array}``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from functools import lru_cache
+
+import numpy as np
+
+from ..errors import InputError
+from . import quat
+
+__all__ = [
+    "check_clip",
+    "depth_levels",
+    "forward_kinematics",
+    "clip_positions",
+    "local_translations",
+    "resample",
+    "skeleton_difference",
+    "map_to_skeleton",
+    "skeleton_height",
+    "joint_index",
+    "frame_at",
+]
+
+
+def check_clip(clip, where: str = "") -> None:
+    """Raise :class:`InputError` if a clip's arrays are inconsistent.
+
+    Parameters
+    ----------
+    clip : MotionClip-like
+    where : str
+        Prefix for the message (file name, node), so the user knows which clip is bad.
+    """
+    tag = f"{where}: " if where else f"clip {getattr(clip, 'name', '?')!r}: "
+    J = len(clip.joint_names)
+    parents = np.asarray(clip.parents)
+    rot = np.asarray(clip.rotations)
+    root = np.asarray(clip.root_translation)
+    if J == 0:
+        raise InputError(tag + "the skeleton has no joints")
+    if parents.shape != (J,) or np.asarray(clip.offsets).shape != (J, 3):
+        raise InputError(tag + f"{J} joint names but parents of shape {parents.shape} and "
+                         f"offsets of shape {np.asarray(clip.offsets).shape}")
+    if parents[0] != -1 or np.any(parents[1:] < 0) or np.any(parents[1:] >= np.arange(1, J)):
+        bad = [clip.joint_names[j] for j in range(1, J) if not 0 <= parents[j] < j]
+        raise InputError(tag + "joints must follow their parent and only joint 0 may be a root; "
+                         f"bad joints: {bad[:8]}")
+    if rot.ndim != 3 or rot.shape[1:] != (J, 4):
+        raise InputError(tag + f"rotations must have shape (T, {J}, 4), got {rot.shape}")
+    if rot.shape[0] == 0:
+        raise InputError(tag + "the clip has zero frames")
+    if root.shape != (rot.shape[0], 3):
+        raise InputError(tag + f"root_translation must have shape ({rot.shape[0]}, 3), got {root.shape}")
+    if not (np.isfinite(rot).all() and np.isfinite(root).all()):
+        f = int(np.argwhere(~np.isfinite(rot).all(axis=(1, 2)) | ~np.isfinite(root).all(axis=1))[0, 0])
+        raise InputError(tag + f"frame {f} holds a non-finite value")
+    if not clip.fps > 0:
+        raise InputError(tag + f"fps must be positive, got {clip.fps}")
+
+
+@lru_cache(maxsize=64)
+def _levels(parents: tuple) -> tuple:
+    depth = np.zeros(len(parents), dtype=int)
+    for j in range(1, len(parents)):
+        depth[j] = depth[parents[j]] + 1
+    out = []
+    for d in range(1, int(depth.max(initial=0)) + 1):
+        idx = np.flatnonzero(depth == d)
+        out.append((idx, np.asarray(parents)[idx]))
+    return tuple(out)
+
+
+def depth_levels(parents: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Joints grouped by depth below the root, for vectorised forward kinematics.
+
+    Parameters
+    ----------
+    parents : np.ndarray [shape=(J,)]
+
+    Returns
+    -------
+    levels : list of (joints, their parents), one pair of index arrays per depth >= 1.
+    """
+    return list(_levels(tuple(int(p) for p in parents)))
+
+
+def forward_kinematics(parents, offsets, root_translation, rotations, translations=None):
+    """Global joint rotations and positions.
+
+    Parameters
+    ----------
+    parents : np.ndarray [shape=(J,)]
+    offsets : np.ndarray [shape=(J, 3)]
+        Local offset of each joint from its parent (``offsets[0]`` is unused).
+    root_translation : np.ndarray [shape=(..., 3)]
+    rotations : np.ndarray [shape=(..., J, 4)]
+        Parent-local unit quaternions.
+    translations : np.ndarray [shape=(..., J, 3)] or None
+        Per-frame local offsets replacing ``offsets`` (joints with position channels).
+
+    Returns
+    -------
+    global_rotations : np.ndarray [shape=(..., J, 4)]
+    positions : np.ndarray [shape=(..., J, 3)]
+
+    Notes
+    -----
+    One batched quaternion product per depth level rather than per joint: a 100-joint
+    CMU skeleton is about 15 levels deep.
+    """
+    rotations = np.asarray(rotations, dtype=float)
+    lead = rotations.shape[:-2]
+    J = rotations.shape[-2]
+    g_rot = np.empty(lead + (J, 4))
+    pos = np.empty(lead + (J, 3))
+    g_rot[..., 0, :] = rotations[..., 0, :]
+    pos[..., 0, :] = root_translation
+    local = np.asarray(offsets, dtype=float) if translations is None else np.asarray(translations, dtype=float)
+    for idx, par in _levels(tuple(int(p) for p in parents)):
+        pr = g_rot[..., par, :]
+        g_rot[..., idx, :] = quat.mul(pr, rotations[..., idx, :])
+        pos[..., idx, :] = pos[..., par, :] + quat.rotate(pr, local[..., idx, :])
+    return g_rot, pos
+
+
+def local_translations(clip) -> np.ndarray | None:
+    """Per-frame local joint offsets [shape=(T, J, 3)] when some joints carry position
+    channels (``meta["translations"]``), else None."""
+    extra = (clip.meta or {}).get("translations") or {}
+    if not extra:
+        return None
+    T = len(clip.rotations)
+    out = np.broadcast_to(np.asarray(clip.offsets, dtype=float), (T, len(clip.joint_names), 3)).copy()
+    for name, values in extra.items():
+        out[:, clip.joint_names.index(name)] = values
+    return out
+
+
+def clip_positions(clip, frames=None) -> np.ndarray:
+    """World positions of every joint.
+
+    Parameters
+    ----------
+    clip : MotionClip-like
+    frames : array-like of int or None
+        Frames to evaluate (all when None).
+
+    Returns
+    -------
+    positions : np.ndarray [shape=(F, J, 3)]
+    """
+    sel = slice(None) if frames is None else np.asarray(frames)
+    tr = local_translations(clip)
+    _, pos = forward_kinematics(clip.parents, clip.offsets, np.asarray(clip.root_translation)[sel],
+                                np.asarray(clip.rotations)[sel], None if tr is None else tr[sel])
+    return pos
+
+
+def skeleton_height(clip) -> float:
+    """Vertical extent of the rest pose (the unit E_pose is normalised by)."""
+    rest = quat.identity((1, len(clip.joint_names)))
+    _, pos = forward_kinematics(clip.parents, clip.offsets, np.zeros((1, 3)), rest)
+    h = float(np.ptp(pos[0, :, 1]))
+    return h if h > 0 else float(np.ptp(pos[0], axis=0).max() or 1.0)
+
+
+def joint_index(clip, name: str) -> int:
+    """Index of joint ``name``; :class:`InputError` listing the joints when absent."""
+    try:
+        return clip.joint_names.index(name)
+    except ValueError:
+        raise InputError(f"clip {clip.name!r} has no joint {name!r}; joints: "
+                         f"{', '.join(clip.joint_names[:12])}{' ...' if len(clip.joint_names) > 12 else ''}") from None
+
+
+def frame_at(clip, t: float):
+    """Pose at time ``t`` seconds by interpolating neighbouring frames.
+
+    Root translation is interpolated linearly, joint rotations by SLERP. ``t`` is clamped
+    to the clip.
+
+    Returns
+    -------
+    root : np.ndarray [shape=(3,)]
+    rotations : np.ndarray [shape=(J, 4)]
+    """
+    T = len(clip.rotations)
+    x = min(max(t * clip.fps, 0.0), T - 1.0)
+    i = int(x)
+    j = min(i + 1, T - 1)
+    a = x - i
+    root = (1.0 - a) * clip.root_translation[i] + a * clip.root_translation[j]
+    return root, quat.slerp(clip.rotations[i], clip.rotations[j], a)
+
+
+def resample(clip, fps: float):
+    """The clip at another frame rate (same duration, SLERP between frames).
+
+    Parameters
+    ----------
+    clip : MotionClip-like
+    fps : float
+
+    Returns
+    -------
+    clip : MotionClip-like
+        ``dataclasses.replace`` of the input; ``meta["frame_time"]`` is dropped (it no longer
+        applies) and joint translations are resampled too.
+    """
+    if not fps > 0:
+        raise InputError(f"clip {clip.name!r}: target fps must be positive, got {fps}")
+    if abs(fps - clip.fps) < 1e-9:
+        return clip
+    T = len(clip.rotations)
+    duration = (T - 1) / clip.fps
+    n = int(np.floor(duration * fps + 1e-9)) + 1
+    x = np.arange(n) * (clip.fps / fps)
+    i = np.minimum(np.floor(x).astype(int), T - 1)
+    j = np.minimum(i + 1, T - 1)
+    a = (x - i)
+    root = (1 - a)[:, None] * clip.root_translation[i] + a[:, None] * clip.root_translation[j]
+    rot = quat.slerp(clip.rotations[i], clip.rotations[j], np.broadcast_to(a[:, None], (n, len(clip.joint_names))))
+    meta = {k: v for k, v in (clip.meta or {}).items() if k != "frame_time"}
+    if meta.get("translations"):
+        meta["translations"] = {k: (1 - a)[:, None] * v[i] + a[:, None] * v[j] for k, v in meta["translations"].items()}
+    return dataclasses.replace(clip, root_translation=root, rotations=rot, fps=float(fps), meta=meta)
+
+
+def skeleton_difference(clip, reference, rel_tol: float = 0.02) -> list[str]:
+    """Joints on which two clips' skeletons differ (empty when they are the same).
+
+    Parameters
+    ----------
+    clip, reference : MotionClip-like
+    rel_tol : float
+        Offsets may differ by this fraction of the reference's height (bone lengths of the
+        same dancer from different sessions differ by a few millimetres).
+
+    Returns
+    -------
+    differences : list of str
+        One human-readable line per differing joint ("missing: X", "extra: Y",
+        "parent of Z: A vs B", "offset of W differs by 3.1 cm").
+    """
+    out = []
+    names, ref = list(clip.joint_names), list(reference.joint_names)
+    out += [f"missing in {clip.name!r}: {n}" for n in ref if n not in names]
+    out += [f"not in {reference.name!r}: {n}" for n in names if n not in ref]
+    tol = rel_tol * skeleton_height(reference)
+    for n in names:
+        if n not in ref:
+            continue
+        j, k = names.index(n), ref.index(n)
+        pj = names[clip.parents[j]] if clip.parents[j] >= 0 else None
+        pk = ref[reference.parents[k]] if reference.parents[k] >= 0 else None
+        if pj != pk:
+            out.append(f"parent of {n}: {pj} vs {pk}")
+        elif k > 0:
+            d = float(np.linalg.norm(np.asarray(clip.offsets[j]) - reference.offsets[k]))
+            if d > tol:
+                out.append(f"offset of {n} differs by {d:.3g}")
+    return out
+
+
+def map_to_skeleton(clip, reference, joint_map: dict | None = None):
+    """Express a clip on the reference skeleton.
+
+    Parameters
+    ----------
+    clip, reference : MotionClip-like
+    joint_map : dict or None
+        ``{clip joint name: reference joint name}``. Without it the skeletons must match
+        (same joints, parents, offsets within tolerance); with it, mapped joints take the
+        clip's local rotations and unmapped reference joints stay at rest. This is a joint
+        map, not a retargeting: it assumes the two rigs share rest-pose orientations.
+
+    Returns
+    -------
+    clip : MotionClip-like
+        On the reference skeleton (its names, parents and offsets).
+
+    Raises
+    ------
+    InputError
+        The skeletons differ and no map was given; the message lists the differing joints.
+    """
+    if joint_map is None:
+        diff = skeleton_difference(clip, reference)
+        if diff:
+            more = f" (and {len(diff) - 20} more)" if len(diff) > 20 else ""
+            raise InputError(f"clip {clip.name!r} is on a different skeleton from {reference.name!r} "
+                             f"and no joint map was given; differing joints: {'; '.join(diff[:20])}{more}")
+        if list(clip.joint_names) == list(reference.joint_names) and np.array_equal(clip.offsets, reference.offsets):
+            return clip
+        joint_map = {n: n for n in clip.joint_names}
+    ref = list(reference.joint_names)
+    bad = [f"{a}->{b}" for a, b in joint_map.items() if a not in clip.joint_names or b not in ref]
+    if bad:
+        raise InputError(f"joint map for clip {clip.name!r} names joints that do not exist: {bad[:10]}")
+    T = len(clip.rotations)
+    rot = quat.identity((T, len(ref)))
+    for a, b in joint_map.items():
+        rot[:, ref.index(b)] = clip.rotations[:, clip.joint_names.index(a)]
+    meta = dict(clip.meta or {})
+    meta.pop("translations", None)
+    meta.pop("channels", None)
+    meta.pop("end_sites", None)
+    for key in ("channels", "end_sites"):
+        if key in (reference.meta or {}):
+            meta[key] = reference.meta[key]
+    return dataclasses.replace(clip, joint_names=ref, parents=np.asarray(reference.parents).copy(),
+                               offsets=np.asarray(reference.offsets, dtype=float).copy(),
+                               rotations=rot, meta=meta)
