@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="kagura", usage="kagura [--version] [--help] COMMAND [ARGS]",
                                      description=_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"kagura {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title=argparse.SUPPRESS)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", help=argparse.SUPPRESS)
 
     p = sub.add_parser("run", help="run a graph", description="Run a graph. Exit code 0 when every node "
                        "ran or was cached, 1 when a node failed, 2 when the graph is invalid.")
@@ -119,11 +119,24 @@ def _cmd_run(args) -> int:
     c = result.counts()
     print(f"{graph.name}: {c['ran']} ran, {c['cached']} cached, {c['failed']} failed, {c['skipped']} skipped "
           f"in {result.seconds:.2f}s; report in {Path(args.out) / 'run.json'}", file=sys.stderr)
+    for name, ref in graph.outputs.items():
+        if result.records[ref.node].status in ("ran", "cached"):
+            print(f"  {name} = {_short(result[name])}", file=sys.stderr)
     for rec in result.failed():
         print(f"FAILED {rec.node} ({rec.type}) at {rec.location}: {rec.error}", file=sys.stderr)
         if rec.traceback and not args.quiet:
             print(textwrap.indent(rec.traceback.rstrip(), "    "), file=sys.stderr)
     return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def _short(value) -> str:
+    from .types import File
+
+    if isinstance(value, File):
+        return value.path
+    if isinstance(value, (int, float, str, bool)):
+        return repr(value)
+    return f"<{type(value).__name__}>"
 
 
 def _cmd_validate(args) -> int:

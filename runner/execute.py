@@ -99,6 +99,12 @@ class NodeRecord:
     error: str | None = None
     traceback: str | None = None
     location: str = ""
+    live: bool | None = None
+
+    @property
+    def completed(self) -> bool:
+        """Ran, cached, or (in a batch run) a live node left for the live loop."""
+        return self.status in ("ran", "cached") or bool(self.live)
 
     def to_json(self) -> dict:
         d = {k: v for k, v in self.__dict__.items() if v is not None}
@@ -115,7 +121,7 @@ class RunResult:
 
     @property
     def ok(self) -> bool:
-        return all(r.status in ("ran", "cached") for r in self.records.values())
+        return all(r.completed for r in self.records.values())
 
     def counts(self) -> dict:
         c = {s: 0 for s in STATUSES}
@@ -245,8 +251,16 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
         raise KeyError(f"--force: no node named {', '.join(sorted(unknown))}")
     # which nodes must run: not stored, forced, uncached type, or a written file gone/changed
     to_run = []
+    live = set()
     for n in order:
         inst = graph.nodes[n]
+        if inst.type.live or any(u in live for u in inst.upstream()):
+            # live nodes tick under `kagura live`; the batch part of a live graph runs here
+            live.add(n)
+            records[n].status = "skipped"
+            records[n].live = True
+            records[n].error = "live node: it runs under `kagura live`" if inst.type.live else "downstream of a live node"
+            continue
         if n in force or not inst.type.cache or not cache.has(keys[n]):
             to_run.append(n)
             continue

@@ -236,12 +236,19 @@ def node(name: str, *, version: int = 1, output: str | None = None, cache: bool 
 
     def decorate(obj):
         live = inspect.isclass(obj)
-        target = obj.__init__ if live else obj
-        hints = typing.get_type_hints(target, include_extras=True)
-        sig = inspect.signature(target)
+        if live and not hasattr(obj, "tick"):
+            raise TypeError(f"{name}: a live node class needs a tick(self, t, events, **inputs) method")
+        # a live node: parameters from __init__, input ports from tick (after t and events)
+        targets = [obj.__init__, obj.tick] if live else [obj]
+        hints = {}
+        params_ = []
+        for target in targets:
+            hints.update(typing.get_type_hints(target, include_extras=True))
+            skip = {"self", "t", "events"} if live else set()
+            params_ += [p for p in inspect.signature(target).parameters.values() if p.name not in skip]
         inputs, params = {}, {}
-        for p in sig.parameters.values():
-            if p.name == "self":
+        for p in params_:
+            if p.kind in (p.VAR_KEYWORD, p.VAR_POSITIONAL) and live:
                 continue
             if p.kind is p.KEYWORD_ONLY:
                 tp, meta = _unwrap(hints.get(p.name, typing.Any))
@@ -255,10 +262,7 @@ def node(name: str, *, version: int = 1, output: str | None = None, cache: bool 
                 inputs[p.name] = PortSpec(p.name, tp, optional)
             else:
                 raise TypeError(f"{name}: *args/**kwargs are not supported in node signatures")
-        if live:
-            ret = typing.get_type_hints(obj.tick).get("return") if hasattr(obj, "tick") else None
-        else:
-            ret = hints.get("return")
+        ret = hints.get("return")
         multi = None
         outputs = {}
         if ret is not None and isinstance(ret, type) and issubclass(ret, tuple) and hasattr(ret, "_fields"):

@@ -168,3 +168,23 @@ def test_python_api_reads_results_and_graph_outputs(tmp_path, cache_dir):
     r = kagura.run(g, out=tmp_path / "o", cache=cache_dir)
     assert r["total"] == 7.0 and r["sum.value"] == 7.0
     assert kagura.validate(kagura.__file__.replace("kagura/__init__.py", "graphs/hello.yaml")) == []
+
+
+def test_live_nodes_are_declared_like_batch_nodes_and_left_to_the_live_loop(tmp_path, cache_dir):
+    from kagura.runner.nodes import get_node_type
+
+    nt = get_node_type("test.live_gain")
+    assert nt.live and list(nt.inputs) == ["value"] and list(nt.params) == ["gain"] and list(nt.outputs) == ["value"]
+    p = graph(tmp_path, """
+        kagura: 1
+        nodes:
+          a: {type: test.const, params: {value: 2}}
+          g: {type: test.live_gain, inputs: {value: a.value}, params: {gain: 3}}
+          after: {type: test.add, inputs: {a: g.value, b: a.value}}
+    """)
+    r = kagura.run(p, out=tmp_path / "o", cache=cache_dir)
+    assert statuses(r) == {"a": "ran", "g": "skipped", "after": "skipped"}
+    assert r.ok and "kagura live" in r.records["g"].error
+    # the same class ticks in a live loop
+    inst = nt.func(gain=3.0)
+    assert inst.tick(0.0, [], 2.0) == 6.0 and inst.tick(1 / 60, [0.5], 2.0) == 1.0

@@ -67,3 +67,16 @@ def write_text(value: float, *, path: Annotated[str, OutputFile("where to write"
 def track_sum(track: Track) -> float:
     """Sum of a track's values."""
     return float(track.values.sum())
+
+
+@node("test.live_gain", output="value")
+class LiveGain:
+    """A live node: multiplies its input by a gain that MIDI events change."""
+
+    def __init__(self, *, gain: Annotated[float, Param("initial gain")] = 1.0):
+        self.gain = gain
+
+    def tick(self, t: float, events: list, value: float) -> float:
+        for e in events:
+            self.gain = e
+        return value * self.gain
