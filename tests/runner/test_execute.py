@@ -188,3 +188,37 @@ def test_live_nodes_are_declared_like_batch_nodes_and_left_to_the_live_loop(tmp_
     # the same class ticks in a live loop
     inst = nt.func(gain=3.0)
     assert inst.tick(0.0, [], 2.0) == 6.0 and inst.tick(1 / 60, [0.5], 2.0) == 1.0
+
+
+def test_progress_plain_lines_when_not_a_tty_and_a_bar_on_a_terminal(tmp_path):
+    import io
+
+    from kagura.runner.progress import Reporter
+
+    p = graph(tmp_path, """
+        kagura: 1
+        nodes:
+          l: {type: test.loop, params: {steps: 4}}
+    """)
+    plain = io.StringIO()
+    kagura.run(p, out=tmp_path / "o", cache=None, reporter=Reporter(plain, tty=False))
+    text = plain.getvalue()
+    assert "l: counting 4/4" in text and "\r" not in text
+    assert "[1/1] ran    l (test.loop)" in text
+    term = io.StringIO()
+    kagura.run(p, out=tmp_path / "o", cache=None, reporter=Reporter(term, tty=True))
+    assert "\r\033[K  l: counting [" in term.getvalue() and "4/4" in term.getvalue()
+
+
+def test_gc_removes_stale_temp_dirs_of_killed_runs(tmp_path, cache_dir):
+    import os
+
+    cache = Cache(cache_dir)
+    stale = cache_dir / "tmp" / "deadbeef.123.abcd"
+    stale.mkdir()
+    (stale / "out-x.npz").write_bytes(b"partial")
+    os.utime(stale, (time.time() - 7200, time.time() - 7200))
+    fresh = cache_dir / "tmp" / "cafe.456.ef01"
+    fresh.mkdir()
+    cache.gc(older_than_s=30 * 86400)
+    assert not stale.exists() and fresh.exists()

@@ -80,3 +80,15 @@ class LiveGain:
         for e in events:
             self.gain = e
         return value * self.gain
+
+
+@node("test.loop", output="value")
+def loop(*, steps: int = 3, step_s: float = 0.0) -> float:
+    """Count with progress reporting."""
+    from kagura.runner import progress
+
+    n = 0
+    for _ in progress(range(steps), desc="counting"):
+        time.sleep(step_s)
+        n += 1
+    return float(n)
