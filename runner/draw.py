@@ -53,14 +53,15 @@ def draw_graph(g: Graph, output: str | None = None) -> str:
     fig_w = max(6, 3 * len(layers))
     fig_h = max(3, 1.2 * max((len(l) for l in layers), default=1) + 1)
     fig, ax = plt.subplots(figsize=(min(fig_w, 40), min(fig_h, 40)))
+    boxes = {n: ax.text(x, y, f"{n}\n{g.nodes[n].type.name}", ha="center", va="center", fontsize=8,
+                        bbox=dict(boxstyle="round,pad=0.4", fc="#e8f0fe", ec="#3367d6"))
+             for n, (x, y) in pos.items()}
     for a, b, label in _edges(g):
+        # arrows end on the boxes' edges, whatever their text width
+        ax.annotate("", xy=(0, 0.5), xycoords=boxes[b], xytext=(1, 0.5), textcoords=boxes[a],
+                    arrowprops=dict(arrowstyle="->", color="#555", lw=1, shrinkA=2, shrinkB=2))
         (x0, y0), (x1, y1) = pos[a], pos[b]
-        ax.annotate("", xy=(x1 - 1.0, y1), xytext=(x0 + 1.0, y0),
-                    arrowprops=dict(arrowstyle="->", color="#555", lw=1))
-        ax.text((x0 + x1) / 2, (y0 + y1) / 2 + 0.1, label, fontsize=7, ha="center", color="#333")
-    for n, (x, y) in pos.items():
-        ax.text(x, y, f"{n}\n{g.nodes[n].type.name}", ha="center", va="center", fontsize=8,
-                bbox=dict(boxstyle="round,pad=0.4", fc="#e8f0fe", ec="#3367d6"))
+        ax.text((x0 + x1) / 2, (y0 + y1) / 2 + 0.12, label, fontsize=7, ha="center", color="#333")
     ax.set_xlim(-1.5, 3.0 * max(len(layers) - 1, 0) + 1.5)
     ys = [y for _, y in pos.values()] or [0]
     ax.set_ylim(min(ys) - 1, max(ys) + 1)
