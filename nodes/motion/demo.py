@@ -164,7 +164,7 @@ def _pose_array(pose, names):
     return e
 
 
-def demo_dance(style: str, bpm: float | None = None, n_beats: int = 32, fps: float = 60.0,
+def demo_dance(style: str, bpm: float | None = None, n_beats: int = 33, fps: float = 60.0,
                seed: int = 0, lead_in_s: float = 0.5, jitter_s: float = 0.008) -> dict:
     """One procedural dance.
 
@@ -175,7 +175,8 @@ def demo_dance(style: str, bpm: float | None = None, n_beats: int = 32, fps: flo
     bpm : float or None
         Tempo (the style's own when None).
     n_beats : int
-        Key poses; the clip lasts ``lead_in_s + n_beats / bpm * 60 + 0.5`` seconds.
+        Key poses. Patterns repeat every 8 beats (or fewer), so ``8 k + 1`` beats end on the
+        first pose and the clip loops seamlessly from its last beat to its first. The clip lasts ``lead_in_s + n_beats / bpm * 60 + 0.5`` seconds.
     fps : float
     seed : int
         Jitter and sway phase.
@@ -244,7 +245,7 @@ def _plant_feet(sk, rot):
     return root
 
 
-def demo_library(n_beats: int = 32, fps: float = 60.0, seed: int = 0, styles=None) -> list[dict]:
+def demo_library(n_beats: int = 33, fps: float = 60.0, seed: int = 0, styles=None) -> list[dict]:
     """All demo dances (:data:`STYLES`, at their own tempi), as ``MotionClip`` field dicts."""
     return [demo_dance(s, n_beats=n_beats, fps=fps, seed=seed) for s in (styles or STYLES)]
 

@@ -94,6 +94,34 @@ def normalize(q: np.ndarray) -> np.ndarray:
     return q / n
 
 
+def _hamilton_tensor() -> np.ndarray:
+    # (a b)_i = sum_jk C[j, k, i] a_j b_k: the structure constants of the product.
+    c = np.zeros((4, 4, 4))
+    e = np.eye(4)
+    for j in range(4):
+        for k in range(4):
+            c[j, k] = _mul_direct(e[j], e[k])
+    return c.reshape(16, 4)
+
+
+def _mul_direct(a, b):
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
+
+
+# Below this many elements one outer product and one small matrix product beat sixteen
+# separate multiplications: numpy's per-call overhead dominates (the mixer's 0.5 ms frame).
+_SMALL = 4096
+_C16 = None
+_R48 = None
+
+
 def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a * b`` (apply ``b`` first, then ``a``).
 
@@ -106,19 +134,15 @@ def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     -------
     ab : np.ndarray [shape=(..., 4)]
     """
+    global _C16
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
+    if a.size + b.size > _SMALL:
+        return _mul_direct(a, b)
+    if _C16 is None:
+        _C16 = _hamilton_tensor()
+    outer = a[..., :, None] * b[..., None, :]
+    return outer.reshape(outer.shape[:-2] + (16,)) @ _C16
 
 
 def conj(q: np.ndarray) -> np.ndarray:
@@ -152,6 +176,28 @@ def inv(q: np.ndarray) -> np.ndarray:
     return conj(q) / np.sum(q * q, axis=-1, keepdims=True)
 
 
+def _rotation_tensor() -> np.ndarray:
+    # v'_i = sum_{j,k,l} D[j, k, l, i] q_j q_k v_l, read off to_matrix's quadratic entries.
+    d = np.zeros((4, 4, 3, 3))
+    e = np.eye(4)
+    for j in range(4):
+        for k in range(4):
+            # symmetric part of the bilinear map (q_j q_k + q_k q_j) / 2
+            m = 0.5 * (_quadratic_matrix(e[j], e[k]) + _quadratic_matrix(e[k], e[j]))
+            d[j, k] = m.T  # d[j, k, l, i] = M[i, l]
+    return d.reshape(48, 3)
+
+
+def _quadratic_matrix(p, r):
+    """The rotation matrix's polynomial evaluated bilinearly on two quaternions."""
+    w1, x1, y1, z1 = p
+    w2, x2, y2, z2 = r
+    return np.array([
+        [w1 * w2 + x1 * x2 - y1 * y2 - z1 * z2, 2 * (x1 * y2 - w1 * z2), 2 * (x1 * z2 + w1 * y2)],
+        [2 * (x1 * y2 + w1 * z2), w1 * w2 - x1 * x2 + y1 * y2 - z1 * z2, 2 * (y1 * z2 - w1 * x2)],
+        [2 * (x1 * z2 - w1 * y2), 2 * (y1 * z2 + w1 * x2), w1 * w2 - x1 * x2 - y1 * y2 + z1 * z2]])
+
+
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors by unit quaternions: ``q v q*``.
 
@@ -165,13 +211,27 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     -------
     v_rot : np.ndarray [shape=(..., 3)]
     """
+    global _R48
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
-    w = q[..., :1]
-    u = q[..., 1:]
-    # v' = v + 2w (u x v) + 2 u x (u x v): two cross products, no matrix.
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    if q.size + v.size <= _SMALL:
+        if _R48 is None:
+            _R48 = _rotation_tensor()
+        qq = q[..., :, None] * q[..., None, :]
+        qqv = qq.reshape(qq.shape[:-2] + (16, 1)) * v[..., None, :]
+        return qqv.reshape(qqv.shape[:-2] + (48,)) @ _R48
+    w = q[..., 0]
+    x, y, z = q[..., 1], q[..., 2], q[..., 3]
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    # v' = v + 2w (u x v) + 2 u x (u x v), written out to avoid np.cross's overhead
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    out = np.empty(np.broadcast_shapes(q.shape[:-1] + (3,), v.shape))
+    out[..., 0] = vx + w * tx + (y * tz - z * ty)
+    out[..., 1] = vy + w * ty + (z * tx - x * tz)
+    out[..., 2] = vz + w * tz + (x * ty - y * tx)
+    return out
 
 
 def slerp(a: np.ndarray, b: np.ndarray, t) -> np.ndarray:
@@ -195,18 +255,23 @@ def slerp(a: np.ndarray, b: np.ndarray, t) -> np.ndarray:
     """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    t = np.asarray(t, dtype=float)[..., None]
-    d = np.sum(a * b, axis=-1, keepdims=True)
-    b = np.where(d < 0.0, -b, b)
-    d = np.abs(d)
-    theta = np.arccos(np.clip(d, -1.0, 1.0))
+    t = np.asarray(t, dtype=float)
+    d = np.sum(a * b, axis=-1)
+    sign = np.where(d < 0.0, -1.0, 1.0)
+    theta = np.arccos(np.minimum(np.abs(d), 1.0))
     s = np.sin(theta)
     small = s < _SLERP_EPS
-    safe_s = np.where(small, 1.0, s)
-    wa = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / safe_s)
-    wb = np.where(small, t, np.sin(t * theta) / safe_s)
-    q = wa * a + wb * b
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    if small.any():
+        safe = np.where(small, 1.0, s)
+        wa = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
+        wb = np.where(small, t, np.sin(t * theta) / safe) * sign
+        q = wa[..., None] * a + wb[..., None] * b
+        # the LERP fallback leaves the unit sphere by O(theta^2)
+        return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    inv_s = 1.0 / s
+    wa = np.sin((1.0 - t) * theta) * inv_s
+    wb = np.sin(t * theta) * (inv_s * sign)
+    return wa[..., None] * a + wb[..., None] * b
 
 
 def from_axis_angle(axis: np.ndarray, angle_rad) -> np.ndarray:

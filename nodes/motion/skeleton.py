@@ -27,6 +27,7 @@ __all__ = [
     "depth_levels",
     "forward_kinematics",
     "clip_positions",
+    "pose_positions",
     "local_translations",
     "resample",
     "skeleton_difference",
@@ -136,6 +137,37 @@ def forward_kinematics(parents, offsets, root_translation, rotations, translatio
         g_rot[..., idx, :] = quat.mul(pr, rotations[..., idx, :])
         pos[..., idx, :] = pos[..., par, :] + quat.rotate(pr, local[..., idx, :])
     return g_rot, pos
+
+
+def pose_positions(parents, offsets, root_translation, rotations) -> np.ndarray:
+    """World joint positions of one pose, fast (the mixer's per-frame FK).
+
+    Parameters
+    ----------
+    parents : np.ndarray [shape=(J,)]
+    offsets : np.ndarray [shape=(J, 3)]
+    root_translation : np.ndarray [shape=(3,)]
+    rotations : np.ndarray [shape=(J, 4)]
+
+    Returns
+    -------
+    positions : np.ndarray [shape=(J, 3)]
+
+    Notes
+    -----
+    Same result as :func:`forward_kinematics` on one frame, composed as 4x4 homogeneous
+    matrices: one matrix product per depth level instead of a quaternion product and a
+    rotation, which halves the numpy calls that dominate at this size.
+    """
+    J = len(parents)
+    m = np.zeros((J, 4, 4))
+    m[:, :3, :3] = quat.to_matrix(rotations)
+    m[:, :3, 3] = offsets
+    m[0, :3, 3] = root_translation
+    m[:, 3, 3] = 1.0
+    for idx, par in _levels(tuple(int(p) for p in parents)):
+        m[idx] = m[par] @ m[idx]
+    return m[:, :3, 3].copy()
 
 
 def local_translations(clip) -> np.ndarray | None:

@@ -1,0 +1,426 @@
+"""The DanceDJ two-deck mixer (seed section 5.3, table 5.1), as plain time-driven classes.
+
+A :class:`Deck` plays one dance: PLAY/pause, a tempo fader (speed), SYNC (lock the dance's
+tempo and beat phase to the master clock), a turntable (scrub a few frames) and CUE (jump
+to a beat). The :class:`Mixer` holds two decks and a crossfader that blends them per joint
+by SLERP. The live controller and offline sets drive the same objects with the same
+actions (:meth:`Mixer.apply`), so a recorded set renders exactly what a live one showed.
+
+Root alignment. Each deck maps its clip's root into the world through an *anchor* (a yaw
+about the vertical and a floor translation). While a deck is silent (crossfader weight 0)
+its anchor is refitted every tick so its root coincides, in floor position and heading,
+with the mix's root; when the fader brings it in, nothing jumps or slides. A deck also
+re-anchors itself when its playhead jumps (CUE, loop wrap), so its own root continues.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from . import quat
+from .analysis import time_to_beat
+from .skeleton import frame_at, pose_positions
+
+__all__ = ["MasterClock", "Deck", "Mixer", "ACTIONS"]
+
+_UP = np.array([0.0, 1.0, 0.0])
+#: actions :meth:`Mixer.apply` understands, with their arguments
+ACTIONS = {
+    "load": "deck, clip (name or index), target (optional beat to cue, default 0)",
+    "play": "deck", "pause": "deck", "toggle": "deck",
+    "speed": "deck, value (playback rate, 1 = the dance's own tempo)",
+    "sync": "deck, value (true/false; default true)",
+    "scrub": "deck, value (frames, may be negative): the turntable",
+    "cue": "deck, target (beat index or 'best': the best E_trans target from the other deck)",
+    "crossfader": "value in [0, 1] (0 = deck A, 1 = deck B), over (seconds, optional ramp)",
+    "weights": "w1, w2 of E_trans (the pinch fader)",
+    "master_bpm": "value",
+}
+
+
+class MasterClock:
+    """The music's beat position over time (the DJ's tempo, from beat tracking or Link).
+
+    Parameters
+    ----------
+    bpm : float
+        Tempo used when no beat grid is given, and beyond the grid's ends.
+    beat_times : np.ndarray [shape=(B,)] or None
+        The music's beats in seconds (beat 0 at ``beat_times[0]``).
+    """
+
+    def __init__(self, bpm: float, beat_times=None):
+        if not bpm > 0:
+            raise InputError(f"master tempo must be positive, got {bpm}")
+        self.bpm = float(bpm)
+        self.offset = 0.0
+        self.beat_times = None if beat_times is None else np.asarray(beat_times, dtype=float)
+        if self.beat_times is not None and len(self.beat_times) < 2:
+            raise InputError("a master beat grid needs at least 2 beats")
+
+    def beat(self, t: float) -> float:
+        """Fractional beat position at time ``t`` seconds."""
+        if self.beat_times is None:
+            return t * self.bpm / 60.0 + self.offset
+        return float(time_to_beat(np.array([t]), self.beat_times)[0])
+
+    def beats_per_second(self, t: float) -> float:
+        """Local tempo in beats per second (the grid's slope around ``t``)."""
+        if self.beat_times is None:
+            return self.bpm / 60.0
+        x = time_to_beat(np.array([t - 0.005, t + 0.005]), self.beat_times)
+        return float(x[1] - x[0]) / 0.01
+
+    def set_bpm(self, bpm: float, t: float) -> None:
+        """Change tempo from time ``t`` on: drops the beat grid, keeps the beat position."""
+        if not bpm > 0:
+            raise InputError(f"master tempo must be positive, got {bpm}")
+        b = self.beat(t)
+        self.beat_times = None
+        self.bpm = float(bpm)
+        self.offset = b - t * self.bpm / 60.0
+
+
+class Deck:
+    """One deck: a dance clip and its playhead.
+
+    Parameters
+    ----------
+    name : str
+        "A" or "B" (shown in errors).
+    clip : MotionClip-like or None
+    beat_times : np.ndarray [shape=(B,)] or None
+        The clip's music beats (seconds in the clip), for SYNC and CUE.
+    loop : bool
+        Wrap from the last beat back to the first (a whole number of beats, so the phase
+        stays locked); otherwise stop at the end.
+    sync_gain : float
+        Phase correction per beat of error: the error decays with a time constant of
+        ``1 / sync_gain`` beats, without the jump a hard phase reset would cause.
+    """
+
+    def __init__(self, name: str = "A", clip=None, beat_times=None, loop: bool = True, sync_gain: float = 2.0):
+        self.name = name
+        self.loop = loop
+        self.sync_gain = float(sync_gain)
+        self.clip = None
+        self.clip_index = None
+        self.playing = False
+        self.speed = 1.0
+        self.synced = False
+        self.rate = 0.0
+        self._anchor_yaw = quat.identity()
+        self._anchor_t = np.zeros(3)
+        self._memo = None
+        if clip is not None:
+            self.load(clip, beat_times)
+
+    # ---------------------------------------------------------------- controls
+    def load(self, clip, beat_times=None, beat: int = 0, clip_index=None) -> None:
+        """Put a clip on the deck, paused, at beat ``beat``."""
+        self.clip = clip
+        self.clip_index = clip_index
+        bt = beat_times if beat_times is not None else ((clip.meta or {}).get("music") or {}).get("beat_times")
+        self.beats = None if bt is None else np.asarray(bt, dtype=float)
+        if self.beats is not None and len(self.beats) < 2:
+            self.beats = None
+        self.duration = (len(clip.rotations) - 1) / clip.fps
+        self.loop_points = (float(self.beats[-1]), float(self.beats[0])) if self.beats is not None \
+            else (self.duration, 0.0)
+        self.position = 0.0
+        self.playing = False
+        if self.beats is not None:
+            self.cue(beat)
+        self._jumped = True
+
+    def set_loop(self, end_beat: int, start_beat: int) -> None:
+        """Loop from music beat ``end_beat`` back to ``start_beat`` (whole beats keep the phase)."""
+        self._need()
+        if self.beats is None or not 0 <= start_beat < end_beat < len(self.beats):
+            raise InputError(f"deck {self.name}: loop beats must satisfy 0 <= start < end < number of beats, "
+                             f"got start {start_beat}, end {end_beat}")
+        self.loop_points = (float(self.beats[end_beat]), float(self.beats[start_beat]))
+
+    def _need(self):
+        if self.clip is None:
+            raise InputError(f"deck {self.name} has no clip loaded")
+
+    def play(self) -> None:
+        self._need()
+        self.playing = True
+
+    def pause(self) -> None:
+        self.playing = False
+
+    def toggle(self) -> None:
+        self.pause() if self.playing else self.play()
+
+    def set_speed(self, value: float) -> None:
+        """Tempo fader: playback rate relative to the dance's own tempo (ignored while synced)."""
+        if not 0.0 < value <= 4.0:
+            raise InputError(f"deck {self.name}: speed must be in (0, 4], got {value}")
+        self.speed = float(value)
+
+    def sync(self, on: bool = True) -> None:
+        self._need()
+        if on and self.beats is None:
+            raise InputError(f"deck {self.name}: clip {self.clip.name!r} has no beat grid to sync")
+        self.synced = bool(on)
+
+    def scrub(self, frames: float) -> None:
+        """Turntable: move the playhead by a few frames (the root follows the clip)."""
+        self._need()
+        self.position = float(np.clip(self.position + frames / self.clip.fps, 0.0, self.duration))
+
+    def cue(self, beat: int) -> None:
+        """Jump to the clip's music beat ``beat``."""
+        self._need()
+        if self.beats is None:
+            raise InputError(f"deck {self.name}: clip {self.clip.name!r} has no beat grid to cue")
+        if not 0 <= beat < len(self.beats):
+            raise InputError(f"deck {self.name}: beat {beat} is outside clip {self.clip.name!r} "
+                             f"(beats 0..{len(self.beats) - 1})")
+        self.position = float(min(self.beats[int(beat)], self.duration))
+        self._jumped = True
+
+    # ---------------------------------------------------------------- state
+    def beat(self) -> float:
+        """The playhead's fractional beat on the clip's music."""
+        if self.beats is None:
+            return 0.0
+        return float(time_to_beat(np.array([self.position]), self.beats)[0])
+
+    def current_beat(self) -> int:
+        """Index of the nearest music beat at or after the playhead (the next transition point)."""
+        if self.beats is None:
+            return 0
+        return int(min(np.ceil(self.beat() - 1e-6), len(self.beats) - 1))
+
+    def local_pose(self):
+        """Clip-space root position [shape=(3,)] and local rotations [shape=(J, 4)] at the playhead."""
+        # memoised per playhead position: a tick asks for it up to three times
+        if self._memo is None or self._memo[0] != self.position or self._memo[1] is not self.clip:
+            self._memo = (self.position, self.clip, *frame_at(self.clip, self.position))
+        return self._memo[2], self._memo[3]
+
+    def world_pose(self):
+        """Root position, root rotation and local rotations through the deck's anchor."""
+        root, rot = self.local_pose()
+        rot = rot.copy()
+        rot[0] = quat.mul(self._anchor_yaw, rot[0])
+        return quat.rotate(self._anchor_yaw, root) + self._anchor_t, rot
+
+    def anchor_to(self, root_xz_target: np.ndarray, heading: float) -> None:
+        """Refit the anchor so the deck's root sits at ``root_xz_target`` (floor position, y
+        ignored) facing ``heading`` (radians about +Y)."""
+        root, rot = self.local_pose()
+        yaw = heading - float(quat.yaw(rot[0]))
+        self._anchor_yaw = quat.from_axis_angle(_UP, yaw)
+        t = np.asarray(root_xz_target, dtype=float) - quat.rotate(self._anchor_yaw, root)
+        t[1] = 0.0
+        self._anchor_t = t
+
+    def advance(self, dt: float, t_master: float, clock: MasterClock | None) -> None:
+        """Move the playhead by ``dt`` seconds of wall time starting at master time ``t_master``."""
+        if self.clip is None or not self.playing:
+            self.rate = 0.0
+            return
+        rate = self.speed
+        if self.synced and clock is not None and self.beats is not None:
+            b = self.beat()
+            k = int(np.clip(np.floor(b), 0, len(self.beats) - 2))
+            clip_bps = 1.0 / (self.beats[k + 1] - self.beats[k])
+            err = (clock.beat(t_master) - b + 0.5) % 1.0 - 0.5
+            corr = float(np.clip(self.sync_gain * err, -0.5, 0.5))
+            rate = clock.beats_per_second(t_master) * (1.0 + corr) / clip_bps
+        self.rate = rate
+        pos = self.position + rate * dt
+        end, start = self.loop_points
+        if pos > self.duration or (self.loop and pos > end):
+            if self.loop:
+                before_root, before_rot = self.world_pose()
+                pos = start + (pos - end) % max(end - start, 1e-6)
+                self.position = pos
+                # continue the root from where the deck was, in place and heading
+                self.anchor_to(before_root, float(quat.yaw(before_rot[0])))
+                return
+            pos = self.duration
+            self.playing = False
+        self.position = pos
+
+
+class Mixer:
+    """Two decks, a crossfader and the master clock; produces the audience's pose.
+
+    Parameters
+    ----------
+    skeleton : MotionClip-like
+        Any clip on the library's skeleton (its parents and offsets drive FK).
+    clock : MasterClock
+    library : MotionLibrary-like or None
+        For ``load`` by clip name and for beat grids.
+    table : TransitionTable-like or None
+        For ``cue best``.
+    """
+
+    def __init__(self, skeleton, clock: MasterClock, library=None, table=None):
+        self.parents = np.asarray(skeleton.parents)
+        self.offsets = np.asarray(skeleton.offsets, dtype=float)
+        self.clock = clock
+        self.library = library
+        self.table = table
+        self.decks = {"A": Deck("A"), "B": Deck("B")}
+        self.crossfader = 0.0
+        self._ramp = None
+        self.t = 0.0
+        self.w1, self.w2 = 0.5, 0.5
+        self.last_root = None
+        self.last_heading = 0.0
+        self.log = []
+
+    # ---------------------------------------------------------------- control events
+    def deck(self, name) -> Deck:
+        if name not in self.decks:
+            raise InputError(f"no deck {name!r}; decks are A and B")
+        return self.decks[name]
+
+    def load(self, deck: str, clip, beat: int = 0) -> None:
+        if self.library is None:
+            raise InputError("loading a clip by name needs a library")
+        from .library import clip_index
+
+        c = clip_index(self.library, clip)
+        d = self.deck(deck)
+        d.load(self.library.clips[c], self.library.beat_times[c], beat, clip_index=c)
+        if self.table is not None:
+            d.set_loop(*self.best_loop(c))
+
+    def best_loop(self, c: int, search_beats: int = 8) -> tuple[int, int]:
+        """Loop beats of clip ``c``: the (end, start) pair with the lowest E_trans between the
+        clip's last and first ``search_beats`` beats, so a looping deck wraps where the dance
+        itself joins up best (a self-transition, as in Kovar's motion graphs)."""
+        from .library import e_trans_block
+
+        n = int(self.table.offsets[c + 1] - self.table.offsets[c])
+        k = max(min(search_beats, n // 3), 1)
+        ends = np.arange(n - k, n)
+        e = e_trans_block(self.table, c, c, self.w1, self.w2, rows=ends)[:, :k]
+        i, j = np.unravel_index(int(np.argmin(e)), e.shape)
+        return int(ends[i]), int(j)
+
+    def weight(self, name: str) -> float:
+        """Crossfader weight of a deck (0 when it has no clip)."""
+        a, b = self.decks["A"].clip is not None, self.decks["B"].clip is not None
+        x = self.crossfader if (a and b) else (0.0 if a else 1.0)
+        return 1.0 - x if name == "A" else x
+
+    def best_cue(self, deck: str) -> int:
+        """The best beat of ``deck``'s clip to enter at, from the other deck's next beat (CUE)."""
+        from .library import candidates
+
+        other = self.decks["B" if deck == "A" else "A"]
+        me = self.deck(deck)
+        if self.table is None or other.clip_index is None or me.clip_index is None:
+            raise InputError("cue 'best' needs a transition table and library clips on both decks")
+        ranked = candidates(self.table, other.clip_index, other.current_beat(), me.clip_index, 1, self.w1, self.w2)
+        if not ranked:
+            raise InputError(f"no transition candidate into {me.clip.name!r}")
+        return ranked[0]["beat"]
+
+    def apply(self, action: dict) -> None:
+        """Apply one control event (see :data:`ACTIONS`), e.g. ``{"do": "play", "deck": "A"}``.
+
+        Raises
+        ------
+        InputError
+            Unknown action, missing or out-of-range argument, a deck without a clip.
+        """
+        act = action.get("do")
+        deck = action.get("deck")
+        val = action.get("value")
+        if act not in ACTIONS:
+            raise InputError(f"unknown mixer action {act!r}; actions: {', '.join(ACTIONS)}")
+        if act == "load":
+            if "clip" not in action:
+                raise InputError("a load action needs a clip")
+            self.load(deck, action["clip"], int(action.get("target", 0)))
+        elif act in ("play", "pause", "toggle"):
+            getattr(self.deck(deck), act)()
+        elif act == "speed":
+            self.deck(deck).set_speed(float(val))
+        elif act == "sync":
+            self.deck(deck).sync(True if val is None else bool(val))
+        elif act == "scrub":
+            self.deck(deck).scrub(float(val))
+        elif act == "cue":
+            beat = action.get("target", val)
+            if beat is None:
+                raise InputError("a cue action needs a target (a beat index or 'best')")
+            self.deck(deck).cue(self.best_cue(deck) if beat == "best" else int(beat))
+        elif act == "crossfader":
+            x = float(val)
+            if not 0.0 <= x <= 1.0:
+                raise InputError(f"crossfader must be in [0, 1], got {x}")
+            over = float(action.get("over", 0.0))
+            self._ramp = (self.t, self.crossfader, self.t + over, x) if over > 0 else None
+            if over <= 0:
+                self.crossfader = x
+        elif act == "weights":
+            from .analysis import e_trans
+
+            e_trans(0.0, 0.0, float(action["w1"]), float(action["w2"]))  # validates the range
+            self.w1, self.w2 = float(action["w1"]), float(action["w2"])
+        elif act == "master_bpm":
+            self.clock.set_bpm(float(val), self.t)
+        self.log.append({"t": self.t, **action})
+
+    # ---------------------------------------------------------------- time
+    def tick(self, dt: float):
+        """Advance by ``dt`` seconds and return the mixed pose.
+
+        Returns
+        -------
+        root : np.ndarray [shape=(3,)]
+        rotations : np.ndarray [shape=(J, 4)]
+            Local rotations, root rotation first.
+        """
+        # decks advance from the step's start: SYNC compares the playhead with the master
+        # beat at the same instant, then both move by dt
+        for d in self.decks.values():
+            d.advance(dt, self.t, self.clock)
+        self.t += dt
+        if self._ramp is not None:
+            t0, x0, t1, x1 = self._ramp
+            a = min(max((self.t - t0) / (t1 - t0), 0.0), 1.0)
+            self.crossfader = x0 + a * (x1 - x0)
+            if a >= 1.0:
+                self._ramp = None
+        return self.pose()
+
+    def pose(self):
+        """The mixed pose now (see :meth:`tick`), refitting silent decks' anchors."""
+        live = [d for d in self.decks.values() if d.clip is not None]
+        if not live:
+            raise InputError("the mixer has no clip on either deck")
+        if self.last_root is None:
+            r, q = live[0].world_pose()
+            self.last_root, self.last_heading = r, float(quat.yaw(q[0]))
+        for d in live:
+            if self.weight(d.name) <= 0.0 or d._jumped:
+                # silent decks follow the mix, so they come in exactly where it is
+                d.anchor_to(self.last_root, self.last_heading)
+                d._jumped = False
+        x = self.weight("B")
+        if x <= 0.0 or x >= 1.0:
+            root, rot = (self.decks["A"] if x <= 0.0 else self.decks["B"]).world_pose()
+        else:
+            ra, qa = self.decks["A"].world_pose()
+            rb, qb = self.decks["B"].world_pose()
+            root = (1.0 - x) * ra + x * rb
+            rot = quat.slerp(qa, qb, x)
+        self.last_root, self.last_heading = root, float(quat.yaw(rot[0]))
+        return root, rot
+
+    def positions(self, root, rotations) -> np.ndarray:
+        """World joint positions [shape=(J, 3)] of a pose (forward kinematics)."""
+        return pose_positions(self.parents, self.offsets, root, rotations)
