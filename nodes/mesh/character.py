@@ -1,0 +1,225 @@
+"""Character Transfer: example-based individuality retargeting (seed chapter 3).
+
+Given the rough, Deformation-Transferred blendshapes of a target and a few artist-sculpted
+training examples of the same target, refine every rough blendshape with the character's
+individuality (NOTES.md section 1, steps 4, 6, 7, 8):
+
+1. individuality mappings ``f_m = t_m s_m^-1`` per training example and triangle (eq. 3.10);
+2. per-region blending weights: bounded least squares ``v_r ~= B_r w_r`` (eq. 3.16-3.17);
+3. blended mapping per triangle: polar (eq. 3.18-3.20) or linear (the fig. 3.5 baseline);
+4. global solve ``min ||A X - [F_i J_i]||`` with the target's factorised normal matrix
+   (eq. 3.21-3.23).
+
+Region segmentation (eq. 3.11-3.15) lives in :mod:`kagura.nodes.mesh.segmentation`.
+
+Decisions where the seed is silent
+----------------------------------
+- Weights are scaled by the share of the region's input motion the fit explains
+  (``confidence="explained"``, the default; ``"none"`` is the bounded fit alone). Beyond the
+  seed, whose future work asks for better coefficient estimation: on the demo it cuts the
+  held-out RMSE where the training examples move a region differently from the input.
+- Weights are bounded to ``[0, 1]`` (the seed's future work names out-of-range coefficients
+  as the source of its artefacts) and lightly ridge-regularised (``ridge`` times the mean
+  squared column norm) so that a training example that does not move a region gets weight 0
+  there instead of an arbitrary one.
+- ``J_i`` of eq. 3.21 is the gradient from the target's rest mesh to its rough blendshape,
+  the same construction as ``s_m`` in eq. 3.5, so a training expression given as input is
+  reproduced exactly (its weights are one-hot and ``f_m s_m = t_m``).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import lsq_linear
+
+from kagura.nodes.errors import InputError
+
+from .blending import blend_linear, blend_polar, count_inverted, decompose
+from .gradient import deformation_gradients, triangle_frames
+from .segmentation import region_vertices
+from .solver import GradientSolver
+
+__all__ = [
+    "individuality_mappings",
+    "region_weights",
+    "blend_mappings",
+    "character_transfer",
+    "training_indices",
+]
+
+
+def training_indices(names, training_names, *, where="rig"):
+    """Positions of `training_names` in `names`; :class:`InputError` names the missing ones."""
+    names = list(names)
+    missing = [n for n in training_names if n not in names]
+    if missing:
+        raise InputError(f"{where}: training example(s) {missing} are not blendshapes of the source "
+                         f"rig (it has {len(names)}: {', '.join(names[:8])}{' ...' if len(names) > 8 else ''})")
+    if len(set(training_names)) != len(training_names):
+        raise InputError(f"{where}: training example names repeat: {list(training_names)}")
+    return [names.index(n) for n in training_names]
+
+
+def individuality_mappings(rest, triangles, rough, artist, *, rest_inverse=None):
+    """Individuality mapping of every training example and triangle (eq. 3.5-3.10).
+
+    Parameters
+    ----------
+    rest : np.ndarray [shape=(V, 3)]
+        Target rest (neutral) mesh T0.
+    triangles : np.ndarray [shape=(F, 3), int]
+    rough : np.ndarray [shape=(M, V, 3)]
+        Deformation Transfer of the training expressions (positions, not offsets).
+    artist : np.ndarray [shape=(M, V, 3)]
+        The artist's sculpts of the same expressions (positions).
+
+    Returns
+    -------
+    f : np.ndarray [shape=(M, F, 3, 3)], ``t_m (s_m)^-1``
+    s : np.ndarray [shape=(M, F, 3, 3)], gradients T0 -> rough (eq. 3.5)
+    """
+    if rest_inverse is None:
+        rest_inverse = np.linalg.inv(triangle_frames(rest, triangles))
+    s = deformation_gradients(rest, rough, triangles, rest_inverse=rest_inverse)
+    t = deformation_gradients(rest, artist, triangles, rest_inverse=rest_inverse)
+    return t @ np.linalg.inv(s), s
+
+
+def region_weights(input_offsets, example_offsets, members, *, ridge=1e-4, bounds=(0.0, 1.0),
+                   confidence="explained"):
+    """Blending weights of every region by bounded least squares (eq. 3.16-3.17).
+
+    Parameters
+    ----------
+    input_offsets : np.ndarray [shape=(V, 3)]
+        The rough input expression as displacements from the rest mesh (``v_r``).
+    example_offsets : np.ndarray [shape=(M, V, 3)]
+        The rough training expressions as displacements (``B_r``'s columns).
+    members : list of np.ndarray
+        Vertices of every region (:func:`~kagura.nodes.mesh.segmentation.region_vertices`).
+    ridge : float
+        Ridge weight relative to the mean squared column norm of ``B_r``.
+    bounds : (float, float)
+    confidence : {"explained", "none"}
+        ``"explained"`` scales a region's weights by the share of the input's motion there
+        that the fit explains, ``1 - |v_r - B_r w_r|^2 / |v_r|^2``: where the training
+        examples move a region differently from the input, their individuality is not
+        the input's and the mapping falls back towards the identity (plain DT). ``"none"``
+        is the seed's bounded least squares alone.
+
+    Returns
+    -------
+    weights : np.ndarray [shape=(R, M)]
+    """
+    if confidence not in ("explained", "none"):
+        raise InputError(f"confidence must be 'explained' or 'none', got {confidence!r}")
+    v = np.asarray(input_offsets, dtype=np.float64)
+    B = np.asarray(example_offsets, dtype=np.float64)
+    M = len(B)
+    out = np.zeros((len(members), M))
+    for r, idx in enumerate(members):
+        Br = B[:, idx].reshape(M, -1).T                   # (3n, M)
+        vr = v[idx].reshape(-1)
+        scale = float((Br ** 2).sum() / max(M, 1))
+        if scale <= 0 or not np.any(vr):
+            continue                                      # nothing moves here: identity mapping
+        lam = np.sqrt(ridge * scale)
+        Ba = np.vstack([Br, lam * np.eye(M)])
+        va = np.concatenate([vr, np.zeros(M)])
+        w = lsq_linear(Ba, va, bounds=bounds, method="bvls").x
+        if confidence == "explained":
+            w = w * max(0.0, 1.0 - float(((vr - Br @ w) ** 2).sum()) / float((vr ** 2).sum()))
+        out[r] = w
+    return out
+
+
+def blend_mappings(mappings, weights, *, blend="polar", decomposed=None):
+    """Per-triangle blended mapping (eq. 3.18-3.20, or linear).
+
+    Parameters
+    ----------
+    mappings : np.ndarray [shape=(M, F, 3, 3)]
+    weights : np.ndarray [shape=(F, M)]
+    blend : {"polar", "linear"}
+    decomposed : (quats, log_sym, n_inverted) from :func:`~kagura.nodes.mesh.blending.decompose`
+
+    Returns
+    -------
+    F : np.ndarray [shape=(F, 3, 3)]
+    """
+    if blend == "linear":
+        return blend_linear(mappings, weights)
+    if blend != "polar":
+        raise InputError(f"blend must be 'polar' or 'linear', got {blend!r}")
+    q, logs, _ = decomposed if decomposed is not None else decompose(mappings)
+    return blend_polar(q, logs, weights)
+
+
+def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, *,
+                       blend="polar", ridge=1e-4, confidence="explained", weights=None,
+                       on_progress=None):
+    """Refine rough blendshapes with the individuality of a few artist examples.
+
+    Parameters
+    ----------
+    solver : GradientSolver
+        Factorised on the target's rest mesh (the one Deformation Transfer used).
+    rough_offsets : np.ndarray [shape=(K, V, 3)]
+        Every rough blendshape (Deformation Transfer) as offsets from the rest mesh.
+    rough_examples : np.ndarray [shape=(M, V, 3)]
+        The rough (Deformation Transfer) versions of the M training expressions, as offsets.
+    artist_offsets : np.ndarray [shape=(M, V, 3)]
+        The artist's training examples as offsets from the rest mesh.
+    labels : np.ndarray [shape=(F,), int]
+        Region of every target triangle.
+    blend : {"polar", "linear"}
+    ridge, confidence :
+        See :func:`region_weights`.
+    weights : np.ndarray [shape=(K, R, M)] or None
+        Blending weights given by hand; None estimates them.
+    on_progress : callable or None
+
+    Returns
+    -------
+    offsets : np.ndarray [shape=(K, V, 3)]
+        Refined blendshapes as offsets from the rest mesh.
+    info : dict
+        ``weights`` [shape=(K, R, M)], ``inverted_mappings`` [shape=(K,)] (blended mappings
+        with det <= 0 per blendshape), ``inverted_examples`` (training mappings with det <= 0).
+    """
+    if not isinstance(solver, GradientSolver):
+        raise TypeError("solver must be a GradientSolver factorised on the target")
+    rest, tri = solver.rest, solver.triangles
+    rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
+    artist_offsets = np.asarray(artist_offsets, dtype=np.float64)
+    labels = np.asarray(labels, dtype=np.int64)
+    rough_ex = np.asarray(rough_examples, dtype=np.float64)
+    K, M = len(rough_offsets), len(rough_ex)
+    if rough_ex.shape != (M,) + rest.shape:
+        raise InputError(f"expected {M} rough examples of shape {rest.shape}, got {rough_ex.shape}")
+    if artist_offsets.shape != (M,) + rest.shape:
+        raise InputError(f"expected {M} artist examples of shape {rest.shape}, got {artist_offsets.shape}")
+    if labels.shape != (len(tri),):
+        raise InputError(f"regions label {labels.shape[0] if labels.ndim else 0} triangles but the "
+                         f"target has {len(tri)}")
+    rest_inv = np.linalg.inv(triangle_frames(rest, tri))
+    f, _ = individuality_mappings(rest, tri, rest + rough_ex, rest + artist_offsets, rest_inverse=rest_inv)
+    dec = decompose(f) if blend == "polar" else None
+    members = region_vertices(labels, tri, len(rest))
+    R = len(members)
+    if weights is None:
+        weights = np.stack([region_weights(rough_offsets[k], rough_ex, members, ridge=ridge, confidence=confidence) for k in range(K)]) \
+            if K else np.zeros((0, R, M))
+    weights = np.asarray(weights, dtype=np.float64)
+    if weights.shape != (K, R, M):
+        raise InputError(f"blending weights have shape {weights.shape}, expected {(K, R, M)}")
+    out = np.empty_like(rough_offsets)
+    inverted = np.zeros(K, dtype=np.int64)
+    for k in range(K):
+        J = deformation_gradients(rest, rest + rough_offsets[k], tri, rest_inverse=rest_inv)
+        Fk = blend_mappings(f, weights[k][labels], blend=blend, decomposed=dec)
+        inverted[k] = count_inverted(Fk)
+        out[k] = solver.solve(Fk @ J) - rest
+        if on_progress is not None:
+            on_progress(k + 1)
+    return out, {"weights": weights, "inverted_mappings": inverted,
+                 "inverted_examples": count_inverted(f)}

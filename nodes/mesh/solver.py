@@ -1,0 +1,181 @@
+"""The factorised normal equations shared by Deformation Transfer and Character Transfer.
+
+Both systems end in the same least-squares problem (seed eq. 3.22-3.23 and Sumner & Popovic
+2004, eq. 5): find vertex positions ``X`` whose per-triangle gradients ``A X`` best match
+given gradients ``B``. ``A`` depends only on the target's rest mesh, so ``A^T A`` is
+factorised once per target (:class:`GradientSolver`) and every blendshape, every training
+example and every Character Transfer output is two triangular solves
+(NOTES.md section 1, step 2).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
+import scipy.sparse.linalg as spla
+
+from kagura.nodes.errors import InputError
+
+from .gradient import degenerate_triangles, gradient_operator, tangent_projectors
+
+__all__ = ["GradientSolver", "connected_components", "default_pins", "factorize"]
+
+
+def connected_components(n_vertices, triangles):
+    """Label every vertex with its connected component (vertices joined by a triangle edge).
+
+    Vertices that no triangle uses get a component of their own.
+
+    Returns
+    -------
+    labels : np.ndarray [shape=(V,), int]
+    n_components : int
+    """
+    t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    i = np.concatenate([t[:, 0], t[:, 1], t[:, 2]])
+    j = np.concatenate([t[:, 1], t[:, 2], t[:, 0]])
+    adj = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n_vertices, n_vertices))
+    n, labels = csgraph.connected_components(adj, directed=False)
+    return labels, int(n)
+
+
+def default_pins(n_vertices, triangles, *, scores=None):
+    """One pinned vertex per connected component: the one with the lowest score.
+
+    Gradients fix a mesh up to one translation per connected component (eyes, teeth and
+    the face each float freely), so every component needs one vertex held in place.
+
+    Parameters
+    ----------
+    n_vertices : int
+    triangles : np.ndarray [shape=(F, 3), int]
+    scores : np.ndarray [shape=(V,)] or None
+        Lower is a better pin (e.g. how much a vertex moves over the source expressions,
+        so the pin sits where the face does not move). None: the lowest index per component.
+
+    Returns
+    -------
+    pins : np.ndarray [shape=(C,), int], sorted
+    """
+    labels, n = connected_components(n_vertices, triangles)
+    s = np.arange(n_vertices, dtype=np.float64) if scores is None else np.asarray(scores, dtype=np.float64)
+    order = np.lexsort((np.arange(n_vertices), s, labels))     # by component, then score, then index
+    first = np.r_[True, labels[order][1:] != labels[order][:-1]]
+    return np.sort(order[first])
+
+
+def factorize(matrix):
+    """Factorise a sparse symmetric positive definite matrix once; return ``solve(b)``.
+
+    Uses CHOLMOD (scikit-sparse) when it is installed, else SuperLU with a symmetric
+    ordering (scipy). Both accept a right-hand side of shape (n,) or (n, k).
+
+    Returns
+    -------
+    solve : callable
+    backend : str, ``"cholmod"`` or ``"splu"``
+    """
+    m = sp.csc_matrix(matrix)
+    try:                                   # optional: pip install scikit-sparse (needs libsuitesparse-dev)
+        from sksparse.cholmod import cholesky
+    except ImportError:
+        cholesky = None
+    if cholesky is not None:
+        return cholesky(m), "cholmod"
+    lu = spla.splu(m, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                   options={"SymmetricMode": True})
+    return lu.solve, "splu"
+
+
+class GradientSolver:
+    """``min_X ||A X - B||`` on one rest mesh, factorised once (eq. 3.22-3.23).
+
+    Parameters
+    ----------
+    rest : np.ndarray [shape=(V, 3)]
+        Rest (neutral) vertex positions of the mesh being solved for.
+    triangles : np.ndarray [shape=(F, 3), int]
+    pins : array-like of int or None
+        Vertices held at given positions. Every connected component needs one; components
+        without a pin get :func:`default_pins` (using `pin_scores`).
+    pin_scores : np.ndarray [shape=(V,)] or None
+        See :func:`default_pins`.
+
+    Attributes
+    ----------
+    pins : np.ndarray [shape=(P,), int]
+    backend : str
+        The factorisation used (``cholmod`` or ``splu``).
+    """
+
+    def __init__(self, rest, triangles, *, pins=None, pin_scores=None):
+        self.rest = np.asarray(rest, dtype=np.float64)
+        self.triangles = np.asarray(triangles, dtype=np.int64)
+        V = len(self.rest)
+        bad = degenerate_triangles(self.rest, self.triangles)
+        if len(bad):
+            raise InputError(
+                f"{len(bad)} triangle(s) of the rest mesh have zero area (first: triangle "
+                f"{int(bad[0])}, vertices {self.triangles[bad[0]].tolist()}); remove them or "
+                "use repair='drop_degenerate' on the reader")
+        labels, _ = connected_components(V, self.triangles)
+        auto = default_pins(V, self.triangles, scores=pin_scores)
+        if pins is None:
+            chosen = auto
+        else:
+            chosen = np.unique(np.asarray(pins, dtype=np.int64))
+            if len(chosen) and (chosen.min() < 0 or chosen.max() >= V):
+                raise InputError(f"pin vertex {int(chosen[(chosen < 0) | (chosen >= V)][0])} is out of "
+                                 f"range: the mesh has {V} vertices")
+            missing = ~np.isin(labels[auto], labels[chosen])
+            chosen = np.union1d(chosen, auto[missing])
+        self.pins = chosen
+        free = np.ones(V, dtype=bool)
+        free[self.pins] = False
+        self.free = np.flatnonzero(free)
+        self.A = gradient_operator(self.rest, self.triangles)
+        self._A_free = self.A[:, self.free].tocsc()
+        self._A_pin = self.A[:, self.pins].tocsc()
+        self._At_free = self._A_free.T.tocsr()
+        self._solve, self.backend = factorize(self._At_free @ self._A_free)
+        self.projectors = tangent_projectors(self.rest, self.triangles)
+
+    @property
+    def n_triangles(self) -> int:
+        return len(self.triangles)
+
+    def rhs(self, gradients):
+        """Stack target gradients as the right-hand side ``B`` [shape=(3F, 3)].
+
+        Parameters
+        ----------
+        gradients : np.ndarray [shape=(F, 3, 3)]
+            Wanted deformation gradient of every triangle.
+        """
+        g = np.asarray(gradients, dtype=np.float64)
+        if g.shape != (self.n_triangles, 3, 3):
+            raise ValueError(f"expected gradients of shape ({self.n_triangles}, 3, 3), got {g.shape}")
+        # the block of triangle j is (G_j P_j)^T = P_j G_j^T
+        return np.matmul(self.projectors, g.transpose(0, 2, 1)).reshape(-1, 3)
+
+    def solve(self, gradients, *, pin_positions=None):
+        """Vertex positions whose gradients best match `gradients`.
+
+        Parameters
+        ----------
+        gradients : np.ndarray [shape=(F, 3, 3)]
+        pin_positions : np.ndarray [shape=(P, 3)] or None
+            Positions of :attr:`pins`; None keeps them at rest.
+
+        Returns
+        -------
+        points : np.ndarray [shape=(V, 3)]
+        """
+        B = self.rhs(gradients)
+        x_pin = self.rest[self.pins] if pin_positions is None else np.asarray(pin_positions, dtype=np.float64)
+        if len(self.pins):
+            B = B - self._A_pin @ x_pin
+        out = np.empty_like(self.rest)
+        out[self.pins] = x_pin
+        out[self.free] = self._solve(self._At_free @ B)
+        return out
