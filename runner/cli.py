@@ -83,13 +83,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("farm", help="run a graph over a matrix of parameter rows on dask")
     p.add_argument("graph")
-    p.add_argument("--matrix", required=True, help="YAML or CSV file of parameter rows, or NAME=GLOB")
-    p.add_argument("--out", default="out/farm", help="output folder: one subfolder per instance")
-    p.add_argument("--cache", default=None)
-    p.add_argument("--scheduler", default=None, help="dask scheduler address (default: a LocalCluster)")
+    p.add_argument("--matrix", required=True,
+                   help="YAML list or CSV file of parameter rows, or NAME=GLOB (one row per matching file)")
+    p.add_argument("--out", default="out/farm", help="farm folder: OUT/<instance id>/ and OUT/manifest.json, .csv")
+    p.add_argument("--cache", default=None,
+                   help="cache folder, on a filesystem every worker shares (default: $KAGURA_CACHE or the user cache dir)")
+    p.add_argument("--scheduler", default=None,
+                   help="dask scheduler: tcp://HOST:8786 or a scheduler file (default: a LocalCluster on 127.0.0.1)")
     p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: CPU count)")
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE")
-    p.add_argument("--retries", type=int, default=2, help="times a task is retried after its worker died")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a graph parameter in every instance (a row's own value wins)")
+    p.add_argument("--retries", type=int, default=None,
+                   help="times a task is rescheduled after its worker died (default: 2 on a LocalCluster; "
+                        "a given scheduler keeps its own allowed-failures unless this is set)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print only failures and the summary")
     return parser
 
 
