@@ -149,6 +149,16 @@ STYLES = {
 }
 
 
+def _choreography(style: str, k: int, rng) -> dict:
+    """Key pose of beat ``k``: 8-beat phrases, the style's own move alternating with moves
+    borrowed from the next two styles (dances share steps, as real ones do, so good
+    transition points exist and the transition function has something to find)."""
+    order = list(STYLES)
+    i = order.index(style)
+    phrase = [i, (i + 1) % len(order), i, (i + 2) % len(order)][(k // 8) % 4]
+    return STYLES[order[phrase]][0](k % 8, rng)
+
+
 def _ease(u, a):
     """Regularised incomplete beta I_u(a, a): 0 -> 1, zero slope at both ends for a > 1."""
     from scipy.special import betainc
@@ -175,8 +185,9 @@ def demo_dance(style: str, bpm: float | None = None, n_beats: int = 33, fps: flo
     bpm : float or None
         Tempo (the style's own when None).
     n_beats : int
-        Key poses. Patterns repeat every 8 beats (or fewer), so ``8 k + 1`` beats end on the
-        first pose and the clip loops seamlessly from its last beat to its first. The clip lasts ``lead_in_s + n_beats / bpm * 60 + 0.5`` seconds.
+        Key poses. The choreography repeats every 32 beats (four 8-beat phrases: own move,
+        the next style's, own, the one after), so 33 beats end on the first pose and the
+        clip loops seamlessly from its last beat to its first. The clip lasts ``lead_in_s + n_beats / bpm * 60 + 0.5`` seconds.
     fps : float
     seed : int
         Jitter and sway phase.
@@ -205,7 +216,7 @@ def demo_dance(style: str, bpm: float | None = None, n_beats: int = 33, fps: flo
     keys[0] = beats[0]
     T = int(np.floor((beats[-1] + 0.5) * fps)) + 1
     t = np.arange(T) / fps
-    key_eul = np.stack([_pose_array(fn(k, rng), names) for k in range(n_beats)])  # (K, J, 3)
+    key_eul = np.stack([_pose_array(_choreography(style, k, rng), names) for k in range(n_beats)])  # (K, J, 3)
     # segment k runs from key k to key k+1; before the first key and after the last: hold
     k = np.clip(np.searchsorted(keys, t, side="right") - 1, 0, n_beats - 1)
     k1 = np.minimum(k + 1, n_beats - 1)

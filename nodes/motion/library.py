@@ -19,7 +19,7 @@ from ..errors import InputError
 from . import analysis
 from .skeleton import check_clip, clip_positions, map_to_skeleton, resample, skeleton_height
 
-__all__ = ["clip_music", "build_library", "transition_table", "e_trans_block", "candidates",
+__all__ = ["clip_music", "regular_bpm", "track_music", "build_library", "transition_table", "e_trans_block", "candidates",
            "timeline", "clip_index"]
 
 
@@ -31,11 +31,45 @@ def clip_music(clip) -> dict | None:
     return m
 
 
-def _regular_bpm(beats: np.ndarray) -> float:
+def regular_bpm(beats: np.ndarray) -> float:
+    """Tempo of a beat grid: 60 / the slope of a line through (beat index, time)."""
     # Slope of a line through (index, time): robust to one late or early beat, unlike the
     # median period (which librosa's frame grid rounds: 117.45 for 120 BPM).
     k = np.arange(len(beats))
     return float(60.0 / np.polyfit(k, beats, 1)[0])
+
+
+def track_music(y: np.ndarray, sr: int, name: str = "music", beats_per_bar: int = 4):
+    """Beat grid of a music track: librosa beat tracking through the audio domain's estimator.
+
+    Parameters
+    ----------
+    y : np.ndarray [shape=(n,)]
+    sr : int
+    name : str
+        Named in errors.
+    beats_per_bar : int
+
+    Returns
+    -------
+    song : SongInfo
+        ``kagura.nodes.audio.song.SongInfo`` (its melody is estimated too and unused here).
+
+    Raises
+    ------
+    InputError
+        Fewer than 4 beats (silence, a steady tone), or beats so irregular that there is no
+        tempo: the median deviation of the beat periods from their median exceeds 25 %.
+    """
+    from ..audio.song import song_from_audio
+
+    song = song_from_audio(np.asarray(y, dtype=np.float32), sr, beats_per_bar=beats_per_bar, name=name)
+    p = np.diff(song.beats)
+    spread = float(np.median(np.abs(p - np.median(p))) / np.median(p))
+    if spread > 0.25:
+        raise InputError(f"{name}: no steady beat detected (beat periods vary by {100 * spread:.0f} % around "
+                         f"their median); give the beat times as metadata instead")
+    return song
 
 
 def build_library(clips, music=None, fps: float | None = None, joint_map: dict | None = None,
@@ -89,14 +123,15 @@ def build_library(clips, music=None, fps: float | None = None, joint_map: dict |
         c = c if c is ref else map_to_skeleton(c, ref, joint_map if joint_map else None)
         c = resample(c, fps)
         we = analysis.weight_effort(c.rotations, fps, smooth_s)
+        given = m is not None
         m = m or clip_music(c)
         if m is not None:
             beats = np.asarray(m["beat_times"], dtype=float)
             if len(beats) < 2:
                 raise InputError(f"{name}: clip {c.name!r}: its music has {len(beats)} beats; at least 2 are needed")
-            tempo = float(m.get("bpm") or _regular_bpm(beats))
+            tempo = float(m.get("bpm") or regular_bpm(beats))
             db = np.asarray(m.get("downbeat_times", beats[::4]), dtype=float)
-            sources.append(m.get("source", "music"))
+            sources.append(str(m.get("source") or "audio") if given else "metadata")
         else:
             tempo, beats = analysis.beats_from_motion(we, fps)
             db = beats[::4]

@@ -11,6 +11,8 @@ about the vertical and a floor translation). While a deck is silent (crossfader 
 its anchor is refitted every tick so its root coincides, in floor position and heading,
 with the mix's root; when the fader brings it in, nothing jumps or slides. A deck also
 re-anchors itself when its playhead jumps (CUE, loop wrap), so its own root continues.
+During a crossfade the stance foot is held on the floor (``foot_lock``): blended legs on a
+blended root would otherwise skate.
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ import numpy as np
 from ..errors import InputError
 from . import quat
 from .analysis import time_to_beat
-from .skeleton import frame_at, pose_positions
+from .skeleton import floor_contact_height, foot_joints, frame_at, pose_positions
 
 __all__ = ["MasterClock", "Deck", "Mixer", "ACTIONS"]
 
@@ -263,9 +265,20 @@ class Mixer:
         For ``cue best``.
     """
 
-    def __init__(self, skeleton, clock: MasterClock, library=None, table=None):
+    def __init__(self, skeleton, clock: MasterClock, library=None, table=None, foot_lock: bool = True,
+                 feet=None, contact_height: float | None = None):
         self.parents = np.asarray(skeleton.parents)
         self.offsets = np.asarray(skeleton.offsets, dtype=float)
+        self.foot_lock = bool(foot_lock)
+        if self.foot_lock:
+            self.feet = list(feet) if feet is not None else foot_joints(skeleton.joint_names)
+            if contact_height is None:
+                contact_height = floor_contact_height(library.clips if library is not None else [skeleton], self.feet)
+            self.contact_height = float(contact_height)
+        self._lock_offset = np.zeros(3)
+        self._lock_foot = None
+        self._lock_prev = None
+        self._cache = None
         self.clock = clock
         self.library = library
         self.table = table
@@ -411,16 +424,51 @@ class Mixer:
                 d.anchor_to(self.last_root, self.last_heading)
                 d._jumped = False
         x = self.weight("B")
+        pos = None
         if x <= 0.0 or x >= 1.0:
-            root, rot = (self.decks["A"] if x <= 0.0 else self.decks["B"]).world_pose()
+            solo = self.decks["A"] if x <= 0.0 else self.decks["B"]
+            if np.any(self._lock_offset):
+                # the blend ended: the foot-lock correction becomes part of the deck's anchor
+                solo._anchor_t = solo._anchor_t + self._lock_offset
+                self._lock_offset = np.zeros(3)
+            self._lock_foot = self._lock_prev = None
+            root, rot = solo.world_pose()
         else:
             ra, qa = self.decks["A"].world_pose()
             rb, qb = self.decks["B"].world_pose()
-            root = (1.0 - x) * ra + x * rb
+            root = (1.0 - x) * ra + x * rb + self._lock_offset
             rot = quat.slerp(qa, qb, x)
+            if self.foot_lock:
+                root, pos = self._plant(root, rot)
         self.last_root, self.last_heading = root, float(quat.yaw(rot[0]))
+        self._cache = (root, rot, pos)
         return root, rot
+
+    def _plant(self, root, rot):
+        """Keep the stance foot still during a crossfade by shifting the root on the floor.
+
+        Blending two dances moves the feet even where both dances plant them (their roots
+        and legs disagree); the lower foot, while it is below the contact height, is held at
+        its previous floor position and the root takes up the difference."""
+        pos = pose_positions(self.parents, self.offsets, root, rot)
+        h = pos[self.feet, 1]
+        c = int(np.argmin(h))
+        foot = self.feet[c]
+        if h[c] < self.contact_height:
+            if self._lock_foot == foot and self._lock_prev is not None:
+                delta = self._lock_prev - pos[foot]
+                delta[1] = 0.0
+                root = root + delta
+                pos = pos + delta
+                self._lock_offset = self._lock_offset + delta
+            self._lock_foot, self._lock_prev = foot, pos[foot].copy()
+        else:
+            self._lock_foot = self._lock_prev = None
+        return root, pos
 
     def positions(self, root, rotations) -> np.ndarray:
         """World joint positions [shape=(J, 3)] of a pose (forward kinematics)."""
+        if self._cache is not None and self._cache[0] is root and self._cache[1] is rotations \
+                and self._cache[2] is not None:
+            return self._cache[2]
         return pose_positions(self.parents, self.offsets, root, rotations)

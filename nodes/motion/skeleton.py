@@ -34,6 +34,8 @@ __all__ = [
     "map_to_skeleton",
     "skeleton_height",
     "joint_index",
+    "foot_joints",
+    "floor_contact_height",
     "frame_at",
 ]
 
@@ -218,6 +220,34 @@ def joint_index(clip, name: str) -> int:
     except ValueError:
         raise InputError(f"clip {clip.name!r} has no joint {name!r}; joints: "
                          f"{', '.join(clip.joint_names[:12])}{' ...' if len(clip.joint_names) > 12 else ''}") from None
+
+
+def foot_joints(joint_names) -> list[int]:
+    """Ankle joints: names ending in "foot" (case-insensitive), e.g. LeftFoot, CC_Base_L_Foot."""
+    idx = [j for j, n in enumerate(joint_names) if n.lower().endswith("foot")]
+    if not idx:
+        raise InputError("no foot joints found (no joint name ends in 'Foot'); name them explicitly")
+    return idx
+
+
+def floor_contact_height(clips, feet, margin: float = 2.0) -> float:
+    """Height below which a foot counts as on the floor.
+
+    Parameters
+    ----------
+    clips : list of MotionClip-like
+    feet : list of int
+    margin : float
+        Added to the floor level, in skeleton units (cm).
+
+    Returns
+    -------
+    height : float
+        The 5th percentile of foot heights over the clips (where stance feet rest) plus
+        ``margin``.
+    """
+    h = np.concatenate([clip_positions(c, np.arange(0, len(c.rotations), 4))[:, feet, 1].ravel() for c in clips])
+    return float(np.percentile(h, 5) + margin)
 
 
 def frame_at(clip, t: float):

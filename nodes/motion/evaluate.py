@@ -1,0 +1,284 @@
+"""Evaluation of the DanceDJ engine: beat accuracy, transition quality, and the seed's figures.
+
+- :func:`beat_accuracy`: mir_eval F-measure of motion beats (and of tracked music beats)
+  against the known beats of each dance.
+- :func:`transition_quality`: many transitions rendered by the real mixer, with targets
+  picked by E_trans, by E_pose alone and at random; pose jump (how far the pose would jump
+  at a cut, after the mixer's root alignment) and foot sliding (horizontal speed of feet on
+  the floor during the crossfade).
+- Figures (PNG, matplotlib Agg): Weight Effort with motion and music beats (seed fig. 5.3),
+  the E_beat curve (fig. 5.4), the pose-similarity matrix of two dances (fig. 5.5) and the
+  E_trans matrix of a pair at beat resolution.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from . import analysis
+from .library import clip_index, e_trans_block
+from .mixer import MasterClock, Mixer
+from .skeleton import clip_positions, floor_contact_height, foot_joints
+
+__all__ = ["beat_accuracy", "transition_quality", "foot_sliding",
+           "plot_weight_effort", "plot_beat_curve", "plot_pose_matrix", "plot_transition_matrix"]
+
+
+def beat_accuracy(library, tolerance_s: float = 0.07) -> list[dict]:
+    """F-measure of each clip's motion beats and music beats against its known beats.
+
+    Parameters
+    ----------
+    library : MotionLibrary-like
+        Clips whose ``meta["music"]["beat_times"]`` holds the ground truth (demo dances).
+    tolerance_s : float
+        mir_eval's window (its default, 70 ms).
+
+    Returns
+    -------
+    rows : list of dict
+        ``clip, bpm_true, bpm_estimated, motion_beat_f, music_beat_f`` (the latter only when
+        the library's beats came from audio), ``n_motion_beats``.
+    """
+    import mir_eval
+
+    rows = []
+    for c, clip in enumerate(library.clips):
+        truth = ((clip.meta or {}).get("music") or {}).get("beat_times")
+        if truth is None:
+            continue
+        truth = np.asarray(truth, dtype=float)
+        mb = np.asarray(library.motion_beats[c]) / library.meta["fps"]
+        row = {"clip": clip.name, "bpm_true": float(clip.meta["music"]["bpm"]),
+               "bpm_estimated": float(library.bpm[c]),
+               "motion_beat_f": float(mir_eval.beat.f_measure(truth, mb, tolerance_s)),
+               "n_motion_beats": int(len(mb))}
+        src = library.meta.get("beat_source", ["?"] * len(library.clips))[c]
+        row["beat_source"] = src
+        if src not in ("metadata", "motion"):
+            row["music_beat_f"] = float(mir_eval.beat.f_measure(truth, np.asarray(library.beat_times[c]), tolerance_s))
+        rows.append(row)
+    return rows
+
+
+def foot_sliding(positions: np.ndarray, fps: float, feet, contact_height: float) -> float:
+    """Mean horizontal speed of feet while they touch the floor.
+
+    Parameters
+    ----------
+    positions : np.ndarray [shape=(T, J, 3)]
+    fps : float
+    feet : list of int
+    contact_height : float
+        A foot is on the floor when its height is below this in two consecutive frames.
+
+    Returns
+    -------
+    speed : float
+        Units per second (cm/s for kagura's centimetre rigs); 0 when no foot touches.
+    """
+    p = positions[:, feet]
+    v = np.linalg.norm(np.diff(p[:, :, [0, 2]], axis=0), axis=-1) * fps  # (T-1, F)
+    on = (p[1:, :, 1] < contact_height) & (p[:-1, :, 1] < contact_height)
+    return float(v[on].mean()) if on.any() else 0.0
+
+
+def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 1.0, seed: int = 0,
+                       w1: float = 0.5, w2: float = 0.5, feet=None, min_tail_beats: int = 4,
+                       foot_lock: bool = True) -> dict:
+    """Render transitions with the mixer and measure pose jump and foot sliding.
+
+    Parameters
+    ----------
+    library, table : MotionLibrary-like, TransitionTable-like
+    n_trials : int
+        Random (source clip, target clip, source beat) triples; every method transitions
+        from the same ones.
+    fade_beats : float
+        Crossfade length; deck A plays at its own tempo, deck B is synced to it.
+    seed : int
+    w1, w2 : float
+        E_trans weights for the "e_trans" method ("e_pose" uses 0, 1).
+    feet : list of int or None
+        Foot joints (:func:`skeleton.foot_joints` by default).
+    foot_lock : bool
+        The mixer's stance-foot lock during crossfades (on in the product; off measures
+        what the transition choice alone does).
+
+    Returns
+    -------
+    result : dict
+        ``methods``: {name: {"pose_jump_mean", "pose_jump_std", "foot_slide_mean",
+        "foot_slide_std"}}; ``source_foot_slide`` (the same measure on the untouched clips,
+        the floor the transitions are compared with); ``n_trials``, ``fade_beats``,
+        ``contact_height``; ``trials`` (per trial numbers).
+    """
+    rng = np.random.default_rng(seed)
+    C = len(library.clips)
+    if C < 2:
+        raise InputError("transition quality needs at least two clips")
+    feet = foot_joints(library.clips[0].joint_names) if feet is None else list(feet)
+    contact = floor_contact_height(library.clips, feet)
+    fps = library.meta["fps"]
+    nbeats = [len(b) for b in library.beat_times]
+    triples = []
+    for _ in range(n_trials):
+        a, b = rng.choice(C, 2, replace=False)
+        i = int(rng.integers(1, max(nbeats[a] - min_tail_beats - int(np.ceil(fade_beats)) - 1, 2)))
+        triples.append((int(a), int(b), i, int(rng.integers(0, 1 << 30))))
+    methods = {"e_trans": (w1, w2), "e_pose": (0.0, 1.0), "random": None}
+    out = {m: {"pose_jump": [], "foot_slide": []} for m in methods}
+    trials = []
+    for a, b, i, r in triples:
+        nb = nbeats[b]
+        row = {"a": library.clips[a].name, "b": library.clips[b].name, "i": i}
+        for m, w in methods.items():
+            if w is None:
+                j = int(np.random.default_rng(r).integers(0, max(nb - min_tail_beats, 1)))
+            else:
+                e = e_trans_block(table, a, b, w[0], w[1], rows=[i])[0]
+                e[max(nb - min_tail_beats, 1):] = np.inf
+                j = int(np.argmin(e))
+            jump, slide = _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fps, foot_lock)
+            out[m]["pose_jump"].append(jump)
+            out[m]["foot_slide"].append(slide)
+            row[m] = {"j": j, "pose_jump": jump, "foot_slide": slide}
+        trials.append(row)
+    src = [foot_sliding(clip_positions(c), fps, feet, contact) for c in library.clips]
+    return {"methods": {m: {"pose_jump_mean": float(np.mean(v["pose_jump"])), "pose_jump_std": float(np.std(v["pose_jump"])),
+                            "foot_slide_mean": float(np.mean(v["foot_slide"])), "foot_slide_std": float(np.std(v["foot_slide"]))}
+                        for m, v in out.items()},
+            "source_foot_slide": float(np.mean(src)), "n_trials": n_trials, "fade_beats": fade_beats,
+            "contact_height": contact, "trials": trials}
+
+
+def _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fps, foot_lock):
+    clock = MasterClock(library.bpm[a])
+    mixer = Mixer(library.clips[a], clock, library, table, foot_lock=foot_lock, feet=feet, contact_height=contact)
+    mixer.load("A", a, i)
+    da = mixer.deck("A")
+    # put the master clock on deck A's beat so A plays on as it would have
+    clock.offset = da.beat() - 0.0
+    mixer.apply({"do": "play", "deck": "A"})
+    mixer.apply({"do": "sync", "deck": "A"})
+    mixer.load("B", b, j)
+    mixer.apply({"do": "play", "deck": "B"})
+    mixer.apply({"do": "sync", "deck": "B"})
+    r0, q0 = mixer.pose()
+    ra, qa = da.world_pose()
+    rb, qb = mixer.deck("B").world_pose()
+    pa = mixer.positions(ra, qa)
+    pb = mixer.positions(rb, qb)
+    jump = float(np.sqrt(np.mean(np.sum((pa - pb) ** 2, axis=-1))))
+    over = fade_beats * 60.0 / clock.bpm
+    mixer.apply({"do": "crossfader", "value": 1.0, "over": over})
+    n = int(np.ceil(over * fps)) + 1
+    pos = [mixer.positions(r0, q0)]
+    for _ in range(n):
+        r, q = mixer.tick(1.0 / fps)
+        pos.append(mixer.positions(r, q))
+    return jump, foot_sliding(np.asarray(pos), fps, feet, contact)
+
+
+# --------------------------------------------------------------------------- figures
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_weight_effort(library, clip, path, seconds: float | None = 8.0) -> None:
+    """Seed fig. 5.3: Weight Effort over time, motion beats (circles), music beats (lines)."""
+    plt = _plt()
+    c = clip_index(library, clip)
+    fps = library.meta["fps"]
+    we = library.weight_effort[c]
+    t = np.arange(len(we)) / fps
+    keep = t <= (seconds or t[-1])
+    mb = np.asarray(library.motion_beats[c])
+    mb = mb[mb < keep.sum()]
+    fig, ax = plt.subplots(figsize=(10, 3.2))
+    for bt in library.beat_times[c]:
+        if bt <= t[keep][-1]:
+            ax.axvline(bt, color="0.8", lw=0.8, zorder=0)
+    ax.plot(t[keep], we[keep], color="tab:blue", lw=1.2, label="Weight Effort")
+    ax.plot(mb / fps, we[mb], "o", mfc="none", mec="tab:red", ms=8, label="motion beats")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("sum of joint angular speed (rad/s)")
+    ax.set_title(f"{library.clips[c].name}: Weight Effort, motion beats and music beats (grey)")
+    ax.legend(loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_beat_curve(library, clip, path, seconds: float | None = 8.0) -> None:
+    """Seed fig. 5.4: the E_beat curve g(t) (Gaussian of sigma 0.1 beat around motion beats)."""
+    plt = _plt()
+    c = clip_index(library, clip)
+    fps = library.meta["fps"]
+    n = len(library.weight_effort[c])
+    t = np.arange(n) / fps
+    keep = t <= (seconds or t[-1])
+    g = analysis.beat_curve(t, np.asarray(library.motion_beats[c]) / fps, library.beat_times[c],
+                            library.meta.get("sigma_beats", 0.1))
+    fig, ax = plt.subplots(figsize=(10, 3.0))
+    bts = np.asarray(library.beat_times[c])
+    ax.plot(t[keep], g[keep], color="tab:purple", lw=1.2, label="g(t)")
+    ax.plot(bts[bts <= t[keep][-1]], library.beat_goodness[c][bts <= t[keep][-1]], "s", color="k", ms=4,
+            label="at music beats (1 - E_beat terms)")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_xlabel("time (s)")
+    ax.set_title(f"{library.clips[c].name}: beat agreement curve (sigma = 0.1 beat)")
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_pose_matrix(library, a, b, path, step: int = 3, window_s: float = 1.0 / 3.0, samples: int = 5) -> np.ndarray:
+    """Seed fig. 5.5: aligned pose distance between every pair of frames of two dances
+    (white = similar). Returns the matrix [shape=(Ta / step, Tb / step)]."""
+    plt = _plt()
+    a, b = clip_index(library, a), clip_index(library, b)
+    fps = library.meta["fps"]
+    win = max(int(round(window_s * fps)), 1)
+    ca, cb = library.clips[a], library.clips[b]
+    fa = np.arange(0, len(ca.rotations), step)
+    fb = np.arange(0, len(cb.rotations), step)
+    xa, ya, w = analysis.pose_windows(clip_positions(ca), fa, win, samples)
+    xb, yb, _ = analysis.pose_windows(clip_positions(cb), fb, win, samples)
+    d = analysis.pose_distance(xa, ya, xb, yb, w)
+    fig, ax = plt.subplots(figsize=(6, 5.2))
+    im = ax.imshow(d, origin="lower", cmap="gray_r", aspect="auto",
+                   extent=[0, len(cb.rotations) / fps, 0, len(ca.rotations) / fps])
+    fig.colorbar(im, ax=ax, label="aligned RMS joint distance (cm)")
+    ax.set_xlabel(f"{cb.name} time (s)")
+    ax.set_ylabel(f"{ca.name} time (s)")
+    ax.set_title("pose similarity (Kovar et al. 2002)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return d
+
+
+def plot_transition_matrix(library, table, a, b, path, w1: float = 0.5, w2: float = 0.5) -> None:
+    """E_trans from every beat of ``a`` to every beat of ``b`` (blue small, red large), with
+    the best target per source beat marked."""
+    plt = _plt()
+    a, b = clip_index(library, a), clip_index(library, b)
+    e = e_trans_block(table, a, b, w1, w2)
+    fig, ax = plt.subplots(figsize=(6, 5.2))
+    im = ax.imshow(e, origin="lower", cmap="coolwarm", aspect="auto", vmin=0, vmax=max(float(e.max()), 1e-6))
+    ax.plot(np.argmin(e, axis=1), np.arange(len(e)), "k.", ms=4, label="best target")
+    fig.colorbar(im, ax=ax, label=f"E_trans (w1={w1:g}, w2={w2:g})")
+    ax.set_xlabel(f"beat of {library.clips[b].name}")
+    ax.set_ylabel(f"beat of {library.clips[a].name}")
+    ax.set_title("transition function, eq. 5.1")
+    ax.legend(loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
