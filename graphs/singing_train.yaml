@@ -1,0 +1,28 @@
+kagura: 1
+name: singing_train
+description: >
+  Singing face (seed ch. 4) on the synthetic singer data set: make the takes, export them as
+  WAV / MIDI / Live Link Face files, train one singer's model on one song, save it, and run
+  Table 4.1 (ablation, NMF, mean pose), the individuality check and the tempo test.
+params:
+  seed: {default: 0, doc: "seed of the data set and of training"}
+  fps: {default: 30.0, doc: "capture frame rate"}
+  singer: {default: aiko, doc: "singer whose model is saved (aiko, bao or chiara)"}
+  epochs: {default: 30, doc: "training epochs per model (the seed's 200 take ~40 s per model here; 30 keeps make demo at a few minutes)"}
+  threads: {default: 2, doc: "torch CPU threads"}
+nodes:
+  data:    {type: face.demo_singers, params: {seed: "${seed}", fps: "${fps}"}}
+  export:  {type: face.export_dataset, inputs: {dataset: data.dataset}, params: {path: singing/demo/manifest.json}}
+  takes:   {type: face.select_takes, inputs: {dataset: data.dataset}, params: {singer: "${singer}", songs: [song_a]}}
+  train:   {type: face.train_singing, inputs: {takes: takes.takes},
+            params: {epochs: "${epochs}", seed: "${seed}", threads: "${threads}"}}
+  save:    {type: face.save_model, inputs: {model: train.model}, params: {path: "singing/model_${singer}.npz"}}
+  eval:    {type: face.evaluate_singing, inputs: {dataset: data.dataset},
+            params: {epochs: "${epochs}", seed: "${seed}", threads: "${threads}", figure: singing/curves.png}}
+  table:   {type: core.write_table, inputs: {table: eval.table}, params: {path: singing/table_4_1.json}}
+  indiv:   {type: core.write_table, inputs: {table: eval.individuality}, params: {path: singing/individuality.json}}
+  tempo:   {type: core.write_table, inputs: {table: eval.tempo}, params: {path: singing/tempo.json}}
+outputs:
+  model: save.file
+  table: table.file
+  figure: eval.figure

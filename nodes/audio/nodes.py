@@ -1,0 +1,68 @@
+"""Audio node declarations: load audio, song information from MIDI or audio, voice features."""
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from kagura.runner import InputFile, Param, node
+from kagura.runner.types import Track
+
+from .types import Audio, SongInfo
+
+
+@node("audio.load", version=1)
+def load(*, path: Annotated[str, InputFile("audio file: WAV, FLAC, OGG or MP3, any rate, mono or stereo")],
+         sr: Annotated[int, Param("analysis sample rate (Hz); 24 kHz divides every common capture rate", gt=0)] = 24000,
+         on_clipping: Annotated[Literal["warn", "error", "ignore"], Param("what clipped samples do")] = "warn",
+         ) -> Audio:
+    """Decode an audio file to mono at `sr` Hz, checked (silent audio is an error).
+
+    The file is mixed down and resampled once (soxr HQ). Clipping is measured on the file
+    and reported in `meta["clipped_fraction"]`; by default more than 0.1 % clipped samples
+    gives a warning, since MFCCs of loud passages are then distorted.
+    """
+    from pathlib import Path
+
+    from .io import load_audio
+
+    y, info = load_audio(path, sr, on_clipping=on_clipping)
+    return Audio(samples=y, sr=sr, name=Path(path).stem, meta=info)
+
+
+@node("audio.read_midi", version=1, output="song")
+def read_midi(*, path: Annotated[str, InputFile("MIDI score (.mid)")],
+              melody_track: Annotated[str | None, Param("melody track: its index or its name; empty picks the "
+                                                        "most monophonic track with the highest mean pitch")] = None,
+              ) -> SongInfo:
+    """Song information from a MIDI score: tempo map, time signatures, melody notes, beat grid."""
+    from .song import read_midi as _read
+
+    track = int(melody_track) if melody_track is not None and melody_track.strip().isdigit() else (melody_track or None)
+    return _read(path, track)
+
+
+@node("audio.song_from_audio", version=1, output="song")
+def song_from_audio(audio: Audio, voice: Audio | None = None, *,
+                    beats_per_bar: Annotated[int, Param("meter to assume for the downbeats", ge=1)] = 4,
+                    ) -> SongInfo:
+    """Estimate song information from audio when there is no score (librosa beat tracking, YIN melody).
+
+    `audio` is the song (a mix or the accompaniment) for the beat grid; `voice`, when given,
+    is the sung voice for the melody (default: `audio` itself).
+    """
+    from .song import song_from_audio as _est
+
+    return _est(audio.samples, audio.sr, melody=None if voice is None else voice.samples,
+                beats_per_bar=beats_per_bar, name=audio.name)
+
+
+@node("audio.voice_features", version=1, output="features")
+def voice_features(audio: Audio, *, fps: Annotated[float, Param("capture frame rate", gt=0)] = 30.0,
+                   n_fft: Annotated[int, Param("analysis window (samples)", gt=0)] = 1024,
+                   delta_width: Annotated[int, Param("Savitzky-Golay window of the deltas (odd)", ge=3)] = 9,
+                   ) -> Track:
+    """Voice features at the capture frame rate: 13 MFCC + deltas, power (dB) + deltas (42 channels)."""
+    from .features import feature_names
+    from .features import voice_features as _vf
+
+    v = _vf(audio.samples, audio.sr, fps, n_fft=n_fft, delta_width=delta_width)
+    return Track(fps=fps, channels=feature_names(), values=v, meta={"source": audio.name})

@@ -1,0 +1,375 @@
+"""Song information of seed section 4.2.2: melody and beat, from a MIDI score or the song audio.
+
+The seed takes the melody (the *score's* pitch, which may differ from the sung pitch: singers
+anticipate and lag) and the beat count within the measure from an analysis service. Here
+both come from a :class:`SongInfo`, which is read from a MIDI score (:func:`read_midi`) or
+estimated from audio (:func:`song_from_audio`), and :func:`song_features` turns it into three
+per-frame dimensions (NOTES.md section 2 leaves their choice to us):
+
+1. ``melody_midi``: MIDI pitch of the score note sounding at the frame; in a rest, the
+   pitch of the previous note (the next one before the first note), so the dimension
+   stays defined in silent stretches.
+2. ``beat_phase``: position within the measure in [0, 1), ``(beat index in the bar +
+   fraction of the current beat) / beats per bar``; 0 is the downbeat. Extrapolated with
+   the first/last beat period before/after the beat grid, so it is present in silence.
+3. ``note_onset``: ``exp(-(t - t_onset) / tau)`` since the latest score note-on (0 before
+   the first), which marks note starts the voice alone shows only after the fact.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["SongInfo", "read_midi", "write_midi", "song_from_audio", "song_features",
+           "SONG_FEATURES", "melody_candidates"]
+
+SONG_FEATURES = ["melody_midi", "beat_phase", "note_onset"]
+
+
+@dataclass(eq=False)
+class SongInfo:
+    """Melody notes and beat grid of a song, in seconds.
+
+    notes : np.ndarray [shape=(N, 3), float64]
+        ``onset_s, offset_s, midi_pitch`` of the melody, sorted by onset, not overlapping.
+    beats : np.ndarray [shape=(B,), float64]
+        beat times.
+    beat_in_bar : np.ndarray [shape=(B,), int64]
+        index of each beat within its bar (0 = downbeat).
+    beats_per_bar : np.ndarray [shape=(B,), int64]
+        the bar length in beats at each beat (time signatures may change).
+    """
+
+    notes: np.ndarray
+    beats: np.ndarray
+    beat_in_bar: np.ndarray
+    beats_per_bar: np.ndarray
+    tempo_bpm: float
+    duration: float
+    source: str = ""
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def downbeats(self) -> np.ndarray:
+        """Times of the first beat of every bar [shape=(D,)]."""
+        return self.beats[self.beat_in_bar == 0]
+
+    def stretched(self, factor: float) -> "SongInfo":
+        """The same song played `factor` times slower (every time multiplied by `factor`)."""
+        notes = self.notes.copy()
+        notes[:, :2] *= factor
+        return SongInfo(notes, self.beats * factor, self.beat_in_bar.copy(), self.beats_per_bar.copy(),
+                        self.tempo_bpm / factor, self.duration * factor, self.source,
+                        {**self.meta, "stretch": factor})
+
+
+# --------------------------------------------------------------------------- MIDI
+def _meta_events(mid, kind):
+    """(absolute tick, message) of every `kind` meta message in any track, in time order."""
+    out = []
+    for tr in mid.tracks:
+        tick = 0
+        for msg in tr:
+            tick += msg.time
+            if msg.type == kind:
+                out.append((tick, msg))
+    return sorted(out, key=lambda e: e[0])
+
+
+def _tempo_map(mid):
+    """[(tick, seconds_at_tick, us_per_beat)] from every track's set_tempo events."""
+    events = [(tick, m.tempo) for tick, m in _meta_events(mid, "set_tempo")]
+    segs, sec, last_tick, tempo = [(0, 0.0, 500000)], 0.0, 0, 500000
+    for tick, t in events:
+        sec += (tick - last_tick) * tempo / 1e6 / mid.ticks_per_beat
+        last_tick, tempo = tick, t
+        if segs[-1][0] == tick:
+            segs[-1] = (tick, sec, t)
+        else:
+            segs.append((tick, sec, t))
+    return segs
+
+
+def _ticks_to_seconds(ticks, segs, tpb):
+    ticks = np.asarray(ticks, dtype=np.float64)
+    starts = np.array([s[0] for s in segs], dtype=np.float64)
+    k = np.searchsorted(starts, ticks, side="right") - 1
+    base = np.array([s[1] for s in segs])[k]
+    tempo = np.array([s[2] for s in segs], dtype=np.float64)[k]
+    return base + (ticks - starts[k]) * tempo / 1e6 / tpb
+
+
+def melody_candidates(mid) -> list[dict]:
+    """Note lists of every (track, channel) of a :class:`mido.MidiFile` that has notes.
+
+    Channel 10 (index 9, General MIDI drums) is never a melody. Each candidate is a dict
+    with ``track``, ``name``, ``channel``, ``notes`` (list of ``(on_tick, off_tick, pitch)``)
+    and ``polyphony`` (fraction of note time overlapped by another note).
+    """
+    out = []
+    for ti, tr in enumerate(mid.tracks):
+        name = next((m.name for m in tr if m.type == "track_name"), "")
+        tick, open_, notes = 0, {}, {}
+        for msg in tr:
+            tick += msg.time
+            if msg.type not in ("note_on", "note_off") or msg.channel == 9:
+                continue
+            key = (msg.channel, msg.note)
+            if msg.type == "note_on" and msg.velocity > 0:
+                if key in open_:  # a re-strike closes the sounding note first
+                    notes.setdefault(msg.channel, []).append((open_.pop(key), tick, msg.note))
+                open_[key] = tick
+            elif key in open_:
+                notes.setdefault(msg.channel, []).append((open_.pop(key), tick, msg.note))
+        for (ch, pitch), on in open_.items():  # notes never released end with the track
+            notes.setdefault(ch, []).append((on, tick, pitch))
+        for ch, ns in sorted(notes.items()):
+            ns.sort()
+            arr = np.array(ns, dtype=np.float64)
+            total = float(np.sum(arr[:, 1] - arr[:, 0])) or 1.0
+            overlap = float(np.sum(np.clip(arr[:-1, 1] - arr[1:, 0], 0, None))) if len(arr) > 1 else 0.0
+            out.append({"track": ti, "name": name, "channel": ch, "notes": ns,
+                        "polyphony": overlap / total})
+    return out
+
+
+def _skyline(notes):
+    """Monophonic line from possibly overlapping notes: the highest sounding pitch wins."""
+    notes = sorted(notes, key=lambda n: (n[0], -n[2]))
+    out = []
+    for on, off, p in notes:
+        if out and on < out[-1][1]:
+            if p > out[-1][2]:
+                out[-1] = (out[-1][0], on, out[-1][2])
+                if out[-1][1] <= out[-1][0]:
+                    out.pop()
+            else:
+                continue
+        out.append((on, off, p))
+    return out
+
+
+def read_midi(path, melody_track: int | str | None = None, *, tail_beats: int = 4) -> SongInfo:
+    """Song information from a MIDI score (mido): tempo map, time signatures, melody track.
+
+    Parameters
+    ----------
+    path : str or Path
+    melody_track : int, str or None
+        the melody's track index or track name. None picks the most monophonic of the
+        tracks with notes, highest mean pitch breaking ties (a vocal line is usually the
+        top, one-note-at-a-time part). A polyphonic melody is reduced to its skyline.
+    tail_beats : int
+        beats of the grid kept after the last note ends.
+
+    Raises
+    ------
+    InputError
+        unreadable file, no track with notes ("no melody track"), or a `melody_track`
+        that does not exist or has no notes.
+    """
+    import mido
+
+    path = Path(path)
+    try:
+        mid = mido.MidiFile(str(path))
+    except Exception as exc:  # mido raises OSError/EOFError/ValueError/KeySignatureError
+        raise InputError(f"{path}: cannot read MIDI file ({type(exc).__name__}: {exc})") from None
+    if mid.type == 2:
+        raise InputError(f"{path}: MIDI type 2 (independent sequences) is not supported")
+    cands = melody_candidates(mid)
+    names = [f"{i}:{(next((m.name for m in t if m.type == 'track_name'), '') or '-')}"
+             for i, t in enumerate(mid.tracks)]
+    if not cands:
+        raise InputError(f"{path}: no melody track: none of the {len(mid.tracks)} tracks "
+                         f"({', '.join(names)}) has note events outside the drum channel")
+    if melody_track is None:
+        pick = min(cands, key=lambda c: (round(c["polyphony"], 2),
+                                         -np.mean([n[2] for n in c["notes"]])))
+    else:
+        key = "track" if isinstance(melody_track, int) else "name"
+        match = [c for c in cands if c[key] == melody_track]
+        if not match:
+            raise InputError(f"{path}: melody track {melody_track!r} has no notes or does not "
+                             f"exist; tracks: {', '.join(names)}")
+        pick = max(match, key=lambda c: len(c["notes"]))
+    segs = _tempo_map(mid)
+    tpb = mid.ticks_per_beat
+    line = _skyline(pick["notes"])
+    ticks = np.array(line, dtype=np.float64)
+    notes = np.column_stack([_ticks_to_seconds(ticks[:, 0], segs, tpb),
+                             _ticks_to_seconds(ticks[:, 1], segs, tpb), ticks[:, 2]])
+
+    # beat grid from the time signatures: a beat is one denominator note
+    sigs = [(tick, m.numerator, m.denominator) for tick, m in _meta_events(mid, "time_signature")] or [(0, 4, 4)]
+    if sigs[0][0] > 0:
+        sigs.insert(0, (0, 4, 4))
+    end_tick = ticks[:, 1].max()
+    beat_ticks, in_bar, per_bar = [], [], []
+    for si, (t0, num, den) in enumerate(sigs):
+        t1 = sigs[si + 1][0] if si + 1 < len(sigs) else np.inf
+        step = tpb * 4 / den
+        t, b = float(t0), 0
+        while t < t1 and t <= end_tick + tail_beats * step:
+            beat_ticks.append(t)
+            in_bar.append(b % num)
+            per_bar.append(num)
+            t += step
+            b += 1
+    beats = _ticks_to_seconds(beat_ticks, segs, tpb)
+    periods = np.diff(beats)
+    tempo = 60.0 / float(np.median(periods)) if len(periods) else 120.0
+    return SongInfo(notes=notes, beats=beats, beat_in_bar=np.array(in_bar, dtype=np.int64),
+                    beats_per_bar=np.array(per_bar, dtype=np.int64), tempo_bpm=tempo,
+                    duration=float(max(notes[:, 1].max(), beats[-1])),
+                    source=f"midi:{path.name} track {pick['track']} ({pick['name'] or '-'}) "
+                           f"channel {pick['channel'] + 1}",
+                    meta={"n_tracks": len(mid.tracks), "melody_polyphony": pick["polyphony"]})
+
+
+def write_midi(song: SongInfo, path, *, ticks_per_beat: int = 480, velocity: int = 90,
+               track_name: str = "melody") -> None:
+    """Write `song` as a type-1 MIDI file: a conductor track (tempo, time signature) and the melody.
+
+    The tempo is written as one value (the song's ``tempo_bpm``) and the beat grid is
+    assumed regular; that is what kagura's demo scores are.
+    """
+    import mido
+
+    mid = mido.MidiFile(type=1, ticks_per_beat=ticks_per_beat)
+    us = int(round(60e6 / song.tempo_bpm))
+    conductor = mido.MidiTrack([mido.MetaMessage("set_tempo", tempo=us, time=0),
+                                mido.MetaMessage("time_signature", numerator=int(song.beats_per_bar[0]),
+                                                 denominator=4, time=0)])
+    t0 = float(song.beats[0]) if len(song.beats) else 0.0
+    to_tick = lambda s: int(round((s - t0) * 1e6 / us * ticks_per_beat))  # noqa: E731
+    events = []
+    for on, off, p in song.notes:
+        events.append((to_tick(on), 1, mido.Message("note_on", note=int(p), velocity=velocity)))
+        events.append((to_tick(off), 0, mido.Message("note_off", note=int(p), velocity=0)))
+    events.sort(key=lambda e: (e[0], e[1]))
+    melody = mido.MidiTrack([mido.MetaMessage("track_name", name=track_name, time=0)])
+    last = 0
+    for tick, _, msg in events:
+        melody.append(msg.copy(time=max(tick - last, 0)))
+        last = max(tick, last)
+    mid.tracks += [conductor, melody]
+    mid.save(str(path))
+
+
+# --------------------------------------------------------------------------- audio analysis
+def song_from_audio(y: np.ndarray, sr: int, *, melody: np.ndarray | None = None,
+                    beats_per_bar: int = 4, fmin: float = 65.0, fmax: float = 1000.0,
+                    min_note_s: float = 0.08, name: str = "audio") -> SongInfo:
+    """Estimate melody notes and a beat grid from audio (librosa) when there is no score.
+
+    Parameters
+    ----------
+    y : np.ndarray [shape=(n,)]
+        the song (mix or accompaniment) used for beat tracking.
+    sr : int
+    melody : np.ndarray [shape=(m,)] or None
+        the sung voice at `sr`, for the melody (YIN f0 on voiced frames, rounded to
+        semitones and split into notes); default: `y`.
+    beats_per_bar : int
+        meter to assume. The downbeat is the beat phase (of `beats_per_bar`) with the
+        strongest mean onset strength, a heuristic that works on music with accented bars.
+    min_note_s : float
+        shorter pitch segments are merged into their neighbours.
+
+    Raises
+    ------
+    InputError
+        fewer than 4 beats found, or no voiced frame for the melody.
+    """
+    import librosa
+
+    hop = 512
+    env = librosa.onset.onset_strength(y=y, sr=sr, hop_length=hop)
+    _, beat_frames = librosa.beat.beat_track(onset_envelope=env, sr=sr, hop_length=hop)
+    beats = librosa.frames_to_time(beat_frames, sr=sr, hop_length=hop)
+    if len(beats) < 4:
+        raise InputError(f"{name}: beat tracking found {len(beats)} beats; at least 4 are needed "
+                         "to place the beat grid (give a MIDI score instead)")
+    strength = env[np.clip(beat_frames, 0, len(env) - 1)]
+    phase = int(np.argmax([strength[p::beats_per_bar].mean() for p in range(beats_per_bar)]))
+    in_bar = (np.arange(len(beats)) - phase) % beats_per_bar
+
+    v = y if melody is None else melody
+    f0 = librosa.yin(v, fmin=fmin, fmax=fmax, sr=sr, frame_length=2048, hop_length=hop)
+    rms = librosa.feature.rms(y=v, frame_length=2048, hop_length=hop)[0][:len(f0)]
+    voiced = rms > np.max(rms) * 10 ** (-30 / 20)
+    if not voiced.any():
+        raise InputError(f"{name}: no voiced frame found for the melody")
+    pitch = np.where(voiced, np.round(librosa.hz_to_midi(f0[:len(rms)])), 0.0)
+    t = librosa.frames_to_time(np.arange(len(pitch)), sr=sr, hop_length=hop)
+    notes = _segments(pitch, t, hop / sr, min_note_s)
+    if not len(notes):
+        raise InputError(f"{name}: no note longer than {min_note_s} s found for the melody")
+    periods = np.diff(beats)
+    return SongInfo(notes=notes, beats=beats, beat_in_bar=in_bar.astype(np.int64),
+                    beats_per_bar=np.full(len(beats), beats_per_bar, dtype=np.int64),
+                    tempo_bpm=60.0 / float(np.median(periods)), duration=len(y) / sr,
+                    source=f"audio:{name}", meta={"downbeat_phase": phase})
+
+
+def _segments(pitch, t, dt, min_len):
+    """Notes (onset, offset, pitch) from a per-frame semitone track (0 = unvoiced)."""
+    n_min = max(int(round(min_len / dt)), 1)
+    p = pitch.copy()
+    # short runs take the pitch of the run before them (vibrato and octave blips)
+    change = np.flatnonzero(np.diff(p) != 0) + 1
+    starts = np.r_[0, change]
+    ends = np.r_[change, len(p)]
+    for s, e in zip(starts, ends):
+        if e - s < n_min and s > 0:
+            p[s:e] = p[s - 1]
+    change = np.flatnonzero(np.diff(p) != 0) + 1
+    starts, ends = np.r_[0, change], np.r_[change, len(p)]
+    notes = [(t[s], t[e - 1] + dt, p[s]) for s, e in zip(starts, ends) if p[s] > 0 and e - s >= n_min]
+    return np.array(notes, dtype=np.float64).reshape(-1, 3)
+
+
+# --------------------------------------------------------------------------- features
+def song_features(song: SongInfo, n_frames: int, fps: float, *, onset_tau: float = 0.2,
+                  start: float = 0.0) -> np.ndarray:
+    """The three song dimensions per capture frame (module docstring).
+
+    Parameters
+    ----------
+    song : SongInfo
+    n_frames : int
+    fps : float
+    onset_tau : float
+        decay time (s) of the note-onset dimension.
+    start : float
+        song time of frame 0 (s).
+
+    Returns
+    -------
+    features : np.ndarray [shape=(n_frames, 3), float32]
+        columns :data:`SONG_FEATURES`.
+    """
+    t = start + np.arange(n_frames) / fps
+    notes = song.notes
+    out = np.zeros((n_frames, 3), dtype=np.float64)
+    if len(notes):
+        k = np.searchsorted(notes[:, 0], t, side="right") - 1
+        out[:, 0] = notes[np.clip(k, 0, None), 2]
+        since = t - notes[np.clip(k, 0, None), 0]
+        out[:, 2] = np.where(k >= 0, np.exp(-np.clip(since, 0, None) / onset_tau), 0.0)
+    b = song.beats
+    if len(b) >= 2:
+        k = np.clip(np.searchsorted(b, t, side="right") - 1, 0, len(b) - 2)
+        period = b[k + 1] - b[k]
+        k = np.where(t >= b[-1], len(b) - 1, k)
+        period = np.where(t >= b[-1], b[-1] - b[-2], period)
+        frac = (t - b[k]) / period                       # may exceed 1 or be negative outside the grid
+        pos = song.beat_in_bar[k] + frac
+        per = song.beats_per_bar[k]
+        out[:, 1] = np.mod(pos, per) / per
+    return out.astype(np.float32)

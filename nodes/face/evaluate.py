@@ -1,0 +1,190 @@
+"""The seed's Table 4.1 on a singer data set, the individuality check, tempo robustness, figures.
+
+Protocol (seed section 4.4): for each singer, train on one song and test on the other
+song of the same singer. Rows of Table 4.1:
+
+- Sing+Song+Mouth, NMF (K = 7): the full model
+- Sing+Song+Mouth without compression
+- Sing+Song (NMF)
+- Sing (NMF)
+- mean pose: the training take's mean of every parameter (a floor any model must beat)
+
+Error: mean squared error over the non-mouth blendshape weights and the head angles,
+weights in percent (0-100) and angles in degrees, so one unit is a 1 % weight or a 1 degree
+angle (the seed does not give its units; its values, 82-103, suggest a similar scale).
+
+Individuality (seed section 4.4): a singer's model tested on the *same singer's other song*
+versus on *another singer's take of the training song*; lower error on the former means the
+model learned the singer, not the song.
+
+Tempo robustness (the seed's future work): the full model and one trained with time-stretch
+augmentation (the training take at ``1/s, 1, s`` times its tempo) tested on the other song
+at its own tempo and at a tempo 20 % faster.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .arkit import HEAD_CHANNELS
+from .singing import predict_singing, stretch_take, train_singing
+
+__all__ = ["face_mse", "ABLATIONS", "evaluate_singers", "plot_curves", "mean_pose_mse"]
+
+#: Table 4.1's rows: (label, input groups, NMF components)
+ABLATIONS = [
+    ("Sing+Song+Mouth, NMF", ("sing", "song", "mouth"), 7),
+    ("Sing+Song+Mouth, no NMF", ("sing", "song", "mouth"), None),
+    ("Sing+Song, NMF", ("sing", "song"), 7),
+    ("Sing, NMF", ("sing",), 7),
+]
+
+
+def _scale(names):
+    return np.array([1.0 if n in HEAD_CHANNELS else 100.0 for n in names])
+
+
+def face_mse(pred_channels, pred, take, targets) -> dict:
+    """MSE of predicted non-mouth weights and head angles against a take's capture.
+
+    Parameters
+    ----------
+    pred_channels : list of str; pred : np.ndarray [shape=(T, C)]
+    take : SingingTake
+    targets : list of str
+        channels scored (the model's non-mouth set and head angles).
+
+    Returns
+    -------
+    errors : dict
+        ``all`` (every target), ``weights`` (blendshapes only), ``head`` (angles only),
+        ``per_channel`` (list).
+    """
+    T = min(len(pred), take.n_frames)
+    p = pred[:T, [pred_channels.index(c) for c in targets]].astype(np.float64)
+    g = take.capture[:T, [take.channels.index(c) for c in targets]].astype(np.float64)
+    s = _scale(targets)
+    se = ((p - g) * s) ** 2
+    head = np.array([c in HEAD_CHANNELS for c in targets])
+    return {"all": float(se.mean()), "weights": float(se[:, ~head].mean()), "head": float(se[:, head].mean()),
+            "per_channel": se.mean(axis=0).tolist(), "frames": T}
+
+
+def mean_pose_mse(train, test, targets) -> dict:
+    """The error of always predicting the training take's mean pose."""
+    mean = train.capture[:, [train.channels.index(c) for c in targets]].mean(axis=0)
+    pred = np.repeat(mean[None, :], test.n_frames, axis=0)
+    return face_mse(list(targets), pred, test, targets)
+
+
+def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: str | None = None,
+                     tempo_stretch: float = 1.2, epochs: int = 200, threads: int = 2, seed: int = 0,
+                     lstm: dict | None = None, on_progress=None) -> dict:
+    """Run Table 4.1, the individuality check and (optionally) the tempo test on a data set.
+
+    Parameters
+    ----------
+    dataset : SingerDataset
+    train_song, test_song : str
+        the song trained on and the song tested on, for every singer.
+    tempo_song : str or None
+        a take name suffix of the test song performed at another tempo (the demo set's
+        ``song_b_fast``); None skips the tempo test.
+    tempo_stretch : float
+        augmentation factor ``s`` (training take at 1/s, 1 and s times its duration).
+    epochs, threads, seed, lstm :
+        training settings (``lstm``: other :func:`train_singing` hyper-parameters).
+    on_progress : callable(done) or None
+        called after every model trained.
+
+    Returns
+    -------
+    results : dict
+        ``table`` (rows of Table 4.1 per singer and over all), ``individuality``, ``tempo``,
+        ``curves`` (one singer's predictions for :func:`plot_curves`), ``singers``.
+    """
+    lstm = dict(lstm or {})
+    singers = sorted({t.singer for t in dataset.takes})
+    done = [0]
+
+    def tick():
+        done[0] += 1
+        if on_progress is not None:
+            on_progress(done[0])
+
+    rows = {label: {} for label, _, _ in ABLATIONS}
+    rows["mean pose"] = {}
+    indiv, tempo, curves, models = {}, {}, None, {}
+    for s in singers:
+        train, test = dataset.get(s, train_song), dataset.get(s, test_song)
+        for label, inputs, k in ABLATIONS:
+            m = train_singing([train], inputs=inputs, nmf_k=k, epochs=epochs, threads=threads, seed=seed, **lstm)
+            ch, pred = predict_singing(m, test.audio, test.sr, test.song, n_frames=test.n_frames, threads=threads)
+            rows[label][s] = face_mse(ch, pred, test, m["config"]["targets"])
+            if label == ABLATIONS[0][0]:
+                models[s] = m
+                if curves is None:
+                    curves = {"singer": s, "song": test_song, "channels": ch, "pred": pred,
+                              "true": test.capture[:len(pred), [test.channels.index(c) for c in ch]],
+                              "fps": test.fps}
+            tick()
+        rows["mean pose"][s] = mean_pose_mse(train, test, models[s]["config"]["targets"])
+    for s in singers:
+        m = models[s]
+        targets = m["config"]["targets"]
+        own = rows[ABLATIONS[0][0]][s]["all"]
+        other = []
+        for o in singers:
+            if o == s:
+                continue
+            tk = dataset.get(o, train_song)
+            ch, pred = predict_singing(m, tk.audio, tk.sr, tk.song, n_frames=tk.n_frames, threads=threads)
+            other.append(face_mse(ch, pred, tk, targets)["all"])
+        indiv[s] = {"same_singer_other_song": own, "other_singer_same_song": float(np.mean(other))}
+    if tempo_song is not None:
+        for s in singers:
+            train = dataset.get(s, train_song)
+            fast = dataset.get(s, tempo_song)
+            base = models[s]
+            aug_takes = [stretch_take(train, 1.0 / tempo_stretch), train, stretch_take(train, tempo_stretch)]
+            aug = train_singing(aug_takes, epochs=epochs, threads=threads, seed=seed, **lstm)
+            tick()
+            res = {}
+            for name, m in (("plain", base), ("augmented", aug)):
+                for label, tk in (("test song", dataset.get(s, test_song)), ("test song 20% faster", fast)):
+                    ch, pred = predict_singing(m, tk.audio, tk.sr, tk.song, n_frames=tk.n_frames, threads=threads)
+                    res[f"{name} / {label}"] = face_mse(ch, pred, tk, m["config"]["targets"])["all"]
+            tempo[s] = res
+    return {"table": rows, "individuality": indiv, "tempo": tempo, "curves": curves, "singers": singers,
+            "models": models}
+
+
+def overall(per_singer: dict) -> float:
+    """Frame-weighted MSE over singers."""
+    tot = sum(v["all"] * v["frames"] for v in per_singer.values())
+    return float(tot / sum(v["frames"] for v in per_singer.values()))
+
+
+def plot_curves(curves: dict, path, channels=("browInnerUp", "eyeBlinkLeft", "cheekSquintLeft", "eyeWideLeft",
+                                              "headYaw", "headPitch", "headRoll")) -> None:
+    """PNG of predicted vs ground-truth curves of a few channels over a test song."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = curves["channels"]
+    chans = [c for c in channels if c in names]
+    t = np.arange(len(curves["pred"])) / curves["fps"]
+    fig, axes = plt.subplots(len(chans), 1, figsize=(11, 1.6 * len(chans) + 0.6), sharex=True)
+    for ax, c in zip(np.atleast_1d(axes), chans):
+        j = names.index(c)
+        ax.plot(t, curves["true"][:, j], color="0.3", lw=1.0, label="capture")
+        ax.plot(t, curves["pred"][:, j], color="tab:red", lw=1.0, label="predicted")
+        ax.set_ylabel(c + (" (deg)" if c in HEAD_CHANNELS else ""), fontsize=8)
+        ax.tick_params(labelsize=7)
+    np.atleast_1d(axes)[0].legend(loc="upper right", fontsize=7)
+    np.atleast_1d(axes)[-1].set_xlabel("time (s)")
+    fig.suptitle(f"{curves['singer']} singing {curves['song']}: model trained on the other song", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,162 @@
+"""The singing-face network of seed section 4.3: a unidirectional LSTM over a look-back window.
+
+Seed defaults, every one a parameter: 3 layers, hidden size 64, look-back 20 frames, batch
+200, 200 epochs, Adam, tanh on the output layer, L2 (mean squared error) loss. The output
+for frame ``t`` is read from the last step of the window ``t - L + 1 .. t``; before the
+first frame the window repeats frame 0, so the stream and the offline pass agree from
+the first frame on.
+
+Training is seeded and deterministic on the CPU (``torch.manual_seed``,
+``torch.use_deterministic_algorithms(True)``, a fixed thread count); the weights leave
+this module as numpy arrays (a state dict), never as a pickle.
+"""
+from __future__ import annotations
+
+import contextlib
+
+import numpy as np
+
+__all__ = ["LSTM_DEFAULTS", "windows", "train_lstm", "predict_lstm", "build_network", "torch_settings"]
+
+LSTM_DEFAULTS = {"look_back": 20, "hidden": 64, "layers": 3, "batch": 200, "epochs": 200,
+                 "lr": 1e-3, "weight_decay": 0.0}
+
+
+def windows(x: np.ndarray, look_back: int) -> np.ndarray:
+    """Look-back windows of a sequence [shape=(T, D)] -> [shape=(T, look_back, D)] (a view).
+
+    Window ``t`` holds frames ``t - look_back + 1 .. t``; frames before 0 repeat frame 0.
+    """
+    pad = np.concatenate([np.repeat(x[:1], look_back - 1, axis=0), x])
+    return np.lib.stride_tricks.sliding_window_view(pad, look_back, axis=0).transpose(0, 2, 1)
+
+
+@contextlib.contextmanager
+def torch_settings(threads: int, deterministic: bool = True):
+    """Set torch's thread count and determinism for a block, then restore them."""
+    import torch
+
+    old_threads = torch.get_num_threads()
+    old_det = torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(int(threads))
+    torch.use_deterministic_algorithms(deterministic)
+    try:
+        yield torch
+    finally:
+        torch.set_num_threads(old_threads)
+        torch.use_deterministic_algorithms(old_det)
+
+
+def build_network(n_in: int, n_out: int, hidden: int = 64, layers: int = 3):
+    """LSTM (batch first) -> linear -> tanh, as a torch module."""
+    import torch
+    from torch import nn
+
+    class SingingLSTM(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.lstm = nn.LSTM(n_in, hidden, num_layers=layers, batch_first=True)
+            self.head = nn.Linear(hidden, n_out)
+
+        def forward(self, x):
+            y, _ = self.lstm(x)
+            return torch.tanh(self.head(y[:, -1]))
+
+    return SingingLSTM()
+
+
+def _to_numpy_state(net) -> dict:
+    return {k: v.detach().cpu().numpy().copy() for k, v in net.state_dict().items()}
+
+
+def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers: int = 3,
+               batch: int = 200, epochs: int = 200, lr: float = 1e-3, weight_decay: float = 0.0,
+               seed: int = 0, threads: int = 2, on_progress=None) -> tuple[dict, dict]:
+    """Train the network on one or more takes.
+
+    Parameters
+    ----------
+    inputs : list of np.ndarray [shape=(T_i, D)]
+        normalised input features per take (windows never cross takes).
+    targets : list of np.ndarray [shape=(T_i, K)]
+        targets in [0, 1] (NMF activations scaled by their training maximum, or the
+        normalised face parameters themselves).
+    look_back, hidden, layers, batch, epochs, lr, weight_decay :
+        the seed's hyper-parameters (module docstring); ``weight_decay`` is Adam's L2
+        penalty on the weights (0 by default: the seed's "L2" is its loss).
+    seed : int
+        seeds initialisation and batch order.
+    threads : int
+        torch CPU threads.
+    on_progress : callable(done) or None
+        called after each epoch.
+
+    Returns
+    -------
+    state : dict of np.ndarray
+        the network's state dict.
+    history : dict
+        ``loss`` per epoch [list], ``seconds``.
+    """
+    import time
+
+    X = np.concatenate([windows(np.asarray(x, dtype=np.float32), look_back) for x in inputs])
+    Y = np.concatenate([np.asarray(y, dtype=np.float32) for y in targets])
+    if len(X) != len(Y):
+        raise ValueError(f"{len(X)} input frames for {len(Y)} target frames")
+    with torch_settings(threads) as torch:
+        torch.manual_seed(seed)
+        gen = torch.Generator().manual_seed(seed)
+        net = build_network(X.shape[2], Y.shape[1], hidden, layers)
+        opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
+        Xt, Yt = torch.from_numpy(np.ascontiguousarray(X)), torch.from_numpy(Y)
+        losses = []
+        t0 = time.perf_counter()
+        for epoch in range(epochs):
+            net.train()
+            order = torch.randperm(len(Xt), generator=gen)
+            total = 0.0
+            for s in range(0, len(order), batch):
+                idx = order[s:s + batch]
+                opt.zero_grad()
+                loss = torch.mean((net(Xt[idx]) - Yt[idx]) ** 2)
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * len(idx)
+            losses.append(total / len(order))
+            if on_progress is not None:
+                on_progress(epoch + 1)
+        return _to_numpy_state(net), {"loss": losses, "seconds": time.perf_counter() - t0}
+
+
+class LSTMRunner:
+    """A network rebuilt from a numpy state dict, for repeated prediction (offline and stream)."""
+
+    def __init__(self, state: dict, n_in: int, n_out: int, *, hidden: int, layers: int, threads: int = 1):
+        import torch
+
+        self.threads = threads
+        self.net = build_network(n_in, n_out, hidden, layers)
+        self.net.load_state_dict({k: torch.from_numpy(np.asarray(v)) for k, v in state.items()})
+        self.net.eval()
+
+    def __call__(self, win: np.ndarray, chunk: int = 4096) -> np.ndarray:
+        """Outputs [shape=(N, n_out)] for windows [shape=(N, L, D)]."""
+        import torch
+
+        old = torch.get_num_threads()
+        torch.set_num_threads(self.threads)
+        try:
+            with torch.inference_mode():
+                outs = [self.net(torch.from_numpy(np.ascontiguousarray(win[s:s + chunk], dtype=np.float32))).numpy()
+                        for s in range(0, len(win), chunk)]
+        finally:
+            torch.set_num_threads(old)
+        return np.concatenate(outs) if outs else np.zeros((0, self.net.head.out_features), np.float32)
+
+
+def predict_lstm(state: dict, inputs: np.ndarray, n_out: int, *, look_back: int = 20, hidden: int = 64,
+                 layers: int = 3, threads: int = 2) -> np.ndarray:
+    """Outputs [shape=(T, n_out)] for a whole normalised input sequence [shape=(T, D)]."""
+    run = LSTMRunner(state, inputs.shape[1], n_out, hidden=hidden, layers=layers, threads=threads)
+    return run(windows(np.asarray(inputs, dtype=np.float32), look_back))

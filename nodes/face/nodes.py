@@ -1,0 +1,307 @@
+"""Face node declarations: captures, singing takes, the singing-face model, its evaluation, USD output."""
+from __future__ import annotations
+
+import json
+from typing import Annotated, Literal, NamedTuple
+
+from kagura.runner import InputFile, OutputFile, Param, atomic_path, node, progress
+from kagura.runner.types import File, Mesh, Model, Rig, Stage, Table, Track
+
+from ..audio.types import Audio, SongInfo
+from .types import SingerDataset, SingingTake
+
+
+def _provenance() -> dict | None:
+    try:
+        from kagura.runner.progress import provenance
+    except ImportError:  # an older runner: stages go out without provenance
+        return None
+    return provenance()
+
+
+@node("face.read_capture", version=1, output="capture")
+def read_capture(*, path: Annotated[str, InputFile("Live Link Face CSV, CSV of named weights with a time "
+                                                   "column, or USD with a SkelAnimation")],
+                 format: Annotated[Literal["auto", "livelinkface", "csv", "usd"], Param("file format")] = "auto",
+                 fps: Annotated[float | None, Param("capture rate; empty infers it from the file")] = None,
+                 ) -> Track:
+    """Read a facial capture into a Track of ARKit-named channels (head and eye angles in degrees).
+
+    Live Link Face columns are mapped by header name, dropped frames are filled by linear
+    interpolation and reported in `meta["dropped"]`; missing columns, NaNs and timecodes
+    that do not increase are errors that name the line and column.
+    """
+    from .capture import read_capture as _read
+
+    kw = {} if fps is None or format == "usd" else {"fps": fps}
+    rate, channels, values, meta = _read(path, fmt=format, **kw)
+    return Track(fps=rate, channels=channels, values=values, meta=meta)
+
+
+@node("face.make_take", version=1, output="take")
+def make_take(audio: Audio, capture: Track, song: SongInfo, *,
+              name: Annotated[str, Param("take name (appears in tables and provenance)")] = "take",
+              singer: Annotated[str, Param("singer name")] = "",
+              max_mismatch_s: Annotated[float, Param("largest accepted difference between audio and capture "
+                                                     "lengths (s); the longer one is cut", ge=0)] = 0.5,
+              ) -> SingingTake:
+    """Put a voice, its face capture and its song together as one training/test take (checked)."""
+    from .singing import SingingTake as _Take
+    from .singing import check_take
+
+    tk = _Take(name=name, audio=audio.samples, sr=audio.sr, fps=capture.fps, channels=list(capture.channels),
+               capture=capture.values, song=song, singer=singer, meta={"song": song.source, **capture.meta})
+    n = check_take(tk, max_mismatch_s=max_mismatch_s)
+    tk.capture = tk.capture[:n]
+    return tk
+
+
+@node("face.demo_singers", version=1, output="dataset")
+def demo_singers(*, seed: Annotated[int, Param("seed of every random choice")] = 0,
+                 fps: Annotated[float, Param("capture frame rate", gt=0)] = 30.0,
+                 tempo_test: Annotated[bool, Param("also make each singer's last song 20 % faster")] = True,
+                 ) -> SingerDataset:
+    """The synthetic singer data set: 3 singers x 2 songs, voices and ground-truth captures (seeded).
+
+    Each singer has their own voice, timing habits and face rules (brows with pitch, nods on
+    downbeats, eyes closed on long high notes ...); see kagura.nodes.face.synthetic.
+    """
+    from .synthetic import SINGERS, SONGS, demo_takes
+
+    takes = demo_takes(seed=seed, fps=fps, tempo_test=tempo_test)
+    return SingerDataset(takes=takes, meta={"seed": seed, "fps": fps, "singers": list(SINGERS),
+                                            "songs": list(SONGS), "rules": {k: v["rules"] for k, v in SINGERS.items()}})
+
+
+@node("face.export_dataset", version=1, output="manifest")
+def export_dataset(dataset: SingerDataset, *,
+                   path: Annotated[str, OutputFile("manifest JSON; WAV, MIDI and Live Link Face CSV files go beside it")],
+                   ) -> File:
+    """Write every take as files a user would bring: voice WAV, score MIDI, Live Link Face CSV.
+
+    Also writes each song's drum-and-bass backing (WAV) for the song-from-audio path.
+    """
+    from pathlib import Path
+
+    import soundfile as sf
+
+    from ..audio.song import write_midi
+    from .capture import write_livelink_csv
+    from .synthetic import make_accompaniment
+
+    folder = Path(path).parent
+    entries, scores = [], {}
+    for tk in progress(dataset.takes, desc="takes"):
+        song = tk.meta.get("song", tk.name)
+        files = {"voice": f"{tk.name}.wav", "capture": f"{tk.name}_livelinkface.csv", "score": f"{song}.mid",
+                 "backing": f"{song}_backing.wav"}
+        with atomic_path(folder / files["voice"]) as tmp:
+            sf.write(str(tmp), tk.audio, tk.sr, subtype="PCM_16", format="WAV")
+        with atomic_path(folder / files["capture"]) as tmp:
+            write_livelink_csv(tmp, tk.channels, tk.capture, tk.fps)
+        if song not in scores:
+            with atomic_path(folder / files["score"]) as tmp:
+                write_midi(tk.song, tmp)
+            with atomic_path(folder / files["backing"]) as tmp:
+                sf.write(str(tmp), make_accompaniment(tk.song, sr=tk.sr), tk.sr, subtype="PCM_16", format="WAV")
+            scores[song] = files["score"]
+        entries.append({"take": tk.name, "singer": tk.singer, "song": song, "fps": tk.fps, **files})
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps({"takes": entries, "meta": dataset.meta}, indent=1))
+    return File(path)
+
+
+@node("face.select_takes", version=1, output="takes")
+def select_takes(dataset: SingerDataset, *, singer: Annotated[str, Param("singer name")],
+                 songs: Annotated[list[str], Param("songs of that singer to take")]) -> list[SingingTake]:
+    """Pick one singer's takes of the given songs from a data set."""
+    from ..errors import InputError
+
+    try:
+        return [dataset.get(singer, s) for s in songs]
+    except KeyError as exc:
+        raise InputError(str(exc.args[0])) from None
+
+
+@node("face.train_singing", version=1, output="model")
+def train_singing(takes: list[SingingTake], *,
+                  inputs: Annotated[list[str], Param("input groups: sing, song, mouth (Table 4.1's ablation)")] =
+                  ["sing", "song", "mouth"],  # noqa: B006 (a parameter default, never mutated)
+                  nmf_k: Annotated[int | None, Param("NMF components of the outputs; empty: no compression", ge=1)] = 7,
+                  look_back: Annotated[int, Param("LSTM look-back window (frames)", ge=1)] = 20,
+                  hidden: Annotated[int, Param("LSTM hidden size", ge=1)] = 64,
+                  layers: Annotated[int, Param("LSTM layers", ge=1)] = 3,
+                  batch: Annotated[int, Param("batch size", ge=1)] = 200,
+                  epochs: Annotated[int, Param("training epochs (seed: 200)", ge=1)] = 200,
+                  lr: Annotated[float, Param("Adam learning rate", gt=0)] = 1e-3,
+                  weight_decay: Annotated[float, Param("Adam L2 weight penalty", ge=0)] = 0.0,
+                  seed: Annotated[int, Param("seed of initialisation and batch order")] = 0,
+                  threads: Annotated[int, Param("torch CPU threads", ge=1)] = 2,
+                  min_duration: Annotated[float, Param("shortest take accepted for training (s)", ge=0)] = 20.0,
+                  ) -> Model:
+    """Train the singing-face model (seed ch. 4): mouth model, normalisers, NMF basis and LSTM.
+
+    Deterministic on the CPU for a given seed and thread count. The Model holds the
+    min-max ranges (fitted on these takes only), the NMF basis, the mouth model, the LSTM
+    weights as arrays, and the feature configuration and channel names.
+    """
+    from .singing import train_singing as _train
+
+    bar = progress.callback("epochs", epochs)
+    m = _train(list(takes), inputs=tuple(inputs), nmf_k=nmf_k, look_back=look_back, hidden=hidden, layers=layers,
+               batch=batch, epochs=epochs, lr=lr, weight_decay=weight_decay, seed=seed, threads=threads,
+               min_duration=min_duration, on_progress=bar)
+    return Model(kind=m["kind"], config=m["config"], arrays=m["arrays"])
+
+
+@node("face.save_model", version=1, output="file")
+def save_model(model: Model, *, path: Annotated[str, OutputFile("model file (.npz, no pickle)")]) -> File:
+    """Write a singing-face model to a .npz file (arrays plus its JSON configuration)."""
+    from .modelio import save_model as _save
+
+    with atomic_path(path) as tmp:
+        _save({"kind": model.kind, "config": model.config, "arrays": model.arrays}, tmp)
+    return File(path)
+
+
+@node("face.load_model", version=1, output="model")
+def load_model(*, path: Annotated[str, InputFile("model file written by face.save_model")]) -> Model:
+    """Read a singing-face model file (weights only: nothing in it can run code)."""
+    from .modelio import load_model as _load
+    from .singing import model_parts
+
+    m = _load(path)
+    model_parts(m)  # raises on a model of another kind
+    return Model(kind=m["kind"], config=m["config"], arrays=m["arrays"])
+
+
+@node("face.predict_singing", version=1, output="animation")
+def predict_singing(model: Model, audio: Audio, song: SongInfo, *,
+                    threads: Annotated[int, Param("torch CPU threads", ge=1)] = 2) -> Track:
+    """Face animation for a whole song: mouth weights from the mouth model, non-mouth weights and
+    head yaw/pitch/roll (degrees) from the LSTM, at the model's frame rate."""
+    from .singing import predict_singing as _predict
+
+    channels, values = _predict(model, audio.samples, audio.sr, song, threads=threads)
+    return Track(fps=model.config["fps"], channels=channels, values=values,
+                 meta={"audio": audio.name, "song": song.source, "model": model.config["train"]["takes"]})
+
+
+@node("face.demo_rig", version=1, output="rig")
+def demo_rig() -> Rig:
+    """A procedural head with ARKit's 52 blendshapes (a stand-in when no character rig is given)."""
+    import numpy as np
+
+    from .usdface import demo_face_rig
+
+    r = demo_face_rig()
+    tris = []
+    s = 0
+    for c in r["face_counts"]:
+        f = r["face_indices"][s:s + c]
+        tris += [[f[0], f[k], f[k + 1]] for k in range(1, c - 1)]
+        s += c
+    mesh = Mesh(points=r["points"], triangles=np.array(tris, dtype=np.int64), name="Face",
+                face_counts=r["face_counts"].astype(np.int64), face_indices=r["face_indices"].astype(np.int64))
+    return Rig(neutral=mesh, names=r["names"], offsets=r["offsets"], meta={"neck": r["neck"].tolist()})
+
+
+class FaceStage(NamedTuple):
+    stage: Stage
+    report: Table
+
+
+@node("face.write_animation", version=1)
+def write_animation(animation: Track, rig: Rig, song: SongInfo | None = None, *,
+                    path: Annotated[str, OutputFile("USD file to write (.usda or .usdc)")],
+                    neck: Annotated[list[float] | None, Param("head joint pivot; empty: the rig's meta "
+                                                              "'neck', else the bottom of its bounding box")] = None,
+                    ) -> FaceStage:
+    """Write a face animation onto a blendshape rig as a UsdSkel stage.
+
+    blendShapeWeights of every channel the rig has (matched by ARKit name, any case) and the
+    head joint's rotation from yaw/pitch/roll, one time sample per frame, timeCodesPerSecond
+    = the animation's fps. With a `song`, its tempo and beats are stamped as KaguraMusicAPI.
+    """
+    import numpy as np
+
+    from .usdface import write_face_usd
+
+    pts = np.asarray(rig.neutral.points)
+    if rig.neutral.face_counts is not None:
+        counts, idx = rig.neutral.face_counts, rig.neutral.face_indices
+    else:
+        counts = np.full(len(rig.neutral.triangles), 3)
+        idx = np.asarray(rig.neutral.triangles).ravel()
+    if neck is None:
+        neck = rig.meta.get("neck") or [float(pts[:, 0].mean()), float(pts[:, 1].min()), float(pts[:, 2].mean())]
+    music = None
+    if song is not None:
+        music = {"bpm": song.tempo_bpm, "beat_times": song.beats.tolist(),
+                 "downbeat_times": song.downbeats.tolist(), "source": song.source}
+    info = write_face_usd(path, channels=list(animation.channels), values=animation.values, fps=animation.fps,
+                          points=pts, face_counts=counts, face_indices=idx, shape_names=list(rig.names),
+                          shape_offsets=rig.offsets, neck=neck, mesh_name=rig.neutral.name or "Face",
+                          provenance=_provenance(), music=music)
+    rows = [["frames", info["frames"]], ["shapes animated", info["shapes_animated"]],
+            ["head rotation", "yes" if info["head"] else "no"],
+            ["channels without a shape on the rig", ", ".join(info["unmatched_channels"]) or "none"]]
+    return FaceStage(stage=Stage(path), report=Table(title=f"face animation {path}", columns=["what", "value"], rows=rows))
+
+
+class SingingEvaluation(NamedTuple):
+    table: Table
+    individuality: Table
+    tempo: Table
+    figure: File
+
+
+@node("face.evaluate_singing", version=1)
+def evaluate_singing(dataset: SingerDataset, *,
+                     train_song: Annotated[str, Param("song every singer's model is trained on")] = "song_a",
+                     test_song: Annotated[str, Param("song it is tested on")] = "song_b",
+                     tempo_song: Annotated[str | None, Param("the test song at another tempo; empty skips "
+                                                             "the tempo test")] = "song_b_fast",
+                     epochs: Annotated[int, Param("training epochs of every model (seed: 200)", ge=1)] = 200,
+                     threads: Annotated[int, Param("torch CPU threads", ge=1)] = 2,
+                     seed: Annotated[int, Param("training seed")] = 0,
+                     figure: Annotated[str, OutputFile("PNG of predicted vs captured curves")] = "singing_curves.png",
+                     ) -> SingingEvaluation:
+    """The seed's Table 4.1 on a data set (each input group ablated, NMF vs none, a mean-pose
+    floor), the individuality check, and tempo robustness with time-stretch augmentation.
+
+    MSE over the non-mouth weights (in %) and head angles (in degrees); see
+    kagura.nodes.face.evaluate for the protocol.
+    """
+    from .evaluate import ABLATIONS, evaluate_singers, overall, plot_curves
+
+    n_models = 4 * len({t.singer for t in dataset.takes}) * (1 + 0) + (
+        len({t.singer for t in dataset.takes}) if tempo_song else 0)
+    res = evaluate_singers(dataset, train_song=train_song, test_song=test_song, tempo_song=tempo_song,
+                           epochs=epochs, threads=threads, seed=seed,
+                           on_progress=progress.callback("models", n_models))
+    singers = res["singers"]
+    cols = ["model"] + singers + ["all", "weights (%^2)", "head (deg^2)"]
+    rows = []
+    for label in [a[0] for a in ABLATIONS] + ["mean pose"]:
+        per = res["table"][label]
+        fr = sum(v["frames"] for v in per.values())
+        rows.append([label] + [round(per[s]["all"], 3) for s in singers] + [round(overall(per), 3),
+                     round(sum(v["weights"] * v["frames"] for v in per.values()) / fr, 3),
+                     round(sum(v["head"] * v["frames"] for v in per.values()) / fr, 3)])
+    table = Table(title=f"Table 4.1 (kagura demo set): MSE of non-mouth weights (%) and head angles (deg), "
+                        f"trained on {train_song}, tested on {test_song}, {epochs} epochs",
+                  columns=cols, rows=rows,
+                  notes="seed (its own data): NMF 81.93, no NMF 102.54, Sing+Song 88.88, Sing 90.77")
+    ind_rows = [[s, round(v["same_singer_other_song"], 3), round(v["other_singer_same_song"], 3)]
+                for s, v in res["individuality"].items()]
+    individuality = Table(title="Individuality: a singer's full model tested on ...",
+                          columns=["singer", f"same singer, {test_song}", f"other singers, {train_song}"],
+                          rows=ind_rows)
+    tempo_rows = [[s] + [round(x, 3) for x in v.values()] for s, v in res["tempo"].items()]
+    tempo_cols = ["singer"] + (list(next(iter(res["tempo"].values())).keys()) if res["tempo"] else [])
+    tempo = Table(title="Tempo robustness: plain vs time-stretch-augmented training", columns=tempo_cols,
+                  rows=tempo_rows, notes="" if tempo_rows else "skipped (no tempo_song)")
+    with atomic_path(figure) as tmp:
+        plot_curves(res["curves"], tmp)
+    return SingingEvaluation(table=table, individuality=individuality, tempo=tempo, figure=File(figure))

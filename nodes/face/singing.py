@@ -1,0 +1,415 @@
+"""Singing facial animation (seed chapter 4): training, offline prediction and a streaming predictor.
+
+Inputs per capture frame, each min-max normalised with ranges fitted on the training takes
+(NOTES.md section 2): the singing voice (42, :mod:`kagura.nodes.audio.features`), the song
+(3, :mod:`kagura.nodes.audio.song`) and mouth shapes estimated from the voice (28,
+:mod:`kagura.nodes.face.mouth`): 73 dimensions with ARKit's mouth set (the seed's 67 used
+VisemeNet's 22). Outputs: the non-mouth blendshape weights (24 with ARKit names) and head
+yaw / pitch / roll, normalised, compressed by NMF to K = 7 activations (each scaled to
+[0, 1] by its training maximum, the range of the network's tanh), predicted by the LSTM
+of :mod:`kagura.nodes.face.lstm`, then decoded and un-normalised. The mouth channels of
+the result come from the mouth model.
+
+A model is ``{"kind", "config", "arrays"}`` (the runner's Model port type has the same
+fields): JSON configuration plus named numpy arrays, so it is stored without pickle.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..audio.features import FeatureConfig, VoiceFeatureStream, feature_names, voice_features
+from ..audio.normalize import apply_minmax, fit_minmax, invert_minmax
+from ..audio.song import SONG_FEATURES, SongInfo, song_features
+from ..errors import InputError
+from . import lstm as _lstm
+from .arkit import HEAD_CHANNELS, MOUTH_PREFIXES, split_mouth
+from .mouth import fit_mouth, predict_mouth
+from .nmf import nmf_decode, nmf_encode, nmf_fit
+
+__all__ = ["SingingTake", "MODEL_KIND", "INPUT_GROUPS", "check_take", "stretch_take",
+           "train_singing", "predict_singing", "StreamingSingingPredictor", "model_parts"]
+
+MODEL_KIND = "kagura.singing_face"
+#: the seed's input groups (Table 4.1 ablates them): voice, song information, mouth shapes
+INPUT_GROUPS = ("sing", "song", "mouth")
+
+
+@dataclass(eq=False)
+class SingingTake:
+    """A singer's take: the voice, the song it sings and the face capture that goes with it.
+
+    audio : np.ndarray [shape=(n,), float32] mono at `sr`
+    capture : np.ndarray [shape=(T, C), float32], channel c named ``channels[c]``, frame i at
+        ``i / fps`` seconds after the first audio sample
+    """
+
+    name: str
+    audio: np.ndarray
+    sr: int
+    fps: float
+    channels: list
+    capture: np.ndarray
+    song: SongInfo
+    singer: str = ""
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return int(len(self.capture))
+
+
+def model_parts(model) -> tuple[dict, dict]:
+    """(config, arrays) of a model given as the runner's Model or a plain dict."""
+    if isinstance(model, dict):
+        kind, config, arrays = model.get("kind"), model["config"], model["arrays"]
+    else:
+        kind, config, arrays = model.kind, model.config, model.arrays
+    if kind != MODEL_KIND:
+        raise InputError(f"expected a {MODEL_KIND} model, got a {kind!r} model")
+    return config, arrays
+
+
+def check_take(take: SingingTake, *, min_duration: float = 0.0, max_mismatch_s: float = 0.5) -> int:
+    """Check that voice and capture line up; the number of frames to use.
+
+    A capture and a voice that differ in length by less than `max_mismatch_s` are cut to
+    the shorter (both start at time 0); a larger difference is an error, because the two
+    were probably not recorded together or one was trimmed at its start.
+    """
+    audio_s = len(take.audio) / take.sr
+    cap_s = take.n_frames / take.fps
+    if not np.all(np.isfinite(take.capture)):
+        f = int(np.flatnonzero(~np.all(np.isfinite(take.capture), axis=1))[0])
+        raise InputError(f"take {take.name}: capture frame {f} has NaN or infinite values")
+    if abs(audio_s - cap_s) > max_mismatch_s:
+        raise InputError(f"take {take.name}: the audio lasts {audio_s:.2f} s but the capture "
+                         f"{take.n_frames} frames at {take.fps:g} fps = {cap_s:.2f} s; they differ by "
+                         f"more than {max_mismatch_s} s (align or trim them first)")
+    n = min(take.n_frames, int(np.floor(audio_s * take.fps + 1e-6)))
+    if n / take.fps < min_duration:
+        raise InputError(f"take {take.name}: {n / take.fps:.1f} s is too short to train on "
+                         f"(at least {min_duration:g} s are needed)")
+    return n
+
+
+def stretch_take(take: SingingTake, factor: float) -> SingingTake:
+    """The take performed `factor` times slower: time-stretched voice (phase vocoder, same
+    pitch), capture resampled in time, song times scaled (tempo-robustness augmentation)."""
+    import librosa
+
+    audio = librosa.effects.time_stretch(np.asarray(take.audio, dtype=np.float32), rate=1.0 / factor)
+    n_new = int(round(take.n_frames * factor))
+    src_t = np.arange(take.n_frames) / take.fps
+    new_t = np.arange(n_new) / take.fps / factor
+    cap = np.column_stack([np.interp(new_t, src_t, take.capture[:, c]) for c in range(take.capture.shape[1])])
+    return SingingTake(name=f"{take.name}@x{factor:g}", audio=audio, sr=take.sr, fps=take.fps,
+                       channels=list(take.channels), capture=cap.astype(np.float32),
+                       song=take.song.stretched(factor), singer=take.singer,
+                       meta={**take.meta, "stretch": factor})
+
+
+def _channels(take_channels, mouth_prefixes):
+    names = [c for c in take_channels if c not in HEAD_CHANNELS]
+    mouth, rest = split_mouth(names, mouth_prefixes)
+    from .arkit import EYE_CHANNELS
+
+    rest = [c for c in rest if c not in EYE_CHANNELS]
+    missing = [h for h in HEAD_CHANNELS if h not in take_channels]
+    if missing:
+        raise InputError(f"the capture has no {', '.join(missing)} channel(s): head rotation is a model output")
+    return mouth, rest + list(HEAD_CHANNELS)
+
+
+def _raw_inputs(voice_norm, song, n, fps, groups, mouth_params, song_cfg):
+    parts = []
+    if "sing" in groups:
+        parts.append(voice_norm)
+    if "song" in groups:
+        parts.append(song_features(song, n, fps, **song_cfg))
+    if "mouth" in groups:
+        parts.append(predict_mouth(voice_norm, mouth_params))
+    return np.concatenate(parts, axis=1)
+
+
+def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_back: int = 20,
+                  hidden: int = 64, layers: int = 3, batch: int = 200, epochs: int = 200,
+                  lr: float = 1e-3, weight_decay: float = 0.0, seed: int = 0, threads: int = 2,
+                  mouth_prefixes=MOUTH_PREFIXES, mouth_offsets=(-4, -2, 0), mouth_alpha: float = 1.0,
+                  onset_tau: float = 0.2, min_duration: float = 20.0, features: dict | None = None,
+                  on_progress=None) -> dict:
+    """Train the singing-face model on one or more takes (seed section 4.3).
+
+    Parameters
+    ----------
+    takes : list of SingingTake
+        all at one frame rate with the same channels (seed protocol: one song of one singer).
+    inputs : sequence of {"sing", "song", "mouth"}
+        input groups (Table 4.1's ablation); "mouth" needs "sing".
+    nmf_k : int or None
+        NMF components for the outputs; None trains on the normalised parameters directly.
+    look_back, hidden, layers, batch, epochs, lr, weight_decay, seed, threads :
+        see :func:`kagura.nodes.face.lstm.train_lstm`.
+    mouth_prefixes : sequence of str
+        names of the mouth set (:func:`kagura.nodes.face.arkit.split_mouth`).
+    mouth_offsets, mouth_alpha :
+        the audio-to-mouth model (:func:`kagura.nodes.face.mouth.fit_mouth`).
+    onset_tau : float
+        decay of the note-onset song dimension (s).
+    min_duration : float
+        shortest take accepted for training (s).
+    features : dict or None
+        :class:`FeatureConfig` overrides (``sr``, ``n_fft`` ...); ``fps`` comes from the takes.
+
+    Returns
+    -------
+    model : dict
+        ``{"kind", "config", "arrays"}``.
+    """
+    inputs = tuple(inputs)
+    if not inputs or set(inputs) - set(INPUT_GROUPS):
+        raise ValueError(f"inputs must be a non-empty subset of {INPUT_GROUPS}, got {inputs}")
+    if "mouth" in inputs and "sing" not in inputs:
+        raise ValueError("the mouth features are estimated from the voice: 'mouth' needs 'sing'")
+    if not takes:
+        raise InputError("no takes to train on")
+    fps = float(takes[0].fps)
+    for tk in takes:
+        if float(tk.fps) != fps or list(tk.channels) != list(takes[0].channels):
+            raise InputError(f"take {tk.name}: every training take needs the same fps and channels as "
+                             f"{takes[0].name} ({fps:g} fps, {len(takes[0].channels)} channels)")
+    cfg = FeatureConfig(**{**(features or {}), "fps": fps})
+    mouth_names, target_names = _channels(takes[0].channels, mouth_prefixes)
+    col = {c: i for i, c in enumerate(takes[0].channels)}
+    lengths = [check_take(tk, min_duration=min_duration) for tk in takes]
+
+    voice = []
+    for tk, n in zip(takes, lengths):
+        if tk.sr != cfg["sr"]:
+            raise InputError(f"take {tk.name}: audio at {tk.sr} Hz; resample to {cfg['sr']} Hz first (load_audio)")
+        voice.append(voice_features(tk.audio, tk.sr, fps, n_frames=n, **{k: v for k, v in cfg.items() if k not in ("sr", "fps")}))
+    voice_lo, voice_hi = fit_minmax(np.concatenate(voice))
+    voice_n = [apply_minmax(v, voice_lo, voice_hi) for v in voice]
+    mouth_true = [tk.capture[:n, [col[c] for c in mouth_names]] for tk, n in zip(takes, lengths)]
+    mouth_params = fit_mouth(voice_n, mouth_true, offsets=mouth_offsets, alpha=mouth_alpha)
+    song_cfg = {"onset_tau": onset_tau}
+    raw = [_raw_inputs(v, tk.song, n, fps, inputs, mouth_params, song_cfg)
+           for v, tk, n in zip(voice_n, takes, lengths)]
+    in_lo, in_hi = fit_minmax(np.concatenate(raw))
+    X = [apply_minmax(r, in_lo, in_hi) for r in raw]
+
+    Y_raw = [tk.capture[:n, [col[c] for c in target_names]].astype(np.float64) for tk, n in zip(takes, lengths)]
+    out_lo, out_hi = fit_minmax(np.concatenate(Y_raw))
+    Y_norm = [apply_minmax(y, out_lo, out_hi) for y in Y_raw]
+    arrays = {"voice_lo": voice_lo, "voice_hi": voice_hi, "in_lo": in_lo, "in_hi": in_hi,
+              "out_lo": out_lo, "out_hi": out_hi, "mouth_coef": mouth_params["coef"]}
+    if nmf_k:
+        W, H_all = nmf_fit(np.concatenate(Y_norm), nmf_k, seed=seed)
+        h_scale = np.maximum(H_all.max(axis=0), 1e-6)
+        splits = np.cumsum([len(y) for y in Y_norm])[:-1]
+        targets = [h / h_scale for h in np.split(H_all, splits)]
+        arrays.update(nmf_W=W, h_scale=h_scale)
+        recon = np.mean((nmf_decode(H_all, W) - np.concatenate(Y_norm)) ** 2)
+    else:
+        targets = Y_norm
+        recon = 0.0
+    state, hist = _lstm.train_lstm(X, targets, look_back=look_back, hidden=hidden, layers=layers,
+                                   batch=batch, epochs=epochs, lr=lr, weight_decay=weight_decay,
+                                   seed=seed, threads=threads, on_progress=on_progress)
+    arrays.update({f"lstm.{k}": v for k, v in state.items()})
+    input_names = ((feature_names(cfg["n_mfcc"]) if "sing" in inputs else []) +
+                   (list(SONG_FEATURES) if "song" in inputs else []) +
+                   ([f"mouth:{m}" for m in mouth_names] if "mouth" in inputs else []))
+    config = {
+        "fps": fps, "features": dict(cfg), "inputs": list(inputs), "input_names": input_names,
+        "song": song_cfg, "mouth_channels": mouth_names, "mouth_offsets": [int(o) for o in mouth_offsets],
+        "targets": target_names, "nmf_k": int(nmf_k) if nmf_k else None,
+        "lstm": {"look_back": look_back, "hidden": hidden, "layers": layers, "batch": batch,
+                 "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "seed": seed},
+        "train": {"takes": [tk.name for tk in takes], "frames": int(sum(lengths)),
+                  "final_loss": float(hist["loss"][-1]) if hist["loss"] else None,
+                  "seconds": float(hist["seconds"]), "nmf_recon_mse": float(recon)},
+    }
+    return {"kind": MODEL_KIND, "config": config, "arrays": arrays}
+
+
+def _lstm_state(arrays):
+    return {k[5:]: v for k, v in arrays.items() if k.startswith("lstm.")}
+
+
+def _decode(config, arrays, y):
+    """Network outputs [shape=(T, K)] -> face parameters in capture units [shape=(T, D)]."""
+    if config["nmf_k"]:
+        h = np.clip(y, 0.0, None) * arrays["h_scale"]
+        y = nmf_decode(h, arrays["nmf_W"])
+    return invert_minmax(y, arrays["out_lo"], arrays["out_hi"])
+
+
+def output_channels(config) -> list[str]:
+    """Channel names of a prediction: mouth channels, then non-mouth, then head angles."""
+    return list(config["mouth_channels"]) + list(config["targets"])
+
+
+def _clip_weights(config, values):
+    """Blendshape weights to [0, 1] (head angles untouched)."""
+    n_w = len(output_channels(config)) - len(HEAD_CHANNELS)
+    values[:, :n_w] = np.clip(values[:, :n_w], 0.0, 1.0)
+    return values
+
+
+def predict_singing(model, audio: np.ndarray, sr: int, song: SongInfo, *, n_frames: int | None = None,
+                    threads: int = 2) -> tuple[list[str], np.ndarray]:
+    """Face animation for a whole song (offline).
+
+    Parameters
+    ----------
+    model : dict or Model
+        from :func:`train_singing`.
+    audio : np.ndarray [shape=(n,)]
+        the singing voice at the model's ``features.sr``.
+    song : SongInfo
+        the song's score (or its estimate from audio).
+    n_frames : int or None
+        frames to produce; default: the audio's length at the model's fps.
+
+    Returns
+    -------
+    channels : list of str
+        :func:`output_channels` (mouth, non-mouth, head yaw/pitch/roll).
+    values : np.ndarray [shape=(n_frames, C), float32]
+        weights in [0, 1], head angles in degrees.
+    """
+    config, arrays = model_parts(model)
+    cfg = FeatureConfig(**config["features"])
+    if sr != cfg["sr"]:
+        raise InputError(f"audio at {sr} Hz; the model expects {cfg['sr']} Hz (load it with load_audio(sr={cfg['sr']}))")
+    fps = config["fps"]
+    voice = voice_features(audio, sr, fps, n_frames=n_frames, **{k: v for k, v in cfg.items() if k not in ("sr", "fps")})
+    n = len(voice)
+    voice_n = apply_minmax(voice, arrays["voice_lo"], arrays["voice_hi"])
+    mouth_params = {"coef": arrays["mouth_coef"], "offsets": np.asarray(config["mouth_offsets"])}
+    mouth = predict_mouth(voice_n, mouth_params)
+    raw = _raw_inputs(voice_n, song, n, fps, config["inputs"], mouth_params, config["song"])
+    x = apply_minmax(raw, arrays["in_lo"], arrays["in_hi"])
+    L = config["lstm"]
+    y = _lstm.predict_lstm(_lstm_state(arrays), x, len(arrays["h_scale"]) if config["nmf_k"] else len(config["targets"]),
+                           look_back=L["look_back"], hidden=L["hidden"], layers=L["layers"], threads=threads)
+    values = np.concatenate([mouth, _decode(config, arrays, y)], axis=1)
+    return output_channels(config), _clip_weights(config, values).astype(np.float32)
+
+
+class StreamingSingingPredictor:
+    """Face frames from a singing voice that arrives in audio blocks (for the live mode).
+
+    ``push(block)`` takes the next samples (mono, the model's rate) and returns the frames
+    that became ready, as ``(first_frame_index, values [shape=(k, C)])``; ``flush()`` ends the
+    stream. Frame ``i`` is song time ``start + i / fps``; the song (score) is known ahead.
+    Frames equal :func:`predict_singing`'s on the same audio (a test checks it).
+
+    Latency: frame ``i`` is emitted once the audio reaches ``i / fps + latency_s`` seconds,
+    i.e. :attr:`latency_frames` frames (the deltas' look-ahead plus any future mouth
+    context) plus half an analysis window.
+
+    Parameters
+    ----------
+    model : dict or Model
+    song : SongInfo
+    start : float
+        song time of the first sample (s).
+    threads : int
+        torch threads for the per-block network pass (1 keeps a live loop's other work going).
+    """
+
+    def __init__(self, model, song: SongInfo, *, start: float = 0.0, threads: int = 1):
+        self.config, self.arrays = model_parts(model)
+        self.song, self.start = song, float(start)
+        self.fps = float(self.config["fps"])
+        self._features = VoiceFeatureStream(FeatureConfig(**self.config["features"]))
+        self._mouth = {"coef": self.arrays["mouth_coef"], "offsets": np.asarray(self.config["mouth_offsets"])}
+        self._future = max(0, int(max(self.config["mouth_offsets"])))
+        self._past = max(0, -int(min(self.config["mouth_offsets"])))
+        L = self.config["lstm"]
+        self._look_back = L["look_back"]
+        n_out = len(self.arrays["h_scale"]) if self.config["nmf_k"] else len(self.config["targets"])
+        self._net = _lstm.LSTMRunner(_lstm_state(self.arrays), len(self.arrays["in_lo"]), n_out,
+                                     hidden=L["hidden"], layers=L["layers"], threads=threads)
+        self._voice = np.zeros((0, len(self.arrays["voice_lo"])), dtype=np.float32)  # normalised, recent
+        self._voice_start = 0
+        self._n_voice = 0
+        self._x = np.zeros((0, len(self.arrays["in_lo"])), dtype=np.float32)          # network inputs, recent
+        self._x_start = 0
+        self._n_out = 0
+        self.channels = output_channels(self.config)
+
+    @property
+    def latency_frames(self) -> int:
+        return self._features.latency_frames + self._future
+
+    @property
+    def latency_s(self) -> float:
+        return self._features.latency_s + self._future / self.fps
+
+    def push(self, block: np.ndarray) -> tuple[int, np.ndarray]:
+        """Feed audio samples [shape=(n,)]; returns (index of the first new frame, frames [shape=(k, C)])."""
+        self._add_voice(self._features.push(block))
+        return self._emit(self._n_voice - self._future)
+
+    def flush(self, n_frames: int | None = None) -> tuple[int, np.ndarray]:
+        """End of stream: the remaining frames (up to `n_frames` in total)."""
+        self._add_voice(self._features.flush(n_frames))
+        return self._emit(self._n_voice, final=True)
+
+    def _add_voice(self, frames):
+        if len(frames):
+            vn = apply_minmax(frames, self.arrays["voice_lo"], self.arrays["voice_hi"])
+            self._voice = np.concatenate([self._voice, vn])
+            self._n_voice += len(frames)
+
+    def _emit(self, upto: int, final: bool = False) -> tuple[int, np.ndarray]:
+        first = self._n_out
+        if upto <= first:
+            return first, np.zeros((0, len(self.channels)), dtype=np.float32)
+        # mouth for frames first..upto-1 from voice context [first-past, upto+future)
+        lo = max(first - self._past, 0)
+        hi = min(upto + self._future, self._n_voice)
+        v = self._voice[lo - self._voice_start:hi - self._voice_start]
+        offs = self._mouth["offsets"]
+        idx = np.arange(first, upto)[:, None] + offs[None, :]
+        # clip to the stream's known ends exactly as the offline pass clips to the signal's
+        idx = np.clip(idx, 0, (self._n_voice - 1)) - lo
+        coef = np.asarray(self._mouth["coef"], dtype=np.float64)
+        A = v[np.clip(idx, 0, len(v) - 1)].reshape(len(idx), -1).astype(np.float64)
+        mouth = np.clip(A @ coef[:-1] + coef[-1], 0.0, 1.0).astype(np.float32)
+        vcur = self._voice[first - self._voice_start:upto - self._voice_start]
+        parts = []
+        groups = self.config["inputs"]
+        if "sing" in groups:
+            parts.append(vcur)
+        if "song" in groups:
+            t0 = self.start + first / self.fps
+            parts.append(song_features(self.song, upto - first, self.fps, start=t0, **self.config["song"]))
+        if "mouth" in groups:
+            parts.append(mouth)
+        x_new = apply_minmax(np.concatenate(parts, axis=1), self.arrays["in_lo"], self.arrays["in_hi"])
+        self._x = np.concatenate([self._x, x_new])
+        # windows ending at first..upto-1; before frame 0 the first frame repeats
+        L = self._look_back
+        need = np.arange(first, upto)[:, None] + np.arange(-L + 1, 1)[None, :]
+        win = self._x[np.clip(need, 0, None) - self._x_start]
+        y = self._net(win)
+        values = np.concatenate([mouth, _decode(self.config, self.arrays, y)], axis=1)
+        self._n_out = upto
+        self._trim()
+        return first, _clip_weights(self.config, values).astype(np.float32)
+
+    def _trim(self):
+        keep_x = max(self._n_out - self._look_back + 1, 0)
+        # frame 0 stays while a window may still repeat it
+        if keep_x > self._x_start and keep_x > 0:
+            cut = keep_x - self._x_start
+            self._x, self._x_start = self._x[cut:], keep_x
+        keep_v = max(self._n_out - self._past, 0)
+        if keep_v > self._voice_start:
+            cut = keep_v - self._voice_start
+            self._voice, self._voice_start = self._voice[cut:], keep_v

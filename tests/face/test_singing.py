@@ -1,0 +1,109 @@
+"""The singing-face model: determinism, stream == offline, model files, bad input, and that it learns."""
+import numpy as np
+import pytest
+
+from kagura.nodes.errors import InputError
+from kagura.nodes.face.arkit import HEAD_CHANNELS
+from kagura.nodes.face.evaluate import face_mse, mean_pose_mse
+from kagura.nodes.face.modelio import load_model, save_model
+from kagura.nodes.face.singing import (SingingTake, StreamingSingingPredictor, check_take, predict_singing,
+                                       train_singing)
+
+
+def _cut(take, seconds, capture_seconds=None):
+    n = int(seconds * take.sr)
+    f = int((capture_seconds if capture_seconds is not None else seconds) * take.fps)
+    return SingingTake(name=f"{take.name}[:{seconds}s]", audio=take.audio[:n], sr=take.sr, fps=take.fps,
+                       channels=take.channels, capture=take.capture[:f], song=take.song, singer=take.singer)
+
+
+def test_training_is_deterministic(aiko_takes):
+    tk = _cut(aiko_takes["song_a"], 25.0)
+    a = train_singing([tk], epochs=2, hidden=8, layers=1, threads=1)
+    b = train_singing([tk], epochs=2, hidden=8, layers=1, threads=1)
+    assert a["config"]["train"]["final_loss"] == b["config"]["train"]["final_loss"]
+    for k in a["arrays"]:
+        np.testing.assert_array_equal(a["arrays"][k], b["arrays"][k], err_msg=k)
+    c = train_singing([tk], epochs=2, hidden=8, layers=1, threads=1, seed=1)
+    assert not np.array_equal(a["arrays"]["lstm.head.weight"], c["arrays"]["lstm.head.weight"])
+
+
+def test_model_contents(small_model):
+    cfg, arr = small_model["config"], small_model["arrays"]
+    assert cfg["targets"][-3:] == HEAD_CHANNELS and len(cfg["targets"]) == 27
+    assert len(cfg["mouth_channels"]) == 28 and len(cfg["input_names"]) == 42 + 3 + 28
+    assert arr["nmf_W"].shape == (27, 7) and arr["in_lo"].shape == (73,)
+    assert all(isinstance(v, np.ndarray) and v.dtype != object for v in arr.values())
+
+
+def test_stream_equals_offline(small_model, aiko_takes):
+    tk = _cut(aiko_takes["song_b"], 8.0)
+    ch, off = predict_singing(small_model, tk.audio, tk.sr, tk.song, threads=1)
+    stream = StreamingSingingPredictor(small_model, tk.song)
+    assert stream.latency_frames == 4 and 0.15 < stream.latency_s < 0.16  # 4 frames + half a 1024 window
+    rng = np.random.default_rng(0)
+    got, i, expect_first = [], 0, 0
+    while i < len(tk.audio):
+        n = int(rng.integers(100, 3000))
+        first, frames = stream.push(tk.audio[i:i + n])
+        i += n
+        assert first == expect_first
+        expect_first += len(frames)
+        # a frame is out once the audio is latency_s past its time
+        if len(frames):
+            assert (first + len(frames) - 1) / tk.fps + stream.latency_s <= i / tk.sr + 1e-9
+        got.append(frames)
+    got.append(stream.flush()[1])
+    on = np.concatenate(got)
+    assert stream.channels == ch and on.shape == off.shape
+    np.testing.assert_allclose(on, off, atol=2e-4)
+
+
+def test_model_file_round_trip(small_model, aiko_takes, tmp_path):
+    save_model(small_model, tmp_path / "m.npz")
+    back = load_model(tmp_path / "m.npz")
+    tk = _cut(aiko_takes["song_b"], 6.0)
+    a = predict_singing(small_model, tk.audio, tk.sr, tk.song, threads=1)[1]
+    b = predict_singing(back, tk.audio, tk.sr, tk.song, threads=1)[1]
+    np.testing.assert_array_equal(a, b)
+    (tmp_path / "x.npz").write_bytes(b"PK junk")
+    with pytest.raises(InputError, match="x.npz: not a kagura model file"):
+        load_model(tmp_path / "x.npz")
+
+
+def test_a_five_second_song(small_model, aiko_takes):
+    tk = _cut(aiko_takes["song_b"], 5.0)
+    with pytest.raises(InputError, match=r"5.0 s is too short to train on \(at least 20 s are needed\)"):
+        train_singing([tk], epochs=1)
+    ch, v = predict_singing(small_model, tk.audio, tk.sr, tk.song, threads=1)
+    assert v.shape == (150, 55) and np.all(np.isfinite(v))  # predicting 5 s is fine: the look-back is 20 frames
+
+
+def test_audio_and_capture_of_different_lengths(aiko_takes):
+    tk = aiko_takes["song_a"]
+    far = _cut(tk, 30.0, capture_seconds=28.0)
+    with pytest.raises(InputError, match=r"the audio lasts 30.00 s but the capture 840 frames at 30 fps = 28.00 s"):
+        check_take(far)
+    near = _cut(tk, 30.0, capture_seconds=29.8)
+    assert check_take(near) == 894              # cut to the shorter one, both start at 0
+    assert check_take(_cut(tk, 29.8, capture_seconds=30.0)) == 894
+    nan = _cut(tk, 30.0)
+    nan.capture = nan.capture.copy()
+    nan.capture[100, 3] = np.nan
+    with pytest.raises(InputError, match="capture frame 100 has NaN"):
+        check_take(nan)
+
+
+def test_the_full_model_beats_the_mean_pose_on_the_other_song(aiko_takes):
+    """Accuracy, in small: 12 epochs of the seed's network on one song, tested on the other."""
+    train, test = aiko_takes["song_a"], aiko_takes["song_b"]
+    m = train_singing([train], epochs=12, threads=2)
+    ch, pred = predict_singing(m, test.audio, test.sr, test.song)
+    model = face_mse(ch, pred, test, m["config"]["targets"])
+    floor = mean_pose_mse(train, test, m["config"]["targets"])
+    assert model["all"] < 0.8 * floor["all"], (model["all"], floor["all"])
+    # the mouth model too: well under the error of the mean mouth
+    nm = len(m["config"]["mouth_channels"])
+    mouth_true = test.capture[:, [test.channels.index(c) for c in ch[:nm]]]
+    mouth_mean = train.capture[:, [train.channels.index(c) for c in ch[:nm]]].mean(0)
+    assert np.mean((pred[:, :nm] - mouth_true) ** 2) < 0.6 * np.mean((mouth_mean - mouth_true) ** 2)
