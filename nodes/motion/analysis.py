@@ -151,11 +151,20 @@ def beats_from_motion(we: np.ndarray, fps: float, bpm_range=(60.0, 180.0)) -> tu
     hi = min(int(np.floor(60.0 / bpm_range[0] * fps)), len(ac) - 1)
     if hi <= lo:
         raise InputError(f"the clip ({len(we) / fps:.2f} s) is too short to estimate a tempo")
-    lag = lo + int(np.argmax(ac[lo:hi + 1] / (len(x) - lags[lo:hi + 1])))
-    period = lag / fps
-    n = int(np.floor(len(we) / lag))
-    phase = int(np.argmin([we[p::lag][:n].mean() for p in range(lag)]))
-    times = (phase + lag * np.arange(int(np.floor((len(we) - 1 - phase) / lag)) + 1)) / fps
+    r = ac[lo:hi + 1] / (len(x) - lags[lo:hi + 1])
+    k = int(np.argmax(r))
+    # parabolic interpolation of the peak: an integer lag alone rounds the tempo to the frame
+    # grid (33 frames at 60 fps is 109.1 BPM, not 110) and the grid drifts over a long clip
+    frac = 0.0
+    if 0 < k < len(r) - 1:
+        den = r[k - 1] - 2 * r[k] + r[k + 1]
+        frac = 0.5 * (r[k - 1] - r[k + 1]) / den if den < 0 else 0.0
+    period = (lo + k + frac) / fps
+    t = np.arange(len(we)) / fps
+    phases = np.arange(0.0, period, 1.0 / fps)
+    cost = [np.interp(p + period * np.arange(int(np.floor((t[-1] - p) / period)) + 1), t, we).mean() for p in phases]
+    phase = float(phases[int(np.argmin(cost))])
+    times = phase + period * np.arange(int(np.floor((t[-1] - phase) / period)) + 1)
     return 60.0 / period, times
 
 
