@@ -61,10 +61,14 @@ def wait_for(cond, timeout: float, what: str, poll: float = 0.02):
 @pytest.fixture(scope="module")
 def scheduler():
     """The address of a LocalCluster (2 worker processes) shared by one test module."""
+    import warnings
+
     from distributed import LocalCluster
 
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Port 8787 is already in use")
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None)
     try:
         yield cluster.scheduler_address
     finally:
