@@ -39,7 +39,7 @@ def regular_bpm(beats: np.ndarray) -> float:
     return float(60.0 / np.polyfit(k, beats, 1)[0])
 
 
-def track_music(y: np.ndarray, sr: int, name: str = "music", beats_per_bar: int = 4):
+def track_music(y: np.ndarray, sr: int, name: str = "music", beats_per_bar: int = 4, min_contrast_db: float = 1.0):
     """Beat grid of a music track: librosa beat tracking through the audio domain's estimator.
 
     Parameters
@@ -49,6 +49,8 @@ def track_music(y: np.ndarray, sr: int, name: str = "music", beats_per_bar: int 
     name : str
         Named in errors.
     beats_per_bar : int
+    min_contrast_db : float
+        Beat salience required (see Raises).
 
     Returns
     -------
@@ -58,12 +60,30 @@ def track_music(y: np.ndarray, sr: int, name: str = "music", beats_per_bar: int 
     Raises
     ------
     InputError
-        Fewer than 4 beats (silence, a steady tone), or beats so irregular that there is no
-        tempo: the median deviation of the beat periods from their median exceeds 25 %.
+        Fewer than 4 beats (silence), no beat salience (a steady tone or noise: the onset
+        strength at the tracked beats is less than ``min_contrast_db`` above the median
+        frame's), or beats so irregular there is no tempo (the median deviation of the beat
+        periods from their median exceeds 25 %).
+
+    Notes
+    -----
+    librosa places a regular grid even on a steady sine tone (its onset envelope is noise,
+    normalised); the salience check is what rejects it. Measured contrasts: demo drums 16-24,
+    real songs in ../shared 2.5-7, white noise 0.3, a sine tone 0.04.
     """
+    import librosa
+
     from ..audio.song import song_from_audio
 
-    song = song_from_audio(np.asarray(y, dtype=np.float32), sr, beats_per_bar=beats_per_bar, name=name)
+    y = np.asarray(y, dtype=np.float32)
+    song = song_from_audio(y, sr, beats_per_bar=beats_per_bar, name=name)
+    env = librosa.onset.onset_strength(y=y, sr=sr, hop_length=512)
+    frames = np.clip(librosa.time_to_frames(song.beats, sr=sr, hop_length=512), 0, len(env) - 1)
+    contrast = float(env[frames].mean() - np.median(env))
+    if contrast < min_contrast_db:
+        raise InputError(f"{name}: no detectable beat: onsets at the {len(frames)} tracked beats are only "
+                         f"{contrast:.2f} dB above a typical frame (at least {min_contrast_db} needed); "
+                         f"give the beat times as metadata instead")
     p = np.diff(song.beats)
     spread = float(np.median(np.abs(p - np.median(p))) / np.median(p))
     if spread > 0.25:
