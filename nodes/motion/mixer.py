@@ -419,8 +419,8 @@ class Mixer:
             r, q = live[0].world_pose()
             self.last_root, self.last_heading = r, float(quat.yaw(q[0]))
         for d in live:
-            if self.weight(d.name) <= 0.0 or d._jumped:
-                # silent decks follow the mix, so they come in exactly where it is
+            if d._jumped and self.weight(d.name) > 0.0:
+                # an audible deck that jumped (CUE) continues from where the mix was
                 d.anchor_to(self.last_root, self.last_heading)
                 d._jumped = False
         x = self.weight("B")
@@ -441,6 +441,11 @@ class Mixer:
             if self.foot_lock:
                 root, pos = self._plant(root, rot)
         self.last_root, self.last_heading = root, float(quat.yaw(rot[0]))
+        for d in live:
+            if self.weight(d.name) <= 0.0:
+                # silent decks follow the mix, so they come in exactly where it is
+                d.anchor_to(root, self.last_heading)
+                d._jumped = False
         self._cache = (root, rot, pos)
         return root, rot
 
