@@ -1,0 +1,93 @@
+"""Dance USD: UsdValidation, read back, KaguraMusicAPI, and a real Blender import."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from kagura.nodes.motion import quat
+from kagura.nodes.motion.bvh import read_bvh
+from kagura.nodes.motion.demo import demo_dance
+from kagura.nodes.motion.usd_io import bone_proxies, deform_proxies, read_usd_motion, write_dance_usd
+from kagura.nodes.usd.stage import validate_stage
+from kagura.runner.types import MotionClip
+from tests.support.blender import run_blender
+
+from .conftest import shared_bvh
+
+
+@pytest.fixture(scope="module")
+def short_dance():
+    c = MotionClip(**demo_dance("wave", n_beats=9))
+    return dataclasses.replace(c, rotations=c.rotations[:60], root_translation=c.root_translation[:60])
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory, short_dance):
+    path = tmp_path_factory.mktemp("usd") / "wave.usda"
+    write_dance_usd(path, short_dance)
+    return path
+
+
+def test_stage_validates_and_reads_back(written, short_dance):
+    assert validate_stage(written) == []
+    back = MotionClip(**read_usd_motion(written))
+    assert back.joint_names == short_dance.joint_names and list(back.parents) == list(short_dance.parents)
+    assert back.fps == 60.0 and len(back.rotations) == 60
+    assert np.rad2deg(quat.angle_between(back.rotations, short_dance.rotations)).max() < 1e-4   # float32 in USD
+    np.testing.assert_allclose(back.root_translation, short_dance.root_translation, atol=1e-4)
+    music = back.meta["music"]
+    assert music["bpm"] == 112.0
+    np.testing.assert_allclose(music["beat_times"], short_dance.meta["music"]["beat_times"])
+    np.testing.assert_allclose(music["downbeat_times"], short_dance.meta["music"]["downbeat_times"])
+
+
+def test_music_schema_attributes(written):
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(written))
+    root = stage.GetDefaultPrim()
+    assert root.GetTypeName() == "SkelRoot" and "KaguraMusicAPI" in root.GetAppliedSchemas()
+    assert root.GetAttribute("kagura:music:bpm").Get() == 112.0
+    assert stage.GetTimeCodesPerSecond() == 60.0 and stage.GetEndTimeCode() == 59.0
+
+
+def test_cmu_dance_to_usd(tmp_path):
+    c = MotionClip(**read_bvh(shared_bvh("cmu_005_05.bvh")))
+    c = dataclasses.replace(c, rotations=c.rotations[:120], root_translation=c.root_translation[:120])
+    path = tmp_path / "cmu.usdc"
+    write_dance_usd(path, c)
+    assert validate_stage(path) == []
+    back = MotionClip(**read_usd_motion(path))
+    assert len(back.joint_names) == 100
+    assert np.rad2deg(quat.angle_between(back.rotations, c.rotations)).max() < 1e-3
+
+
+def test_blender_deforms_the_body_like_kagura(written, short_dance):
+    frames = [0, 23, 59]
+    got = run_blender('''
+        import bpy
+        objs = import_usd(sys.argv[1])
+        frames = [int(f) for f in sys.argv[2].split(",")]
+        mesh = next(o for o in objs if o.type == "MESH")
+        arm = next(o for o in objs if o.type == "ARMATURE")
+        out = {"bones": len(arm.data.bones), "frames": {}}
+        for f in frames:
+            bpy.context.scene.frame_set(f)
+            ev = mesh.evaluated_get(bpy.context.evaluated_depsgraph_get())
+            out["frames"][str(f)] = [list(ev.matrix_world @ v.co) for v in ev.data.vertices]
+        print(json.dumps(out))
+    ''', written, ",".join(map(str, frames)))
+    c = short_dance
+    assert got["bones"] == len(c.joint_names)
+    pts, _, _, joint = bone_proxies(c.parents, c.offsets)
+    pts = pts - np.asarray(c.offsets[0]) + c.root_translation[0]
+    offs = np.asarray(c.offsets).copy()
+    offs[0] = c.root_translation[0]
+    expected = deform_proxies(pts, joint, c.parents, offs, c.root_translation[frames], c.rotations[frames])
+    for k, f in enumerate(frames):
+        world = np.array(got["frames"][str(f)])
+        e = expected[k]
+        # Blender converts the stage's centimetres to metres and Y up to Z up at import
+        np.testing.assert_allclose(world, np.c_[e[:, 0], -e[:, 2], e[:, 1]] * 0.01, atol=2e-5, err_msg=f"frame {f}")
+    # the body really moved between the frames
+    assert np.abs(np.array(got["frames"]["59"]) - np.array(got["frames"]["0"])).max() > 0.1
