@@ -13,11 +13,15 @@ with a separate eyeball mesh per eye (so meshes have several connected component
   source's (DT copies per-triangle deformation, not feature-relative motion).
 - Artist sculpts = the target's generic expression plus the character's individuality, which
   DT cannot reproduce:
-    * lips that curl outward (up to 150 degrees in mouthFunnel) instead of only stretching,
-    * an asymmetric smile (the left corner rises 1.5 times as much, the right 0.75 times
-      with a dimple),
+    * lips that curl: outward (up to 150 degrees in mouthFunnel) when the mouth pushes forward
+      or opens, inward (130 degrees, a tight-lipped grin) when the corners pull back, instead
+      of only stretching,
+    * an asymmetric smile (the left corner and cheek rise 1.35 times as much over a wider
+      area, the right corner 0.75 times, with a dimple),
     * eyelids that close along the eyeball (the lid bulges forward as it closes),
     * a lower lip that curls down when the jaw opens.
+- :func:`artist_combination` applies the same rules to a mix of expressions (curl angles add
+  up), the ground truth of the blending study (fig. 3.5).
 
 Every vertex's ``(u, v)`` is kept so that hand-made regions (:func:`hand_regions`) and marker
 pairs (:func:`landmark_markers`) can be placed on features.
@@ -328,8 +332,8 @@ def generic_expression(c: Face, name, points, uv, part):
 #: (upper lip, lower lip). Its lips roll out when the mouth opens or pushes forward and roll
 #: in (a tight-lipped grin) when the corners pull back.
 _CURL = {"mouthFunnel": (150.0, 150.0), "mouthPucker": (110.0, 110.0), "jawOpen": (0.0, 45.0),
-         "mouthSmileLeft": (-70.0, -70.0), "mouthSmileRight": (-70.0, -70.0),
-         "mouthStretchLeft": (-60.0, -60.0), "mouthDimpleLeft": (-40.0, -40.0),
+         "mouthSmileLeft": (-130.0, -130.0), "mouthSmileRight": (-130.0, -130.0),
+         "mouthStretchLeft": (-110.0, -110.0), "mouthDimpleLeft": (-60.0, -60.0),
          "mouthLowerDownLeft": (0.0, 35.0), "mouthLowerDownRight": (0.0, 35.0),
          "mouthUpperUpLeft": (60.0, 0.0)}
 
@@ -398,14 +402,15 @@ def artist_combination(c: Face, weights, points, uv, part):
     return d + _curl_of(c, weights, uv, part)
 
 
-#: in-between mixes of two training examples (fig. 3.5's "extreme" expressions): the
-#: individuality of the two must be blended, not picked
+#: mixes of training examples, as a rig combines shapes (the seed's fig. 3.5 "extreme"
+#: expressions): the individuality of the parts must be blended, not picked
 COMBINATIONS = (
     {"mouthFunnel": 0.5, "mouthSmileLeft": 0.5},
-    {"mouthFunnel": 0.6, "mouthSmileLeft": 0.6},
-    {"jawOpen": 0.5, "mouthSmileLeft": 0.5},
-    {"jawOpen": 0.5, "mouthFunnel": 0.5},
-    {"eyeBlinkLeft": 0.5, "mouthSmileLeft": 0.5},
+    {"mouthFunnel": 0.8, "mouthSmileLeft": 0.8},
+    {"mouthFunnel": 1.0, "mouthSmileLeft": 1.0},
+    {"jawOpen": 1.0, "mouthFunnel": 1.0},
+    {"jawOpen": 1.0, "mouthFunnel": 1.0, "mouthSmileLeft": 1.0},
+    {"eyeBlinkLeft": 1.0, "mouthSmileLeft": 1.0},
 )
 
 

@@ -75,7 +75,7 @@ def plot_error_maps(path, rest, triangles, results, truth, *, title=""):
     fig.colorbar(col, ax=list(axes[-len(errs):]), shrink=0.7, label="error (cm)")
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
     return path
 
@@ -97,7 +97,7 @@ def plot_regions(path, rest, triangles, labels_by_name, *, title=""):
         ax.set_title(f"{name} ({int(lab.max()) + 1} regions)", fontsize=9)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
     return path
 
@@ -122,7 +122,7 @@ def plot_blending(path, rest, triangles, shapes, flipped, *, title=""):
         ax.set_title(f"{name}: {int(bad.sum())} flipped", fontsize=9)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
     return path
 
@@ -155,6 +155,6 @@ def plot_suggestion_curve(path, curves, *, ylabel="RMSE over all expressions (cm
     if title:
         ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
     return path

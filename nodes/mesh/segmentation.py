@@ -38,6 +38,7 @@ __all__ = [
     "hierarchical_segmentation",
     "connect_regions",
     "region_vertices",
+    "read_regions_file",
 ]
 
 #: (geometry weight, motion weight) per tree level, top first
@@ -225,3 +226,48 @@ def region_vertices(labels, triangles, n_vertices):
     for r in range(int(labels.max()) + 1 if len(labels) else 0):
         out.append(np.unique(t[labels == r]))
     return out
+
+
+def read_regions_file(path, *, n_triangles=None):
+    """Read hand-made regions from JSON/YAML.
+
+    Either ``{"labels": [region of triangle 0, ...], "names": [...]}`` or a mapping
+    ``{region name: [triangle index, ...]}`` (triangles in no region raise an error).
+
+    Returns
+    -------
+    labels : np.ndarray [shape=(F,), int64]
+    names : list of str
+    """
+    from pathlib import Path
+
+    import yaml
+
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise InputError(f"{path}: cannot read regions ({e})") from None
+    if not isinstance(doc, dict) or not doc:
+        raise InputError(f"{path}: expected a mapping of region name -> triangle list, or labels:")
+    if "labels" in doc:
+        labels = np.asarray(doc["labels"])
+        if labels.ndim != 1 or not np.issubdtype(labels.dtype, np.integer) or (labels < 0).any():
+            raise InputError(f"{path}: labels must be a list of non-negative integers")
+        names = [str(n) for n in doc.get("names", [f"region{r}" for r in range(int(labels.max()) + 1)])]
+        if labels.max() >= len(names):
+            raise InputError(f"{path}: label {int(labels.max())} has no name ({len(names)} names)")
+    else:
+        names = [str(k) for k in doc]
+        size = n_triangles or 1 + max((max(v) for v in doc.values() if v), default=-1)
+        labels = np.full(size, -1, dtype=np.int64)
+        for r, (name, tris) in enumerate(doc.items()):
+            t = np.asarray(tris, dtype=np.int64)
+            if len(t) and (t.min() < 0 or t.max() >= size):
+                raise InputError(f"{path}: region {name!r} lists triangle {int(t.max())}, out of range 0..{size - 1}")
+            labels[t] = r
+        if (labels < 0).any():
+            raise InputError(f"{path}: triangle {int(np.flatnonzero(labels < 0)[0])} is in no region")
+    if n_triangles is not None and len(labels) != n_triangles:
+        raise InputError(f"{path}: {len(labels)} triangles labelled, the mesh has {n_triangles}")
+    return labels.astype(np.int64), names

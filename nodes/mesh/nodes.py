@@ -1,0 +1,458 @@
+"""Node declarations of the mesh domain (Character Transfer, seed chapter 3).
+
+Thin typed wrappers over the domain modules; heavy imports happen inside the functions.
+"""
+from __future__ import annotations
+
+import time
+from typing import Annotated, Literal, NamedTuple
+
+import numpy as np
+
+from kagura.nodes.errors import InputError
+from kagura.runner import InputFile, OutputFile, Param, atomic_path, node, progress
+from kagura.runner.types import File, Mesh, Rig, Table
+
+from .types import Correspondence, Regions
+
+Repair = Annotated[Literal["error", "drop_degenerate"],
+                   Param("what to do with zero-area triangles: raise, or drop them")]
+
+
+# --------------------------------------------------------------------------- readers
+@node("mesh.read_mesh", version=1, output="mesh")
+def read_mesh(*, path: Annotated[str, InputFile("an .obj or .ply mesh")], repair: Repair = "error") -> Mesh:
+    """Read a triangle mesh from OBJ/PLY (quads and n-gons fan-triangulated)."""
+    from .meshio import read_mesh_file
+
+    pts, tri, _ = read_mesh_file(path, repair=repair)
+    return Mesh(points=pts, triangles=tri, name=str(path).rsplit("/", 1)[-1])
+
+
+@node("mesh.read_rig", version=1, output="rig")
+def read_rig(*, folder: Annotated[str, Param("folder with one .obj/.ply per shape")],
+             neutral: Annotated[str, Param("file stem of the neutral mesh")] = "neutral",
+             names: Annotated[list | None, Param("blendshapes to read, in order; None: every other file")] = None,
+             repair: Repair = "error") -> Rig:
+    """Read a blendshape rig from a folder of OBJ/PLY files (one per shape, same topology)."""
+    from .meshio import read_rig_folder
+
+    pts, tri, shape_names, offsets = read_rig_folder(folder, neutral=neutral, names=names, repair=repair)
+    return Rig(neutral=Mesh(points=pts, triangles=tri, name=neutral), names=shape_names, offsets=offsets,
+               meta={"source": str(folder)})
+
+
+@node("mesh.read_regions", version=1, output="regions")
+def read_regions(*, path: Annotated[str, InputFile("JSON/YAML: {region name: [triangle, ...]} or {labels: [...]}")],
+                 n_triangles: Annotated[int | None, Param("triangle count to check against", ge=1)] = None) -> Regions:
+    """Read hand-made regions (the seed's "regions defined subjectively")."""
+    from .segmentation import read_regions_file
+
+    labels, names = read_regions_file(path, n_triangles=n_triangles)
+    return Regions(labels=labels, names=names, depth=0, meta={"source": str(path)})
+
+
+# --------------------------------------------------------------------------- demo assets
+class DemoAssets(NamedTuple):
+    source: Rig
+    target: Mesh
+    artist: Rig
+    markers: list
+    hand_regions: Regions
+
+
+@node("mesh.demo_assets", version=1)
+def demo_assets(*, seed: Annotated[int, Param("seed of the target's triangulation jitter")] = 0,
+                target_spacing: Annotated[float | None, Param("target triangulation spacing in (u, v) "
+                                                              "units; smaller = more vertices", gt=0)] = None
+                ) -> DemoAssets:
+    """Generate the demo: a human source rig (16 ARKit shapes), a ~5K-vertex character of a
+    different topology, the artist's sculpt of every expression on it, markers and hand regions.
+
+    Deterministic; nothing is downloaded. See kagura.nodes.mesh.demo for the individuality
+    the artist sculpts carry (curling lips, an asymmetric smile, lids that follow the eye).
+    """
+    from . import demo
+
+    d = demo.make_demo(seed=seed, target_spacing=target_spacing)
+    source = Rig(neutral=Mesh(points=d["source_points"], triangles=d["source_triangles"], name="human"),
+                 names=d["names"], offsets=d["source_offsets"], meta={"source": "demo human"})
+    target = Mesh(points=d["target_points"], triangles=d["target_triangles"], name="character")
+    artist = Rig(neutral=target, names=d["names"], offsets=d["artist_offsets"],
+                 meta={"source": "demo artist", "relatives": demo.RELATIVES,
+                       "default_training": list(demo.DEFAULT_TRAINING)})
+    hand = Regions(labels=d["hand_regions"], names=d["hand_region_names"], depth=0, meta={"source": "demo hand"})
+    return DemoAssets(source, target, artist, d["markers"].tolist(), hand)
+
+
+# --------------------------------------------------------------------------- correspondence, DT
+@node("mesh.correspondence", version=1, output="correspondence")
+def correspondence(source: Rig, target: Mesh, markers: list | None = None, *,
+                   markers_file: Annotated[str | None, InputFile("YAML/JSON marker pairs [[source_vertex, "
+                                                                 "target_vertex], ...]")] = None,
+                   method: Annotated[Literal["auto", "identity", "markers"],
+                                     Param("auto: identity when the topologies match, else markers")] = "auto",
+                   iterations: Annotated[int, Param("deformation solves (the first without closest points)",
+                                                    ge=1)] = 5,
+                   max_distance: Annotated[float | None, Param("largest centroid distance of a pair; "
+                                                               "None: 2.5 mean edge lengths", gt=0)] = None
+                   ) -> Correspondence:
+    """Triangle correspondence source -> target (Sumner & Popovic 2004, sec. 5)."""
+    from . import correspondence as corr
+    from .transfer import identity_pairs
+
+    src_t, tgt_t = source.neutral.triangles, target.triangles
+    same = src_t.shape == tgt_t.shape and np.array_equal(src_t, tgt_t) \
+        and len(source.neutral.points) == len(target.points)
+    if method == "identity" or (method == "auto" and same):
+        if not same:
+            raise InputError(f"identity correspondence needs the same topology: the source has "
+                             f"{len(src_t)} triangles, the target {len(tgt_t)}")
+        return Correspondence(pairs=identity_pairs(len(tgt_t)), n_target=len(tgt_t), n_source=len(src_t),
+                              unmatched=0.0, method="identity")
+    lines, where = None, "markers"
+    if markers_file is not None:
+        m, lines = corr.read_markers(markers_file)
+        where = str(markers_file)
+    elif markers is not None:
+        m = np.asarray(markers, dtype=np.int64).reshape(-1, 2) if len(markers) else np.zeros((0, 2), np.int64)
+    else:
+        raise InputError("the topologies differ: give marker pairs (the markers input or markers_file)")
+    m = corr.check_markers(m, len(source.neutral.points), len(target.points), where=where, lines=lines)
+    pairs, unmatched, deformed = corr.marker_correspondence(
+        source.neutral.points, src_t, target.points, tgt_t, m, iterations=iterations, max_distance=max_distance)
+    print(f"correspondence: {len(pairs)} pairs, {100 * unmatched:.2f}% of target triangles unmatched")
+    return Correspondence(pairs=pairs, n_target=len(tgt_t), n_source=len(src_t), unmatched=unmatched,
+                          method="markers", deformed_source=deformed, meta={"markers": int(len(m))})
+
+
+def _check_corr(c: Correspondence | None, source: Rig, target: Mesh):
+    from .transfer import identity_pairs
+
+    if c is None:
+        if len(source.neutral.triangles) != len(target.triangles):
+            raise InputError("no correspondence given and the topologies differ: add a mesh.correspondence node")
+        return identity_pairs(len(target.triangles))
+    if c.n_target != len(target.triangles) or c.n_source != len(source.neutral.triangles):
+        raise InputError(f"the correspondence pairs {c.n_target} target / {c.n_source} source triangles, but the "
+                         f"meshes have {len(target.triangles)} / {len(source.neutral.triangles)}")
+    return c.pairs
+
+
+def _dt(source: Rig, target: Mesh, pairs, pins, on_progress=None):
+    """One factorisation on the target, DT of every source shape; returns (solver, offsets)."""
+    from .solver import GradientSolver
+    from .transfer import check_shapes, correspondence_matrix, deformation_transfer, pin_scores
+
+    check_shapes(source.neutral.points, source.offsets, source.names, what=f"source rig {source.neutral.name!r}")
+    M, matched = correspondence_matrix(pairs, len(target.triangles), len(source.neutral.triangles))
+    scores = pin_scores(target.triangles, len(target.points), source.neutral.points, source.offsets,
+                        source.neutral.triangles, M, matched)
+    solver = GradientSolver(target.points, target.triangles, pins=pins, pin_scores=scores)
+    return solver, deformation_transfer(source.neutral.points, source.offsets, source.neutral.triangles,
+                                        solver, pairs, on_progress=on_progress)
+
+
+@node("mesh.deformation_transfer", version=1, output="rig")
+def deformation_transfer(rig: Rig, target: Mesh, correspondence: Correspondence | None = None, *,
+                         pins: Annotated[list | None, Param("target vertices held at rest; None: one per "
+                                                            "component where the source moves least")] = None
+                         ) -> Rig:
+    """Transfer every blendshape of `rig` onto `target` (Sumner & Popovic 2004), factorising once."""
+    from .meshio import check_mesh
+
+    check_mesh(target.points, target.triangles, where=f"target mesh {target.name!r}")
+    pairs = _check_corr(correspondence, rig, target)
+    bar = progress.callback("deformation transfer", len(rig.names))
+    t0 = time.perf_counter()
+    solver, offsets = _dt(rig, target, pairs, pins, on_progress=bar)
+    return Rig(neutral=target, names=list(rig.names), offsets=offsets,
+               meta={"method": "deformation_transfer", "pins": solver.pins.tolist(), "backend": solver.backend,
+                     "seconds": time.perf_counter() - t0})
+
+
+# --------------------------------------------------------------------------- character transfer
+class CharacterTransferResult(NamedTuple):
+    rig: Rig
+    dt: Rig
+    regions: Regions
+
+
+@node("mesh.character_transfer", version=1)
+def character_transfer(rig: Rig, target: Mesh, examples: Rig, correspondence: Correspondence | None = None,
+                       regions: Regions | None = None, *,
+                       training: Annotated[list | None, Param("names of the artist examples to learn from; "
+                                                              "None: every shape of `examples`")] = None,
+                       blend: Annotated[Literal["polar", "linear"],
+                                        Param("mapping blending: polar (eq. 3.18-3.20) or the linear "
+                                              "baseline of fig. 3.5")] = "polar",
+                       depth: Annotated[int, Param("levels of the region segmentation (2**depth leaves)",
+                                                   ge=0, le=8)] = 4,
+                       level_weights: Annotated[list | None, Param("[geometry, motion] weight per level; "
+                                                                   "None: the defaults")] = None,
+                       confidence: Annotated[Literal["explained", "none"],
+                                             Param("scale region weights by the share of motion they "
+                                                   "explain, or not (the seed)")] = "explained",
+                       ridge: Annotated[float, Param("ridge weight of the region fits", ge=0)] = 1e-4,
+                       pins: Annotated[list | None, Param("target vertices held at rest")] = None
+                       ) -> CharacterTransferResult:
+    """Character Transfer: refine Deformation-Transferred blendshapes with the individuality of
+    a few artist examples (seed ch. 3). One factorisation serves DT and the final solve.
+
+    `examples` is a rig on the target's mesh holding the artist's sculpts (named after source
+    shapes); `regions` (optional) replaces the automatic segmentation with hand-made regions.
+    """
+    from . import character as ct
+    from .meshio import check_mesh
+    from .segmentation import DEFAULT_LEVEL_WEIGHTS, hierarchical_segmentation
+    from .transfer import check_shapes
+
+    check_mesh(target.points, target.triangles, where=f"target mesh {target.name!r}")
+    names = list(training) if training is not None else list(examples.names)
+    if not names:
+        raise InputError("no training examples: give at least one artist example")
+    src_idx = ct.training_indices(rig.names, names, where="source rig")
+    ex_idx = ct.training_indices(examples.names, names, where="artist examples")
+    if examples.offsets.shape[1] != len(target.points):
+        raise InputError(f"the artist examples have {examples.offsets.shape[1]} vertices but the target has "
+                         f"{len(target.points)}; sculpt them on the target mesh")
+    check_shapes(target.points, examples.offsets, examples.names, what="artist examples")
+    pairs = _check_corr(correspondence, rig, target)
+    t0 = time.perf_counter()
+    solver, rough = _dt(rig, target, pairs, pins)
+    t_dt = time.perf_counter() - t0
+    artist = examples.offsets[ex_idx]
+    if regions is not None:
+        if regions.labels.shape != (len(target.triangles),):
+            raise InputError(f"the regions label {len(regions.labels)} triangles but the target has "
+                             f"{len(target.triangles)}")
+        seg = regions
+    else:
+        lw = [tuple(w) for w in level_weights] if level_weights is not None else DEFAULT_LEVEL_WEIGHTS
+        labels = hierarchical_segmentation(target.points, target.triangles, artist, depth=depth, level_weights=lw)
+        seg = Regions(labels=labels, names=[f"region{r:02d}" for r in range(int(labels.max()) + 1)], depth=depth,
+                      meta={"level_weights": [list(w) for w in lw]})
+    bar = progress.callback("character transfer", len(rig.names))
+    t1 = time.perf_counter()
+    offsets, info = ct.character_transfer(solver, rough, rough[src_idx], artist, seg.labels, blend=blend,
+                                          ridge=ridge, confidence=confidence, on_progress=bar)
+    t_ct = time.perf_counter() - t1
+    print(f"character transfer ({blend}, {seg.n_regions} regions, {len(names)} examples): "
+          f"DT {t_dt:.2f} s, CT {t_ct:.2f} s for {len(rig.names)} shapes")
+    meta = {"method": "character_transfer", "training": names, "blend": blend, "confidence": confidence,
+            "weights": info["weights"], "inverted_mappings": info["inverted_mappings"],
+            "inverted_examples": int(info["inverted_examples"]), "pins": solver.pins.tolist(),
+            "backend": solver.backend, "seconds_dt": t_dt, "seconds_ct": t_ct}
+    dt_rig = Rig(neutral=target, names=list(rig.names), offsets=rough,
+                 meta={"method": "deformation_transfer", "pins": solver.pins.tolist()})
+    return CharacterTransferResult(Rig(neutral=target, names=list(rig.names), offsets=offsets, meta=meta), dt_rig, seg)
+
+
+# --------------------------------------------------------------------------- evaluation
+class Evaluation(NamedTuple):
+    table_3_1: Table
+    table_3_2: Table
+    inversions: Table
+
+
+@node("mesh.evaluate", version=1)
+def evaluate(truth: Rig, dt: Rig, ct: Rig, ct_hand: Rig | None = None, ct_linear: Rig | None = None, *,
+             frames: Annotated[int, Param("frames of the random animation (Table 3.2)", ge=1)] = 270,
+             seed: Annotated[int, Param("seed of the random animation")] = 0) -> Evaluation:
+    """The seed's Tables 3.1 (held-out RMSE) and 3.2 (random animation RMSE), and inverted
+    triangles, against the artist's sculpts of every expression (`truth`)."""
+    from . import evaluation as ev
+
+    methods = {"DT (Sumner 2004)": dt}
+    if ct_hand is not None:
+        methods["CT, hand regions"] = ct_hand
+    methods["Character Transfer"] = ct
+    if ct_linear is not None:
+        methods["CT, linear blend"] = ct_linear
+    names = list(truth.names)
+    for label, r in methods.items():
+        if list(r.names) != names or r.offsets.shape != truth.offsets.shape:
+            raise InputError(f"{label}: its shapes {list(r.names)[:4]}... do not match the ground truth's")
+    training = list(ct.meta.get("training", []))
+    heldout = [n for n in names if n not in training]
+    offs = {k: r.offsets for k, r in methods.items()}
+    rows, mean = ev.heldout_table(names, heldout, truth.offsets, offs)
+    relatives = truth.meta.get("relatives", {})
+    body = [r + [("yes" if r[0] in relatives else "no") if relatives else ""] for r in rows]
+    body.append(["mean (held-out)"] + [mean[m] for m in offs] + [""])
+    if relatives:
+        for label, sel in (("mean (has a relative)", [n for n in heldout if n in relatives]),
+                           ("mean (no relative)", [n for n in heldout if n not in relatives])):
+            if sel:
+                _, mm = ev.heldout_table(names, sel, truth.offsets, offs)
+                body.append([label] + [mm[m] for m in offs] + [""])
+    t31 = Table(title="Table 3.1: RMSE (cm) over all vertices, held-out expressions vs. the artist",
+                columns=["expression", *offs, "relative of a training example"], rows=body,
+                notes=f"training examples: {', '.join(training)}; seed: DT 3.629, regions by hand 0.764, CT 0.611")
+    W = ev.random_animation(len(names), n_frames=frames, seed=seed)
+    t32 = Table(title=f"Table 3.2: RMSE (cm) over all vertices of a {frames}-frame random animation of "
+                      f"{len(names)} blendshapes", columns=list(offs),
+                rows=[[ev.animation_rmse(o, truth.offsets, W) for o in offs.values()]],
+                notes="seed: DT 1.032, CT 0.726")
+    inv_rows = []
+    for label, r in methods.items():
+        fl = sum(int(ev.flipped_triangles(truth.neutral.points, truth.neutral.triangles, r.offsets[names.index(n)],
+                                          truth.offsets[names.index(n)]).sum()) for n in heldout)
+        co = sum(int(ev.collapsed_triangles(truth.neutral.points, truth.neutral.triangles, r.offsets[names.index(n)],
+                                            truth.offsets[names.index(n)]).sum()) for n in heldout)
+        inv = r.meta.get("inverted_mappings")
+        inv_rows.append([label, fl, co, int(np.sum(inv)) if inv is not None else ""])
+    t_inv = Table(title="Inverted triangles over the held-out expressions",
+                  columns=["method", "flipped vs. artist", "collapsed (<20% area)", "blended mappings det<=0"],
+                  rows=inv_rows)
+    return Evaluation(t31, t32, t_inv)
+
+
+class BlendingStudy(NamedTuple):
+    table: Table
+    figure: File
+
+
+@node("mesh.blending_study", version=1)
+def blending_study(dt: Rig, examples: Rig, regions: Regions, *,
+                   training: Annotated[list, Param("names of the artist examples")],
+                   seed: Annotated[int, Param("seed the demo assets were made with")] = 0,
+                   target_spacing: Annotated[float | None, Param("as in mesh.demo_assets", gt=0)] = None,
+                   figure: Annotated[str, OutputFile("PNG of linear vs polar blending (fig. 3.5)")] = "fig3_5_blending.png"
+                   ) -> BlendingStudy:
+    """Linear vs polar blending on in-between mixes of two training examples (demo only: the
+    artist's sculpt of a mix comes from the demo character's rules). Seed fig. 3.5."""
+    from . import demo, evaluation as ev, figures
+    from .character import character_transfer as ct_fn, training_indices
+    from .solver import GradientSolver
+
+    d = demo.make_demo(seed=seed, target_spacing=target_spacing)
+    pts, tri = d["target_points"], d["target_triangles"]
+    if len(pts) != len(dt.neutral.points):
+        raise InputError("blending_study needs the demo assets made with the same seed and target_spacing")
+    idx = training_indices(dt.names, training, where="rough rig")
+    ex = training_indices(examples.names, training, where="artist examples")
+    solver = GradientSolver(pts, tri, pins=dt.meta.get("pins"))
+    rows, worst = [], None
+    for combo in demo.COMBINATIONS:
+        if not all(n in training for n in combo):
+            continue
+        truth = demo.artist_combination(demo.CHARACTER, combo, pts, d["target_uv"], d["target_part"])
+        rough = sum(w * dt.offsets[dt.names.index(n)] for n, w in combo.items())
+        row = [" + ".join(f"{w:g} {n}" for n, w in combo.items()), ev.rmse(rough, truth)]
+        outs = {}
+        for blend in ("polar", "linear"):
+            o, info = ct_fn(solver, rough[None], dt.offsets[idx], examples.offsets[ex], regions.labels, blend=blend)
+            outs[blend] = o[0]
+            row += [ev.rmse(o[0], truth), int(ev.flipped_triangles(pts, tri, o[0], truth).sum()),
+                    int(ev.collapsed_triangles(pts, tri, o[0], truth).sum()), int(info["inverted_mappings"][0])]
+        rows.append(row)
+        bad = sum(row[3:6]) + sum(row[7:10])
+        if worst is None or bad > worst[0]:
+            worst = (bad, row[0], rough, outs, truth)
+    if worst is None:
+        raise InputError(f"none of the demo's mixes uses only the training examples {training}")
+    _, label, rough, outs, truth = worst
+    flips = {f"{b} blending": ev.flipped_triangles(pts, tri, o, truth) | ev.collapsed_triangles(pts, tri, o, truth)
+             for b, o in outs.items()}
+    with atomic_path(figure) as tmp:
+        figures.plot_blending(tmp, pts, tri, {"artist": truth, "linear blending": outs["linear"],
+                                             "polar blending": outs["polar"]},
+                              {"linear blending": flips["linear blending"], "polar blending": flips["polar blending"]},
+                              title=f"{label}: flipped or collapsed triangles in red")
+    table = Table(title="Linear vs polar blending on mixes of two training examples (RMSE cm, triangle counts)",
+                  columns=["mix", "DT RMSE", "polar RMSE", "polar flipped", "polar collapsed", "polar det<=0",
+                           "linear RMSE", "linear flipped", "linear collapsed", "linear det<=0"], rows=rows)
+    return BlendingStudy(table, File(str(figure)))
+
+
+class Figures(NamedTuple):
+    error_maps: File
+    regions_figure: File
+
+
+@node("mesh.figures", version=1)
+def figures_node(truth: Rig, dt: Rig, ct: Rig, regions: Regions, ct_hand: Rig | None = None,
+                 hand_regions: Regions | None = None, *,
+                 expression: Annotated[str | None, Param("expression of the heat maps; None: the held-out one "
+                                                         "where DT errs most")] = None,
+                 error_maps: Annotated[str, OutputFile("PNG of per-method error heat maps (fig. 3.7)")] = "fig3_7_error_maps.png",
+                 regions_figure: Annotated[str, OutputFile("PNG of the segmentation (fig. 3.4)")] = "fig3_4_regions.png"
+                 ) -> Figures:
+    """Error heat maps per method (seed fig. 3.7) and the region segmentation (fig. 3.4)."""
+    from . import evaluation as ev, figures
+
+    names = list(truth.names)
+    training = list(ct.meta.get("training", []))
+    if expression is None:
+        held = [n for n in names if n not in training] or names
+        expression = max(held, key=lambda n: ev.rmse(dt.offsets[names.index(n)], truth.offsets[names.index(n)]))
+    if expression not in names:
+        raise InputError(f"expression {expression!r} is not in the rig ({', '.join(names[:6])} ...)")
+    k = names.index(expression)
+    results = {"DT": dt.offsets[k]}
+    if ct_hand is not None:
+        results["CT hand regions"] = ct_hand.offsets[k]
+    results["CT"] = ct.offsets[k]
+    with atomic_path(error_maps) as tmp:
+        figures.plot_error_maps(tmp, truth.neutral.points, truth.neutral.triangles, results, truth.offsets[k],
+                                title=f"{expression} (held-out): error vs. the artist's sculpt")
+    panels = {"automatic": regions.labels}
+    if hand_regions is not None:
+        panels["hand-made"] = hand_regions.labels
+    with atomic_path(regions_figure) as tmp:
+        figures.plot_regions(tmp, truth.neutral.points, truth.neutral.triangles, panels,
+                             title="hierarchical region segmentation")
+    return Figures(File(str(error_maps)), File(str(regions_figure)))
+
+
+class Suggestion(NamedTuple):
+    ranking: Table
+    check: Table
+    figure: File
+
+
+@node("mesh.suggest_next", version=1)
+def suggest_next(dt: Rig, regions: Regions, truth: Rig | None = None, *,
+                 training: Annotated[list, Param("names of the examples already sculpted")],
+                 count: Annotated[int, Param("how many suggestions", ge=1)] = 4,
+                 n_random: Annotated[int, Param("random orders to compare with (needs truth)", ge=0)] = 4,
+                 seed: Annotated[int, Param("seed of the random orders")] = 0,
+                 figure: Annotated[str, OutputFile("PNG of the error curve")] = "suggest_next.png") -> Suggestion:
+    """Rank the expressions the artist should sculpt next by how much of the motion the current
+    examples leave unexplained they would explain (beyond the seed). With `truth`, check the
+    ranking against random orders."""
+    from . import figures, suggest
+    from .character import training_indices
+    from .segmentation import region_vertices
+    from .solver import GradientSolver
+
+    idx = training_indices(dt.names, training, where="rough rig")
+    members = region_vertices(regions.labels, dt.neutral.triangles, len(dt.neutral.points))
+    order, shares = suggest.rank_next_examples(dt.offsets, idx, members, n=count)
+    ranking = Table(title="What to sculpt next", columns=["rank", "expression", "share of unexplained motion explained"],
+                    rows=[[i + 1, dt.names[k], s] for i, (k, s) in enumerate(zip(order, shares))])
+    rows = []
+    if truth is not None and n_random > 0:
+        solver = GradientSolver(dt.neutral.points, dt.neutral.triangles, pins=dt.meta.get("pins"))
+        sug, rnd = suggest.evaluate_order(solver, dt.offsets, truth.offsets, idx, order, regions.labels,
+                                          steps=count, n_random=n_random, seed=seed,
+                                          on_progress=progress.callback("checking the ranking",
+                                                                        (1 + n_random) * count + 1))
+        rows = [[j, float(sug[j]), float(rnd[:, j].mean()), float(rnd[:, j].min()), float(rnd[:, j].max())]
+                for j in range(len(sug))]
+        x = np.arange(len(sug))
+        curves = {"suggested order": (x, sug, None, None),
+                  f"random orders (n={n_random})": (x, rnd.mean(0), rnd.min(0), rnd.max(0))}
+        with atomic_path(figure) as tmp:
+            figures.plot_suggestion_curve(tmp, curves, ylabel="mean RMSE over all expressions (cm)",
+                                          title="Character Transfer error as examples are added")
+    else:
+        curves = {"greedy ranking": (np.arange(1, len(shares) + 1), np.asarray(shares), None, None)}
+        with atomic_path(figure) as tmp:
+            figures.plot_suggestion_curve(tmp, curves, ylabel="share of unexplained motion explained",
+                                          title="what to sculpt next")
+    check = Table(title="Mean RMSE (cm) over all expressions after adding examples",
+                  columns=["examples added", "suggested order", "random mean", "random min", "random max"],
+                  rows=rows, notes="" if rows else "no ground truth given: ranking not checked")
+    return Suggestion(ranking, check, File(str(figure)))

@@ -1,0 +1,233 @@
+"""Blendshape rigs and meshes in USD: readers, the rig writer, and their nodes.
+
+Reading: a ``UsdGeom.Mesh`` (the first one, or the prim at `prim`) with its points and
+polygons (fan-triangulated, :func:`kagura.nodes.mesh.meshio.triangulate`), and for a rig the
+``UsdSkel.BlendShape`` targets bound to it through ``skel:blendShapes`` /
+``skel:blendShapeTargets``, dense or sparse (``pointIndices``). Points are read in the mesh's
+local space at the default time; ``metersPerUnit`` is kept in the rig's meta.
+
+Writing: the rig as a UsdSkel stage through the one writer of the project
+(:func:`kagura.nodes.usd.skel.write_skel_stage`): a single-joint skeleton, the mesh with one
+BlendShape per shape (names kept, ARKit names included), the region segmentation as the
+per-face primvar ``kagura:region`` (plus KaguraRegionsAPI with the region names) and an
+optional preview animation that plays every blendshape in turn.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+
+from kagura.nodes.errors import InputError
+from kagura.nodes.mesh.types import Regions
+from kagura.runner import InputFile, OutputFile, Param, node, provenance
+from kagura.runner.types import Mesh, Rig, Stage
+
+__all__ = ["read_usd_mesh", "read_usd_rig", "write_rig_stage", "preview_weights",
+           "read_mesh", "read_rig", "write_rig"]
+
+
+def _open(path):
+    from pxr import Usd
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such USD file")
+    stage = Usd.Stage.Open(str(path))
+    if stage is None:
+        raise InputError(f"{path}: USD cannot open it")
+    return stage
+
+
+def _find_mesh(stage, path, prim):
+    from pxr import UsdGeom
+
+    if prim:
+        p = stage.GetPrimAtPath(prim)
+        if not p or not p.IsA(UsdGeom.Mesh):
+            raise InputError(f"{path}: no Mesh prim at {prim}")
+        return UsdGeom.Mesh(p)
+    meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+    if not meshes:
+        raise InputError(f"{path}: the stage has no Mesh prim")
+    return meshes[0]
+
+
+def _mesh_arrays(mesh, path, repair):
+    from kagura.nodes.mesh.meshio import check_mesh, triangulate
+
+    where = f"{path}:{mesh.GetPath()}"
+    pts = np.asarray(mesh.GetPointsAttr().Get() or [], dtype=np.float64).reshape(-1, 3)
+    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get() or [], dtype=np.int64)
+    idx = np.asarray(mesh.GetFaceVertexIndicesAttr().Get() or [], dtype=np.int64)
+    if len(pts) == 0 or len(counts) == 0:
+        raise InputError(f"{where}: the mesh is empty ({len(pts)} points, {len(counts)} faces)")
+    try:
+        tri, tri_to_face = triangulate(counts, idx)
+    except InputError as e:
+        raise InputError(f"{where}: {e}") from None
+    keep_faces = tri_to_face
+    p, t, dropped = check_mesh(pts, tri, where=where, repair=repair)
+    if dropped:
+        from kagura.nodes.mesh.gradient import degenerate_triangles
+
+        keep = np.setdiff1d(np.arange(len(tri)), degenerate_triangles(pts, tri))
+        keep_faces = tri_to_face[keep]
+    return Mesh(points=p, triangles=t, name=str(mesh.GetPrim().GetName()), tri_to_face=keep_faces,
+                face_counts=counts, face_indices=idx)
+
+
+def read_usd_mesh(path, *, prim="", repair="error"):
+    """Read a mesh from a USD file (first Mesh prim, or the one at `prim`).
+
+    Returns
+    -------
+    Mesh
+    """
+    stage = _open(path)
+    return _mesh_arrays(_find_mesh(stage, path, prim), path, repair)
+
+
+def read_usd_rig(path, *, prim="", repair="error"):
+    """Read a blendshape rig (neutral mesh + UsdSkel BlendShapes) from a USD file.
+
+    The mesh is the first Mesh with ``skel:blendShapes``, or the one at `prim`.
+
+    Returns
+    -------
+    Rig
+    """
+    from pxr import UsdGeom, UsdSkel
+
+    stage = _open(path)
+    if not prim:
+        for p in stage.Traverse():
+            if p.IsA(UsdGeom.Mesh) and UsdSkel.BindingAPI(p).GetBlendShapesAttr().HasAuthoredValue():
+                prim = str(p.GetPath())
+                break
+    geom = _find_mesh(stage, path, prim)
+    mesh = _mesh_arrays(geom, path, repair)
+    where = f"{path}:{geom.GetPath()}"
+    binding = UsdSkel.BindingAPI(geom.GetPrim())
+    tokens = list(binding.GetBlendShapesAttr().Get() or [])
+    targets = list(binding.GetBlendShapeTargetsRel().GetTargets() or [])
+    if len(tokens) != len(targets):
+        raise InputError(f"{where}: skel:blendShapes has {len(tokens)} names but skel:blendShapeTargets "
+                         f"{len(targets)} targets")
+    V = mesh.n_vertices
+    offsets = np.zeros((len(tokens), V, 3))
+    for k, (name, target) in enumerate(zip(tokens, targets)):
+        bs = UsdSkel.BlendShape(stage.GetPrimAtPath(target))
+        if not bs:
+            raise InputError(f"{where}: blendshape {name!r} targets {target}, which is not a BlendShape")
+        off = np.asarray(bs.GetOffsetsAttr().Get() or [], dtype=np.float64).reshape(-1, 3)
+        ind = bs.GetPointIndicesAttr().Get()
+        if ind is not None and len(ind):
+            ind = np.asarray(ind, dtype=np.int64)
+            if len(ind) != len(off):
+                raise InputError(f"{target}: {len(off)} offsets for {len(ind)} pointIndices")
+            if ind.min() < 0 or ind.max() >= V:
+                raise InputError(f"{target}: pointIndices reach {int(ind.max())} but the mesh has {V} points")
+            offsets[k, ind] = off
+        else:
+            if len(off) != V:
+                raise InputError(f"{target}: blendshape {name!r} has {len(off)} offsets but the mesh has "
+                                 f"{V} points (and no pointIndices)")
+            offsets[k] = off
+        bad = np.argwhere(~np.isfinite(offsets[k]))
+        if len(bad):
+            raise InputError(f"{target}: blendshape {name!r} has a non-finite offset at point {int(bad[0, 0])}")
+    return Rig(neutral=mesh, names=[str(t) for t in tokens], offsets=offsets,
+               meta={"source": str(path), "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage))})
+
+
+def preview_weights(n_shapes, *, frames_per_shape=12):
+    """Weights [shape=(n_shapes * frames_per_shape, n_shapes)]: each shape rises and falls in turn."""
+    t = np.linspace(0, np.pi, frames_per_shape)
+    w = np.zeros((n_shapes * frames_per_shape, n_shapes))
+    for k in range(n_shapes):
+        w[k * frames_per_shape:(k + 1) * frames_per_shape, k] = np.sin(t)
+    return w
+
+
+def write_rig_stage(path, rig, *, regions=None, region_names=None, preview=False, fps=24.0,
+                    meters_per_unit=0.01, frames_per_shape=12, sparse=False, prov=None):
+    """Write `rig` as a UsdSkel stage (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+    rig : Rig
+    regions : np.ndarray [shape=(F,), int] or None
+        Region of every triangle, written as the per-face primvar ``kagura:region``.
+    region_names : list of str or None
+    preview : bool
+        Add a SkelAnimation that plays every blendshape in turn.
+    sparse : bool
+        Write only the moving points of every blendshape (``pointIndices``).
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from .skel import SkelAnimation, Skeleton, SkinnedMesh, write_skel_stage
+
+    tri = np.asarray(rig.neutral.triangles, dtype=np.int64)
+    face_primvars, reg = {}, None
+    if regions is not None:
+        labels = np.asarray(regions, dtype=np.int64)
+        if labels.shape != (len(tri),):
+            raise InputError(f"regions label {len(labels)} triangles but the rig's mesh has {len(tri)}")
+        face_primvars["kagura:region"] = labels
+        names = list(region_names) if region_names is not None else [f"region{r}" for r in range(int(labels.max()) + 1)]
+        reg = {"mesh": "Face", "names": names, "depth": 0}
+    mesh = SkinnedMesh(name="Face", points=np.asarray(rig.neutral.points), face_counts=np.full(len(tri), 3),
+                       face_indices=tri.reshape(-1), blendshape_names=list(rig.names),
+                       blendshape_offsets=np.asarray(rig.offsets), face_primvars=face_primvars,
+                       sparse_blendshapes=sparse)
+    skeleton = Skeleton(names=["root"], parents=np.array([-1]), rest_translations=np.zeros((1, 3)))
+    anim = None
+    if preview and len(rig.names):
+        w = preview_weights(len(rig.names), frames_per_shape=frames_per_shape)
+        anim = SkelAnimation(n_frames=len(w), blendshape_names=list(rig.names), blendshape_weights=w)
+    return write_skel_stage(path, skeleton=skeleton, meshes=[mesh], animation=anim, fps=fps,
+                            meters_per_unit=meters_per_unit, provenance=prov, regions=reg)
+
+
+# --------------------------------------------------------------------------- nodes
+Repair = Annotated[str, Param("what to do with zero-area triangles: 'error' or 'drop_degenerate'",
+                              choices=("error", "drop_degenerate"))]
+
+
+@node("usd.read_mesh", version=1, output="mesh")
+def read_mesh(*, path: Annotated[str, InputFile("a .usd/.usda/.usdc file")],
+              prim: Annotated[str, Param("path of the Mesh prim; empty: the first Mesh")] = "",
+              repair: Repair = "error") -> Mesh:
+    """Read a mesh from USD (polygons fan-triangulated)."""
+    return read_usd_mesh(path, prim=prim, repair=repair)
+
+
+@node("usd.read_rig", version=1, output="rig")
+def read_rig(*, path: Annotated[str, InputFile("a .usd/.usda/.usdc file with UsdSkel BlendShapes")],
+             prim: Annotated[str, Param("path of the Mesh prim; empty: the first with blendshapes")] = "",
+             repair: Repair = "error") -> Rig:
+    """Read a blendshape rig (neutral + named UsdSkel BlendShapes, dense or sparse) from USD."""
+    return read_usd_rig(path, prim=prim, repair=repair)
+
+
+@node("usd.write_rig", version=1, output="stage")
+def write_rig(rig: Rig, regions: Regions | None = None, *,
+              path: Annotated[str, OutputFile("the .usda/.usdc to write")] = "rig.usda",
+              preview: Annotated[bool, Param("add an animation that plays every blendshape in turn")] = True,
+              fps: Annotated[float, Param("frames per second of the preview", gt=0)] = 24.0,
+              meters_per_unit: Annotated[float, Param("stage metersPerUnit (0.01: cm)", gt=0)] = 0.01,
+              sparse: Annotated[bool, Param("write only the moving points of each blendshape")] = False) -> Stage:
+    """Write a rig as a UsdSkel stage: neutral, every blendshape, regions as a face primvar."""
+    labels = names = None
+    if regions is not None:
+        labels, names = regions.labels, regions.names
+    write_rig_stage(path, rig, regions=labels, region_names=names, preview=preview, fps=fps,
+                    meters_per_unit=meters_per_unit, sparse=sparse, prov=provenance())
+    return Stage(str(path))
+
