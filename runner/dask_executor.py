@@ -394,7 +394,8 @@ def execute_plan(client, plan: Plan, *, retries: int = 2, on_done=None, on_tick=
             if not batch:
                 time.sleep(poll)
     except KeyboardInterrupt:
-        client.cancel([f for f in futures.values() if not f.done()], force=True)
+        # not force=True: a task another client also wants (same key, another farm) goes on for it
+        client.cancel([f for f in futures.values() if not f.done()])
         for task in plan.tasks.values():
             if task.outcome is None:
                 _apply(plan, task, {"status": "skipped", "error": "cancelled: the run was interrupted"})

@@ -2,7 +2,9 @@
 
 1. Throughput: a farm of CPU-bound instances (one `farmtest.burn` node each: pure Python that
    holds the GIL) on a LocalCluster of 1 worker process, then of 2, each on a fresh cache.
-   The clusters are started before the clock starts (their start-up is reported apart).
+   The clusters are started before the clock starts (their start-up is reported apart). The
+   same function run as bare dask tasks on the same cluster is the baseline: when the farm's
+   speed-up falls short of it, kagura is the cause; when both fall short, the machine is busy.
 2. Overhead: a 1,000-node graph of trivial nodes (500 `core.number`, 500 `core.sum` of two of
    them) run by the local executor (one thread) and by the dask executor (1 and 2 workers),
    each on a fresh cache; overhead per task = (dask - local) / nodes. Both write the same
@@ -51,6 +53,12 @@ def _cluster(n: int):
     return cluster, client, time.perf_counter() - t0
 
 
+def _raw_burn(seed, n):
+    from tests.farm.farm_nodes import burn
+
+    return burn(seed=seed, n=n)
+
+
 def bench_throughput(tmp: Path, instances: int, burn: int) -> dict:
     from kagura.runner.farm import MatrixRow, farm
 
@@ -63,6 +71,11 @@ def bench_throughput(tmp: Path, instances: int, burn: int) -> dict:
     for n in (1, 2):
         cluster, client, start_s = _cluster(n)
         try:
+            # baseline: the same function as bare dask tasks (no kagura), to tell the machine's
+            # contention from kagura's own cost
+            t0 = time.perf_counter()
+            client.gather(client.map(_raw_burn, range(instances), n=burn, pure=False))
+            raw = time.perf_counter() - t0
             t0 = time.perf_counter()
             res = farm(graph, rows, out=tmp / f"farm{n}", cache=tmp / f"cache-burn{n}", scheduler=cluster.scheduler_address,
                        sets={"n": burn})
@@ -72,7 +85,7 @@ def bench_throughput(tmp: Path, instances: int, burn: int) -> dict:
             cluster.close()
         assert res.ok, [i.error for i in res.instances if i.error]
         node_s = [i.compute_s() for i in res.instances]
-        out[n] = {"wall": wall, "start": start_s, "node_mean": sum(node_s) / len(node_s)}
+        out[n] = {"wall": wall, "raw": raw, "start": start_s, "node_mean": sum(node_s) / len(node_s)}
     return {
         "instances": instances,
         "burn_iterations": burn,
@@ -82,6 +95,10 @@ def bench_throughput(tmp: Path, instances: int, burn: int) -> dict:
         "throughput_inst_per_s_1w": instances / out[1]["wall"],
         "throughput_inst_per_s_2w": instances / out[2]["wall"],
         "speedup_2w_vs_1w_ratio": out[1]["wall"] / out[2]["wall"],
+        "raw_dask_s_1w": out[1]["raw"],
+        "raw_dask_s_2w": out[2]["raw"],
+        "raw_dask_speedup_2w_vs_1w_ratio": out[1]["raw"] / out[2]["raw"],
+        "farm_vs_raw_dask_ratio_2w": out[2]["wall"] / out[2]["raw"],
         "cluster_start_s_1w": out[1]["start"],
         "cluster_start_s_2w": out[2]["start"],
     }
@@ -157,10 +174,12 @@ def main(argv=None) -> int:
     print(f"farm benchmark ({os.cpu_count()} CPUs, 1-minute load average {load:.2f} at start, "
           f"{figures['loadavg_1min_at_end']:.2f} at the end: other processes skew every figure)\n")
     print(f"throughput: {tp['instances']} CPU-bound instances, {tp['burn_node_s_mean_1w']:.2f} s each on 1 worker")
-    print(f"  {'workers':<8}{'farm s':>10}{'instances/s':>14}{'cluster start s':>18}")
+    print(f"  {'workers':<8}{'farm s':>10}{'instances/s':>14}{'bare dask s':>14}{'cluster start s':>18}")
     for w in (1, 2):
-        print(f"  {w:<8}{tp[f'farm_s_{w}w']:>10.2f}{tp[f'throughput_inst_per_s_{w}w']:>14.2f}{tp[f'cluster_start_s_{w}w']:>18.2f}")
-    print(f"  speed-up 2 vs 1 workers: {tp['speedup_2w_vs_1w_ratio']:.2f}x (target >= 1.7x)\n")
+        print(f"  {w:<8}{tp[f'farm_s_{w}w']:>10.2f}{tp[f'throughput_inst_per_s_{w}w']:>14.2f}"
+              f"{tp[f'raw_dask_s_{w}w']:>14.2f}{tp[f'cluster_start_s_{w}w']:>18.2f}")
+    print(f"  speed-up 2 vs 1 workers: {tp['speedup_2w_vs_1w_ratio']:.2f}x (target >= 1.7x); the same function as "
+          f"bare dask tasks: {tp['raw_dask_speedup_2w_vs_1w_ratio']:.2f}x\n")
     print(f"overhead: {ov['nodes']}-node graph (500 core.number + 500 core.sum), fresh cache each")
     print(f"  {'executor':<22}{'s':>8}{'ms/node':>10}{'vs local':>10}{'cached rerun s':>16}")
     print(f"  {'local (1 thread)':<22}{ov['local_s']:>8.2f}{ov['local_per_node_ms']:>10.2f}{1.0:>10.2f}{ov['local_cached_rerun_s']:>16.2f}")
