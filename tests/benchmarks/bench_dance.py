@@ -1,0 +1,251 @@
+"""DanceDJ benchmark: library analysis and transition table at the seed's scale, candidate
+queries, and one mixer frame.
+
+The seed's library: 16 dances of about 3 minutes; here 60 fps and 100 joints (the CMU rig
+of ../shared). Clips are synthetic (smooth random joint motion with accents on a beat grid
+at 96-140 BPM) unless --bvh gives a real dance, which is then looped to the length asked.
+
+    .venv/bin/python tests/benchmarks/bench_dance.py                  # full size
+    .venv/bin/python tests/benchmarks/bench_dance.py --clips 4 --minutes 0.5 --json out/bench_dance.json
+
+Baselines, measured in the same run: the transition table against a per-pair loop of the
+same closed form (Kovar's alignment one pair of beats at a time, timed on a sample of pairs
+and scaled), the mixer frame's FK against a per-joint Python loop.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from kagura.nodes.motion import analysis, quat  # noqa: E402
+from kagura.nodes.motion.demo import humanoid_skeleton  # noqa: E402
+from kagura.nodes.motion.library import build_library, candidates, transition_table  # noqa: E402
+from kagura.nodes.motion.mixer import MasterClock, Mixer  # noqa: E402
+from kagura.nodes.motion.skeleton import clip_positions, pose_positions  # noqa: E402
+from kagura.nodes.motion.types import MotionLibrary, TransitionTable  # noqa: E402
+from kagura.runner.types import MotionClip  # noqa: E402
+
+
+def skeleton_100():
+    """The demo humanoid plus finger chains: 100 joints (as many as the CMU rig)."""
+    sk = humanoid_skeleton()
+    names, parents, offsets = list(sk["joint_names"]), list(sk["parents"]), [list(o) for o in sk["offsets"]]
+    hands = [names.index("LeftHand"), names.index("RightHand")]
+    k = 0
+    while len(names) < 100:
+        h = hands[k % 2]
+        side = 1.0 if k % 2 == 0 else -1.0
+        f = (k // 2) % 5
+        prev = h
+        for seg in range(3):
+            if len(names) >= 100:
+                break
+            names.append(f"{'Left' if side > 0 else 'Right'}Finger{f}_{seg}_{k // 10}")
+            parents.append(prev)
+            offsets.append([side * (3.0 if seg else 4.0), 0.0, (f - 2) * 1.5 if seg == 0 else 0.0])
+            prev = len(names) - 1
+        k += 1
+    return names, np.array(parents), np.array(offsets, dtype=float)
+
+
+def synthetic_clip(name, names, parents, offsets, seconds, fps, bpm, rng):
+    T = int(seconds * fps)
+    J = len(names)
+    t = np.arange(T) / fps
+    period = 60.0 / bpm
+    # joint angles reach key values on the beats (smoothstep between them): Weight Effort
+    # has its minima on the beat grid, as in the demo dances
+    n_beats = int(np.ceil(seconds / period)) + 2
+    keys = rng.normal(0.0, 0.35, size=(n_beats, J, 3))
+    u = t / period
+    k = np.floor(u).astype(int)
+    s = u - k
+    s = (3 * s * s - 2 * s ** 3)[:, None, None]
+    eul = (1 - s) * keys[k] + s * keys[k + 1]
+    rot = quat.from_euler(eul, "ZYX")
+    root = np.c_[20 * np.sin(0.1 * t), 95 + 3 * np.sin(2 * np.pi * t / period), 20 * np.cos(0.13 * t)]
+    beats = np.arange(0.0, seconds, period)
+    return MotionClip(name=name, joint_names=names, parents=parents, offsets=offsets, root_translation=root,
+                      rotations=rot, fps=fps, meta={"music": {"bpm": bpm, "beat_times": beats.tolist(),
+                                                              "downbeat_times": beats[::4].tolist()}})
+
+
+def looped_bvh(path, name, seconds, rng):
+    from kagura.nodes.motion.bvh import read_bvh
+
+    c = MotionClip(**read_bvh(path))
+    T = int(seconds * c.fps)
+    start = int(rng.integers(0, len(c.rotations)))
+    idx = (start + np.arange(T)) % len(c.rotations)
+    return MotionClip(name=name, joint_names=c.joint_names, parents=c.parents, offsets=c.offsets,
+                      root_translation=c.root_translation[idx], rotations=c.rotations[idx], fps=c.fps, meta={})
+
+
+def per_pair_baseline(lib, n_pairs, rng, window, samples):
+    """Seconds per beat pair for Kovar's closed form evaluated one pair at a time."""
+    fps = lib.meta["fps"]
+    clouds = []
+    for clip, beats in zip(lib.clips[:2], lib.beat_times[:2]):
+        starts = np.round(np.asarray(beats) * fps).astype(int)
+        xz, y, w = analysis.pose_windows(clip_positions(clip), starts, window, samples)
+        clouds.append((xz, y))
+    (xa, ya), (xb, yb) = clouds
+    ii = rng.integers(0, len(xa), n_pairs)
+    jj = rng.integers(0, len(xb), n_pairs)
+    t0 = time.perf_counter()
+    for i, j in zip(ii, jj):
+        analysis.pose_distance(xa[i:i + 1], ya[i:i + 1], xb[j:j + 1], yb[j:j + 1], w)
+    return (time.perf_counter() - t0) / n_pairs
+
+
+def fk_loop(parents, offsets, root, rot):
+    pos = np.empty((len(parents), 3))
+    g = np.empty((len(parents), 4))
+    pos[0], g[0] = root, rot[0]
+    for j in range(1, len(parents)):
+        p = parents[j]
+        g[j] = quat.mul(g[p], rot[j])
+        pos[j] = pos[p] + quat.rotate(g[p], offsets[j])
+    return pos
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--clips", type=int, default=16)
+    ap.add_argument("--minutes", type=float, default=3.0)
+    ap.add_argument("--fps", type=float, default=60.0)
+    ap.add_argument("--bvh", type=Path, default=None, help="loop this real dance instead of synthetic clips")
+    ap.add_argument("--queries", type=int, default=2000)
+    ap.add_argument("--frames", type=int, default=3000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--traced-memory", action="store_true", help="also trace numpy allocations (a second, untimed pass)")
+    ap.add_argument("--json", type=Path, default=None, help="write the figures as one flat JSON object")
+    a = ap.parse_args(argv)
+    rng = np.random.default_rng(a.seed)
+    seconds = a.minutes * 60.0
+
+    names, parents, offsets = skeleton_100()
+    t0 = time.perf_counter()
+    if a.bvh:
+        clips = [looped_bvh(a.bvh, f"dance{c:02d}", seconds, rng) for c in range(a.clips)]
+    else:
+        bpms = np.linspace(96, 140, a.clips)
+        clips = [synthetic_clip(f"dance{c:02d}", names, parents, offsets, seconds, a.fps, float(bpms[c]), rng)
+                 for c in range(a.clips)]
+    t_make = time.perf_counter() - t0
+    J = len(clips[0].joint_names)
+
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 ** 2
+    t0 = time.perf_counter()
+    lib = MotionLibrary(**build_library(clips, name="bench"))
+    t_analysis = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    tab = TransitionTable(**transition_table(lib))
+    t_table = time.perf_counter() - t0
+    rss_after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 ** 2
+    peak_analysis = peak_table = None
+    if a.traced_memory:
+        # a second pass under tracemalloc (which slows numpy allocation, so it is not timed)
+        tracemalloc.start()
+        lib2 = MotionLibrary(**build_library(clips, name="bench"))
+        peak_analysis = tracemalloc.get_traced_memory()[1]
+        tracemalloc.reset_peak()
+        TransitionTable(**transition_table(lib2))
+        peak_table = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        del lib2
+    n_beats = int(tab.offsets[-1])
+    fps = lib.meta["fps"]
+    window = max(int(round(tab.meta["window_s"] * fps)), 1)
+    per_pair = per_pair_baseline(lib, 300, rng, window, tab.meta["samples"])
+    t_table_baseline = per_pair * n_beats * n_beats
+
+    # candidate queries: random source clip, beat and target clip
+    C = len(lib.clips)
+    qs = [(int(rng.integers(C)), int(rng.integers(C))) for _ in range(a.queries)]
+    times = []
+    for ca, cb in qs:
+        i = int(rng.integers(0, tab.offsets[ca + 1] - tab.offsets[ca]))
+        t0 = time.perf_counter()
+        candidates(tab, ca, i, cb, k=5)
+        times.append(time.perf_counter() - t0)
+    q_med, q_p99 = float(np.median(times)), float(np.percentile(times, 99))
+
+    # one mixer frame: two decks playing, crossfader in the middle, blend + FK (+ foot lock)
+    m = Mixer(lib.clips[0], MasterClock(120.0), lib, tab)
+    for act in ({"do": "load", "deck": "A", "clip": 0}, {"do": "load", "deck": "B", "clip": 1},
+                {"do": "play", "deck": "A"}, {"do": "play", "deck": "B"}, {"do": "sync", "deck": "A"},
+                {"do": "sync", "deck": "B"}, {"do": "crossfader", "value": 0.5}):
+        m.apply(act)
+    for _ in range(50):
+        m.positions(*m.tick(1 / 60))
+    ft = []
+    for _ in range(a.frames):
+        t0 = time.perf_counter()
+        r, q = m.tick(1 / 60)
+        m.positions(r, q)
+        ft.append(time.perf_counter() - t0)
+    f_med, f_p99 = float(np.median(ft)), float(np.percentile(ft, 99))
+    r, q = m.pose()
+    n = 500
+    t0 = time.perf_counter()
+    for _ in range(n):
+        pose_positions(m.parents, m.offsets, r, q)
+    fk_ours = (time.perf_counter() - t0) / n
+    t0 = time.perf_counter()
+    for _ in range(n):
+        fk_loop(m.parents, m.offsets, r, q)
+    fk_loop_s = (time.perf_counter() - t0) / n
+    rss_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 ** 2
+
+    if peak_analysis is not None:
+        extra = {"analysis_peak_traced_gb": round(peak_analysis / 1024 ** 3, 3),
+                 "table_peak_traced_gb": round(peak_table / 1024 ** 3, 3)}
+    else:
+        extra = {}
+    res = {
+        "clips": C, "minutes_per_clip": a.minutes, "fps": fps, "joints": J, "beats_total": n_beats,
+        "source": str(a.bvh) if a.bvh else "synthetic",
+        "make_clips_s": round(t_make, 3),
+        "analysis_s": round(t_analysis, 3),
+        "transition_table_s": round(t_table, 3),
+        "analysis_plus_table_s": round(t_analysis + t_table, 3),
+        "clips_data_gb": round(sum(c.rotations.nbytes + c.root_translation.nbytes for c in clips) / 1024 ** 3, 3),
+        "peak_rss_before_analysis_gb": round(rss_before, 3),
+        "peak_rss_after_tables_gb": round(rss_after, 3),
+        "process_peak_rss_gb": round(rss_gb, 3),
+        "table_per_pair_loop_baseline_s": round(t_table_baseline, 1),
+        "table_speedup_vs_per_pair_loop_ratio": round(t_table_baseline / t_table, 1),
+        "query_median_ms": round(1e3 * q_med, 4), "query_p99_ms": round(1e3 * q_p99, 4),
+        "mixer_frame_median_ms": round(1e3 * f_med, 4), "mixer_frame_p99_ms": round(1e3 * f_p99, 4),
+        "fk_matrix_levels_ms": round(1e3 * fk_ours, 4), "fk_per_joint_loop_ms": round(1e3 * fk_loop_s, 4),
+        "fk_speedup_vs_per_joint_loop_ratio": round(fk_loop_s / fk_ours, 1),
+        **extra,
+    }
+    width = max(map(len, res))
+    print("DanceDJ benchmark (machine shared with other jobs: timings are upper bounds)")
+    for k, v in res.items():
+        print(f"  {k:<{width}}  {v}")
+    targets = [("analysis + tables < 60 s", res["analysis_plus_table_s"] < 60),
+               ("peak memory < 2 GB (whole process, clips included)", res["peak_rss_after_tables_gb"] < 2.0),
+               ("candidate query < 1 ms", res["query_median_ms"] < 1.0),
+               ("mixer frame < 0.5 ms", res["mixer_frame_median_ms"] < 0.5)]
+    for label, ok in targets:
+        print(f"  {'PASS' if ok else 'FAIL'}  {label}")
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps(res, indent=1))
+    return res
+
+
+if __name__ == "__main__":
+    main()
