@@ -132,7 +132,7 @@ def beats_from_motion(we: np.ndarray, fps: float, bpm_range=(60.0, 180.0)) -> tu
     Returns
     -------
     bpm : float
-        The tempo whose period maximises the autocorrelation of WE.
+        The tempo at the highest peak of WE's autocorrelation within ``bpm_range``.
     beat_times : np.ndarray [shape=(B,)]
         A constant grid at that tempo, its phase placed where WE is lowest on average.
 
@@ -152,7 +152,13 @@ def beats_from_motion(we: np.ndarray, fps: float, bpm_range=(60.0, 180.0)) -> tu
     if hi <= lo:
         raise InputError(f"the clip ({len(we) / fps:.2f} s) is too short to estimate a tempo")
     r = ac[lo:hi + 1] / (len(x) - lags[lo:hi + 1])
-    k = int(np.argmax(r))
+    # the highest *peak*: a smooth signal's autocorrelation falls with lag, so the plain
+    # maximum would sit at the fastest tempo allowed
+    peaks = np.flatnonzero((r[1:-1] > r[:-2]) & (r[1:-1] >= r[2:])) + 1
+    if len(peaks) == 0:
+        raise InputError(f"no periodic movement between {bpm_range[0]:g} and {bpm_range[1]:g} BPM in the "
+                         f"motion; give the clip's beat times as metadata")
+    k = int(peaks[np.argmax(r[peaks])])
     # parabolic interpolation of the peak: an integer lag alone rounds the tempo to the frame
     # grid (33 frames at 60 fps is 109.1 BPM, not 110) and the grid drifts over a long clip
     frac = 0.0

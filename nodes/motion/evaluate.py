@@ -190,6 +190,12 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot_weight_effort(library, clip, path, seconds: float | None = 8.0) -> None:
     """Seed fig. 5.3: Weight Effort over time, motion beats (circles), music beats (lines)."""
     plt = _plt()
@@ -210,9 +216,7 @@ def plot_weight_effort(library, clip, path, seconds: float | None = 8.0) -> None
     ax.set_ylabel("sum of joint angular speed (rad/s)")
     ax.set_title(f"{library.clips[c].name}: Weight Effort, motion beats and music beats (grey)")
     ax.legend(loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def plot_beat_curve(library, clip, path, seconds: float | None = 8.0) -> None:
@@ -234,9 +238,7 @@ def plot_beat_curve(library, clip, path, seconds: float | None = 8.0) -> None:
     ax.set_xlabel("time (s)")
     ax.set_title(f"{library.clips[c].name}: beat agreement curve (sigma = 0.1 beat)")
     ax.legend(loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def plot_pose_matrix(library, a, b, path, step: int = 3, window_s: float = 1.0 / 3.0, samples: int = 5) -> np.ndarray:
@@ -259,9 +261,7 @@ def plot_pose_matrix(library, a, b, path, step: int = 3, window_s: float = 1.0 /
     ax.set_xlabel(f"{cb.name} time (s)")
     ax.set_ylabel(f"{ca.name} time (s)")
     ax.set_title("pose similarity (Kovar et al. 2002)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
     return d
 
 
@@ -279,6 +279,4 @@ def plot_transition_matrix(library, table, a, b, path, w1: float = 0.5, w2: floa
     ax.set_ylabel(f"beat of {library.clips[a].name}")
     ax.set_title("transition function, eq. 5.1")
     ax.legend(loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
