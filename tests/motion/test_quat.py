@@ -99,3 +99,17 @@ def test_bad_order_is_a_clear_error():
         Q.from_euler([0, 0, 0], "XXY")
     with pytest.raises(ValueError, match="upper case"):
         Q.to_euler(Q.identity(), "XyZ")
+
+
+def test_small_and_large_array_paths_agree():
+    # mul/rotate switch from one small matrix product to component formulas above a size
+    rng = np.random.default_rng(5)
+    a = Q.normalize(rng.normal(size=(3000, 4)))
+    b = Q.normalize(rng.normal(size=(3000, 4)))
+    v = rng.normal(size=(3000, 3))
+    big_mul, big_rot = Q.mul(a, b), Q.rotate(a, v)
+    small_mul = np.concatenate([Q.mul(a[k:k + 10], b[k:k + 10]) for k in range(0, 3000, 10)])
+    small_rot = np.concatenate([Q.rotate(a[k:k + 10], v[k:k + 10]) for k in range(0, 3000, 10)])
+    np.testing.assert_allclose(big_mul, small_mul, atol=1e-14)
+    np.testing.assert_allclose(big_rot, small_rot, atol=1e-13)
+    np.testing.assert_allclose(big_rot, np.einsum("nij,nj->ni", Q.to_matrix(a), v), atol=1e-12)
