@@ -13,7 +13,7 @@ TORCH_SPEC ?= torch==2.13.0
 BPY_SPEC ?= bpy==5.0.1
 APT_PACKAGES := python3-venv libgl1 libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 \
                 libsm6 libice6 libxext6 libxcb1
-DEMO_GRAPHS ?= graphs/hello.yaml
+DEMO_GRAPHS ?= graphs/hello.yaml graphs/character_transfer.yaml graphs/singing_train.yaml graphs/singing_predict.yaml graphs/dance_mix.yaml
 export KAGURA_CACHE ?= $(CURDIR)/.cache/kagura
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
