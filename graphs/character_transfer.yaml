@@ -9,6 +9,8 @@ params:
   seed: {default: 0, doc: "seed of the demo target's triangulation"}
   training: {default: [jawOpen, mouthSmileLeft, eyeBlinkLeft, mouthFunnel], doc: "artist examples to learn from"}
   depth: {default: 4, doc: "region tree depth (2**depth leaves)"}
+  suggestions: {default: 4, doc: "how many next examples to suggest"}
+  random_orders: {default: 4, doc: "random orders the suggestion is checked against"}
 nodes:
   assets:  {type: mesh.demo_assets, params: {seed: "${seed}"}}
   corr:    {type: mesh.correspondence,
@@ -36,7 +38,8 @@ nodes:
                      hand_regions: assets.hand_regions},
             params: {error_maps: character_transfer/fig3_7_error_maps.png, regions_figure: character_transfer/fig3_4_regions.png}}
   suggest: {type: mesh.suggest_next, inputs: {dt: ct.dt, regions: ct.regions, truth: assets.artist},
-            params: {training: "${training}", count: 4, n_random: 4, figure: character_transfer/suggest_next.png}}
+            params: {training: "${training}", count: "${suggestions}", n_random: "${random_orders}",
+                     figure: character_transfer/suggest_next.png}}
   suggest_ranking: {type: core.write_table, inputs: {table: suggest.ranking}, params: {path: character_transfer/suggest_ranking.json}}
   suggest_check: {type: core.write_table, inputs: {table: suggest.check}, params: {path: character_transfer/suggest_check.json}}
   write:   {type: usd.write_rig, inputs: {rig: ct.rig, regions: ct.regions},

@@ -19,8 +19,8 @@ Decisions where the seed is silent
   seed, whose future work asks for better coefficient estimation: on the demo it cuts the
   held-out RMSE where the training examples move a region differently from the input.
 - Weights are bounded to ``[0, 1]`` (the seed's future work names out-of-range coefficients
-  as the source of its artefacts) and lightly ridge-regularised (``ridge`` times the mean
-  squared column norm) so that a training example that does not move a region gets weight 0
+  as the source of its artefacts) and lightly ridge-regularised (``ridge`` times each column's
+  squared norm, with a floor) so that a training example that does not move a region gets weight 0
   there instead of an arbitrary one.
 - ``J_i`` of eq. 3.21 is the gradient from the target's rest mesh to its rough blendshape,
   the same construction as ``s_m`` in eq. 3.5, so a training expression given as input is
@@ -97,7 +97,8 @@ def region_weights(input_offsets, example_offsets, members, *, ridge=1e-4, bound
     members : list of np.ndarray
         Vertices of every region (:func:`~kagura.nodes.mesh.segmentation.region_vertices`).
     ridge : float
-        Ridge weight relative to the mean squared column norm of ``B_r``.
+        Ridge weight of each column relative to its own squared norm (floored at 1e-3 of
+        the mean, so that a column that does not move the region gets weight 0).
     bounds : (float, float)
     confidence : {"explained", "none"}
         ``"explained"`` scales a region's weights by the share of the input's motion there
@@ -119,11 +120,13 @@ def region_weights(input_offsets, example_offsets, members, *, ridge=1e-4, bound
     for r, idx in enumerate(members):
         Br = B[:, idx].reshape(M, -1).T                   # (3n, M)
         vr = v[idx].reshape(-1)
-        scale = float((Br ** 2).sum() / max(M, 1))
-        if scale <= 0 or not np.any(vr):
+        col = (Br ** 2).sum(axis=0)
+        if col.sum() <= 0 or not np.any(vr):
             continue                                      # nothing moves here: identity mapping
-        lam = np.sqrt(ridge * scale)
-        Ba = np.vstack([Br, lam * np.eye(M)])
+        # each column's penalty scales with its own size, so a small motion (a blink) is
+        # shrunk as little as a big one (the jaw); the floor pins unused columns to 0
+        lam = np.sqrt(ridge * np.maximum(col, 1e-3 * col.mean()))
+        Ba = np.vstack([Br, np.diag(lam)])
         va = np.concatenate([vr, np.zeros(M)])
         w = lsq_linear(Ba, va, bounds=bounds, method="bvls").x
         if confidence == "explained":
