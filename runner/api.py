@@ -76,13 +76,18 @@ def run(graph, params: dict | None = None, *, out="out", cache="default", jobs: 
 
 
 def write_run_report(result: RunResult, out_dir: Path) -> Path:
-    """Write ``run.json``: one record per node (status, seconds, cache key, peak memory)."""
+    """Write ``run.json`` (and ``runs/<graph>.json``): one record per node (status, seconds,
+    cache key, peak memory)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "run.json"
     doc = {"graph": result.graph.name, "file": result.graph.file, "params": result.graph.params,
            "ok": result.ok, "counts": result.counts(), "seconds": round(getattr(result, "seconds", 0.0), 4),
            "cache": str(result.cache.root) if result.cache.enabled else None,
            "nodes": [r.to_json() for r in result.records.values()]}
+    text = json.dumps(doc, indent=1, default=str)
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(doc, indent=1, default=str))
+        tmp.write_text(text)
+    # several graphs may share one output folder (make demo does): each also keeps its own copy
+    with atomic_path(out_dir / "runs" / f"{result.graph.name}.json") as tmp:
+        tmp.write_text(text)
     return path
