@@ -280,9 +280,10 @@ def drum_track(beat_times, duration: float, sr: int = 22050, beats_per_bar: int 
     -------
     y : np.ndarray [shape=(round(duration * sr),), float32]
         Peak 0.8. Kick on every beat (louder on downbeats), snare on beats 2 and 4, closed
-        hi-hat on the off-beats, a crash on downbeats.
+        hi-hat on the off-beats, a crash and a 55 Hz bass note on downbeats.
     """
     rng = np.random.default_rng(seed)
+    kick_level = 0.3
     n = int(round(duration * sr))
     y = np.zeros(n)
     beat_times = np.asarray(beat_times, dtype=float)
@@ -296,18 +297,21 @@ def drum_track(beat_times, duration: float, sr: int = 22050, beats_per_bar: int 
     tk = np.arange(int(0.35 * sr)) / sr
     kick = np.sin(2 * np.pi * (50 * tk + 70 * 0.04 * (1 - np.exp(-tk / 0.04)))) * np.exp(-tk / 0.12)
     ts = np.arange(int(0.2 * sr)) / sr
-    snare = (0.6 * rng.standard_normal(len(ts)) + 0.4 * np.sin(2 * np.pi * 190 * ts)) * np.exp(-ts / 0.05)
+    snare = (0.6 * rng.standard_normal(len(ts)) + 0.4 * np.sin(2 * np.pi * 330 * ts)) * np.exp(-ts / 0.05)
     th = np.arange(int(0.06 * sr)) / sr
     hat = np.diff(rng.standard_normal(len(th) + 1)) * np.exp(-th / 0.015)
     tc = np.arange(int(0.4 * sr)) / sr
+    bass = np.sin(2 * np.pi * 55.0 * tc) * np.minimum(tc / 0.005, 1.0) * np.exp(-tc / 0.25)
     crash = np.diff(rng.standard_normal(len(tc) + 1)) * np.exp(-tc / 0.15)
     for b, t0 in enumerate(beat_times):
         pos = b % beats_per_bar
-        add(t0, (1.0 if pos == 0 else 0.8) * kick)
-        # A crash marks the downbeat (the bar's strongest onset, which downbeat estimators
-        # look for); the snare stays light so the two-beat kick-snare period does not win
-        # over the beat period in tempo estimation (octave errors at fast tempi).
+        # Every beat has a kick, so the beat period dominates tempo estimation; the downbeat's
+        # kick is the loudest and carries a bass note and a crash, since downbeat estimators
+        # look for the bar's strongest onset, in the low end (audio.song: below 200 Hz) or
+        # overall. The snare (tone above 200 Hz) marks 2 and 4 lightly.
+        add(t0, (1.0 if pos == 0 else kick_level) * kick)
         if pos == 0:
+            add(t0, 0.5 * bass)
             add(t0, 0.35 * crash)
         if pos in (1, 3):
             add(t0, 0.2 * snare)
