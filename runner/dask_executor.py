@@ -25,6 +25,7 @@ import contextlib
 import importlib
 import logging
 import os
+import shutil
 import signal
 import sys
 import time
@@ -249,8 +250,7 @@ def _worker_name() -> str:
 def _execute(desc: dict, cache_root, *deps) -> dict:
     """Run one node on a worker; returns a small outcome dict (values only for uncached nodes)."""
     t0 = time.perf_counter()
-    out = {"status": "failed", "seconds": 0.0, "worker": _worker_name(), "node": desc["node"],
-           "key": desc["key"].split("-force-")[0]}
+    out = {"status": "failed", "seconds": 0.0, "worker": _worker_name(), "node": desc["node"], "key": desc["key"]}
     bad = [d["node"] for d in deps if d["status"] not in ("ran", "cached")]
     if bad:
         out.update(status="skipped", error=f"skipped: upstream {', '.join(bad)} did not complete")
@@ -258,6 +258,7 @@ def _execute(desc: dict, cache_root, *deps) -> dict:
     cache = _worker_cache(cache_root)
     key = desc["key"]
     slot = _SAMPLER.begin()
+    marker = None
     try:
         nt = _resolve_type(desc)
         in_band = not (nt.cache and cache.enabled)
@@ -284,9 +285,12 @@ def _execute(desc: dict, cache_root, *deps) -> dict:
                 vals.append(got[uport])
             inputs[port] = vals if spec["list"] else vals[0]
         inst = NodeInstance(desc["node"], nt, dict(desc["params"]), {}, [], Loc(desc["location"], None))
+        if cache_root is not None:
+            marker = _running_marker(cache_root, key)
+            marker.mkdir(exist_ok=True)
         token = current_node.set((Reporter(tty=False), desc["node"]))
         info = current_run_info.set({"graph": desc["graph"], "graph_file": desc["graph_file"], "node": desc["node"],
-                                     "node_type": nt.name, "cache_key": key.split("-force-")[0]})
+                                     "node_type": nt.name, "cache_key": key})
         try:
             outputs = run_node(inst, inputs)
         finally:
@@ -295,11 +299,13 @@ def _execute(desc: dict, cache_root, *deps) -> dict:
         if in_band:
             out["values"] = outputs
         else:
-            cache.put(key.split("-force-")[0], nt.name, outputs, {"node": desc["node"], "graph": desc["graph"]})
+            cache.put(key, nt.name, outputs, {"node": desc["node"], "graph": desc["graph"]})
         out["status"] = "ran"
     except Exception as e:  # noqa: BLE001 - a node's failure is its result; dask retries are for dead workers
         out["error"], out["traceback"] = _error_text(e)
     finally:
+        if marker is not None:
+            shutil.rmtree(marker, ignore_errors=True)
         out["seconds"] = time.perf_counter() - t0
         out["peak_rss_mb"] = round(_SAMPLER.end(slot), 1)
     return out
@@ -338,6 +344,16 @@ def _apply(plan: Plan, task: Task, outcome: dict):
             plan.results[gi].values[n] = outcome["values"]
 
 
+#: times a task is resubmitted after dask gave it up as KilledWorker although it never started
+#: (a bystander queued on workers that something else killed)
+BYSTANDER_RESUBMITS = 8
+
+
+def _running_marker(root: str, key: str) -> Path:
+    """Directory that exists while a node runs (under the cache's tmp/, which `cache gc` cleans)."""
+    return Path(root) / "tmp" / f"running-{key}"
+
+
 def execute_plan(client, plan: Plan, *, retries: int = 2, on_done=None, on_tick=None, poll: float = 0.05,
                  tick_every: float = 0.5) -> None:
     """Submit the plan's tasks to `client` and fill its results' records as they finish.
@@ -349,10 +365,16 @@ def execute_plan(client, plan: Plan, *, retries: int = 2, on_done=None, on_tick=
     on_tick : callable(running_keys: set), optional
         Called about every `tick_every` seconds with the cache keys being processed now.
 
+    Dask counts a worker's death against every task *assigned* to it, queued ones included, so
+    a node that keeps killing its workers would take innocent tasks down with it. A task that
+    dask reports as KilledWorker is therefore failed only if it had started (its running marker
+    is in the cache's tmp/); otherwise it and its dependants are submitted again, at most
+    BYSTANDER_RESUBMITS times.
+
     Ctrl-C (KeyboardInterrupt) cancels every unfinished task, marks its nodes ``skipped``
     ("cancelled") and re-raises.
     """
-    from distributed import as_completed
+    from distributed import KilledWorker, as_completed
 
     if not plan.tasks:
         return
@@ -360,16 +382,37 @@ def execute_plan(client, plan: Plan, *, retries: int = 2, on_done=None, on_tick=
     futures = {}
     by_future = {}
     order = {k: i for i, k in enumerate(plan.tasks)}
+    children: dict[str, list] = {}
+    for key, task in plan.tasks.items():
+        for d in task.deps:
+            children.setdefault(d, []).append(key)
+    resubmits: dict[str, int] = {}
+
+    def submit(task: Task, suffix: str = ""):
+        if root is not None:
+            shutil.rmtree(_running_marker(root, task.desc["key"]), ignore_errors=True)
+        fut = client.submit(_execute, task.desc, root, *[futures[d] for d in task.deps],
+                            key=f"{task.desc['type']}-{task.key}{suffix}", retries=retries)
+        old = futures.get(task.key)
+        if old is not None:
+            by_future.pop(old.key, None)      # its late error, if any, is ignored
+        futures[task.key] = fut
+        by_future[fut.key] = task
+        return fut
+
+    def bystander(task: Task, exc) -> bool:
+        return (isinstance(exc, KilledWorker) and root is not None
+                and resubmits.get(task.key, 0) < BYSTANDER_RESUBMITS
+                and not _running_marker(root, task.desc["key"]).exists())
+
     try:
-        for key, task in plan.tasks.items():
-            fut = client.submit(_execute, task.desc, root, *[futures[d] for d in task.deps],
-                                key=f"{task.desc['type']}-{key}", retries=retries)
-            futures[key] = fut
-            by_future[fut.key] = task
+        for task in plan.tasks.values():
+            submit(task)
         pending = as_completed(list(futures.values()))
         last_tick = 0.0
         while not pending.is_empty():
             batch = pending.next_batch(block=False) if pending.has_ready() else []
+            batch = [f for f in batch if f.key in by_future]
             # a result held only by a worker that died is "lost" until dask has recomputed it
             for f in [f for f in batch if f.status in ("lost", "pending")]:
                 pending.add(f)
@@ -381,10 +424,22 @@ def execute_plan(client, plan: Plan, *, retries: int = 2, on_done=None, on_tick=
             # in plan order, so an upstream's error is known before its dependants' (which dask
             # errs with the same exception) are told apart from it
             for f in sorted((f for f in batch if f.status != "finished"), key=lambda f: order[by_future[f.key].key]):
+                if f.key not in by_future:
+                    continue                  # replaced by a resubmission meanwhile
                 task = by_future[f.key]
                 exc = f.exception() if f.status == "error" else KaguraError(f"task {f.status}")
                 blamed = any(futures[d].status in ("error", "cancelled")
                              or (plan.tasks[d].outcome or {}).get("status") in ("failed", "skipped") for d in task.deps)
+                if not blamed and bystander(task, exc):
+                    n = resubmits[task.key] = resubmits.get(task.key, 0) + 1
+                    again = [task.key]
+                    for k in plan.tasks:      # its unfinished dependants, in plan order
+                        if order[k] > order[task.key] and plan.tasks[k].outcome is None and any(
+                                d in again for d in plan.tasks[k].deps):
+                            again.append(k)
+                    for k in again:
+                        pending.add(submit(plan.tasks[k], f"-again{n}"))
+                    continue
                 _apply(plan, task, _error_outcome(exc, blamed))
                 on_done and on_done(task)
             now = time.monotonic()

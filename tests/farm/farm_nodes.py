@@ -79,3 +79,15 @@ def burn(*, seed: Annotated[int, Param("varies the work so every instance is its
 def volatile(x: float, *, offset: Annotated[float, Param("added to x")] = 1.0) -> float:
     """An uncached node: its value travels through dask, not the cache."""
     return x + offset
+
+
+@node("farmtest.crash_if", version=1, output="value")
+def crash_if(x: float, *, crash: Annotated[bool, Param("SIGKILL the process running this node")] = False,
+             sleep_s: Annotated[float, Param("seconds to spend first", ge=0)] = 0.0) -> float:
+    """Kill its own worker process when `crash` is set (a stand-in for the OOM killer)."""
+    _mark("start")
+    time.sleep(sleep_s)
+    if crash:
+        os.kill(os.getpid(), 9)
+    _mark("end")
+    return 2 * x

@@ -31,6 +31,7 @@ def test_dask_and_local_runs_share_cache_entries(tmp_path, scheduler):
     assert first.ok and first.counts()["ran"] == 3
     assert first.keys == compute_keys(graph)
     assert entries(tmp_path / "cache") == set(first.keys.values())
+    assert not list((tmp_path / "cache" / "tmp").iterdir()), "a running marker or temp entry was left behind"
     assert first["total"] == pytest.approx(2 * (3.0 + 2.5))
     # every node ran on a worker process of the cluster, not in this one
     assert all(r.worker.startswith("tcp://127.0.0.1:") for r in first.records.values())

@@ -1,8 +1,10 @@
 """`kagura farm` on real dask clusters: a SIGKILLed worker, a killed client, Ctrl-C, bad rows,
 and a scheduler and two workers started by hand."""
 import csv
+import io
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -15,6 +17,7 @@ import pytest
 from kagura.runner.cache import Cache
 from kagura.runner.execute import compute_keys, run_local
 from kagura.runner.farm import MatrixRow, farm, read_matrix
+from kagura.runner.progress import Reporter
 from kagura.runner.spec import load_graph
 
 from .conftest import REPO, TOY, marker_index, number_files, wait_for
@@ -292,8 +295,15 @@ def test_an_unreachable_scheduler_is_a_clear_error_and_a_cached_farm_needs_none(
     proc = subprocess.run(kagura_cmd(*args, "--scheduler", "tcp://127.0.0.1:9"), cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "cannot reach the dask scheduler tcp://127.0.0.1:9" in proc.stderr, proc.stderr
-    assert subprocess.run(kagura_cmd(*args, "--scheduler", scheduler), cwd=tmp_path, capture_output=True,
-                          timeout=120).returncode == 0
+    proc = subprocess.run(kagura_cmd(*args, "--scheduler", scheduler), cwd=tmp_path, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    # not a terminal: plain progress lines, one per instance and the status line
+    lines = proc.stderr.splitlines()
+    assert "\r" not in proc.stderr and any(ln.startswith("  farm: ") and ln.endswith("s)") for ln in lines)
+    assert sorted(ln.split()[2] for ln in lines if ln.startswith("[")) == ["song00", "song01", "song02"]
+    assert all(re.match(r"\[\d/3\] ok +song0\d +[34] ran, [01] cached +\d+\.\d\ds$", ln)
+               for ln in lines if ln.startswith("[")), lines
     # everything is cached now: the farm is answered from the cache without any scheduler
     proc = subprocess.run(kagura_cmd(*args, "--scheduler", "tcp://127.0.0.1:9"), cwd=tmp_path,
                           capture_output=True, text=True, timeout=120)
@@ -306,7 +316,32 @@ def test_set_applies_to_every_instance_and_a_row_wins(tmp_path, scheduler):
     number_files(tmp_path / "in", 2)
     rows = [MatrixRow("x", {"input": "in/song00.txt"}, "t:1"),
             MatrixRow("y", {"input": "in/song01.txt", "seed": 9}, "t:2")]
+    term = io.StringIO()
     res = farm(TOY, rows, out=tmp_path / "farm", cache=tmp_path / "cache", scheduler=scheduler, cwd=tmp_path,
-               sets={"seed": 8, "train_s": 0.0, "predict_s": 0.0})
+               sets={"seed": 8, "train_s": 0.0, "predict_s": 0.3}, reporter=Reporter(term, tty=True))
     seeds = {i.row.id: i.graph.params["seed"] for i in res.instances}
     assert seeds == {"x": 8, "y": 9} and res.tasks["shared"] == 0 and res.ok
+    # a terminal gets a live bar, redrawn in place and cleared for each finished instance's line
+    text = term.getvalue()
+    assert "\r\033[K  farm: " in text and "running, 0 failed [" in text
+    assert re.search(r"\[2/2\] ok +[xy] +4 ran, 0 cached", text)
+
+
+def test_a_node_that_keeps_killing_its_worker_fails_after_bounded_retries(tmp_path, markers):
+    """retries=1: the crashing task is tried twice, then reported KilledWorker; the other rows finish.
+
+    Dask also counts each death against the tasks queued on that worker (without kagura's
+    bystander resubmission, 2 of 3 runs of this test lost one or two innocent rows)."""
+    rows = [MatrixRow(f"r{i:02d}", {"x": float(i), "crash": i == 2}, f"t:{i}") for i in range(16)]
+    graph = REPO / "tests" / "farm" / "graphs" / "crash.yaml"
+    res = farm(graph, rows, out=tmp_path / "farm", cache=tmp_path / "cache", workers=2, retries=1, cwd=tmp_path)
+    by_id = {i.row.id: i for i in res.instances}
+    assert by_id["r02"].status == "failed"
+    assert "KilledWorker: every worker that ran this task died" in by_id["r02"].error
+    assert "allowed failures 1" in by_id["r02"].error
+    crash_key = by_id["r02"].result.keys["c"]
+    starts = marker_index(markers)[crash_key]["start"]
+    assert len(starts) == 2 and len(set(starts)) == 2, "tried once on each of two worker processes, then given up"
+    others = [i for i in res.instances if i.row.id != "r02"]
+    assert [i.status for i in others] == ["ok"] * 15, [i.error for i in others if i.error]
+    assert [i.outputs["value"] for i in others] == [2.0 * i for i in range(16) if i != 2]
