@@ -69,7 +69,7 @@ def dask_setup(worker):  # noqa: ARG001 - dask's preload hook signature
 
 
 @contextlib.contextmanager
-def connect(scheduler: str | None = None, *, workers: int | None = None, retries: int | None = 2):
+def connect(scheduler: str | None = None, *, workers: int | None = None, retries: int | None = None):
     """A dask Client: to `scheduler`, or to a LocalCluster on 127.0.0.1 that is closed on exit.
 
     Parameters
@@ -80,10 +80,10 @@ def connect(scheduler: str | None = None, *, workers: int | None = None, retries
     workers : int, optional
         LocalCluster worker processes (default: the CPU count), one thread each: nodes are
         CPU-bound Python, so processes, not threads, give parallelism.
-    retries : int or None
-        How many times a task may be rescheduled after its worker died. Applied to a
-        LocalCluster's scheduler; for a given scheduler it is set only when not None (it is a
-        scheduler-wide setting that other clients share).
+    retries : int, optional
+        How many times a task may be rescheduled after its worker died (dask's
+        ``allowed-failures``): 2 for a LocalCluster when None; a given scheduler's is changed
+        only when set (it is a scheduler-wide setting that other clients share).
     """
     import dask
     from distributed import Client, LocalCluster

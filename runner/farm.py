@@ -293,7 +293,6 @@ def farm(graph, rows: list[MatrixRow], *, out="out/farm", cache="default", sched
     Ctrl-C cancels the running tasks, writes the manifest (unfinished instances
     ``cancelled``) and re-raises KeyboardInterrupt.
     """
-    from .api import write_run_report
     from .dask_executor import connect, execute_plan, plan_graphs
 
     t0 = time.perf_counter()
@@ -315,113 +314,122 @@ def farm(graph, rows: list[MatrixRow], *, out="out/farm", cache="default", sched
     plan = plan_graphs([i.graph for i in valid], cache)
     for inst, res in zip(valid, plan.results):
         inst.result = res
-    n_nodes = plan.n_nodes
-    tasks_info = {"nodes": n_nodes, "cached": sum(r.status == "cached" for res in plan.results for r in res.records.values()),
-                  "submitted": len(plan.tasks),
-                  "shared": sum(len(t.users) - 1 for t in plan.tasks.values())}
-    manifest = out / "manifest.json"
-    state = {"last_write": 0.0, "done": 0}
-    total = len(instances)
-    started = time.monotonic()
+    run = _FarmRun(instances, valid, plan, reporter, out / "manifest.json", t0,
+                   {"graph": str(graph), "matrix": matrix, "out": str(out),
+                    "cache": str(cache.root) if cache.enabled else None,
+                    "scheduler": scheduler or f"LocalCluster({workers or os.cpu_count()} workers)"})
+    run.start(Path(graph).name)
+    try:
+        if plan.tasks:
+            with connect(scheduler, workers=workers, retries=retries) as client:
+                execute_plan(client, plan, retries=2 if retries is None else retries,
+                             on_done=run.on_done, on_tick=run.on_tick)
+    except KeyboardInterrupt:
+        for inst in valid:
+            if inst.status in ("pending", "running"):
+                run.finish(inst)
+        run.write(force=True)
+        raise
+    run.write(force=True)
+    return FarmResult(str(graph), instances, run.manifest, run.manifest.with_suffix(".csv"),
+                      time.perf_counter() - t0, run.tasks)
 
-    def doc() -> dict:
-        return {"graph": str(graph), "matrix": matrix, "out": str(out), "cache": str(cache.root) if cache.enabled else None,
-                "scheduler": scheduler or f"LocalCluster({workers or os.cpu_count()} workers)",
-                "seconds": round(time.perf_counter() - t0, 3), "ok": all(i.status == "ok" for i in instances),
-                "counts": _counts(instances),
-                "tasks": tasks_info, "instances": [i.to_json() for i in instances]}
 
-    def write(force=False):
+class _FarmRun:
+    """The client's view of a farm in progress: instance states, progress lines, the manifest."""
+
+    def __init__(self, instances, valid, plan, reporter, manifest: Path, t0: float, header: dict):
+        self.instances, self.valid, self.plan = instances, valid, plan
+        self.reporter, self.manifest, self.t0, self.header = reporter, manifest, t0, header
+        self.started = time.monotonic()
+        self.last_write = 0.0
+        self.done = 0
+        self.tasks = {"nodes": plan.n_nodes,
+                      "cached": sum(r.status == "cached" for res in plan.results for r in res.records.values()),
+                      "submitted": len(plan.tasks), "shared": sum(len(t.users) - 1 for t in plan.tasks.values())}
+        #: task key -> indices (into `valid`) of the instances it serves
+        self.users_of = {}
+        for task in plan.tasks.values():
+            for gi, _ in task.users:
+                self.users_of.setdefault(task.key, set()).add(gi)
+        # an instance is running once a task of its own (not one it shares) is executing
+        self.own_of = {key: next(iter(gis)) for key, gis in self.users_of.items() if len(gis) == 1}
+
+    def start(self, graph_name: str):
+        invalid = [i for i in self.instances if i.status == "invalid"]
+        t = self.tasks
+        self.reporter.line(f"farm {graph_name}: {len(self.instances)} instances ({len(invalid)} invalid), "
+                           f"{t['nodes']} nodes, {t['cached']} cached, {t['submitted']} tasks to run "
+                           f"({t['shared']} shared between instances)")
+        for inst in invalid:
+            self.finish(inst)
+        for inst in self.valid:
+            if self._remaining(inst) == 0:
+                self.finish(inst)
+        self.write(force=True)
+
+    def doc(self) -> dict:
+        return {**self.header, "seconds": round(time.perf_counter() - self.t0, 3),
+                "ok": all(i.status == "ok" for i in self.instances), "counts": _counts(self.instances),
+                "tasks": self.tasks, "instances": [i.to_json() for i in self.instances]}
+
+    def write(self, force=False):
+        """Rewrite the manifest (atomically; at most once a second unless forced)."""
         now = time.monotonic()
-        if force or now - state["last_write"] >= 1.0:
-            state["last_write"] = now
-            _write_manifest(manifest, doc(), instances)
+        if force or now - self.last_write >= 1.0:
+            self.last_write = now
+            _write_manifest(self.manifest, self.doc(), self.instances)
 
-    def finish(inst: Instance):
+    @staticmethod
+    def _remaining(inst: Instance) -> int:
+        return sum(r.status not in ("ran", "cached", "failed", "skipped") for r in inst.result.records.values())
+
+    def finish(self, inst: Instance):
+        """Settle an instance whose nodes are all done: status, outputs, run.json, a progress line."""
+        from .api import write_run_report
+
         res = inst.result
         if inst.status != "invalid":
-            statuses = {r.status for r in res.records.values()}
-            if statuses <= {"ran", "cached"}:
+            records = list(res.records.values())
+            if all(r.status in ("ran", "cached") for r in records):
                 inst.status = "ok"
                 for oname in inst.graph.outputs:
                     try:
                         inst.outputs[oname] = _summarise(res[oname])
                     except KeyError as e:
                         inst.outputs[oname] = f"unavailable: {e}"
-            elif any(r.error and r.error.startswith("cancelled") for r in res.records.values()) \
-                    and not any(r.status == "failed" for r in res.records.values()):
-                inst.status = "cancelled"
-                inst.error = "cancelled: the farm was interrupted"
+            elif not any(r.status == "failed" for r in records) and any(
+                    r.error and r.error.startswith("cancelled") for r in records):
+                inst.status, inst.error = "cancelled", "cancelled: the farm was interrupted"
             else:
                 inst.status = "failed"
-                bad = next(r for r in res.records.values() if r.status == "failed")
+                bad = next(r for r in records if r.status == "failed")
                 inst.error = f"node {bad.node!r} ({bad.type}) at {bad.location}: {bad.error}"
             res.seconds = inst.compute_s()
             write_run_report(res, inst.out)
-        inst.finished_s = time.monotonic() - started
-        state["done"] += 1
+        inst.finished_s = time.monotonic() - self.started
+        self.done += 1
         c = inst.counts()
         tail = f"  {c['ran']} ran, {c['cached']} cached  {inst.compute_s():.2f}s" if inst.result else ""
-        reporter.line(f"[{state['done']}/{total}] {inst.status:<9} {inst.row.id}{tail}"
-                      + (f"\n    {inst.error}" if inst.error else ""))
-        write()
+        self.reporter.line(f"[{self.done}/{len(self.instances)}] {inst.status:<9} {inst.row.id}{tail}"
+                           + (f"\n    {inst.error}" if inst.error else ""))
+        self.write()
 
-    def remaining(inst: Instance) -> int:
-        return sum(r.status not in ("ran", "cached", "failed", "skipped") for r in inst.result.records.values())
+    def on_done(self, task):
+        for gi in sorted(self.users_of[task.key]):
+            inst = self.valid[gi]
+            if inst.status in ("pending", "running") and self._remaining(inst) == 0:
+                self.finish(inst)
 
-    left = {id(i): remaining(i) for i in valid}
-    users_of = {}                       # task key -> indices (into `valid`) of the instances it serves
-    for task in plan.tasks.values():
-        for gi, _ in task.users:
-            users_of.setdefault(task.key, set()).add(gi)
-
-    invalid = [i for i in instances if i.status == "invalid"]
-    reporter.line(f"farm {Path(graph).name}: {total} instances ({len(invalid)} invalid), {n_nodes} nodes, "
-                  f"{tasks_info['cached']} cached, {tasks_info['submitted']} tasks to run "
-                  f"({tasks_info['shared']} shared between instances)")
-    for inst in invalid:
-        finish(inst)
-    for inst in valid:
-        if left[id(inst)] == 0:
-            finish(inst)
-
-    def on_done(task):
-        for gi in sorted(users_of[task.key]):
-            inst = valid[gi]
-            left[id(inst)] = remaining(inst)
-            if left[id(inst)] == 0 and inst.status in ("pending", "running"):
-                finish(inst)
-
-    # an instance is running once a task of its own (not one it shares) is being processed
-    own_of = {}
-    for key, gis in users_of.items():
-        if len(gis) == 1:
-            own_of[key] = next(iter(gis))
-
-    def on_tick(running: set):
+    def on_tick(self, running: set):
         for key in running:
-            gi = own_of.get(key)
-            if gi is not None and valid[gi].status == "pending":
-                valid[gi].status = "running"
-        n_run = sum(i.status == "running" for i in instances)
-        n_fail = sum(i.status in ("failed", "invalid") for i in instances)
-        reporter.update("farm", f"{n_run} running, {n_fail} failed", state["done"], total, started)
-        write()
-
-    write(force=True)
-    try:
-        if plan.tasks:
-            with connect(scheduler, workers=workers, retries=retries) as client:
-                execute_plan(client, plan, retries=2 if retries is None else retries, on_done=on_done, on_tick=on_tick)
-    except KeyboardInterrupt:
-        for inst in valid:
-            if inst.status in ("pending", "running"):
-                finish(inst)
-        write(force=True)
-        raise
-    write(force=True)
-    return FarmResult(str(graph), instances, manifest, manifest.with_suffix(".csv"),
-                      time.perf_counter() - t0, tasks_info)
+            gi = self.own_of.get(key)
+            if gi is not None and self.valid[gi].status == "pending":
+                self.valid[gi].status = "running"
+        n_run = sum(i.status == "running" for i in self.instances)
+        n_fail = sum(i.status in ("failed", "invalid") for i in self.instances)
+        self.reporter.update("farm", f"{n_run} running, {n_fail} failed", self.done, len(self.instances), self.started)
+        self.write()
 
 
 def farm_main(args) -> int:
