@@ -460,23 +460,23 @@ def execute_plan(client, plan: Plan, *, retries: int = 2, on_done=None, on_tick=
         by_future.clear()
 
 
-def _executing(dask_worker=None):
-    return [ts.key for ts in dask_worker.state.executing]
-
-
 def _running_keys(client, by_future: dict) -> set:
-    """Cache keys of the tasks executing now (not merely assigned to a worker's queue)."""
+    """Cache keys of the tasks executing now, as the scheduler last heard from the workers.
+
+    One call to the scheduler (workers report what they execute in their heartbeats), not to
+    every worker: a worker busy in a GIL-holding node answers slowly. The scheduler's
+    ``processing`` would also count tasks merely queued on a worker; it is the fallback when
+    the scheduler refuses to run a function.
+    """
     try:
-        per_worker = client.run(_executing, on_error="ignore")
+        keys = client.run_on_scheduler(
+            lambda dask_scheduler: [ts.key for ws in dask_scheduler.workers.values() for ts in ws.executing])
     except Exception:  # noqa: BLE001 - progress is best effort; the run goes on
-        return set()
-    out = set()
-    for keys in per_worker.values():
-        for k in keys if isinstance(keys, list) else ():
-            task = by_future.get(k)
-            if task is not None:
-                out.add(task.key)
-    return out
+        try:
+            keys = [k for ks in client.processing().values() for k in ks]
+        except Exception:  # noqa: BLE001
+            return set()
+    return {by_future[k].key for k in keys if k in by_future}
 
 
 def run_dask(graph: Graph, cache: Cache, *, scheduler: str | None = None, jobs: int = 1, force=(),

@@ -11,7 +11,7 @@
    1,000 cache entries, so the difference is what dask adds: submit, schedule, the worker's
    cache reads of inputs, the result's trip back.
 
-    .venv/bin/python tests/benchmarks/bench_farm.py [--instances 16] [--burn 6000000] [--nodes 1000] [--json out.json]
+    .venv/bin/python tests/benchmarks/bench_farm.py [--instances 16] [--burn 6000000] [--nodes 1000] [--repeat 1] [--json out.json]
 
 Timings depend on what else runs on the machine: the 1-minute load average at the start is
 printed and stored with the figures.
@@ -59,7 +59,7 @@ def _raw_burn(seed, n):
     return burn(seed=seed, n=n)
 
 
-def bench_throughput(tmp: Path, instances: int, burn: int) -> dict:
+def bench_throughput(tmp: Path, instances: int, burn: int, repeat: int = 1) -> dict:
     from kagura.runner.farm import MatrixRow, farm
 
     graph = tmp / "burn.yaml"
@@ -70,16 +70,18 @@ def bench_throughput(tmp: Path, instances: int, burn: int) -> dict:
     out = {}
     for n in (1, 2):
         cluster, client, start_s = _cluster(n)
+        raw = wall = float("inf")
         try:
-            # baseline: the same function as bare dask tasks (no kagura), to tell the machine's
-            # contention from kagura's own cost
-            t0 = time.perf_counter()
-            client.gather(client.map(_raw_burn, range(instances), n=burn, pure=False))
-            raw = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            res = farm(graph, rows, out=tmp / f"farm{n}", cache=tmp / f"cache-burn{n}", scheduler=cluster.scheduler_address,
-                       sets={"n": burn})
-            wall = time.perf_counter() - t0
+            for rep in range(repeat):     # best of `repeat`: other processes only ever add time
+                # baseline: the same function as bare dask tasks (no kagura), to tell the
+                # machine's contention from kagura's own cost
+                t0 = time.perf_counter()
+                client.gather(client.map(_raw_burn, range(instances), n=burn, pure=False))
+                raw = min(raw, time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                res = farm(graph, rows, out=tmp / f"farm{n}-{rep}", cache=tmp / f"cache-burn{n}-{rep}",
+                           scheduler=cluster.scheduler_address, sets={"n": burn})
+                wall = min(wall, time.perf_counter() - t0)
         finally:
             client.close()
             cluster.close()
@@ -158,15 +160,16 @@ def main(argv=None) -> int:
     ap.add_argument("--instances", type=int, default=16, help="farm instances of the throughput run")
     ap.add_argument("--burn", type=int, default=6_000_000, help="loop iterations of each CPU-bound instance")
     ap.add_argument("--nodes", type=int, default=1000, help="nodes of the overhead graph")
+    ap.add_argument("--repeat", type=int, default=1, help="throughput runs per configuration; the best is kept")
     ap.add_argument("--json", default=None, help="write the figures as one flat JSON object")
     args = ap.parse_args(argv)
     _setup_env()
     import tests.farm.farm_nodes  # noqa: F401
 
     load = os.getloadavg()[0]
-    figures = {"loadavg_1min_at_start": load, "cpu_count": os.cpu_count()}
+    figures = {"loadavg_1min_at_start": load, "cpu_count": os.cpu_count(), "throughput_repeats": args.repeat}
     with tempfile.TemporaryDirectory(prefix="kagura-bench-farm-") as d:
-        tp = bench_throughput(Path(d), args.instances, args.burn)
+        tp = bench_throughput(Path(d), args.instances, args.burn, args.repeat)
         ov = bench_overhead(Path(d), args.nodes)
     figures["loadavg_1min_at_end"] = os.getloadavg()[0]
     figures.update(tp)
