@@ -104,7 +104,7 @@ def blend_polar(quats, log_sym, weights):
     L = np.einsum("fm,mfij->fij", w, log_sym)
     L = 0.5 * (L + L.transpose(0, 2, 1))
     lam, Q = np.linalg.eigh(L)
-    sym = np.einsum("fij,fj,fkj->fik", Q, np.exp(lam), Q)
+    sym = (Q * np.exp(lam)[:, None, :]) @ Q.transpose(0, 2, 1)
     return quat.to_matrix(rot) @ sym
 
 
@@ -126,4 +126,9 @@ def blend_linear(mappings, weights):
 
 def count_inverted(mappings, *, tol=0.0):
     """Number of 3x3 mappings that invert or collapse a triangle (``det <= tol``)."""
-    return int((np.linalg.det(np.asarray(mappings)) <= tol).sum())
+    m = np.asarray(mappings)
+    # the cofactor expansion, vectorised: a batched LU per 3x3 matrix is ~10x slower
+    det = (m[..., 0, 0] * (m[..., 1, 1] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 1])
+           - m[..., 0, 1] * (m[..., 1, 0] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 0])
+           + m[..., 0, 2] * (m[..., 1, 0] * m[..., 2, 1] - m[..., 1, 1] * m[..., 2, 0]))
+    return int((det <= tol).sum())

@@ -36,7 +36,11 @@ from kagura.nodes.errors import InputError
 from .blending import blend_linear, blend_polar, count_inverted, decompose
 from .gradient import deformation_gradients, triangle_frames
 from .segmentation import region_vertices
-from .solver import GradientSolver
+from .solver import GradientSolver, thin_blas
+
+#: region weights below this are zero: they would change a mapping by less than 0.1% of its
+#: rotation and stretch, and skipping them skips the blending of those triangles
+_WEIGHT_EPS = 1e-3
 
 __all__ = [
     "individuality_mappings",
@@ -125,12 +129,18 @@ def region_weights(input_offsets, example_offsets, members, *, ridge=1e-4, bound
             continue                                      # nothing moves here: identity mapping
         # each column's penalty scales with its own size, so a small motion (a blink) is
         # shrunk as little as a big one (the jaw); the floor pins unused columns to 0
-        lam = np.sqrt(ridge * np.maximum(col, 1e-3 * col.mean()))
-        Ba = np.vstack([Br, np.diag(lam)])
-        va = np.concatenate([vr, np.zeros(M)])
-        w = lsq_linear(Ba, va, bounds=bounds, method="bvls").x
+        lam = ridge * np.maximum(col, 1e-3 * col.mean())
+        # the same bounded fit on the M x M Cholesky factor of the normal matrix: M rows
+        # instead of 3n (a region of a 100K-vertex face has tens of thousands)
+        G = Br.T @ Br + np.diag(lam)
+        c = Br.T @ vr
+        L = np.linalg.cholesky(G)
+        w = lsq_linear(L.T, np.linalg.solve(L, c), bounds=bounds, method="bvls").x
+        w[w < _WEIGHT_EPS] = 0.0
         if confidence == "explained":
-            w = w * max(0.0, 1.0 - float(((vr - Br @ w) ** 2).sum()) / float((vr ** 2).sum()))
+            vv = float(vr @ vr)
+            resid = vv - 2.0 * float(c @ w) + float(w @ (Br.T @ Br) @ w)
+            w = w * max(0.0, 1.0 - resid / vv)
         out[r] = w
     return out
 
@@ -210,8 +220,10 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
     members = region_vertices(labels, tri, len(rest))
     R = len(members)
     if weights is None:
-        weights = np.stack([region_weights(rough_offsets[k], rough_ex, members, ridge=ridge, confidence=confidence) for k in range(K)]) \
-            if K else np.zeros((0, R, M))
+        with thin_blas():
+            weights = np.stack([region_weights(rough_offsets[k], rough_ex, members, ridge=ridge,
+                                               confidence=confidence) for k in range(K)]) \
+                if K else np.zeros((0, R, M))
     weights = np.asarray(weights, dtype=np.float64)
     if weights.shape != (K, R, M):
         raise InputError(f"blending weights have shape {weights.shape}, expected {(K, R, M)}")
@@ -219,9 +231,21 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
     inverted = np.zeros(K, dtype=np.int64)
     for k in range(K):
         J = deformation_gradients(rest, rest + rough_offsets[k], tri, rest_inverse=rest_inv)
-        Fk = blend_mappings(f, weights[k][labels], blend=blend, decomposed=dec)
-        inverted[k] = count_inverted(Fk)
-        out[k] = solver.solve(Fk @ J) - rest
+        wk = weights[k][labels]
+        # triangles whose region has all weights (near) zero keep the identity mapping, i.e.
+        # plain DT; only the others are blended (most triangles, for a local expression)
+        on = (wk > _WEIGHT_EPS).any(axis=1)
+        if on.all():
+            Fa = blend_mappings(f, wk, blend=blend, decomposed=dec)
+            inverted[k] = count_inverted(Fa)
+            J = Fa @ J
+        elif on.any():
+            act = np.flatnonzero(on)
+            sub = None if dec is None else (dec[0][:, act], dec[1][:, act], 0)
+            Fa = blend_mappings(None if dec is not None else f[:, act], wk[act], blend=blend, decomposed=sub)
+            inverted[k] = count_inverted(Fa)
+            J[act] = Fa @ J[act]
+        out[k] = solver.solve(J) - rest
         if on_progress is not None:
             on_progress(k + 1)
     return out, {"weights": weights, "inverted_mappings": inverted,

@@ -30,6 +30,7 @@ import scipy.sparse.csgraph as csgraph
 from kagura.nodes.errors import InputError
 
 from .correspondence import triangle_adjacency
+from .solver import thin_blas
 
 __all__ = [
     "DEFAULT_LEVEL_WEIGHTS",
@@ -85,16 +86,19 @@ def two_means(x, *, iterations=50):
     c = x - x.mean(axis=0)
     if not np.any(c):
         return np.zeros(n, dtype=np.int64)
-    # principal axis by power iteration on the (d x d) scatter: cheap and deterministic
-    _, _, vt = np.linalg.svd(c, full_matrices=False)
-    axis = vt[0] * (1.0 if vt[0][np.argmax(np.abs(vt[0]))] >= 0 else -1.0)
+    # principal axis from the small (d x d) scatter matrix, sign fixed: deterministic
+    _, vecs = np.linalg.eigh(c.T @ c)
+    axis = vecs[:, -1] * (1.0 if vecs[:, -1][np.argmax(np.abs(vecs[:, -1]))] >= 0 else -1.0)
     labels = (c @ axis > 0).astype(np.int64)
+    total = x.sum(axis=0)
     for _ in range(iterations):
-        if labels.min() == labels.max():
+        n1 = int(labels.sum())
+        if n1 == 0 or n1 == n:
             break
-        centers = np.stack([x[labels == k].mean(axis=0) for k in (0, 1)])
-        d = ((x[:, None, :] - centers[None]) ** 2).sum(axis=2)
-        new = np.argmin(d, axis=1)
+        s1 = labels.astype(np.float64) @ x          # sums by a product, not boolean copies
+        c0, c1 = (total - s1) / (n - n1), s1 / n1
+        # nearer to c1 than to c0 <=> x . (c1 - c0) > (|c1|^2 - |c0|^2) / 2: one product per row
+        new = (x @ (c1 - c0) > 0.5 * float(c1 @ c1 - c0 @ c0)).astype(np.int64)
         if np.array_equal(new, labels):
             break
         labels = new
@@ -145,14 +149,15 @@ def hierarchical_segmentation(rest, triangles, example_offsets, *, depth=4, leve
     geom = geom / rms(geom)
     motion = motion / rms(motion) if motion.size else motion
     labels = np.zeros(len(t), dtype=np.int64)
-    for level in range(depth):
-        wg, wm = lw[level]
-        feats = np.concatenate([wg * geom, wm * motion], axis=1)
-        new = np.empty_like(labels)
-        for leaf in np.unique(labels):
-            idx = np.flatnonzero(labels == leaf)
-            new[idx] = 2 * leaf + two_means(feats[idx])
-        labels = new
+    with thin_blas():
+        for level in range(depth):
+            wg, wm = lw[level]
+            feats = np.concatenate([wg * geom, wm * motion], axis=1)
+            new = np.empty_like(labels)
+            for leaf in np.unique(labels):
+                idx = np.flatnonzero(labels == leaf)
+                new[idx] = 2 * leaf + two_means(feats[idx])
+            labels = new
     n_leaves = len(np.unique(labels))
     if min_size is None:
         min_size = max(1, int(0.15 * len(t) / max(n_leaves, 1)))

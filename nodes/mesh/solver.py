@@ -18,7 +18,19 @@ from kagura.nodes.errors import InputError
 
 from .gradient import degenerate_triangles, gradient_operator, tangent_projectors
 
-__all__ = ["GradientSolver", "connected_components", "default_pins", "factorize"]
+__all__ = ["GradientSolver", "connected_components", "default_pins", "factorize", "thin_blas"]
+
+
+def thin_blas():
+    """Context that runs BLAS single-threaded.
+
+    The products of the segmentation and the region fits are thin (n x 45 by 45 x 1, M x M):
+    threading them gains nothing, and on a loaded 2-core machine OpenBLAS's threads thrash
+    (two_means on a 100K-vertex face: 10.5 s threaded, 0.8 s single-threaded, measured).
+    """
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def connected_components(n_vertices, triangles):

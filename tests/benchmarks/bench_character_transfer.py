@@ -1,0 +1,169 @@
+"""Benchmark: Deformation Transfer and Character Transfer per blendshape (seed: 13 s per
+blendshape on a 5K-vertex face, i7-2600, one thread).
+
+Measures on the demo assets (kagura.nodes.mesh.demo):
+- 5K-vertex target: the one-time factorisation of A^T A, then DT and CT time per blendshape,
+  against a baseline that builds and factorises the normal matrix again for every blendshape
+  (what the seed's 13 s suggests), measured in the same run;
+- a ~100K-vertex target with 52 blendshapes: correspondence, factorisation, DT of all 52,
+  segmentation and CT of all 52, in all (wall clock, and CPU time of this process, which a
+  loaded machine inflates less); peak resident memory.
+
+    python tests/benchmarks/bench_character_transfer.py [--json out.json] [--repeat 3]
+
+Timings depend on the machine's load (other processes share its cores): say so when quoting.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from kagura.nodes.mesh import demo  # noqa: E402
+from kagura.nodes.mesh.character import character_transfer  # noqa: E402
+from kagura.nodes.mesh.correspondence import marker_correspondence  # noqa: E402
+from kagura.nodes.mesh.gradient import deformation_gradients, triangle_frames  # noqa: E402
+from kagura.nodes.mesh.segmentation import hierarchical_segmentation  # noqa: E402
+from kagura.nodes.mesh.solver import GradientSolver  # noqa: E402
+from kagura.nodes.mesh.transfer import (correspondence_matrix, deformation_transfer, pin_scores,  # noqa: E402
+                                        transfer_gradients)
+
+ARKIT = ["eyeBlinkLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft", "eyeSquintLeft",
+         "eyeWideLeft", "eyeBlinkRight", "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight", "eyeLookUpRight",
+         "eyeSquintRight", "eyeWideRight", "jawForward", "jawLeft", "jawRight", "jawOpen", "mouthClose",
+         "mouthFunnel", "mouthPucker", "mouthLeft", "mouthRight", "mouthSmileLeft", "mouthSmileRight",
+         "mouthFrownLeft", "mouthFrownRight", "mouthDimpleLeft", "mouthDimpleRight", "mouthStretchLeft",
+         "mouthStretchRight", "mouthRollLower", "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper",
+         "mouthPressLeft", "mouthPressRight", "mouthLowerDownLeft", "mouthLowerDownRight", "mouthUpperUpLeft",
+         "mouthUpperUpRight", "browDownLeft", "browDownRight", "browInnerUp", "browOuterUpLeft",
+         "browOuterUpRight", "cheekPuff", "cheekSquintLeft", "cheekSquintRight", "noseSneerLeft",
+         "noseSneerRight", "tongueOut"]
+
+
+def peak_rss_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def rig_of_52(d, seed=0):
+    """52 ARKit-named source shapes: the demo's 16 and 36 seeded mixes of them (the timing
+    does not depend on what the shapes are)."""
+    rng = np.random.default_rng(seed)
+    base = d["source_offsets"]
+    names16 = list(d["names"])
+    extra = [n for n in ARKIT if n not in names16][:52 - len(names16)]
+    mixes = rng.uniform(0, 1, (len(extra), len(base))) * (rng.uniform(0, 1, (len(extra), len(base))) < 0.2)
+    return names16 + extra, np.concatenate([base, np.einsum("kj,jvc->kvc", mixes, base)])
+
+
+def setup(d):
+    pairs, unmatched, _ = marker_correspondence(d["source_points"], d["source_triangles"], d["target_points"],
+                                                d["target_triangles"], d["markers"])
+    M, matched = correspondence_matrix(pairs, len(d["target_triangles"]), len(d["source_triangles"]))
+    scores = pin_scores(d["target_triangles"], len(d["target_points"]), d["source_points"], d["source_offsets"],
+                        d["source_triangles"], M, matched)
+    return pairs, unmatched, M, matched, scores
+
+
+def bench_5k(repeat):
+    d = demo.make_demo(seed=0)
+    V = len(d["target_points"])
+    pairs, unmatched, M, matched, scores = setup(d)
+    src, stri, soff = d["source_points"], d["source_triangles"], d["source_offsets"]
+    tp, tt = d["target_points"], d["target_triangles"]
+    K = len(soff)
+    fact = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        solver = GradientSolver(tp, tt, pin_scores=scores)
+        fact.append(time.perf_counter() - t)
+    dt_t = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        rough = deformation_transfer(src, soff, stri, solver, pairs)
+        dt_t.append((time.perf_counter() - t) / K)
+    train = [d["names"].index(n) for n in demo.DEFAULT_TRAINING]
+    artist = d["artist_offsets"][train]
+    labels = hierarchical_segmentation(tp, tt, artist)
+    ct_t = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        character_transfer(solver, rough, rough[train], artist, labels)
+        ct_t.append((time.perf_counter() - t) / K)
+    # baseline: build A, A^T A and its factorisation again for every blendshape
+    rest_inv = np.linalg.inv(triangle_frames(src, stri))
+    t = time.perf_counter()
+    for off in soff:
+        J = deformation_gradients(src, src + off, stri, rest_inverse=rest_inv)
+        GradientSolver(tp, tt, pins=solver.pins).solve(transfer_gradients(J, M, matched))
+    refac = (time.perf_counter() - t) / K
+    return {
+        "vertices_5k": V, "triangles_5k": len(tt), "blendshapes_5k": K, "unmatched_share_5k": unmatched,
+        "backend_5k": solver.backend,
+        "factorize_s_5k": min(fact), "dt_per_blendshape_s_5k": min(dt_t), "ct_per_blendshape_s_5k": min(ct_t),
+        "refactorize_per_blendshape_s_5k": refac, "refactorize_over_factorized_dt_ratio_5k": refac / min(dt_t),
+        "seed_per_blendshape_s": 13.0, "seed_over_kagura_ct_ratio_5k": 13.0 / (min(dt_t) + min(ct_t)),
+    }
+
+
+def bench_100k():
+    t0 = time.perf_counter()
+    d = demo.make_demo(seed=0, target_spacing=0.00603)
+    t_assets = time.perf_counter() - t0
+    names, soff = rig_of_52(d)
+    tp, tt = d["target_points"], d["target_triangles"]
+    stages = {}
+    t_all = time.perf_counter()
+    cpu_all = time.process_time()
+    t = time.perf_counter()
+    pairs, unmatched, M, matched, scores = setup(d)
+    stages["correspondence_s_100k"] = time.perf_counter() - t
+    t = time.perf_counter()
+    solver = GradientSolver(tp, tt, pin_scores=scores)
+    stages["factorize_s_100k"] = time.perf_counter() - t
+    t = time.perf_counter()
+    rough = deformation_transfer(d["source_points"], soff, d["source_triangles"], solver, pairs)
+    stages["dt_all_52_s_100k"] = time.perf_counter() - t
+    train = [names.index(n) for n in demo.DEFAULT_TRAINING]
+    artist = d["artist_offsets"][[list(d["names"]).index(n) for n in demo.DEFAULT_TRAINING]]
+    t = time.perf_counter()
+    labels = hierarchical_segmentation(tp, tt, artist)
+    stages["segmentation_s_100k"] = time.perf_counter() - t
+    t = time.perf_counter()
+    character_transfer(solver, rough, rough[train], artist, labels)
+    stages["ct_all_52_s_100k"] = time.perf_counter() - t
+    total = time.perf_counter() - t_all
+    cpu = time.process_time() - cpu_all
+    return {"vertices_100k": len(tp), "triangles_100k": len(tt), "blendshapes_100k": len(names),
+            "regions_100k": int(labels.max()) + 1, "asset_generation_s_100k": t_assets, **stages,
+            "total_s_100k_52": total, "total_cpu_s_100k_52": cpu, "dt_per_blendshape_s_100k": stages["dt_all_52_s_100k"] / len(names),
+            "ct_per_blendshape_s_100k": stages["ct_all_52_s_100k"] / len(names), "peak_rss_mb": peak_rss_mb()}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", help="write the figures as one flat JSON object")
+    ap.add_argument("--repeat", type=int, default=3, help="repeats of the 5K timings (the best is kept)")
+    ap.add_argument("--skip-100k", action="store_true", help="only the 5K-vertex part")
+    args = ap.parse_args(argv)
+    res = bench_5k(args.repeat)
+    res["peak_rss_mb_5k"] = peak_rss_mb()
+    if not args.skip_100k:
+        res.update(bench_100k())
+    width = max(map(len, res))
+    print("Character Transfer benchmark (best of %d for the 5K timings)" % args.repeat)
+    for k, v in res.items():
+        print(f"  {k.ljust(width)}  {v:.4g}" if isinstance(v, float) else f"  {k.ljust(width)}  {v}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
