@@ -86,7 +86,7 @@ class DemoDances(NamedTuple):
     audio: list[Audio]
 
 
-@node("motion.demo_dances", version=1)
+@node("motion.demo_dances", version=2)
 def demo_dances(*, n_beats: Annotated[int, Param("beats per dance (8k + 1 loops seamlessly)", ge=8)] = 33,
                 fps: Annotated[float, Param("frame rate", gt=0)] = 60.0,
                 seed: Annotated[int, Param("timing jitter and sway phase")] = 0,
@@ -111,7 +111,7 @@ def demo_dances(*, n_beats: Annotated[int, Param("beats per dance (8k + 1 loops 
     return DemoDances(clips=clips, audio=audio)
 
 
-@node("motion.demo_music", version=1, output="audio")
+@node("motion.demo_music", version=2, output="audio")
 def demo_music(*, bpm: Annotated[float, Param("tempo", gt=0)] = 120.0,
                n_beats: Annotated[int, Param("beats", ge=4)] = 96,
                lead_in_s: Annotated[float, Param("time of the first beat (s)", ge=0)] = 0.5,
