@@ -233,7 +233,7 @@ def plot_beat_curve(library, clip, path, seconds: float | None = 8.0) -> None:
     bts = np.asarray(library.beat_times[c])
     ax.plot(t[keep], g[keep], color="tab:purple", lw=1.2, label="g(t)")
     ax.plot(bts[bts <= t[keep][-1]], library.beat_goodness[c][bts <= t[keep][-1]], "s", color="k", ms=4,
-            label="at music beats (1 - E_beat terms)")
+            label="g at the tracked music beats")
     ax.set_ylim(-0.05, 1.05)
     ax.set_xlabel("time (s)")
     ax.set_title(f"{library.clips[c].name}: beat agreement curve (sigma = 0.1 beat)")
