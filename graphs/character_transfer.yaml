@@ -36,7 +36,8 @@ nodes:
   figures: {type: mesh.figures,
             inputs: {truth: assets.artist, dt: ct.dt, ct: ct.rig, regions: ct.regions, ct_hand: ct_hand.rig,
                      hand_regions: assets.hand_regions},
-            params: {error_maps: character_transfer/fig3_7_error_maps.png, regions_figure: character_transfer/fig3_4_regions.png}}
+            params: {expression: mouthPucker, error_maps: character_transfer/fig3_7_error_maps.png,
+                     regions_figure: character_transfer/fig3_4_regions.png}}
   suggest: {type: mesh.suggest_next, inputs: {dt: ct.dt, regions: ct.regions, truth: assets.artist},
             params: {training: "${training}", count: "${suggestions}", n_random: "${random_orders}",
                      figure: character_transfer/suggest_next.png}}

@@ -119,7 +119,7 @@ def plot_blending(path, rest, triangles, shapes, flipped, *, title=""):
         shade = np.abs(n[:, 2]) / np.maximum(np.linalg.norm(n, axis=1), 1e-12)
         vals = np.where(bad, 1.1, 0.2 + 0.7 * shade)
         _draw(ax, p, t, vals, cmap=_shade_cmap(), vmin=0, vmax=1.1)
-        ax.set_title(f"{name}: {int(bad.sum())} flipped", fontsize=9)
+        ax.set_title(f"{name}: {int(bad.sum())} flipped or collapsed", fontsize=9)
     if title:
         fig.suptitle(title, fontsize=10)
     fig.savefig(path, dpi=110, format="png")
