@@ -151,7 +151,7 @@ def preview_weights(n_shapes, *, frames_per_shape=12):
     return w
 
 
-def write_rig_stage(path, rig, *, regions=None, region_names=None, preview=False, fps=24.0,
+def write_rig_stage(path, rig, *, regions=None, region_names=None, region_depth=0, preview=False, fps=24.0,
                     meters_per_unit=0.01, frames_per_shape=12, sparse=False, prov=None):
     """Write `rig` as a UsdSkel stage (see the module docstring).
 
@@ -162,6 +162,8 @@ def write_rig_stage(path, rig, *, regions=None, region_names=None, preview=False
     regions : np.ndarray [shape=(F,), int] or None
         Region of every triangle, written as the per-face primvar ``kagura:region``.
     region_names : list of str or None
+    region_depth : int
+        Levels of the hierarchical segmentation (0: hand-made), for KaguraRegionsAPI.
     preview : bool
         Add a SkelAnimation that plays every blendshape in turn.
     sparse : bool
@@ -181,7 +183,7 @@ def write_rig_stage(path, rig, *, regions=None, region_names=None, preview=False
             raise InputError(f"regions label {len(labels)} triangles but the rig's mesh has {len(tri)}")
         face_primvars["kagura:region"] = labels
         names = list(region_names) if region_names is not None else [f"region{r}" for r in range(int(labels.max()) + 1)]
-        reg = {"mesh": "Face", "names": names, "depth": 0}
+        reg = {"mesh": "Face", "names": names, "depth": int(region_depth)}
     mesh = SkinnedMesh(name="Face", points=np.asarray(rig.neutral.points), face_counts=np.full(len(tri), 3),
                        face_indices=tri.reshape(-1), blendshape_names=list(rig.names),
                        blendshape_offsets=np.asarray(rig.offsets), face_primvars=face_primvars,
@@ -225,9 +227,10 @@ def write_rig(rig: Rig, regions: Regions | None = None, *,
               sparse: Annotated[bool, Param("write only the moving points of each blendshape")] = False) -> Stage:
     """Write a rig as a UsdSkel stage: neutral, every blendshape, regions as a face primvar."""
     labels = names = None
+    depth = 0
     if regions is not None:
-        labels, names = regions.labels, regions.names
-    write_rig_stage(path, rig, regions=labels, region_names=names, preview=preview, fps=fps,
+        labels, names, depth = regions.labels, regions.names, regions.depth
+    write_rig_stage(path, rig, regions=labels, region_names=names, region_depth=depth, preview=preview, fps=fps,
                     meters_per_unit=meters_per_unit, sparse=sparse, prov=provenance())
     return Stage(str(path))
 

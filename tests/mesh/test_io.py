@@ -117,3 +117,16 @@ def test_blender_shows_one_shape_key_per_blendshape_with_kaguras_offsets(tmp_pat
     for k, name in enumerate(r.names):
         assert np.abs(np.asarray(got["offsets"][name]) - r.offsets[k]).max() < 1e-5, name
     assert got["fcurves"] == sorted(r.names)                 # the preview animates every shape
+
+
+def test_hand_made_regions_read_from_json_or_yaml(tmp_path):
+    from kagura.nodes.mesh.segmentation import read_regions_file
+
+    (tmp_path / "r.yaml").write_text("mouth: [0, 2]\neyes: [1, 3]\n")
+    labels, names = read_regions_file(tmp_path / "r.yaml", n_triangles=4)
+    assert names == ["mouth", "eyes"] and labels.tolist() == [0, 1, 0, 1]
+    (tmp_path / "r.json").write_text('{"labels": [1, 0, 0], "names": ["a", "b"]}')
+    assert read_regions_file(tmp_path / "r.json")[0].tolist() == [1, 0, 0]
+    (tmp_path / "gap.yaml").write_text("mouth: [0, 2]\n")
+    with pytest.raises(InputError, match=r"gap\.yaml: triangle 1 is in no region"):
+        read_regions_file(tmp_path / "gap.yaml", n_triangles=3)
