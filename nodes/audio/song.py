@@ -263,7 +263,7 @@ def write_midi(song: SongInfo, path, *, ticks_per_beat: int = 480, velocity: int
 
 # --------------------------------------------------------------------------- audio analysis
 def song_from_audio(y: np.ndarray, sr: int, *, melody: np.ndarray | None = None,
-                    beats_per_bar: int = 4, fmin: float = 65.0, fmax: float = 1000.0,
+                    beats_per_bar: int = 4, fmin: float = 65.0, fmax: float = 1600.0,
                     min_note_s: float = 0.08, name: str = "audio") -> SongInfo:
     """Estimate melody notes and a beat grid from audio (librosa) when there is no score.
 
@@ -277,7 +277,10 @@ def song_from_audio(y: np.ndarray, sr: int, *, melody: np.ndarray | None = None,
         semitones and split into notes); default: `y`.
     beats_per_bar : int
         meter to assume. The downbeat is the beat phase (of `beats_per_bar`) with the
-        strongest mean onset strength, a heuristic that works on music with accented bars.
+        strongest mean low-frequency (< 200 Hz) onset strength: a heuristic for music whose
+        kick drum or bass marks the bar, wrong for music that does not.
+    fmin, fmax : float
+        YIN's f0 search range (Hz); 1600 Hz reaches a soprano's G6.
     min_note_s : float
         shorter pitch segments are merged into their neighbours.
 
@@ -295,7 +298,9 @@ def song_from_audio(y: np.ndarray, sr: int, *, melody: np.ndarray | None = None,
     if len(beats) < 4:
         raise InputError(f"{name}: beat tracking found {len(beats)} beats; at least 4 are needed "
                          "to place the beat grid (give a MIDI score instead)")
-    strength = env[np.clip(beat_frames, 0, len(env) - 1)]
+    # bars are marked by the low end (kick drum, bass note on the one): onset strength below 200 Hz
+    low = librosa.onset.onset_strength(y=y, sr=sr, hop_length=hop, fmax=200.0, n_mels=16)
+    strength = low[np.clip(beat_frames, 0, len(low) - 1)]
     phase = int(np.argmax([strength[p::beats_per_bar].mean() for p in range(beats_per_bar)]))
     in_bar = (np.arange(len(beats)) - phase) % beats_per_bar
 

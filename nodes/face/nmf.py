@@ -12,7 +12,7 @@ import numpy as np
 __all__ = ["nmf_fit", "nmf_encode", "nmf_decode"]
 
 
-def nmf_fit(X: np.ndarray, k: int = 7, *, seed: int = 0, max_iter: int = 2000) -> tuple[np.ndarray, np.ndarray]:
+def nmf_fit(X: np.ndarray, k: int = 7, *, seed: int = 0, max_iter: int = 1000) -> tuple[np.ndarray, np.ndarray]:
     """Fit the basis and the training activations (scikit-learn, NNDSVDa init, deterministic).
 
     Parameters
@@ -32,7 +32,7 @@ def nmf_fit(X: np.ndarray, k: int = 7, *, seed: int = 0, max_iter: int = 2000) -
     X = np.clip(np.asarray(X, dtype=np.float64), 0.0, None)
     if not 1 <= k <= X.shape[1]:
         raise ValueError(f"NMF needs 1 <= K <= {X.shape[1]} (the number of face parameters), got K = {k}")
-    model = NMF(n_components=k, init="nndsvda", max_iter=max_iter, tol=1e-6, random_state=seed)
+    model = NMF(n_components=k, init="nndsvda", max_iter=max_iter, tol=1e-4, random_state=seed)
     H = model.fit_transform(X)
     return model.components_.T.copy(), H
 
@@ -44,7 +44,7 @@ def nmf_encode(X: np.ndarray, W: np.ndarray, *, max_iter: int = 2000) -> np.ndar
     X = np.clip(np.asarray(X, dtype=np.float64), 0.0, None)
     H, _, _ = non_negative_factorization(X, H=np.ascontiguousarray(W.T, dtype=np.float64),
                                          n_components=W.shape[1], update_H=False, init="custom",
-                                         max_iter=max_iter, tol=1e-6)
+                                         max_iter=max_iter, tol=1e-4)
     return H
 
 

@@ -83,7 +83,8 @@ def _rng(seed: int, *parts: str) -> np.random.Generator:
     return np.random.default_rng(key)
 
 
-def make_score(song: str, *, seed: int = 0, tempo_scale: float = 1.0) -> tuple[SongInfo, list, list]:
+def make_score(song: str, *, seed: int = 0, tempo_scale: float = 1.0,
+               bars: int | None = None) -> tuple[SongInfo, list, list]:
     """A melody in two-bar phrases with rests, long notes at phrase ends (seeded).
 
     Parameters
@@ -92,6 +93,8 @@ def make_score(song: str, *, seed: int = 0, tempo_scale: float = 1.0) -> tuple[S
         a key of :data:`SONGS`.
     tempo_scale : float
         play the song this many times faster (1.2 = 20 % faster).
+    bars : int or None
+        length in bars (default: the song's own); the melody continues in the same style.
 
     Returns
     -------
@@ -102,7 +105,7 @@ def make_score(song: str, *, seed: int = 0, tempo_scale: float = 1.0) -> tuple[S
     """
     spec = SONGS[song]
     rng = _rng(seed + spec["seed"], song)
-    bpb, bars = spec["beats_per_bar"], spec["bars"]
+    bpb, bars = spec["beats_per_bar"], bars or spec["bars"]
     scale = np.array([0, 2, 4, 5, 7, 9, 11, 12, 14])
     beat_s = 60.0 / (spec["tempo"] * tempo_scale)
     lead_in = 4  # beats of silence before the first phrase
@@ -365,7 +368,7 @@ def make_accompaniment(score: SongInfo, *, sr: int = 24000, seed: int = 0) -> np
 
 
 def make_take(singer: str, song: str, *, seed: int = 0, fps: float = 30.0, sr: int = 24000,
-              tempo_scale: float = 1.0) -> SyntheticTake:
+              tempo_scale: float = 1.0, bars: int | None = None) -> SyntheticTake:
     """Score, performance, voice and capture of one singer singing one song (seeded).
 
     Examples
@@ -378,7 +381,7 @@ def make_take(singer: str, song: str, *, seed: int = 0, fps: float = 30.0, sr: i
         raise ValueError(f"unknown singer {singer!r}; known: {sorted(SINGERS)}")
     if song not in SONGS:
         raise ValueError(f"unknown song {song!r}; known: {sorted(SONGS)}")
-    score, vowels, cons = make_score(song, seed=seed, tempo_scale=tempo_scale)
+    score, vowels, cons = make_score(song, seed=seed, tempo_scale=tempo_scale, bars=bars)
     perf = perform(score, singer, seed=seed)
     audio = synth_voice(perf, vowels, cons, score, singer, sr=sr, seed=seed)
     capture = synth_capture(perf, vowels, cons, score, singer, fps=fps, seed=seed)
