@@ -37,8 +37,8 @@ from pathlib import Path
 from . import types as T
 from .cache import Cache
 from .errors import KaguraError
-from .execute import (NodeRecord, RunResult, _error_text, _file_outputs_intact, _SAMPLER, compute_keys,
-                      run_node)
+from .execute import (RSS_SAMPLER, NodeRecord, RunResult, cached_outputs, compute_keys, error_text,
+                      file_outputs_intact, new_records, run_node)
 from .progress import Reporter, current_node, current_run_info
 from .spec import Graph, Loc, NodeInstance
 
@@ -177,18 +177,15 @@ def plan_graphs(graphs: list[Graph], cache: Cache, *, force=()) -> Plan:
         if unknown:
             raise KeyError(f"--force: no node named {', '.join(sorted(unknown))}")
         keys = compute_keys(graph)
-        records = {n: NodeRecord(n, graph.nodes[n].type.name, key=keys[n],
-                                 location=f"{graph.nodes[n].loc.file}:{graph.nodes[n].loc.line}") for n in order}
+        records = new_records(graph, keys)
         result = RunResult(graph, records, keys, cache)
         results.append(result)
         for n in order:
             inst = graph.nodes[n]
             key = keys[n]
-            if n not in force and inst.type.cache and key not in tasks and cache.has(key):
-                writes_files = any(isinstance(s.item_type, type) and issubclass(s.item_type, T.File)
-                                   for s in inst.type.outputs.values())
-                got = cache.get(key) if writes_files else None
-                if not writes_files or (got is not None and _file_outputs_intact(got)):
+            if n not in force and key not in tasks:
+                hit, got = cached_outputs(inst, key, cache)
+                if hit:
                     if got is not None:
                         result.values[n] = got
                     records[n].status = "cached"
@@ -257,7 +254,7 @@ def _execute(desc: dict, cache_root, *deps) -> dict:
         return out
     cache = _worker_cache(cache_root)
     key = desc["key"]
-    slot = _SAMPLER.begin()
+    slot = RSS_SAMPLER.begin()
     marker = None
     try:
         nt = _resolve_type(desc)
@@ -265,7 +262,7 @@ def _execute(desc: dict, cache_root, *deps) -> dict:
         if not desc["force"] and not in_band and cache.has(key):
             # stored meanwhile (another farm, or an earlier attempt whose worker died after writing)
             got = cache.get(key)
-            if got is not None and _file_outputs_intact(got):
+            if got is not None and file_outputs_intact(got):
                 out["status"] = "cached"
                 return out
         upstream = {d["key"]: d for d in deps}
@@ -302,12 +299,12 @@ def _execute(desc: dict, cache_root, *deps) -> dict:
             cache.put(key, nt.name, outputs, {"node": desc["node"], "graph": desc["graph"]})
         out["status"] = "ran"
     except Exception as e:  # noqa: BLE001 - a node's failure is its result; dask retries are for dead workers
-        out["error"], out["traceback"] = _error_text(e)
+        out["error"], out["traceback"] = error_text(e)
     finally:
         if marker is not None:
             shutil.rmtree(marker, ignore_errors=True)
         out["seconds"] = time.perf_counter() - t0
-        out["peak_rss_mb"] = round(_SAMPLER.end(slot), 1)
+        out["peak_rss_mb"] = round(RSS_SAMPLER.end(slot), 1)
     return out
 
 
@@ -513,7 +510,7 @@ def run_dask(graph: Graph, cache: Cache, *, scheduler: str | None = None, jobs: 
             done[0] += 1
             rec = result.records[n]
             mem = f", peak {rec.peak_rss_mb:.0f} MB" if rec.peak_rss_mb else ""
-            where = f" on {rec.worker}" if getattr(rec, "worker", None) else ""
+            where = f" on {rec.worker}" if rec.worker else ""
             reporter.line(f"[{done[0]}/{total}] {rec.status:<6} {n} ({rec.type}) {rec.seconds:.2f}s{mem}{where}"
                           + (f"\n    {rec.location}: {rec.error}" if rec.error else ""))
 

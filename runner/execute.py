@@ -26,7 +26,8 @@ from .cache import Cache
 from .progress import Reporter, current_node, current_run_info
 from .spec import Graph, NodeInstance, Ref
 
-__all__ = ["compute_keys", "NodeRecord", "RunResult", "run_local", "run_node", "FileDigests"]
+__all__ = ["compute_keys", "NodeRecord", "RunResult", "run_local", "run_node", "FileDigests", "new_records",
+           "cached_outputs", "file_outputs_intact", "error_text", "RSS_SAMPLER"]
 
 STATUSES = ("ran", "cached", "failed", "skipped")
 
@@ -100,6 +101,7 @@ class NodeRecord:
     traceback: str | None = None
     location: str = ""
     live: bool | None = None
+    worker: str | None = None
 
     @property
     def completed(self) -> bool:
@@ -196,10 +198,10 @@ class _RssSampler:
                         slot[0] = rss
 
 
-_SAMPLER = _RssSampler()
+RSS_SAMPLER = _RssSampler()
 
 
-def _file_outputs_intact(outputs: dict) -> bool:
+def file_outputs_intact(outputs: dict) -> bool:
     for v in outputs.values():
         for f in (v if isinstance(v, list) else [v]):
             if isinstance(f, T.File):
@@ -217,6 +219,25 @@ def _stamp_files(outputs: dict):
                 f.digest = T.hash_file(f.path)
 
 
+def new_records(graph: Graph, keys: dict) -> dict:
+    """One pending NodeRecord per node of `graph`, in topological order."""
+    return {n: NodeRecord(n, graph.nodes[n].type.name, key=keys[n],
+                          location=f"{graph.nodes[n].loc.file}:{graph.nodes[n].loc.line}") for n in graph.order()}
+
+
+def cached_outputs(inst: NodeInstance, key: str, cache: Cache) -> tuple[bool, dict | None]:
+    """Whether node `inst` with `key` is a cache hit, and its outputs when they had to be
+    loaded to decide (nodes that write files are hits only while those files are intact)."""
+    if not inst.type.cache or not cache.has(key):
+        return False, None
+    if not any(isinstance(s.item_type, type) and issubclass(s.item_type, T.File) for s in inst.type.outputs.values()):
+        return True, None
+    got = cache.get(key)
+    if got is None or not file_outputs_intact(got):
+        return False, None
+    return True, got
+
+
 def run_node(inst: NodeInstance, inputs: dict) -> dict:
     """Call one node and check its outputs against its declared types."""
     outputs = inst.type.call(inputs, dict(inst.params))
@@ -228,7 +249,7 @@ def run_node(inst: NodeInstance, inputs: dict) -> dict:
     return outputs
 
 
-def _error_text(e: BaseException) -> tuple[str, str | None]:
+def error_text(e: BaseException) -> tuple[str, str | None]:
     from kagura.nodes.errors import InputError
 
     if isinstance(e, (InputError, FileNotFoundError, PermissionError)):
@@ -242,8 +263,7 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
     reporter = reporter or Reporter(quiet=True)
     keys = keys or compute_keys(graph)
     order = graph.order()
-    records = {n: NodeRecord(n, graph.nodes[n].type.name, key=keys[n],
-                             location=f"{graph.nodes[n].loc.file}:{graph.nodes[n].loc.line}") for n in order}
+    records = new_records(graph, keys)
     result = RunResult(graph, records, keys, cache)
     force = set(force)
     unknown = force - set(order)
@@ -261,14 +281,11 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
             records[n].live = True
             records[n].error = "live node: it runs under `kagura live`" if inst.type.live else "downstream of a live node"
             continue
-        if n in force or not inst.type.cache or not cache.has(keys[n]):
+        hit, got = (False, None) if n in force else cached_outputs(inst, keys[n], cache)
+        if not hit:
             to_run.append(n)
             continue
-        if any(isinstance(s.item_type, type) and issubclass(s.item_type, T.File) for s in inst.type.outputs.values()):
-            got = cache.get(keys[n])
-            if got is None or not _file_outputs_intact(got):
-                to_run.append(n)
-                continue
+        if got is not None:
             result.values[n] = got
         records[n].status = "cached"
     # a node that runs needs its cached inputs: load (and so verify) them now, and rerun any
@@ -303,7 +320,7 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
     def task(n: str):
         inst = graph.nodes[n]
         rec = records[n]
-        slot = _SAMPLER.begin()
+        slot = RSS_SAMPLER.begin()
         t0 = time.perf_counter()
         token = current_node.set((reporter, n))
         info_token = current_run_info.set({"graph": graph.name, "graph_file": graph.file, "node": n,
@@ -316,14 +333,14 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
             rec.status = "ran"
         except BaseException as e:  # noqa: BLE001 - reported per node, the rest goes on
             rec.status = "failed"
-            rec.error, rec.traceback = _error_text(e)
+            rec.error, rec.traceback = error_text(e)
             if isinstance(e, KeyboardInterrupt):
                 raise
         finally:
             current_node.reset(token)
             current_run_info.reset(info_token)
             rec.seconds = time.perf_counter() - t0
-            rec.peak_rss_mb = round(_SAMPLER.end(slot), 1)
+            rec.peak_rss_mb = round(RSS_SAMPLER.end(slot), 1)
         return n
 
     pending = [n for n in order if n in run_set]

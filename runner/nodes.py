@@ -9,6 +9,7 @@ from __future__ import annotations
 import difflib
 import hashlib
 import importlib
+import importlib.util
 import inspect
 import os
 import pkgutil
@@ -176,13 +177,13 @@ class NodeType:
 
     @property
     def code_digest(self) -> str:
-        """Hash of the source of the module that defines the node, so an edit to the node's
-        own module invalidates its cache entries (a common complaint about DVC/Snakemake)."""
+        """Hash of the source the node depends on, so editing it invalidates cache entries
+        (a common complaint about DVC and Snakemake): every module of the node's package and
+        of the packages those modules import, function-level imports included (see
+        :func:`source_closure`). The engine itself (kagura.runner) is not part of it."""
         if self._code_digest is None:
-            mod = sys.modules.get(getattr(self.func, "__module__", ""), None)
-            path = getattr(mod, "__file__", None)
-            data = Path(path).read_bytes() if path and Path(path).is_file() else b""
-            self._code_digest = hashlib.blake2b(data, digest_size=12).hexdigest()
+            module = getattr(self.func, "__module__", "")
+            self._code_digest = _closure_digest(module if _is_package(module) else module.rpartition(".")[0] or module)
         return self._code_digest
 
     def call(self, inputs: dict, params: dict) -> dict:
@@ -213,6 +214,105 @@ def _strip_optional(tp):
         if len(args) == 1:
             return args[0], True
     return tp, False
+
+
+def _is_package(modname: str) -> bool:
+    mod = sys.modules.get(modname)
+    return bool(mod is not None and hasattr(mod, "__path__"))
+
+
+def _package_dirs(name: str) -> tuple[str, list[Path]] | None:
+    """The longest package prefix of dotted `name` and its folders. Only packages are ever
+    imported on the way (importing a module to find it would run its top-level code, e.g. a
+    test's conftest)."""
+    parts = name.split(".")
+    top = sys.modules.get(parts[0])
+    if top is None or not hasattr(top, "__path__"):
+        return None
+    dirs = [Path(p) for p in top.__path__]
+    found = (parts[0], dirs)
+    for i, part in enumerate(parts[1:], start=2):
+        prefix = ".".join(parts[:i])
+        mod = sys.modules.get(prefix)
+        if mod is not None:
+            sub = [Path(p) for p in getattr(mod, "__path__", [])]
+        else:
+            # find_spec imports only the parent, a package already known: never a leaf module.
+            # (It honours editable installs' folder mappings, which a plain walk would miss.)
+            try:
+                spec = importlib.util.find_spec(prefix)
+            except (ImportError, ValueError):
+                spec = None
+            sub = [Path(p) for p in (spec.submodule_search_locations or [])] if spec else []
+        if not sub:
+            break
+        dirs = sub
+        found = (".".join(parts[:i]), dirs)
+    return found
+
+
+def _imported_packages(path: Path, package: str) -> set[str]:
+    """Dotted names a module imports anywhere in its body (relative imports resolved)."""
+    import ast
+
+    try:
+        tree = ast.parse(path.read_text())
+    except (OSError, SyntaxError, ValueError):
+        return set()
+    found = set()
+    for n in ast.walk(tree):
+        if isinstance(n, ast.Import):
+            found.update(a.name for a in n.names)
+        elif isinstance(n, ast.ImportFrom):
+            if n.level:
+                base = package.split(".")
+                base = base[: len(base) - (n.level - 1)] if n.level > 1 else base
+                target = ".".join(base + ([n.module] if n.module else []))
+            else:
+                target = n.module or ""
+            found.add(target)
+            found.update(f"{target}.{a.name}" for a in n.names)
+    return found
+
+
+_CLOSURES: dict[str, str] = {}
+
+
+def source_closure(package: str) -> list[Path]:
+    """Source files of `package` and, transitively, of the packages of the same top-level
+    distribution that they import anywhere (``kagura.nodes.face`` pulls in
+    ``kagura.nodes.audio`` and ``kagura.nodes.motion``), excluding the engine ``kagura.runner``.
+    Found by reading the source (ast), never by importing."""
+    top = package.split(".")[0]
+    seen, todo, files = set(), [package], []
+    while todo:
+        pkg = todo.pop()
+        if pkg in seen or pkg.startswith("kagura.runner"):
+            continue
+        seen.add(pkg)
+        located = _package_dirs(pkg)
+        if located is None or located[0] != pkg:
+            continue
+        pfiles = sorted(f for d in located[1] for f in d.glob("*.py"))
+        files += pfiles
+        for f in pfiles:
+            for name in _imported_packages(f, pkg):
+                if name.split(".")[0] != top or name.startswith("kagura.runner"):
+                    continue
+                hit = _package_dirs(name)
+                if hit is not None and hit[0] not in seen:
+                    todo.append(hit[0])
+    return sorted(set(files))
+
+
+def _closure_digest(package: str) -> str:
+    if package not in _CLOSURES:
+        h = hashlib.blake2b(digest_size=12)
+        for f in source_closure(package):
+            h.update(f"{f.name}\0".encode())
+            h.update(f.read_bytes())
+        _CLOSURES[package] = h.hexdigest()
+    return _CLOSURES[package]
 
 
 _REGISTRY: dict[str, NodeType] = {}

@@ -222,3 +222,40 @@ def test_gc_removes_stale_temp_dirs_of_killed_runs(tmp_path, cache_dir):
     fresh.mkdir()
     cache.gc(older_than_s=30 * 86400)
     assert not stale.exists() and fresh.exists()
+
+
+def test_cache_key_covers_the_domain_modules_a_node_imports_without_importing_them(tmp_path, monkeypatch):
+    import importlib
+    import sys
+
+    from kagura.runner.nodes import source_closure
+
+    pkg = tmp_path / "studio_pkg"
+    (pkg / "algo").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "algo" / "__init__.py").write_text("")
+    (pkg / "algo" / "solve.py").write_text("def solve(x):\n    return 2 * x\n")
+    (pkg / "algo" / "loud.py").write_text("import os\nos.environ['STUDIO_LOUD_IMPORTED'] = '1'\nVALUE = 1\n")
+    (pkg / "nodes.py").write_text(
+        "from kagura.runner import node\n\n"
+        "@node('studio_pkg.double', output='value')\n"
+        "def double(x: float) -> float:\n"
+        "    from .algo.solve import solve          # imported lazily, as heavy domains do\n"
+        "    from .algo.loud import VALUE\n"
+        "    return solve(x) * VALUE\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delenv("STUDIO_LOUD_IMPORTED", raising=False)
+    mod = importlib.import_module("studio_pkg.nodes")
+    nt = mod.double.__kagura_node__
+    files = {p.name for p in source_closure("studio_pkg")}
+    assert {"solve.py", "loud.py", "nodes.py"} <= files
+    assert "STUDIO_LOUD_IMPORTED" not in __import__("os").environ, "finding sources must not import modules"
+    before = nt.code_digest
+    (pkg / "algo" / "solve.py").write_text("def solve(x):\n    return 3 * x\n")
+    import kagura.runner.nodes as N
+
+    N._CLOSURES.clear()
+    nt._code_digest = None
+    assert nt.code_digest != before
+    for name in [m for m in sys.modules if m.startswith("studio_pkg")]:
+        del sys.modules[name]
