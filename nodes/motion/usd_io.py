@@ -176,14 +176,12 @@ def read_usd_motion(path, name: str | None = None) -> dict:
     InputError
         No stage, no Skeleton with a SkelAnimation, joints out of parent order, no samples.
     """
-    from pxr import Usd, UsdSkel
+    from pxr import UsdSkel
+
+    from kagura.nodes.usd.stage import open_stage
 
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such USD file")
-    stage = Usd.Stage.Open(str(path))
-    if stage is None:
-        raise InputError(f"{path}: USD could not open the stage")
+    stage = open_stage(path)
     skel = next((UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)), None)
     if skel is None:
         raise InputError(f"{path}: the stage has no Skeleton prim")

@@ -29,15 +29,9 @@ __all__ = ["read_usd_mesh", "read_usd_rig", "write_rig_stage", "preview_weights"
 
 
 def _open(path):
-    from pxr import Usd
+    from .stage import open_stage
 
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such USD file")
-    stage = Usd.Stage.Open(str(path))
-    if stage is None:
-        raise InputError(f"{path}: USD cannot open it")
-    return stage
+    return open_stage(path)
 
 
 def _find_mesh(stage, path, prim):

@@ -6,9 +6,10 @@ key, kagura version). Stages are written atomically: a previous file is never ha
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
-__all__ = ["register_schemas", "new_stage", "stamp_provenance", "apply_music", "save_stage",
+__all__ = ["register_schemas", "open_stage", "new_stage", "stamp_provenance", "apply_music", "save_stage",
            "validate_stage"]
 
 _registered = False
@@ -29,6 +30,28 @@ def register_schemas() -> None:
 
     Plug.Registry().RegisterPlugins(str(_schema_dir()))
     _registered = True
+
+
+def open_stage(path):
+    """Open a USD file for reading; a missing, unreadable or corrupt file is an InputError
+    naming it (USD itself raises a Tf error from deep inside the C++ library)."""
+    from pxr import Tf, Usd
+
+    from kagura.nodes.errors import InputError
+
+    register_schemas()
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such USD file")
+    try:
+        stage = Usd.Stage.Open(str(path))
+    except Tf.ErrorException as e:
+        last = (str(e).strip().splitlines() or ["unknown error"])[-1]
+        reason = re.sub(r"^.*? in file \S+ : ", "", last.strip()).strip("'")
+        raise InputError(f"{path}: USD cannot read it ({reason})") from None
+    if stage is None:
+        raise InputError(f"{path}: USD cannot open it")
+    return stage
 
 
 def new_stage(*, fps: float = 24.0, start: float = 0.0, end: float = 0.0, up_axis: str = "Y",
@@ -109,9 +132,15 @@ def validate_stage(path_or_stage) -> list[str]:
     from pxr import Usd, UsdValidation
 
     register_schemas()
-    stage = Usd.Stage.Open(str(path_or_stage)) if isinstance(path_or_stage, (str, Path)) else path_or_stage
-    if stage is None:
-        return [f"{path_or_stage}: USD cannot open it"]
+    if isinstance(path_or_stage, (str, Path)):
+        from kagura.nodes.errors import InputError
+
+        try:
+            stage = open_stage(path_or_stage)
+        except InputError as e:
+            return [str(e)]
+    else:
+        stage = path_or_stage
     ctx = UsdValidation.ValidationContext(UsdValidation.ValidationRegistry().GetOrLoadAllValidators())
     out = []
     for e in ctx.Validate(stage):
