@@ -17,7 +17,7 @@ DEMO_GRAPHS ?= graphs/hello.yaml graphs/character_transfer.yaml graphs/singing_t
 export KAGURA_CACHE ?= $(CURDIR)/.cache/kagura
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
-.PHONY: demo test bench deps clean
+.PHONY: demo farm-demo test bench deps clean
 
 deps: .deps-stamp
 .deps-stamp:
@@ -45,6 +45,10 @@ demo: $(VENV)/.installed
 	@for g in $(DEMO_GRAPHS); do \
 	  echo "== kagura run $$g"; $(KAGURA) run $$g --out out -j 2 || exit 1; done
 	@echo "demo results in out/"
+
+# the dance set at three tempi as one farm on a dask LocalCluster (after `make demo`: shared nodes come from the cache)
+farm-demo: $(VENV)/.installed
+	$(KAGURA) farm graphs/dance_mix.yaml --matrix graphs/dance_tempi.csv --set trials=40 --out out/farm/dance_tempi
 
 test: $(VENV)/.installed $(BLENDER_VENV)/.installed
 	$(PY) -m pytest -q -p no:cacheprovider tests
