@@ -13,8 +13,9 @@ params:
 nodes:
   data:    {type: face.demo_singers, params: {seed: "${seed}", fps: "${fps}"}}
   export:  {type: face.export_dataset, inputs: {dataset: data.dataset}, params: {path: singing/demo/manifest.json}}
-  takes:   {type: face.select_takes, inputs: {dataset: data.dataset}, params: {singer: "${singer}", songs: [song_a]}}
-  train:   {type: face.train_singing, inputs: {takes: takes.takes},
+  takes:   {type: face.select_takes, inputs: {dataset: data.dataset}, params: {singers: ["${singer}"], songs: [song_a]}}
+  mouth:   {type: face.select_takes, inputs: {dataset: data.dataset}, params: {singers: [], songs: [song_a]}}
+  train:   {type: face.train_singing, inputs: {takes: takes.takes, mouth_takes: mouth.takes},
             params: {epochs: "${epochs}", seed: "${seed}", threads: "${threads}"}}
   save:    {type: face.save_model, inputs: {model: train.model}, params: {path: "singing/model_${singer}.npz"}}
   eval:    {type: face.evaluate_singing, inputs: {dataset: data.dataset},

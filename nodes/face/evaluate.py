@@ -78,7 +78,7 @@ def mean_pose_mse(train, test, targets) -> dict:
 
 def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: str | None = None,
                      tempo_stretch: float = 1.2, epochs: int = 200, threads: int = 2, seed: int = 0,
-                     lstm: dict | None = None, on_progress=None) -> dict:
+                     mouth_from_all: bool = True, lstm: dict | None = None, on_progress=None) -> dict:
     """Run Table 4.1, the individuality check and (optionally) the tempo test on a data set.
 
     Parameters
@@ -93,6 +93,9 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
         augmentation factor ``s`` (training take at 1/s, 1 and s times its duration).
     epochs, threads, seed, lstm :
         training settings (``lstm``: other :func:`train_singing` hyper-parameters).
+    mouth_from_all : bool
+        fit each singer's audio-to-mouth model on every singer's `train_song` take (the
+        stand-in for VisemeNet's training on other people; the test song is never seen).
     on_progress : callable(done) or None
         called after every model trained.
 
@@ -114,6 +117,8 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
     rows = {label: {} for label, _, _ in ABLATIONS}
     rows["mean pose"] = {}
     indiv, tempo, curves, models = {}, {}, None, {}
+    mouth_pool = [dataset.get(o, train_song) for o in singers] if mouth_from_all else None
+    lstm["mouth_takes"] = mouth_pool
     for s in singers:
         train, test = dataset.get(s, train_song), dataset.get(s, test_song)
         for label, inputs, k in ABLATIONS:

@@ -47,15 +47,16 @@ def torch_settings(threads: int, deterministic: bool = True):
         torch.use_deterministic_algorithms(old_det)
 
 
-def build_network(n_in: int, n_out: int, hidden: int = 64, layers: int = 3):
-    """LSTM (batch first) -> linear -> tanh, as a torch module."""
+def build_network(n_in: int, n_out: int, hidden: int = 64, layers: int = 3, dropout: float = 0.0):
+    """LSTM (batch first) -> linear -> tanh, as a torch module (`dropout` between LSTM layers)."""
     import torch
     from torch import nn
 
     class SingingLSTM(nn.Module):
         def __init__(self):
             super().__init__()
-            self.lstm = nn.LSTM(n_in, hidden, num_layers=layers, batch_first=True)
+            self.lstm = nn.LSTM(n_in, hidden, num_layers=layers, batch_first=True,
+                                dropout=dropout if layers > 1 else 0.0)
             self.head = nn.Linear(hidden, n_out)
 
         def forward(self, x):
@@ -71,7 +72,7 @@ def _to_numpy_state(net) -> dict:
 
 def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers: int = 3,
                batch: int = 200, epochs: int = 200, lr: float = 1e-3, weight_decay: float = 0.0,
-               seed: int = 0, threads: int = 2, on_progress=None) -> tuple[dict, dict]:
+               dropout: float = 0.0, seed: int = 0, threads: int = 2, on_progress=None) -> tuple[dict, dict]:
     """Train the network on one or more takes.
 
     Parameters
@@ -84,6 +85,8 @@ def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers
     look_back, hidden, layers, batch, epochs, lr, weight_decay :
         the seed's hyper-parameters (module docstring); ``weight_decay`` is Adam's L2
         penalty on the weights (0 by default: the seed's "L2" is its loss).
+    dropout : float
+        dropout between LSTM layers while training (0: the seed's network).
     seed : int
         seeds initialisation and batch order.
     threads : int
@@ -107,7 +110,7 @@ def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers
     with torch_settings(threads) as torch:
         torch.manual_seed(seed)
         gen = torch.Generator().manual_seed(seed)
-        net = build_network(X.shape[2], Y.shape[1], hidden, layers)
+        net = build_network(X.shape[2], Y.shape[1], hidden, layers, dropout)
         opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
         Xt, Yt = torch.from_numpy(np.ascontiguousarray(X)), torch.from_numpy(Y)
         losses = []

@@ -112,19 +112,21 @@ def export_dataset(dataset: SingerDataset, *,
 
 
 @node("face.select_takes", version=1, output="takes")
-def select_takes(dataset: SingerDataset, *, singer: Annotated[str, Param("singer name")],
-                 songs: Annotated[list[str], Param("songs of that singer to take")]) -> list[SingingTake]:
-    """Pick one singer's takes of the given songs from a data set."""
+def select_takes(dataset: SingerDataset, *,
+                 singers: Annotated[list[str], Param("singer names; empty: every singer of the data set")],
+                 songs: Annotated[list[str], Param("songs to take of each of them")]) -> list[SingingTake]:
+    """Pick takes of the given singers and songs from a data set."""
     from ..errors import InputError
 
+    names = singers or sorted({t.singer for t in dataset.takes})
     try:
-        return [dataset.get(singer, s) for s in songs]
+        return [dataset.get(who, s) for who in names for s in songs]
     except KeyError as exc:
         raise InputError(str(exc.args[0])) from None
 
 
 @node("face.train_singing", version=1, output="model")
-def train_singing(takes: list[SingingTake], *,
+def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | None = None, *,
                   inputs: Annotated[list[str], Param("input groups: sing, song, mouth (Table 4.1's ablation)")] =
                   ["sing", "song", "mouth"],  # noqa: B006 (a parameter default, never mutated)
                   nmf_k: Annotated[int | None, Param("NMF components of the outputs; empty: no compression", ge=1)] = 7,
@@ -141,6 +143,9 @@ def train_singing(takes: list[SingingTake], *,
                   ) -> Model:
     """Train the singing-face model (seed ch. 4): mouth model, normalisers, NMF basis and LSTM.
 
+    `mouth_takes` (optional) are more takes, of other singers or songs, for the audio-to-mouth
+    model only (the seed's VisemeNet was trained on other people's speech).
+
     Deterministic on the CPU for a given seed and thread count. The Model holds the
     min-max ranges (fitted on these takes only), the NMF basis, the mouth model, the LSTM
     weights as arrays, and the feature configuration and channel names.
@@ -150,7 +155,7 @@ def train_singing(takes: list[SingingTake], *,
     bar = progress.callback("epochs", epochs)
     m = _train(list(takes), inputs=tuple(inputs), nmf_k=nmf_k, look_back=look_back, hidden=hidden, layers=layers,
                batch=batch, epochs=epochs, lr=lr, weight_decay=weight_decay, seed=seed, threads=threads,
-               min_duration=min_duration, on_progress=bar)
+               min_duration=min_duration, mouth_takes=list(mouth_takes or []), on_progress=bar)
     return Model(kind=m["kind"], config=m["config"], arrays=m["arrays"])
 
 
@@ -265,6 +270,8 @@ def evaluate_singing(dataset: SingerDataset, *,
                      epochs: Annotated[int, Param("training epochs of every model (seed: 200)", ge=1)] = 200,
                      threads: Annotated[int, Param("torch CPU threads", ge=1)] = 2,
                      seed: Annotated[int, Param("training seed")] = 0,
+                     mouth_from_all: Annotated[bool, Param("fit the mouth model on every singer's training "
+                                                           "song (never on the test song)")] = True,
                      figure: Annotated[str, OutputFile("PNG of predicted vs captured curves")] = "singing_curves.png",
                      ) -> SingingEvaluation:
     """The seed's Table 4.1 on a data set (each input group ablated, NMF vs none, a mean-pose
@@ -275,10 +282,10 @@ def evaluate_singing(dataset: SingerDataset, *,
     """
     from .evaluate import ABLATIONS, evaluate_singers, overall, plot_curves
 
-    n_models = 4 * len({t.singer for t in dataset.takes}) * (1 + 0) + (
-        len({t.singer for t in dataset.takes}) if tempo_song else 0)
+    n_singers = len({t.singer for t in dataset.takes})
+    n_models = n_singers * (len(ABLATIONS) + (1 if tempo_song else 0))
     res = evaluate_singers(dataset, train_song=train_song, test_song=test_song, tempo_song=tempo_song,
-                           epochs=epochs, threads=threads, seed=seed,
+                           epochs=epochs, threads=threads, seed=seed, mouth_from_all=mouth_from_all,
                            on_progress=progress.callback("models", n_models))
     singers = res["singers"]
     cols = ["model"] + singers + ["all", "weights (%^2)", "head (deg^2)"]

@@ -135,10 +135,10 @@ def _raw_inputs(voice_norm, song, n, fps, groups, mouth_params, song_cfg):
 
 def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_back: int = 20,
                   hidden: int = 64, layers: int = 3, batch: int = 200, epochs: int = 200,
-                  lr: float = 1e-3, weight_decay: float = 0.0, seed: int = 0, threads: int = 2,
+                  lr: float = 1e-3, weight_decay: float = 0.0, dropout: float = 0.0, seed: int = 0, threads: int = 2,
                   mouth_prefixes=MOUTH_PREFIXES, mouth_offsets=(-4, -2, 0), mouth_alpha: float = 1.0,
                   onset_tau: float = 0.2, min_duration: float = 20.0, features: dict | None = None,
-                  on_progress=None) -> dict:
+                  mouth_takes=None, on_progress=None) -> dict:
     """Train the singing-face model on one or more takes (seed section 4.3).
 
     Parameters
@@ -149,7 +149,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         input groups (Table 4.1's ablation); "mouth" needs "sing".
     nmf_k : int or None
         NMF components for the outputs; None trains on the normalised parameters directly.
-    look_back, hidden, layers, batch, epochs, lr, weight_decay, seed, threads :
+    look_back, hidden, layers, batch, epochs, lr, weight_decay, dropout, seed, threads :
         see :func:`kagura.nodes.face.lstm.train_lstm`.
     mouth_prefixes : sequence of str
         names of the mouth set (:func:`kagura.nodes.face.arkit.split_mouth`).
@@ -161,6 +161,11 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         shortest take accepted for training (s).
     features : dict or None
         :class:`FeatureConfig` overrides (``sr``, ``n_fft`` ...); ``fps`` comes from the takes.
+    mouth_takes : list of SingingTake or None
+        more takes (other singers, other songs) for the audio-to-mouth model only, the way
+        the seed's VisemeNet was trained on other people's speech: mouth shapes follow
+        the vowel much the same way in every singer, and a mouth model fitted on the
+        training take alone only repeats what the voice features already tell the LSTM.
 
     Returns
     -------
@@ -184,15 +189,23 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     col = {c: i for i, c in enumerate(takes[0].channels)}
     lengths = [check_take(tk, min_duration=min_duration) for tk in takes]
 
+    names = {tk.name for tk in takes}
+    mouth_takes = [tk for tk in (mouth_takes or []) if tk.name not in names]
+    for tk in mouth_takes:
+        if float(tk.fps) != fps or any(c not in tk.channels for c in mouth_names):
+            raise InputError(f"mouth take {tk.name}: needs {fps:g} fps and the mouth channels of {takes[0].name}")
+    mouth_lengths = [check_take(tk) for tk in mouth_takes]
     voice = []
-    for tk, n in zip(takes, lengths):
+    for tk, n in zip(takes + mouth_takes, lengths + mouth_lengths):
         if tk.sr != cfg["sr"]:
             raise InputError(f"take {tk.name}: audio at {tk.sr} Hz; resample to {cfg['sr']} Hz first (load_audio)")
         voice.append(voice_features(tk.audio, tk.sr, fps, n_frames=n, **{k: v for k, v in cfg.items() if k not in ("sr", "fps")}))
     voice_lo, voice_hi = fit_minmax(np.concatenate(voice))
-    voice_n = [apply_minmax(v, voice_lo, voice_hi) for v in voice]
-    mouth_true = [tk.capture[:n, [col[c] for c in mouth_names]] for tk, n in zip(takes, lengths)]
-    mouth_params = fit_mouth(voice_n, mouth_true, offsets=mouth_offsets, alpha=mouth_alpha)
+    voice_all = [apply_minmax(v, voice_lo, voice_hi) for v in voice]
+    voice_n = voice_all[:len(takes)]
+    mouth_true = [tk.capture[:n, [tk.channels.index(c) for c in mouth_names]]
+                  for tk, n in zip(takes + mouth_takes, lengths + mouth_lengths)]
+    mouth_params = fit_mouth(voice_all, mouth_true, offsets=mouth_offsets, alpha=mouth_alpha)
     song_cfg = {"onset_tau": onset_tau}
     raw = [_raw_inputs(v, tk.song, n, fps, inputs, mouth_params, song_cfg)
            for v, tk, n in zip(voice_n, takes, lengths)]
@@ -216,7 +229,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         recon = 0.0
     state, hist = _lstm.train_lstm(X, targets, look_back=look_back, hidden=hidden, layers=layers,
                                    batch=batch, epochs=epochs, lr=lr, weight_decay=weight_decay,
-                                   seed=seed, threads=threads, on_progress=on_progress)
+                                   dropout=dropout, seed=seed, threads=threads, on_progress=on_progress)
     arrays.update({f"lstm.{k}": v for k, v in state.items()})
     input_names = ((feature_names(cfg["n_mfcc"]) if "sing" in inputs else []) +
                    (list(SONG_FEATURES) if "song" in inputs else []) +
@@ -226,8 +239,9 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         "song": song_cfg, "mouth_channels": mouth_names, "mouth_offsets": [int(o) for o in mouth_offsets],
         "targets": target_names, "nmf_k": int(nmf_k) if nmf_k else None,
         "lstm": {"look_back": look_back, "hidden": hidden, "layers": layers, "batch": batch,
-                 "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "seed": seed},
+                 "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "dropout": dropout, "seed": seed},
         "train": {"takes": [tk.name for tk in takes], "frames": int(sum(lengths)),
+                  "mouth_takes": [tk.name for tk in mouth_takes],
                   "final_loss": float(hist["loss"][-1]) if hist["loss"] else None,
                   "seconds": float(hist["seconds"]), "nmf_recon_mse": float(recon)},
     }

@@ -51,7 +51,7 @@ SINGERS = {
                       " squints her cheeks on spread vowels"},
     "bao": {"key": -7, "formants": 0.88, "vib_rate": 5.0, "vib_cents": 25, "lead_s": 0.09,
             "jitter_s": 0.03, "loud_accent": 0.1, "blink_rate": 0.25, "smile": 0.0,
-            "rules": "closes his eyes on long high notes, sways his head with the bar, lowers his"
+            "rules": "closes his eyes while holding a high note, sways his head with the bar, lowers his"
                      " brows when loud, sneers on 'i'"},
     "chiara": {"key": 0, "formants": 1.0, "vib_rate": 6.3, "vib_cents": 60, "lead_s": 0.0,
                "jitter_s": 0.06, "loud_accent": 0.4, "blink_rate": 0.45, "smile": 0.3,
@@ -296,7 +296,9 @@ def synth_capture(perf: np.ndarray, vowels, cons, score: SongInfo, singer: str, 
         head[:, 1] = -7.0 * nod + 0.5 * pitch                      # pitch (nod down is negative)
         head[:, 0] = 3.0 * np.sin(2 * np.pi * t / 7.0)             # slow yaw drift
     elif singer == "bao":
-        long_high = (c["inside"] & (c["dur"] > 0.7) & (c["pitch_rel"] > 1.5) & (c["since"] > 0.15)).astype(float)
+        # eyes close once a high note has been held for 0.35 s (a listener can tell from the
+        # score and the sustained voice; the note's total length is not needed)
+        long_high = (c["inside"] & (c["pitch_rel"] > 1.5) & (c["since"] > 0.35)).astype(float)
         closed = _smooth(long_high, fps, 0.1)
         for side in ("Left", "Right"):
             W[:, col[f"eyeBlink{side}"]] = 0.9 * closed

@@ -1,0 +1,41 @@
+"""The singing graphs load, and the prediction graph runs end to end on files a user would bring."""
+from pathlib import Path
+
+import numpy as np
+import soundfile as sf
+
+import kagura
+from kagura.nodes.audio.song import write_midi
+from kagura.nodes.face.modelio import save_model
+from kagura.nodes.usd.stage import validate_stage
+
+GRAPHS = Path(__file__).resolve().parents[2] / "graphs"
+
+
+def test_training_graph_is_valid():
+    assert kagura.validate(GRAPHS / "singing_train.yaml") == []
+
+
+def test_prediction_graph_from_wav_midi_and_model_file(tmp_path, small_model, aiko_takes, cache_dir):
+    tk = aiko_takes["song_b"]
+    n = 6 * tk.sr
+    sf.write(tmp_path / "voice.wav", tk.audio[:n], tk.sr)
+    write_midi(tk.song, tmp_path / "score.mid")
+    save_model(small_model, tmp_path / "model.npz")
+    out = tmp_path / "out"
+    res = kagura.run(GRAPHS / "singing_predict.yaml", {"voice": str(tmp_path / "voice.wav"),
+                                                       "score": str(tmp_path / "score.mid"),
+                                                       "model": str(tmp_path / "model.npz")},
+                     out=out, cache=cache_dir)
+    assert res.ok, {k: r.status for k, r in res.records.items()}
+    stage = out / "singing" / "aiko_song_b.usda"
+    assert stage.is_file() and validate_stage(stage) == []
+    anim = res.outputs_of("predict")["animation"]
+    assert anim.values.shape == (180, 55) and anim.fps == 30.0
+    assert np.all((anim.values[:, :52] >= 0) & (anim.values[:, :52] <= 1))
+    # a second run is a cache hit everywhere
+    again = kagura.run(GRAPHS / "singing_predict.yaml", {"voice": str(tmp_path / "voice.wav"),
+                                                         "score": str(tmp_path / "score.mid"),
+                                                         "model": str(tmp_path / "model.npz")},
+                       out=out, cache=cache_dir)
+    assert again.counts().get("ran", 0) == 0, again.counts()
