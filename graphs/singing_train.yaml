@@ -10,6 +10,7 @@ params:
   singer: {default: aiko, doc: "singer whose model is saved (aiko, bao or chiara)"}
   epochs: {default: 30, doc: "training epochs per model (the seed's 200 take ~40 s per model here; 30 keeps make demo at a few minutes)"}
   threads: {default: 2, doc: "torch CPU threads"}
+  eval_seeds: {default: [0], doc: "training seeds Table 4.1 averages over (docs/singing_face.md uses [0, 1, 2])"}
 nodes:
   data:    {type: face.demo_singers, params: {seed: "${seed}", fps: "${fps}"}}
   export:  {type: face.export_dataset, inputs: {dataset: data.dataset}, params: {path: singing/demo/manifest.json}}
@@ -19,7 +20,7 @@ nodes:
             params: {epochs: "${epochs}", seed: "${seed}", threads: "${threads}"}}
   save:    {type: face.save_model, inputs: {model: train.model}, params: {path: "singing/model_${singer}.npz"}}
   eval:    {type: face.evaluate_singing, inputs: {dataset: data.dataset},
-            params: {epochs: "${epochs}", seed: "${seed}", threads: "${threads}", figure: singing/curves.png}}
+            params: {epochs: "${epochs}", seeds: "${eval_seeds}", threads: "${threads}", figure: singing/curves.png}}
   table:   {type: core.write_table, inputs: {table: eval.table}, params: {path: singing/table_4_1.json}}
   indiv:   {type: core.write_table, inputs: {table: eval.individuality}, params: {path: singing/individuality.json}}
   tempo:   {type: core.write_table, inputs: {table: eval.tempo}, params: {path: singing/tempo.json}}

@@ -76,8 +76,17 @@ def mean_pose_mse(train, test, targets) -> dict:
     return face_mse(list(targets), pred, test, targets)
 
 
+def _mean_errors(errs):
+    """Average of :func:`face_mse` results over training seeds (plus the seeds' spread)."""
+    out = {k: float(np.mean([e[k] for e in errs])) for k in ("all", "weights", "head")}
+    out["per_channel"] = np.mean([e["per_channel"] for e in errs], axis=0).tolist()
+    out["frames"] = errs[0]["frames"]
+    out["all_seeds"] = [e["all"] for e in errs]
+    return out
+
+
 def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: str | None = None,
-                     tempo_stretch: float = 1.2, epochs: int = 200, threads: int = 2, seed: int = 0,
+                     tempo_stretch: float = 1.2, epochs: int = 200, threads: int = 2, seeds=(0,),
                      mouth_from_all: bool = True, lstm: dict | None = None, on_progress=None) -> dict:
     """Run Table 4.1, the individuality check and (optionally) the tempo test on a data set.
 
@@ -91,8 +100,11 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
         ``song_b_fast``); None skips the tempo test.
     tempo_stretch : float
         augmentation factor ``s`` (training take at 1/s, 1 and s times its duration).
-    epochs, threads, seed, lstm :
+    epochs, threads, lstm :
         training settings (``lstm``: other :func:`train_singing` hyper-parameters).
+    seeds : sequence of int
+        training seeds; Table 4.1 and the individuality check average over them (one seed's
+        ranking of close rows is noise), the tempo test uses the first.
     mouth_from_all : bool
         fit each singer's audio-to-mouth model on every singer's `train_song` take (the
         stand-in for VisemeNet's training on other people; the test song is never seen).
@@ -106,6 +118,7 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
         ``curves`` (one singer's predictions for :func:`plot_curves`), ``singers``.
     """
     lstm = dict(lstm or {})
+    seeds = list(seeds)
     singers = sorted({t.singer for t in dataset.takes})
     done = [0]
 
@@ -114,53 +127,51 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
         if on_progress is not None:
             on_progress(done[0])
 
+    def score(m, tk):
+        ch, pred = predict_singing(m, tk.audio, tk.sr, tk.song, n_frames=tk.n_frames, threads=threads)
+        return ch, pred, face_mse(ch, pred, tk, m["config"]["targets"])
+
     rows = {label: {} for label, _, _ in ABLATIONS}
     rows["mean pose"] = {}
-    indiv, tempo, curves, models = {}, {}, None, {}
-    mouth_pool = [dataset.get(o, train_song) for o in singers] if mouth_from_all else None
-    lstm["mouth_takes"] = mouth_pool
+    indiv, tempo, curves, first_models = {}, {}, None, {}
+    lstm["mouth_takes"] = [dataset.get(o, train_song) for o in singers] if mouth_from_all else None
     for s in singers:
         train, test = dataset.get(s, train_song), dataset.get(s, test_song)
+        own, other = [], []
         for label, inputs, k in ABLATIONS:
-            m = train_singing([train], inputs=inputs, nmf_k=k, epochs=epochs, threads=threads, seed=seed, **lstm)
-            ch, pred = predict_singing(m, test.audio, test.sr, test.song, n_frames=test.n_frames, threads=threads)
-            rows[label][s] = face_mse(ch, pred, test, m["config"]["targets"])
-            if label == ABLATIONS[0][0]:
-                models[s] = m
-                if curves is None:
-                    curves = {"singer": s, "song": test_song, "channels": ch, "pred": pred,
-                              "true": test.capture[:len(pred), [test.channels.index(c) for c in ch]],
-                              "fps": test.fps}
-            tick()
-        rows["mean pose"][s] = mean_pose_mse(train, test, models[s]["config"]["targets"])
-    for s in singers:
-        m = models[s]
-        targets = m["config"]["targets"]
-        own = rows[ABLATIONS[0][0]][s]["all"]
-        other = []
-        for o in singers:
-            if o == s:
-                continue
-            tk = dataset.get(o, train_song)
-            ch, pred = predict_singing(m, tk.audio, tk.sr, tk.song, n_frames=tk.n_frames, threads=threads)
-            other.append(face_mse(ch, pred, tk, targets)["all"])
-        indiv[s] = {"same_singer_other_song": own, "other_singer_same_song": float(np.mean(other))}
+            errs = []
+            for sd in seeds:
+                m = train_singing([train], inputs=inputs, nmf_k=k, epochs=epochs, threads=threads, seed=sd, **lstm)
+                ch, pred, err = score(m, test)
+                errs.append(err)
+                if label == ABLATIONS[0][0]:
+                    # individuality: the same model on the other singers' takes of the training song
+                    own.append(err["all"])
+                    other.append(np.mean([score(m, dataset.get(o, train_song))[2]["all"] for o in singers if o != s]))
+                    if sd == seeds[0]:
+                        first_models[s] = m
+                        if curves is None:
+                            curves = {"singer": s, "song": test_song, "channels": ch, "pred": pred,
+                                      "true": test.capture[:len(pred), [test.channels.index(c) for c in ch]],
+                                      "fps": test.fps}
+                tick()
+            rows[label][s] = _mean_errors(errs)
+        rows["mean pose"][s] = mean_pose_mse(train, test, first_models[s]["config"]["targets"])
+        indiv[s] = {"same_singer_other_song": float(np.mean(own)), "other_singer_same_song": float(np.mean(other))}
     if tempo_song is not None:
         for s in singers:
             train = dataset.get(s, train_song)
-            fast = dataset.get(s, tempo_song)
-            base = models[s]
             aug_takes = [stretch_take(train, 1.0 / tempo_stretch), train, stretch_take(train, tempo_stretch)]
-            aug = train_singing(aug_takes, epochs=epochs, threads=threads, seed=seed, **lstm)
+            aug = train_singing(aug_takes, epochs=epochs, threads=threads, seed=seeds[0], **lstm)
             tick()
             res = {}
-            for name, m in (("plain", base), ("augmented", aug)):
-                for label, tk in (("test song", dataset.get(s, test_song)), ("test song 20% faster", fast)):
-                    ch, pred = predict_singing(m, tk.audio, tk.sr, tk.song, n_frames=tk.n_frames, threads=threads)
-                    res[f"{name} / {label}"] = face_mse(ch, pred, tk, m["config"]["targets"])["all"]
+            for name, m in (("plain", first_models[s]), ("augmented", aug)):
+                for label, tk in (("test song", dataset.get(s, test_song)),
+                                  ("test song 20% faster", dataset.get(s, tempo_song))):
+                    res[f"{name} / {label}"] = score(m, tk)[2]["all"]
             tempo[s] = res
     return {"table": rows, "individuality": indiv, "tempo": tempo, "curves": curves, "singers": singers,
-            "models": models}
+            "models": first_models, "seeds": seeds}
 
 
 def overall(per_singer: dict) -> float:

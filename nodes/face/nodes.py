@@ -269,7 +269,7 @@ def evaluate_singing(dataset: SingerDataset, *,
                                                              "the tempo test")] = "song_b_fast",
                      epochs: Annotated[int, Param("training epochs of every model (seed: 200)", ge=1)] = 200,
                      threads: Annotated[int, Param("torch CPU threads", ge=1)] = 2,
-                     seed: Annotated[int, Param("training seed")] = 0,
+                     seeds: Annotated[list[int], Param("training seeds; the tables average over them")] = [0],  # noqa: B006
                      mouth_from_all: Annotated[bool, Param("fit the mouth model on every singer's training "
                                                            "song (never on the test song)")] = True,
                      figure: Annotated[str, OutputFile("PNG of predicted vs captured curves")] = "singing_curves.png",
@@ -283,9 +283,9 @@ def evaluate_singing(dataset: SingerDataset, *,
     from .evaluate import ABLATIONS, evaluate_singers, overall, plot_curves
 
     n_singers = len({t.singer for t in dataset.takes})
-    n_models = n_singers * (len(ABLATIONS) + (1 if tempo_song else 0))
+    n_models = n_singers * (len(ABLATIONS) * len(seeds) + (1 if tempo_song else 0))
     res = evaluate_singers(dataset, train_song=train_song, test_song=test_song, tempo_song=tempo_song,
-                           epochs=epochs, threads=threads, seed=seed, mouth_from_all=mouth_from_all,
+                           epochs=epochs, threads=threads, seeds=seeds, mouth_from_all=mouth_from_all,
                            on_progress=progress.callback("models", n_models))
     singers = res["singers"]
     cols = ["model"] + singers + ["all", "weights (%^2)", "head (deg^2)"]
@@ -297,7 +297,8 @@ def evaluate_singing(dataset: SingerDataset, *,
                      round(sum(v["weights"] * v["frames"] for v in per.values()) / fr, 3),
                      round(sum(v["head"] * v["frames"] for v in per.values()) / fr, 3)])
     table = Table(title=f"Table 4.1 (kagura demo set): MSE of non-mouth weights (%) and head angles (deg), "
-                        f"trained on {train_song}, tested on {test_song}, {epochs} epochs",
+                        f"trained on {train_song}, tested on {test_song}, {epochs} epochs, "
+                        f"mean over seeds {list(seeds)}",
                   columns=cols, rows=rows,
                   notes="seed (its own data): NMF 81.93, no NMF 102.54, Sing+Song 88.88, Sing 90.77")
     ind_rows = [[s, round(v["same_singer_other_song"], 3), round(v["other_singer_same_song"], 3)]
