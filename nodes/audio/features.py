@@ -70,9 +70,9 @@ def frame_centers(start: int, stop: int, sr: int, fps: float) -> np.ndarray:
 def _bases(sr, n_fft, n_mels, fmin, fmax):
     import librosa
 
-    mel = librosa.filters.mel(sr=sr, n_fft=n_fft, n_mels=n_mels, fmin=fmin, fmax=fmax).astype(np.float64)
-    window = np.hanning(n_fft + 1)[:-1]  # periodic Hann, as scipy.signal.get_window("hann")
-    return mel.T.copy(), window
+    mel = librosa.filters.mel(sr=sr, n_fft=n_fft, n_mels=n_mels, fmin=fmin, fmax=fmax).astype(np.float32)
+    window = np.hanning(n_fft + 1)[:-1].astype(np.float32)  # periodic Hann, as scipy.signal.get_window("hann")
+    return np.ascontiguousarray(mel.T), window
 
 
 def base_features(padded: np.ndarray, offsets: np.ndarray, cfg: FeatureConfig) -> np.ndarray:
@@ -91,19 +91,33 @@ def base_features(padded: np.ndarray, offsets: np.ndarray, cfg: FeatureConfig) -
     -------
     base : np.ndarray [shape=(F, n_mfcc + 1), float64]
         columns ``mfcc0 .. mfcc{n-1}, power_db``.
+
+    Notes
+    -----
+    The spectra are computed in float32 (as librosa does for float32 audio); the log-mel
+    values agree with a float64 computation to about 1e-4 dB.
     """
-    from scipy.fft import dct
+    from scipy.fft import dct, rfft
 
     n_fft = cfg["n_fft"]
     mel_t, window = _bases(cfg["sr"], n_fft, cfg["n_mels"], cfg["fmin"], cfg["fmax"])
     out = np.empty((len(offsets), cfg["n_mfcc"] + 1))
+    padded = np.asarray(padded, dtype=np.float32)
+    offsets = np.asarray(offsets)
+    steps = np.diff(offsets)
+    if len(offsets) > 1 and np.all(steps == steps[0]) and steps[0] > 0:
+        # a whole-sample hop: frames are a strided view, no copy (the common case)
+        view = np.lib.stride_tricks.sliding_window_view(padded[offsets[0]:offsets[-1] + n_fft], n_fft)[::steps[0]]
+    else:
+        view = None
     idx = np.arange(n_fft)
-    for s in range(0, len(offsets), 1024):  # bounded memory on long songs
-        frames = padded[offsets[s:s + 1024, None] + idx].astype(np.float64)
-        spec = np.abs(np.fft.rfft(frames * window, axis=1)) ** 2
+    for s in range(0, len(offsets), 2048):  # bounded memory on long songs
+        frames = view[s:s + 2048] if view is not None else padded[offsets[s:s + 2048, None] + idx]
+        X = rfft(frames * window, axis=1)
+        spec = X.real ** 2 + X.imag ** 2
         logmel = 10.0 * np.log10(np.maximum(spec @ mel_t, cfg["amin"]))
-        out[s:s + 1024, :-1] = dct(logmel, type=2, norm="ortho", axis=1)[:, :cfg["n_mfcc"]]
-        out[s:s + 1024, -1] = 10.0 * np.log10(np.mean(frames ** 2, axis=1) + cfg["amin"])
+        out[s:s + 2048, :-1] = dct(logmel, type=2, norm="ortho", axis=1)[:, :cfg["n_mfcc"]]
+        out[s:s + 2048, -1] = 10.0 * np.log10(np.mean(np.square(frames, dtype=np.float64), axis=1) + cfg["amin"])
     return out
 
 

@@ -28,7 +28,7 @@ import numpy as np
 from .arkit import HEAD_CHANNELS
 from .singing import predict_singing, stretch_take, train_singing
 
-__all__ = ["face_mse", "ABLATIONS", "evaluate_singers", "plot_curves", "mean_pose_mse"]
+__all__ = ["face_mse", "ABLATIONS", "evaluate_singers", "plot_curves", "mean_pose_mse", "overall"]
 
 #: Table 4.1's rows: (label, input groups, NMF components)
 ABLATIONS = [

@@ -16,11 +16,8 @@ import contextlib
 
 import numpy as np
 
-__all__ = ["LSTM_DEFAULTS", "windows", "train_lstm", "predict_lstm", "build_network", "torch_settings"]
-
-LSTM_DEFAULTS = {"look_back": 20, "hidden": 64, "layers": 3, "batch": 200, "epochs": 200,
-                 "lr": 1e-3, "weight_decay": 0.0}
-
+__all__ = ["windows", "train_lstm", "predict_lstm", "build_network", "torch_settings",
+           "LSTMRunner"]
 
 def windows(x: np.ndarray, look_back: int) -> np.ndarray:
     """Look-back windows of a sequence [shape=(T, D)] -> [shape=(T, look_back, D)] (a view).

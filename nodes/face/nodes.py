@@ -13,7 +13,7 @@ from .types import SingerDataset, SingingTake
 
 def _provenance() -> dict | None:
     try:
-        from kagura.runner.progress import provenance
+        from kagura.runner import provenance
     except ImportError:  # an older runner: stages go out without provenance
         return None
     return provenance()

@@ -29,7 +29,7 @@ from .mouth import fit_mouth, predict_mouth
 from .nmf import nmf_decode, nmf_encode, nmf_fit
 
 __all__ = ["SingingTake", "MODEL_KIND", "INPUT_GROUPS", "check_take", "stretch_take",
-           "train_singing", "predict_singing", "StreamingSingingPredictor", "model_parts"]
+           "train_singing", "predict_singing", "StreamingSingingPredictor", "model_parts", "output_channels"]
 
 MODEL_KIND = "kagura.singing_face"
 #: the seed's input groups (Table 4.1 ablates them): voice, song information, mouth shapes

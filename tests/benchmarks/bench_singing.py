@@ -3,7 +3,8 @@
 Measures, in one run on this machine:
 - voice + song feature extraction of the 3-minute song: first call in a fresh process
   (imports, filter banks) and warm (median of 5); librosa.feature.mfcc + delta on the
-  same song as the baseline, given as a ratio;
+  same song as the baseline, given as a ratio; song information estimated from the audio
+  (beat tracking, YIN), first call (numba JIT) and warm;
 - training with the seed's hyper-parameters (3 x 64 LSTM, look-back 20, batch 200,
   200 epochs, Adam) on that song; the seed took 13 min 21 s on a GTX 1080 Ti;
 - offline inference over the whole song (warm), as a real-time factor;
@@ -61,6 +62,15 @@ def main(argv=None):
     first = time.perf_counter() - t0 + t_import
     warm = statistics.median(_time(features) for _ in range(5))
 
+    from kagura.nodes.audio.song import song_from_audio
+    from kagura.nodes.face.synthetic import make_accompaniment
+
+    mix = make_accompaniment(take.song) + take.audio
+    t0 = time.perf_counter()
+    song_from_audio(mix, take.sr, melody=take.audio)      # librosa beat tracking: numba compiles here
+    est_first = time.perf_counter() - t0
+    est_warm = _time(lambda: song_from_audio(mix, take.sr, melody=take.audio))
+
     import librosa
 
     def librosa_baseline():
@@ -98,6 +108,7 @@ def main(argv=None):
         "features_first_call_s": round(first, 3), "features_warm_s_3min": round(warm, 4),
         "librosa_mfcc_delta_first_call_s": round(lib_first, 3), "librosa_mfcc_delta_warm_s_3min": round(lib_warm, 4),
         "features_warm_speed_vs_librosa_ratio": round(lib_warm / warm, 2),
+        "song_from_audio_first_call_s": round(est_first, 3), "song_from_audio_warm_s_3min": round(est_warm, 3),
         "train_epochs": args.epochs, "train_s": round(train_s, 1),
         "train_s_per_epoch": round(train_s / args.epochs, 3),
         "train_vs_seed_gtx1080ti_801s_ratio": round(801.0 / train_s, 2),

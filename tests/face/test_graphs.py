@@ -39,3 +39,29 @@ def test_prediction_graph_from_wav_midi_and_model_file(tmp_path, small_model, ai
                                                          "model": str(tmp_path / "model.npz")},
                        out=out, cache=cache_dir)
     assert again.counts().get("ran", 0) == 0, again.counts()
+
+
+def test_animation_onto_a_rig_read_from_usd(tmp_path, small_model, aiko_takes):
+    """A rig given by path (usd.read_rig, e.g. a Character Transfer result) takes the animation."""
+    from kagura.nodes.face.capture import read_usd_weights
+    from kagura.nodes.face.nodes import demo_rig, predict_singing, write_animation
+    from kagura.nodes.audio.types import Audio
+    from kagura.nodes.usd.rig import read_usd_rig, write_rig_stage
+    from kagura.runner.types import Model
+
+    write_rig_stage(tmp_path / "rig.usda", demo_rig())
+    rig = read_usd_rig(tmp_path / "rig.usda")
+    # a character with only some ARKit shapes, in another spelling
+    keep = [i for i, n in enumerate(rig.names) if n.startswith(("eye", "jaw"))]
+    rig.names = [rig.names[i][0].upper() + rig.names[i][1:] for i in keep]
+    rig.offsets = rig.offsets[keep]
+    tk = aiko_takes["song_b"]
+    model = Model(kind=small_model["kind"], config=small_model["config"], arrays=small_model["arrays"])
+    anim = predict_singing(model, Audio(samples=tk.audio[:3 * tk.sr], sr=tk.sr), tk.song, threads=1)
+    out = write_animation(anim, rig, tk.song, path=str(tmp_path / "char.usda"))
+    assert validate_stage(out.stage.path) == []
+    report = dict(out.report.rows)
+    assert report["shapes animated"] == len(keep) and report["head rotation"] == "yes"
+    assert "browInnerUp" in report["channels without a shape on the rig"]
+    fps, ch, back, meta = read_usd_weights(tmp_path / "char.usda")
+    np.testing.assert_allclose(back[:, ch.index("eyeBlinkLeft")], anim.channel("eyeBlinkLeft"), atol=1e-6)
