@@ -8,6 +8,8 @@ song of the same singer. Rows of Table 4.1:
 - Sing+Song (NMF)
 - Sing (NMF)
 - mean pose: the training take's mean of every parameter (a floor any model must beat)
+- NMF reconstruction: the test capture itself encoded on the K = 7 basis and decoded, about
+  the best any NMF row can do (not a model: it sees the answer)
 
 Error: mean squared error over the non-mouth blendshape weights and the head angles,
 weights in percent (0-100) and angles in degrees, so one unit is a 1 % weight or a 1 degree
@@ -28,7 +30,7 @@ import numpy as np
 from .arkit import HEAD_CHANNELS
 from .singing import predict_singing, stretch_take, train_singing
 
-__all__ = ["face_mse", "ABLATIONS", "evaluate_singers", "plot_curves", "mean_pose_mse", "overall"]
+__all__ = ["face_mse", "ABLATIONS", "evaluate_singers", "plot_curves", "mean_pose_mse", "nmf_floor_mse", "overall"]
 
 #: Table 4.1's rows: (label, input groups, NMF components)
 ABLATIONS = [
@@ -67,6 +69,22 @@ def face_mse(pred_channels, pred, take, targets) -> dict:
     head = np.array([c in HEAD_CHANNELS for c in targets])
     return {"all": float(se.mean()), "weights": float(se[:, ~head].mean()), "head": float(se[:, head].mean()),
             "per_channel": se.mean(axis=0).tolist(), "frames": T}
+
+
+def nmf_floor_mse(model, test) -> dict:
+    """The error of the NMF basis alone: the test capture encoded on a model's basis and decoded.
+
+    About the best an NMF row of Table 4.1 can do (the encoding minimises the normalised
+    error, the table weighs channels by their units): the price of compression.
+    """
+    from ..audio.normalize import apply_minmax, invert_minmax
+    from .nmf import nmf_decode, nmf_encode
+
+    cfg, arr = model["config"], model["arrays"]
+    targets = cfg["targets"]
+    x = apply_minmax(test.capture[:, [test.channels.index(c) for c in targets]], arr["out_lo"], arr["out_hi"])
+    rec = invert_minmax(nmf_decode(nmf_encode(x, arr["nmf_W"]), arr["nmf_W"]), arr["out_lo"], arr["out_hi"])
+    return face_mse(list(targets), rec, test, targets)
 
 
 def mean_pose_mse(train, test, targets) -> dict:
@@ -133,6 +151,7 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
 
     rows = {label: {} for label, _, _ in ABLATIONS}
     rows["mean pose"] = {}
+    rows["NMF reconstruction (floor)"] = {}
     indiv, tempo, curves, first_models = {}, {}, None, {}
     lstm["mouth_takes"] = [dataset.get(o, train_song) for o in singers] if mouth_from_all else None
     for s in singers:
@@ -147,7 +166,7 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
                 if label == ABLATIONS[0][0]:
                     # individuality: the same model on the other singers' takes of the training song
                     own.append(err["all"])
-                    other.append(np.mean([score(m, dataset.get(o, train_song))[2]["all"] for o in singers if o != s]))
+                    other += [score(m, dataset.get(o, train_song))[2]["all"] for o in singers if o != s]
                     if sd == seeds[0]:
                         first_models[s] = m
                         if curves is None:
@@ -157,7 +176,9 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
                 tick()
             rows[label][s] = _mean_errors(errs)
         rows["mean pose"][s] = mean_pose_mse(train, test, first_models[s]["config"]["targets"])
-        indiv[s] = {"same_singer_other_song": float(np.mean(own)), "other_singer_same_song": float(np.mean(other))}
+        rows["NMF reconstruction (floor)"][s] = nmf_floor_mse(first_models[s], test)
+        indiv[s] = {"same_singer_other_song": float(np.mean(own)),
+                    "other_singer_same_song": float(np.mean(other)) if other else None}
     if tempo_song is not None:
         for s in singers:
             train = dataset.get(s, train_song)

@@ -7,6 +7,8 @@ basis ``W`` [shape=(D, K)] and activations ``H`` [shape=(T, K)].
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 __all__ = ["nmf_fit", "nmf_encode", "nmf_decode"]
@@ -32,19 +34,28 @@ def nmf_fit(X: np.ndarray, k: int = 7, *, seed: int = 0, max_iter: int = 1000) -
     X = np.clip(np.asarray(X, dtype=np.float64), 0.0, None)
     if not 1 <= k <= X.shape[1]:
         raise ValueError(f"NMF needs 1 <= K <= {X.shape[1]} (the number of face parameters), got K = {k}")
+    from sklearn.exceptions import ConvergenceWarning
+
     model = NMF(n_components=k, init="nndsvda", max_iter=max_iter, tol=1e-4, random_state=seed)
-    H = model.fit_transform(X)
+    with warnings.catch_warnings():
+        # reaching max_iter leaves a basis within tol of a stationary point; the model
+        # records the reconstruction error it got (config train.nmf_recon_mse)
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        H = model.fit_transform(X)
     return model.components_.T.copy(), H
 
 
 def nmf_encode(X: np.ndarray, W: np.ndarray, *, max_iter: int = 2000) -> np.ndarray:
     """Activations [shape=(T, k)] of data [shape=(T, D)] on a fixed basis ``W`` [shape=(D, k)]."""
     from sklearn.decomposition import non_negative_factorization
+    from sklearn.exceptions import ConvergenceWarning
 
     X = np.clip(np.asarray(X, dtype=np.float64), 0.0, None)
-    H, _, _ = non_negative_factorization(X, H=np.ascontiguousarray(W.T, dtype=np.float64),
-                                         n_components=W.shape[1], update_H=False, init="custom",
-                                         max_iter=max_iter, tol=1e-4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        H, _, _ = non_negative_factorization(X, H=np.ascontiguousarray(W.T, dtype=np.float64),
+                                             n_components=W.shape[1], update_H=False, init="custom",
+                                             max_iter=max_iter, tol=1e-4)
     return H
 
 

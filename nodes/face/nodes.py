@@ -288,12 +288,16 @@ def evaluate_singing(dataset: SingerDataset, *,
                            epochs=epochs, threads=threads, seeds=seeds, mouth_from_all=mouth_from_all,
                            on_progress=progress.callback("models", n_models))
     singers = res["singers"]
-    cols = ["model"] + singers + ["all", "weights (%^2)", "head (deg^2)"]
+    cols = ["model"] + singers + ["all", "all: seed min-max", "weights (%^2)", "head (deg^2)"]
     rows = []
-    for label in [a[0] for a in ABLATIONS] + ["mean pose"]:
+    for label in [a[0] for a in ABLATIONS] + ["mean pose", "NMF reconstruction (floor)"]:
         per = res["table"][label]
         fr = sum(v["frames"] for v in per.values())
-        rows.append([label] + [round(per[s]["all"], 3) for s in singers] + [round(overall(per), 3),
+        spread = "-"
+        if "all_seeds" in next(iter(per.values())):
+            by_seed = [sum(v["all_seeds"][i] * v["frames"] for v in per.values()) / fr for i in range(len(seeds))]
+            spread = f"{min(by_seed):.1f}-{max(by_seed):.1f}"
+        rows.append([label] + [round(per[s]["all"], 3) for s in singers] + [round(overall(per), 3), spread,
                      round(sum(v["weights"] * v["frames"] for v in per.values()) / fr, 3),
                      round(sum(v["head"] * v["frames"] for v in per.values()) / fr, 3)])
     table = Table(title=f"Table 4.1 (kagura demo set): MSE of non-mouth weights (%) and head angles (deg), "
@@ -301,7 +305,8 @@ def evaluate_singing(dataset: SingerDataset, *,
                         f"mean over seeds {list(seeds)}",
                   columns=cols, rows=rows,
                   notes="seed (its own data): NMF 81.93, no NMF 102.54, Sing+Song 88.88, Sing 90.77")
-    ind_rows = [[s, round(v["same_singer_other_song"], 3), round(v["other_singer_same_song"], 3)]
+    ind_rows = [[s, round(v["same_singer_other_song"], 3),
+                 "-" if v["other_singer_same_song"] is None else round(v["other_singer_same_song"], 3)]
                 for s, v in res["individuality"].items()]
     individuality = Table(title="Individuality: a singer's full model tested on ...",
                           columns=["singer", f"same singer, {test_song}", f"other singers, {train_song}"],

@@ -17,12 +17,12 @@ def test_protocol_on_two_singers(tmp_path):
     ds = SingerDataset(takes=takes)
     res = evaluate_singers(ds, train_song="song_a", test_song="song_b", epochs=1, threads=1, seeds=[0, 1],
                            lstm={"hidden": 8, "layers": 1})
-    assert set(res["table"]) == {a[0] for a in ABLATIONS} | {"mean pose"}
+    assert set(res["table"]) == {a[0] for a in ABLATIONS} | {"mean pose", "NMF reconstruction (floor)"}
     for label, per in res["table"].items():
         assert set(per) == {"aiko", "bao"}
         for v in per.values():
             assert np.isfinite(v["all"]) and v["all"] > 0
-            if label != "mean pose":
+            if label not in ("mean pose", "NMF reconstruction (floor)"):
                 assert len(v["all_seeds"]) == 2 and np.isclose(v["all"], np.mean(v["all_seeds"]))
     # the mean-pose row is exactly the training mean scored on the test take
     aiko_a, aiko_b = ds.get("aiko", "song_a"), ds.get("aiko", "song_b")
@@ -43,3 +43,16 @@ def test_face_mse_units():
     e = face_mse(chans, pred, tk, chans)
     # 0.1 of a weight is 10 %: 100; 2 degrees: 4
     assert np.isclose(e["weights"], 100.0) and np.isclose(e["head"], 4.0) and np.isclose(e["all"], 52.0)
+
+
+def test_nmf_floor_is_below_every_nmf_model():
+    """The floor row is what it says: no trained NMF model scores below it."""
+    takes = [_short(t) for t in demo_takes(singers=["chiara"], tempo_test=False)]
+    ds = SingerDataset(takes=takes)
+    res = evaluate_singers(ds, train_song="song_a", test_song="song_b", epochs=2, threads=1,
+                           lstm={"hidden": 8, "layers": 1})
+    floor = res["table"]["NMF reconstruction (floor)"]["chiara"]["all"]
+    assert 0 < floor < res["table"]["mean pose"]["chiara"]["all"]
+    for label, _, k in ABLATIONS:
+        if k:
+            assert res["table"][label]["chiara"]["all"] > floor
