@@ -20,8 +20,9 @@ versus on *another singer's take of the training song*; lower error on the forme
 model learned the singer, not the song.
 
 Tempo robustness (the seed's future work): the full model and one trained with time-stretch
-augmentation (the training take at ``1/s, 1, s`` times its tempo) tested on the other song
-at its own tempo and at a tempo 20 % faster.
+augmentation (the training take at ``1/s, 1, s`` times its tempo, for a third of the epochs:
+the same number of gradient steps) tested on the other song at its own tempo and at a tempo
+20 % faster.
 """
 from __future__ import annotations
 
@@ -183,7 +184,10 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
         for s in singers:
             train = dataset.get(s, train_song)
             aug_takes = [stretch_take(train, 1.0 / tempo_stretch), train, stretch_take(train, tempo_stretch)]
-            aug = train_singing(aug_takes, epochs=epochs, threads=threads, seed=seeds[0], **lstm)
+            # three times the frames per epoch: a third of the epochs keeps the number of
+            # gradient steps (and the time) of the plain model, so only the data differs
+            aug = train_singing(aug_takes, epochs=max(1, round(epochs / len(aug_takes))), threads=threads,
+                                seed=seeds[0], **lstm)
             tick()
             res = {}
             for name, m in (("plain", first_models[s]), ("augmented", aug)):

@@ -13,6 +13,7 @@ this module as numpy arrays (a state dict), never as a pickle.
 from __future__ import annotations
 
 import contextlib
+import threading
 
 import numpy as np
 
@@ -28,20 +29,31 @@ def windows(x: np.ndarray, look_back: int) -> np.ndarray:
     return np.lib.stride_tricks.sliding_window_view(pad, look_back, axis=0).transpose(0, 2, 1)
 
 
+#: torch's thread count and deterministic flag are process-wide, and two trainings that
+#: overlap in one process (the runner runs independent nodes in threads) change each other's
+#: floating-point results: torch work in this module runs one block at a time
+_TORCH_LOCK = threading.RLock()
+
+
 @contextlib.contextmanager
 def torch_settings(threads: int, deterministic: bool = True):
-    """Set torch's thread count and determinism for a block, then restore them."""
+    """Set torch's thread count and determinism for a block, then restore them.
+
+    Blocks are serialised across threads (:data:`_TORCH_LOCK`), so results do not depend on
+    what else the process runs.
+    """
     import torch
 
-    old_threads = torch.get_num_threads()
-    old_det = torch.are_deterministic_algorithms_enabled()
-    torch.set_num_threads(int(threads))
-    torch.use_deterministic_algorithms(deterministic)
-    try:
-        yield torch
-    finally:
-        torch.set_num_threads(old_threads)
-        torch.use_deterministic_algorithms(old_det)
+    with _TORCH_LOCK:
+        old_threads = torch.get_num_threads()
+        old_det = torch.are_deterministic_algorithms_enabled()
+        torch.set_num_threads(int(threads))
+        torch.use_deterministic_algorithms(deterministic)
+        try:
+            yield torch
+        finally:
+            torch.set_num_threads(old_threads)
+            torch.use_deterministic_algorithms(old_det)
 
 
 def build_network(n_in: int, n_out: int, hidden: int = 64, layers: int = 3, dropout: float = 0.0):
@@ -144,14 +156,9 @@ class LSTMRunner:
         """Outputs [shape=(N, n_out)] for windows [shape=(N, L, D)]."""
         import torch
 
-        old = torch.get_num_threads()
-        torch.set_num_threads(self.threads)
-        try:
-            with torch.inference_mode():
-                outs = [self.net(torch.from_numpy(np.ascontiguousarray(win[s:s + chunk], dtype=np.float32))).numpy()
-                        for s in range(0, len(win), chunk)]
-        finally:
-            torch.set_num_threads(old)
+        with torch_settings(self.threads), torch.inference_mode():
+            outs = [self.net(torch.from_numpy(np.ascontiguousarray(win[s:s + chunk], dtype=np.float32))).numpy()
+                    for s in range(0, len(win), chunk)]
         return np.concatenate(outs) if outs else np.zeros((0, self.net.head.out_features), np.float32)
 
 

@@ -24,7 +24,7 @@ from ..audio.normalize import apply_minmax, fit_minmax, invert_minmax
 from ..audio.song import SONG_FEATURES, SongInfo, song_features
 from ..errors import InputError
 from . import lstm as _lstm
-from .arkit import HEAD_CHANNELS, MOUTH_PREFIXES, split_mouth
+from .arkit import EYE_CHANNELS, HEAD_CHANNELS, MOUTH_PREFIXES, split_mouth
 from .mouth import fit_mouth, predict_mouth
 from .nmf import nmf_decode, nmf_encode, nmf_fit
 
@@ -113,9 +113,7 @@ def stretch_take(take: SingingTake, factor: float) -> SingingTake:
 def _channels(take_channels, mouth_prefixes):
     names = [c for c in take_channels if c not in HEAD_CHANNELS]
     mouth, rest = split_mouth(names, mouth_prefixes)
-    from .arkit import EYE_CHANNELS
-
-    rest = [c for c in rest if c not in EYE_CHANNELS]
+    rest = [c for c in rest if c not in EYE_CHANNELS]  # eye rotations are kept, not predicted
     missing = [h for h in HEAD_CHANNELS if h not in take_channels]
     if missing:
         raise InputError(f"the capture has no {', '.join(missing)} channel(s): head rotation is a model output")

@@ -107,3 +107,19 @@ def test_the_full_model_beats_the_mean_pose_on_the_other_song(aiko_takes):
     mouth_true = test.capture[:, [test.channels.index(c) for c in ch[:nm]]]
     mouth_mean = train.capture[:, [train.channels.index(c) for c in ch[:nm]]].mean(0)
     assert np.mean((pred[:, :nm] - mouth_true) ** 2) < 0.6 * np.mean((mouth_mean - mouth_true) ** 2)
+
+
+def test_training_in_parallel_threads_gives_the_serial_result(aiko_takes):
+    """The runner runs independent nodes in threads of one process; torch's thread count and
+    deterministic flag are process-wide, so a training that ends (and restores them) while
+    another is running must not change the other's numbers."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    tk = _cut(aiko_takes["song_a"], 22.0)
+    long = dict(epochs=6, hidden=16, layers=2, threads=2)
+    serial = train_singing([tk], **long)["arrays"]["lstm.head.weight"]
+    with ThreadPoolExecutor(3) as pool:
+        fut = pool.submit(train_singing, [tk], **long)
+        for threads in (1, 2):
+            pool.submit(train_singing, [tk], epochs=1, hidden=8, layers=1, threads=threads).result()
+        np.testing.assert_array_equal(fut.result()["arrays"]["lstm.head.weight"], serial)
