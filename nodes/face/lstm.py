@@ -36,24 +36,30 @@ _TORCH_LOCK = threading.RLock()
 
 
 @contextlib.contextmanager
-def torch_settings(threads: int, deterministic: bool = True):
+def torch_settings(threads: int, deterministic: bool | None = True):
     """Set torch's thread count and determinism for a block, then restore them.
 
     Blocks are serialised across threads (:data:`_TORCH_LOCK`), so results do not depend on
-    what else the process runs.
+    what else the process runs. ``deterministic=None`` leaves the flag alone: setting it
+    costs about half a millisecond, too much for a streaming frame, and a forward pass
+    does not need it.
     """
     import torch
 
     with _TORCH_LOCK:
         old_threads = torch.get_num_threads()
         old_det = torch.are_deterministic_algorithms_enabled()
-        torch.set_num_threads(int(threads))
-        torch.use_deterministic_algorithms(deterministic)
+        if old_threads != int(threads):
+            torch.set_num_threads(int(threads))
+        if deterministic is not None and deterministic != old_det:
+            torch.use_deterministic_algorithms(deterministic)
         try:
             yield torch
         finally:
-            torch.set_num_threads(old_threads)
-            torch.use_deterministic_algorithms(old_det)
+            if torch.get_num_threads() != old_threads:
+                torch.set_num_threads(old_threads)
+            if torch.are_deterministic_algorithms_enabled() != old_det:
+                torch.use_deterministic_algorithms(old_det)
 
 
 def build_network(n_in: int, n_out: int, hidden: int = 64, layers: int = 3, dropout: float = 0.0):
@@ -156,7 +162,7 @@ class LSTMRunner:
         """Outputs [shape=(N, n_out)] for windows [shape=(N, L, D)]."""
         import torch
 
-        with torch_settings(self.threads), torch.inference_mode():
+        with torch_settings(self.threads, deterministic=None), torch.inference_mode():
             outs = [self.net(torch.from_numpy(np.ascontiguousarray(win[s:s + chunk], dtype=np.float32))).numpy()
                     for s in range(0, len(win), chunk)]
         return np.concatenate(outs) if outs else np.zeros((0, self.net.head.out_features), np.float32)

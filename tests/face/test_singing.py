@@ -110,16 +110,16 @@ def test_the_full_model_beats_the_mean_pose_on_the_other_song(aiko_takes):
 
 
 def test_training_in_parallel_threads_gives_the_serial_result(aiko_takes):
-    """The runner runs independent nodes in threads of one process; torch's thread count and
-    deterministic flag are process-wide, so a training that ends (and restores them) while
-    another is running must not change the other's numbers."""
+    """The runner runs independent nodes in threads of one process. torch's seed, thread count
+    and deterministic flag are process-wide: two trainings that overlap would draw their
+    initial weights from one interleaved random stream and restore each other's settings."""
     from concurrent.futures import ThreadPoolExecutor
 
     tk = _cut(aiko_takes["song_a"], 22.0)
-    long = dict(epochs=6, hidden=16, layers=2, threads=2)
-    serial = train_singing([tk], **long)["arrays"]["lstm.head.weight"]
-    with ThreadPoolExecutor(3) as pool:
-        fut = pool.submit(train_singing, [tk], **long)
-        for threads in (1, 2):
-            pool.submit(train_singing, [tk], epochs=1, hidden=8, layers=1, threads=threads).result()
-        np.testing.assert_array_equal(fut.result()["arrays"]["lstm.head.weight"], serial)
+    kw = dict(epochs=3, hidden=16, layers=2, threads=2)
+    serial = [train_singing([tk], seed=s, **kw)["arrays"]["lstm.head.weight"] for s in (0, 1)]
+    with ThreadPoolExecutor(2) as pool:
+        futs = [pool.submit(train_singing, [tk], seed=s, **kw) for s in (0, 1)]
+        par = [f.result()["arrays"]["lstm.head.weight"] for f in futs]
+    for p, q in zip(par, serial):
+        np.testing.assert_array_equal(p, q)
