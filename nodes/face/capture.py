@@ -36,6 +36,12 @@ STANDARD_RATES = (24, 25, 30, 48, 50, 60, 100, 120)
 _TC = re.compile(r"^(\d{1,2}):(\d{2}):(\d{2})[:;](\d{1,3})(?:\.(\d+))?$")
 
 
+def _first_not_increasing(steps: np.ndarray):
+    """Index i of the first step values[i] -> values[i + 1] that does not increase, or None."""
+    bad = np.flatnonzero(steps <= 0)
+    return int(bad[0]) if len(bad) else None
+
+
 def parse_timecode(text: str) -> tuple[int, int, int, int, float]:
     """``HH:MM:SS:FF.mmm`` -> (hours, minutes, seconds, frame, fraction of a frame).
 
@@ -160,9 +166,7 @@ def read_livelink_csv(path, *, fps: float | None = None, head_units: str = "radi
         fps = float(next((r for r in STANDARD_RATES if r > top), top + 1))
     frames = ((st[:, 0] * 60 + st[:, 1]) * 60 + st[:, 2]) * fps + st[:, 3] + st[:, 4]
     steps = np.diff(frames)
-    bad = np.flatnonzero(steps <= 0)
-    if len(bad):
-        i = int(bad[0])
+    if (i := _first_not_increasing(steps)) is not None:
         raise InputError(f"{path}: line {i + 3}: timecode {body[i + 1][tc_col]} is not after line "
                          f"{i + 2}'s {body[i][tc_col]} (timecodes must increase)")
     if head_units == "radians":
@@ -205,9 +209,7 @@ def read_weights_csv(path, *, time_column: str = "time", fps: float | None = Non
     data = _float_cells(rows[1:], [tcol] + ccols, [time_column] + names, path, 2)
     t, v = data[:, 0], data[:, 1:]
     steps = np.diff(t)
-    bad = np.flatnonzero(steps <= 0)
-    if len(bad):
-        i = int(bad[0])
+    if (i := _first_not_increasing(steps)) is not None:
         raise InputError(f"{path}: line {i + 3}: time {t[i + 1]:g} is not after line {i + 2}'s "
                          f"{t[i]:g} (times must increase)")
     if fps is None:

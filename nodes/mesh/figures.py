@@ -25,6 +25,15 @@ def _figure(n_panels, *, size=3.2):
     return plt, fig, axes[0]
 
 
+def _save(plt, fig, path, title=""):
+    """Title, write as PNG and close a figure; returns `path`."""
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+    return path
+
+
 def _draw(ax, points, triangles, face_values, *, cmap, vmin=None, vmax=None, edge=False):
     from matplotlib.collections import PolyCollection
 
@@ -73,11 +82,7 @@ def plot_error_maps(path, rest, triangles, results, truth, *, title=""):
         axes[i].set_title(f"{name} error, RMSE {rmse:.3f}", fontsize=9)
         i += 1
     fig.colorbar(col, ax=list(axes[-len(errs):]), shrink=0.7, label="error (cm)")
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, title)
 
 
 def plot_regions(path, rest, triangles, labels_by_name, *, title=""):
@@ -95,11 +100,7 @@ def plot_regions(path, rest, triangles, labels_by_name, *, title=""):
         perm = np.random.default_rng(3).permutation(int(lab.max()) + 1)
         _draw(ax, rest, triangles, perm[lab], cmap="tab20", vmin=0, vmax=max(19, int(lab.max())), edge=False)
         ax.set_title(f"{name} ({int(lab.max()) + 1} regions)", fontsize=9)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, title)
 
 
 def plot_blending(path, rest, triangles, shapes, flipped, *, title=""):
@@ -120,11 +121,7 @@ def plot_blending(path, rest, triangles, shapes, flipped, *, title=""):
         vals = np.where(bad, 1.1, 0.2 + 0.7 * shade)
         _draw(ax, p, t, vals, cmap=_shade_cmap(), vmin=0, vmax=1.1)
         ax.set_title(f"{name}: {int(bad.sum())} flipped or collapsed", fontsize=9)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, title)
 
 
 def _shade_cmap():
