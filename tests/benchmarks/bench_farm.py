@@ -11,7 +11,7 @@
    1,000 cache entries, so the difference is what dask adds: submit, schedule, the worker's
    cache reads of inputs, the result's trip back.
 
-    .venv/bin/python tests/benchmarks/bench_farm.py [--instances 16] [--burn 6000000] [--nodes 1000] [--repeat 1] [--json out.json]
+    .venv/bin/python tests/benchmarks/bench_farm.py [--instances 16] [--burn 6000000] [--nodes 1000] [--repeat 3] [--json out.json]
 
 Timings depend on what else runs on the machine: the 1-minute load average at the start is
 printed and stored with the figures.
@@ -160,7 +160,8 @@ def main(argv=None) -> int:
     ap.add_argument("--instances", type=int, default=16, help="farm instances of the throughput run")
     ap.add_argument("--burn", type=int, default=6_000_000, help="loop iterations of each CPU-bound instance")
     ap.add_argument("--nodes", type=int, default=1000, help="nodes of the overhead graph")
-    ap.add_argument("--repeat", type=int, default=1, help="throughput runs per configuration; the best is kept")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="throughput runs per configuration; the best is kept (other processes only ever add time)")
     ap.add_argument("--json", default=None, help="write the figures as one flat JSON object")
     args = ap.parse_args(argv)
     _setup_env()
