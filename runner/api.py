@@ -55,11 +55,7 @@ def run(graph, params: dict | None = None, *, out="out", cache="default", jobs: 
     """
     if not isinstance(graph, S.Graph):
         graph = load(graph, params, out=out)
-    if not isinstance(cache, Cache):
-        reporter_ = reporter
-        cache = Cache(default_cache_dir() if cache == "default" else cache,
-                      on_corrupt=lambda key, why: (reporter_ or Reporter()).line(
-                          f"warning: cache entry {key[:12]} failed verification ({why}); recomputing"))
+    cache = open_cache(cache, reporter)
     t0 = time.perf_counter()
     if executor == "local":
         result = run_local(graph, cache, jobs=jobs, force=force, reporter=reporter)
@@ -73,6 +69,16 @@ def run(graph, params: dict | None = None, *, out="out", cache="default", jobs: 
     if run_report:
         write_run_report(result, Path(out))
     return result
+
+
+def open_cache(cache, reporter: Reporter | None = None) -> Cache:
+    """A Cache from ``"default"`` (``$KAGURA_CACHE`` or the user cache dir), a path, None
+    (disabled) or a Cache; corrupt entries are reported through `reporter` and recomputed."""
+    if isinstance(cache, Cache):
+        return cache
+    return Cache(default_cache_dir() if cache == "default" else cache,
+                 on_corrupt=lambda key, why: (reporter or Reporter()).line(
+                     f"warning: cache entry {key[:12]} failed verification ({why}); recomputing"))
 
 
 def write_run_report(result: RunResult, out_dir: Path) -> Path:

@@ -24,6 +24,7 @@ commands:
    graph      Draw a graph's DAG (DOT, SVG or PNG)
    cache      Inspect or clean the cache (info, gc, clear)
    farm       Run one graph over a matrix of parameter rows on dask.distributed
+   live       Run a graph's live nodes at a fixed frame rate (MIDI in, views, recorders)
 
 See 'kagura COMMAND --help' for a command's options.
 """
@@ -61,6 +62,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="append", default=[], metavar="NODE", help="rerun NODE even if cached (repeatable)")
     p.add_argument("--executor", choices=("local", "dask"), default="local")
     p.add_argument("--scheduler", default=None, help="dask scheduler address (default: a LocalCluster on 127.0.0.1)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
+
+    p = sub.add_parser("live", help="tick a graph's live nodes at a fixed frame rate",
+                       description="Run the graph's batch part (cached), tick its live nodes every frame "
+                       "until --frames/--duration, a node's stop (a MIDI file played out) or Ctrl-C, then run "
+                       "the nodes after them (e.g. validate a recorded stage). Exit code 0 on a clean stop "
+                       "(Ctrl-C included), 1 when a node failed, 2 when the graph is invalid.")
+    _add_graph_args(p)
+    p.add_argument("--cache", default=None, help="cache folder of the batch part (default: $KAGURA_CACHE or the user cache dir)")
+    p.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
+    p.add_argument("-j", "--jobs", type=int, default=os.cpu_count() or 1, help="parallel branches of the batch part")
+    p.add_argument("--fps", type=float, default=60.0, help="frames per second (default: 60)")
+    p.add_argument("--duration", type=_parse_duration, default=None, help="stop after this much frame time (e.g. 90s, 5m)")
+    p.add_argument("--frames", type=int, default=None, help="stop after this many frames")
+    p.add_argument("--fast", action="store_true",
+                   help="do not pace frames by the clock (same frame times: renders a recorded performance quickly)")
     p.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
 
     p = sub.add_parser("validate", help="check a graph without running it")
@@ -104,17 +121,32 @@ def _print_errors(e, stream=sys.stderr):
     print(str(e), file=stream)
 
 
-def _cmd_run(args) -> int:
-    from .api import run
+def _load_graph(args):
+    """The graph of a run/live command line, or None after printing every problem."""
     from .errors import GraphError
-    from .progress import Reporter
-    from .spec import parse_overrides, load_graph
+    from .spec import load_graph, parse_overrides
 
-    reporter = Reporter(quiet=args.quiet)
     try:
-        graph = load_graph(args.graph, parse_overrides(args.sets), out_dir=args.out)
+        return load_graph(args.graph, parse_overrides(args.sets), out_dir=args.out)
     except GraphError as e:
         _print_errors(e)
+        return None
+
+
+def _print_failures(records, quiet: bool):
+    for rec in records:
+        print(f"FAILED {rec.node} ({rec.type}) at {rec.location}: {rec.error}", file=sys.stderr)
+        if rec.traceback and not quiet:
+            print(textwrap.indent(rec.traceback.rstrip(), "    "), file=sys.stderr)
+
+
+def _cmd_run(args) -> int:
+    from .api import run
+    from .progress import Reporter
+
+    reporter = Reporter(quiet=args.quiet)
+    graph = _load_graph(args)
+    if graph is None:
         return EXIT_INVALID
     cache = None if args.no_cache else (args.cache or "default")
     try:
@@ -129,10 +161,45 @@ def _cmd_run(args) -> int:
     for name, ref in graph.outputs.items():
         if result.records[ref.node].status in ("ran", "cached"):
             print(f"  {name} = {_short(result[name])}", file=sys.stderr)
-    for rec in result.failed():
-        print(f"FAILED {rec.node} ({rec.type}) at {rec.location}: {rec.error}", file=sys.stderr)
-        if rec.traceback and not args.quiet:
-            print(textwrap.indent(rec.traceback.rstrip(), "    "), file=sys.stderr)
+    _print_failures(result.failed(), args.quiet)
+    return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def _cmd_live(args) -> int:
+    from .api import open_cache
+    from .live import live_parts, run_live, write_live_report
+    from .progress import Reporter
+
+    reporter = Reporter(quiet=args.quiet)
+    graph = _load_graph(args)
+    if graph is None:
+        return EXIT_INVALID
+    if not live_parts(graph)[0]:
+        print(f"kagura live: {args.graph}: graph {graph.name!r} has no live node; run it with `kagura run`",
+              file=sys.stderr)
+        return EXIT_INVALID
+    for flag, value in (("--fps", args.fps), ("--frames", args.frames), ("--duration", args.duration)):
+        if value is not None and not value > 0:
+            print(f"kagura live: {flag} must be positive, got {value}", file=sys.stderr)
+            return EXIT_INVALID
+    cache = open_cache(None if args.no_cache else (args.cache or "default"), reporter)
+    result = run_live(graph, cache, fps=args.fps, duration=args.duration, frames=args.frames,
+                      realtime=not args.fast, jobs=args.jobs, reporter=reporter)
+    report = write_live_report(result, Path(args.out))
+    worst = max((s.get("p99_ms", 0.0) for s in result.stats.values()), default=0.0)
+    print(f"\n{graph.name}: {result.frames} frames in {result.seconds:.2f}s at {result.fps:g} fps "
+          f"({result.stop_reason}); {result.dropped_frames} dropped, slowest node p99 {worst:.2f} ms; "
+          f"report in {report}", file=sys.stderr)
+    for name, ref in graph.outputs.items():
+        try:
+            print(f"  {name} = {_short(result[name])}", file=sys.stderr)
+        except KeyError:
+            pass
+    _print_failures(result.batch.failed() + [r for r in result.after.values() if r.status == "failed"], args.quiet)
+    if result.error:
+        print(f"FAILED {result.error}", file=sys.stderr)
+        if result.traceback and not args.quiet:
+            print(textwrap.indent(result.traceback.rstrip(), "    "), file=sys.stderr)
     return EXIT_OK if result.ok else EXIT_FAILED
 
 
@@ -253,7 +320,8 @@ def main(argv=None) -> int:
         parser.print_help()
         return EXIT_INVALID
     handler = {"run": _cmd_run, "validate": _cmd_validate, "nodes": _cmd_nodes, "describe": _cmd_describe,
-               "graph": _cmd_graph, "cache": _cmd_cache, "farm": _cmd_farm}[args.command]
+               "graph": _cmd_graph, "cache": _cmd_cache, "farm": _cmd_farm,
+               "live": _cmd_live}[args.command]
     try:
         return handler(args)
     except KeyboardInterrupt:

@@ -306,8 +306,9 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
                 result.values[u] = got
     total = len(order)
     done_count = [total - len(run_set)]
-    if done_count[0]:
-        reporter.line(f"{done_count[0]} of {total} nodes cached")
+    n_cached = sum(r.status == "cached" for r in records.values())
+    if n_cached:
+        reporter.line(f"{n_cached} of {total} nodes cached" + (f", {len(live)} live" if live else ""))
 
     def load_inputs(inst: NodeInstance) -> dict:
         ins = {}

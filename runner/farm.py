@@ -40,7 +40,7 @@ from pathlib import Path
 
 import yaml
 
-from .cache import Cache, default_cache_dir
+from .api import open_cache
 from .errors import GraphError, KaguraError
 from .io import atomic_path
 from .progress import Reporter
@@ -300,10 +300,7 @@ def farm(graph, rows: list[MatrixRow], *, out="out/farm", cache="default", sched
     cwd = Path(cwd or os.getcwd()).resolve()
     out = Path(out)
     out = out if out.is_absolute() else cwd / out
-    if not isinstance(cache, Cache):
-        cache = Cache(default_cache_dir() if cache == "default" else cache,
-                      on_corrupt=lambda key, why: reporter.line(
-                          f"warning: cache entry {key[:12]} failed verification ({why}); recomputing"))
+    cache = open_cache(cache, reporter)
     instances = [Instance(r, i, out / r.id) for i, r in enumerate(rows)]
     for inst in instances:
         try:

@@ -52,6 +52,22 @@ class Reporter:
         if not self.quiet:
             self._write(text)
 
+    def status(self, text: str, *, plain_every_s: float = 10.0):
+        """A status line that replaces itself on a terminal (the live loop's frame counter);
+        when not a TTY, a plain line at most every `plain_every_s` seconds."""
+        if self.quiet:
+            return
+        if self.tty:
+            with self.lock:
+                self.stream.write("\r\033[K" + text[:200])
+                self.stream.flush()
+                self._bar_shown = True
+            return
+        now = time.monotonic()
+        if now - self._last_plain.get(("status",), -1e9) >= plain_every_s:
+            self._last_plain[("status",)] = now
+            self._write(text)
+
     def update(self, node: str, desc: str, done: int, total: int | None, started: float):
         if self.quiet:
             return

@@ -171,6 +171,7 @@ def test_python_api_reads_results_and_graph_outputs(tmp_path, cache_dir):
 
 
 def test_live_nodes_are_declared_like_batch_nodes_and_left_to_the_live_loop(tmp_path, cache_dir):
+    from kagura.runner import LiveEvent
     from kagura.runner.nodes import get_node_type
 
     nt = get_node_type("test.live_gain")
@@ -187,7 +188,7 @@ def test_live_nodes_are_declared_like_batch_nodes_and_left_to_the_live_loop(tmp_
     assert r.ok and "kagura live" in r.records["g"].error
     # the same class ticks in a live loop
     inst = nt.func(gain=3.0)
-    assert inst.tick(0.0, [], 2.0) == 6.0 and inst.tick(1 / 60, [0.5], 2.0) == 1.0
+    assert inst.tick(0.0, [], 2.0) == 6.0 and inst.tick(1 / 60, [LiveEvent(0.01, "midi", 0.5)], 2.0) == 1.0
 
 
 def test_progress_plain_lines_when_not_a_tty_and_a_bar_on_a_terminal(tmp_path):

@@ -78,7 +78,7 @@ class LiveGain:
 
     def tick(self, t: float, events: list, value: float) -> float:
         for e in events:
-            self.gain = e
+            self.gain = e.message
         return value * self.gain
 
 
@@ -92,3 +92,61 @@ def loop(*, steps: int = 3, step_s: float = 0.0) -> float:
         time.sleep(step_s)
         n += 1
     return float(n)
+
+
+@node("test.live_source", output="count")
+class LiveSource:
+    """An event source: delivers `values` one per `every` frames, then stops the loop (if asked)."""
+
+    def __init__(self, *, values: list = (), every: int = 1, stop_when_done: bool = True,
+                 stamped: bool = False):
+        self.pending = list(values)
+        self.every = max(1, int(every))
+        self.stop_when_done = stop_when_done
+        self.stamped = stamped
+        self.polls = 0
+        self.sent = 0
+
+    def poll(self, now: float) -> list:
+        from kagura.runner import StopLive
+
+        self.polls += 1
+        if not self.pending:
+            if self.stop_when_done:
+                raise StopLive("the test source played out")
+            return []
+        if (self.polls - 1) % self.every:
+            return []
+        self.sent += 1
+        v = self.pending.pop(0)
+        return [(now - 0.001, v)] if self.stamped else [v]
+
+    def tick(self, t: float, events: list) -> int:
+        return self.sent
+
+
+@node("test.live_recorder", output="rows")
+class LiveRecorder:
+    """A sink: keeps (t, value, events seen) per frame; close() returns the list as its final output."""
+
+    def __init__(self, *, fail_at: Annotated[int, Param("raise on this frame (-1: never)")] = -1,
+                 fail_on_close: bool = False, slow_ms: float = 0.0):
+        self.rows = []
+        self.fail_at = fail_at
+        self.fail_on_close = fail_on_close
+        self.slow_ms = slow_ms
+        self.closed = False
+
+    def tick(self, t: float, events: list, value: float) -> list:
+        if len(self.rows) == self.fail_at:
+            raise InputError(f"frame {len(self.rows)}: the recorder was told to fail")
+        if self.slow_ms:
+            time.sleep(self.slow_ms / 1000)
+        self.rows.append([t, value, [(e.t, e.source, e.message) for e in events]])
+        return self.rows
+
+    def close(self):
+        self.closed = True
+        if self.fail_on_close:
+            raise RuntimeError("close failed on purpose")
+        return [list(r) for r in self.rows]

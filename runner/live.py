@@ -1,0 +1,365 @@
+"""The live loop: `kagura live GRAPH` ticks a graph's live nodes at a fixed frame rate.
+
+A live graph has three parts, found from the node types alone (the loop knows no domain):
+
+1. the **batch part**: every node with no live node upstream. It runs first, through the
+   same cache as ``kagura run`` (a live show starts in seconds when nothing changed).
+2. the **live part**: the live nodes (classes with ``tick``, see :func:`kagura.runner.node`).
+   Each frame ``k`` they tick once in topological order at ``t = k / fps``. Inputs wired to a
+   batch node get its (constant) value; inputs wired to a live node get that node's output of
+   the same frame.
+3. the **after part**: batch nodes downstream of a live node (a stage validator after a
+   recorder). They run once, uncached, on the live nodes' final outputs when the loop ends.
+
+Events. A live node with a ``poll(now)`` method is an event source (a MIDI port, a socket):
+before each frame's ticks every source is polled and what it returns becomes
+:class:`LiveEvent` objects that every live node receives as ``events``, sorted by time. The
+sources are a bus, as MIDI is: a node that cares filters by ``event.source``. Routing events
+over a bus rather than along edges keeps a controller mapping independent of how many
+devices are plugged in, and costs nothing when a node ignores them.
+
+Time. ``t`` is the frame's time, not the wall clock, so a run with ``realtime=False`` (the
+CLI's ``--fast``) sees exactly the times a real-time run would: a recorded MIDI performance
+renders identically at any speed, and tests are deterministic. In real time a frame that
+finishes late makes the loop skip the frames it missed (``dropped_frames``), so ``t`` stays
+on the wall clock and the show stays with the music instead of falling behind it.
+
+Stopping. ``frames`` or ``duration`` reached, :class:`StopLive` raised by a node (a file
+source that has played everything), or Ctrl-C, which is how a performer ends a show: all
+three are a clean stop. Any other exception is an error naming the node, the frame and the
+graph file line. In every case each live node's ``close()`` runs (reverse order, so sinks
+see their producers' last frame before those are released); a recorder writes its file
+there, and what ``close()`` returns becomes the node's final output.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .cache import Cache
+from .execute import RunResult, error_text, run_local, run_node
+from .io import atomic_path
+from .progress import Reporter
+from .spec import Graph
+
+__all__ = ["LiveEvent", "StopLive", "LiveResult", "live_parts", "run_live", "write_live_report"]
+
+
+@dataclass(frozen=True)
+class LiveEvent:
+    """One event from a source node: when it arrived (loop seconds), which node, what."""
+
+    t: float
+    source: str
+    message: object
+
+
+class StopLive(Exception):
+    """Raised by a live node to end the loop cleanly (e.g. a file source has played out)."""
+
+
+@dataclass
+class LiveResult:
+    """What a live run did."""
+
+    graph: Graph
+    batch: RunResult
+    fps: float
+    frames: int = 0
+    dropped_frames: int = 0
+    late_frames: int = 0
+    seconds: float = 0.0
+    stop_reason: str = ""
+    error: str | None = None
+    traceback: str | None = None
+    #: live node -> {port: value}: close()'s return, else the last tick's outputs
+    final: dict = field(default_factory=dict)
+    #: live node -> tick statistics in ms (median, p99, max, mean, ticks)
+    stats: dict = field(default_factory=dict)
+    #: after-part node -> NodeRecord
+    after: dict = field(default_factory=dict)
+    #: after-part node -> {port: value}
+    after_values: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return (self.error is None and self.batch.ok and all(r.status == "ran" for r in self.after.values()))
+
+    def __getitem__(self, ref: str):
+        """``result["node.port"]`` for a live or after-part node, or a graph output name."""
+        if ref in self.graph.outputs:
+            r = self.graph.outputs[ref]
+            node, port = r.node, r.port
+        else:
+            node, port = ref.rsplit(".", 1)
+        for values in (self.final, self.after_values):
+            if node in values:
+                return values[node][port]
+        return self.batch[f"{node}.{port}"]
+
+
+def live_parts(graph: Graph) -> tuple[list[str], list[str]]:
+    """The live nodes and the after-part nodes of `graph`, each in topological order."""
+    live, after = [], []
+    downstream = set()
+    for n in graph.order():
+        inst = graph.nodes[n]
+        if inst.type.live:
+            live.append(n)
+            downstream.add(n)
+        elif any(u in downstream for u in inst.upstream()):
+            after.append(n)
+            downstream.add(n)
+    return live, after
+
+
+def _as_outputs(inst, value) -> dict:
+    """A tick's or close()'s return value as {port: value} (mirrors NodeType.call)."""
+    t = inst.type
+    if not t.outputs:
+        return {}
+    if t.multi_output is None:
+        (port,) = t.outputs
+        return {port: value}
+    if isinstance(value, dict):
+        missing = [k for k in t.outputs if k not in value]
+        if missing:
+            raise TypeError(f"returned a dict without output port(s) {', '.join(missing)}")
+        return {k: value[k] for k in t.outputs}
+    return {k: getattr(value, k) for k in t.outputs}
+
+
+def _where(graph: Graph, n: str) -> str:
+    inst = graph.nodes[n]
+    return f"{inst.loc.file}:{inst.loc.line}: node '{n}' ({inst.type.name})"
+
+
+def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float | None = None,
+             frames: int | None = None, realtime: bool = True, jobs: int = 1, force=(),
+             reporter: Reporter | None = None, status_every_s: float = 1.0) -> LiveResult:
+    """Run `graph`'s batch part, tick its live nodes until a stop, then run its after part.
+
+    Parameters
+    ----------
+    graph : Graph
+        A loaded graph with at least one live node.
+    cache : Cache
+        The batch part's cache (the live and after parts are never cached: they depend on
+        the performance).
+    fps : float
+        Frames per second (``t`` advances by ``1 / fps`` per frame).
+    duration, frames : float or int, optional
+        Stop after this many seconds of frame time, or this many frames (the smaller wins).
+        Without either, the loop runs until a node raises StopLive or Ctrl-C.
+    realtime : bool
+        Pace frames by the wall clock; False runs them back to back (same ``t`` values).
+    jobs : int
+        Parallel branches of the batch part.
+
+    Returns
+    -------
+    LiveResult
+    """
+    if not fps > 0:
+        raise ValueError(f"fps must be positive, got {fps}")
+    reporter = reporter or Reporter(quiet=True)
+    live_nodes, after_nodes = live_parts(graph)
+    if not live_nodes:
+        raise ValueError(f"{graph.file}: graph {graph.name!r} has no live node; run it with `kagura run`")
+    limit = frames
+    if duration is not None:
+        by_time = int(np.ceil(duration * fps - 1e-9))
+        limit = by_time if limit is None else min(limit, by_time)
+
+    batch = run_local(graph, cache, jobs=jobs, force=force, reporter=reporter)
+    result = LiveResult(graph, batch, float(fps))
+    if not batch.ok:
+        bad = ", ".join(r.node for r in batch.failed())
+        result.error = f"the batch part failed ({bad}); the live loop did not start"
+        result.stop_reason = "error"
+        return result
+
+    # instantiate, and resolve each input once: a batch value or a live node's port
+    objects, static, wired, sources = {}, {}, {}, []
+    for n in live_nodes:
+        inst = graph.nodes[n]
+        try:
+            objects[n] = inst.type.func(**dict(inst.params))
+        except Exception as e:  # noqa: BLE001 - reported with the node's line, others closed
+            result.error = f"{_where(graph, n)}: could not start: {error_text(e)[0]}"
+            result.traceback = error_text(e)[1]
+            result.stop_reason = "error"
+            _close_all(graph, [m for m in live_nodes if m in objects], objects, result, reporter)
+            return result
+        static[n], wired[n] = {}, {}
+        for port, ref in inst.inputs.items():
+            refs = ref if isinstance(ref, list) else [ref]
+            if any(r.node in objects or graph.nodes[r.node].type.live for r in refs):
+                wired[n][port] = (refs, isinstance(ref, list))
+            else:
+                vals = [batch.outputs_of(r.node)[r.port] for r in refs]
+                static[n][port] = vals if isinstance(ref, list) else vals[0]
+        if callable(getattr(objects[n], "poll", None)):
+            sources.append(n)
+
+    tick_s = {n: [] for n in live_nodes}
+    outputs: dict = {}
+    period = 1.0 / fps
+    reporter.line(f"live: {len(live_nodes)} live node{'s' * (len(live_nodes) != 1)} at {fps:g} fps"
+                  f"{'' if realtime else ' (fast: not paced by the clock)'}"
+                  + (f", {limit} frames" if limit is not None else ", Ctrl-C stops"))
+    k = 0
+    current = None
+    start = time.perf_counter()
+    next_status = start + status_every_s
+    try:
+        while limit is None or k < limit:
+            t = k * period
+            if realtime:
+                wait = start + t - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+            stop = None
+            events = []
+            for n in sources:
+                current = n
+                try:
+                    got = objects[n].poll(t) or []
+                except StopLive as s:
+                    stop, got = str(s) or f"{n} stopped", []
+                for item in got:
+                    if isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], (int, float)):
+                        events.append(LiveEvent(float(item[0]), n, item[1]))
+                    else:
+                        events.append(LiveEvent(t, n, item))
+            events.sort(key=lambda e: e.t)
+            for n in live_nodes:
+                current = n
+                ins = dict(static[n])
+                for port, (refs, many) in wired[n].items():
+                    vals = [outputs[r.node][r.port] for r in refs]
+                    ins[port] = vals if many else vals[0]
+                t0 = time.perf_counter()
+                try:
+                    value = objects[n].tick(t, events, **ins)
+                except StopLive as s:
+                    stop = str(s) or f"{n} stopped"
+                    break
+                finally:
+                    tick_s[n].append(time.perf_counter() - t0)
+                outputs[n] = _as_outputs(graph.nodes[n], value)
+            current = None
+            k += 1
+            result.frames = k
+            if stop is not None:
+                result.stop_reason = f"stopped by {stop}"
+                break
+            now = time.perf_counter()
+            if realtime:
+                behind = now - (start + k * period)
+                if behind > 0:
+                    result.late_frames += 1
+                    skip = int(behind // period)
+                    if skip:
+                        result.dropped_frames += skip
+                        k += skip
+            if now >= next_status:
+                next_status = now + status_every_s
+                reporter.status(f"live: frame {result.frames} t={t:.1f}s, {result.dropped_frames} dropped")
+        else:
+            result.stop_reason = f"{limit} frames"
+    except KeyboardInterrupt:
+        result.stop_reason = "interrupted (Ctrl-C)"
+    except Exception as e:  # noqa: BLE001 - one node failed: stop, close everything, report
+        msg, tb = error_text(e)
+        result.error = f"{_where(graph, current)}, frame {k} (t={k * period:.3f}s): {msg}" if current else msg
+        result.traceback = tb
+        result.stop_reason = "error"
+    result.seconds = time.perf_counter() - start
+    for n in live_nodes:
+        if n in outputs:
+            result.final[n] = outputs[n]
+        ms = np.asarray(tick_s[n]) * 1000.0
+        result.stats[n] = ({"ticks": int(ms.size), "median_ms": float(np.median(ms)),
+                            "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
+                            "mean_ms": float(ms.mean())} if ms.size else {"ticks": 0})
+    _close_all(graph, live_nodes, objects, result, reporter)
+    _run_after(graph, after_nodes, result, reporter)
+    return result
+
+
+def _close_all(graph, live_nodes, objects, result: LiveResult, reporter):
+    """close() every started live node, last first; errors are collected, not raised."""
+    for n in reversed(live_nodes):
+        close = getattr(objects.get(n), "close", None)
+        if not callable(close):
+            continue
+        try:
+            value = close()
+            if value is not None:
+                result.final[n] = _as_outputs(graph.nodes[n], value)
+        except Exception as e:  # noqa: BLE001
+            msg, tb = error_text(e)
+            text = f"{_where(graph, n)}: close() failed: {msg}"
+            result.error = text if result.error is None else f"{result.error}\n{text}"
+            result.traceback = result.traceback or tb
+            reporter.line(text)
+
+
+def _run_after(graph, after_nodes, result: LiveResult, reporter):
+    """Run the after part once on the live nodes' final outputs (uncached)."""
+    from .execute import NodeRecord
+
+    for n in after_nodes:
+        inst = graph.nodes[n]
+        rec = result.after[n] = NodeRecord(n, inst.type.name, location=f"{inst.loc.file}:{inst.loc.line}")
+        ins, missing = {}, []
+        for port, ref in inst.inputs.items():
+            refs = ref if isinstance(ref, list) else [ref]
+            vals = []
+            for r in refs:
+                if r.node in result.final:
+                    vals.append(result.final[r.node].get(r.port))
+                elif r.node in result.after_values:
+                    vals.append(result.after_values[r.node][r.port])
+                elif r.node in result.after or graph.nodes[r.node].type.live:
+                    missing.append(r.node)
+                else:
+                    vals.append(result.batch.outputs_of(r.node)[r.port])
+            ins[port] = vals if isinstance(ref, list) else (vals[0] if vals else None)
+        if missing:
+            rec.status = "skipped"
+            rec.error = f"skipped: upstream {', '.join(sorted(set(missing)))} produced no output"
+        else:
+            t0 = time.perf_counter()
+            try:
+                result.after_values[n] = run_node(inst, ins)
+                rec.status = "ran"
+            except Exception as e:  # noqa: BLE001 - reported per node
+                rec.status = "failed"
+                rec.error, rec.traceback = error_text(e)
+            rec.seconds = time.perf_counter() - t0
+        reporter.line(f"after: {rec.status:<6} {n} ({rec.type}) {rec.seconds:.2f}s"
+                      + (f"\n    {rec.location}: {rec.error}" if rec.error else ""))
+
+
+def write_live_report(result: LiveResult, out_dir: Path) -> Path:
+    """Write ``live.json`` (and the batch part's ``run.json``) under `out_dir`."""
+    from .api import write_run_report
+
+    write_run_report(result.batch, out_dir)
+    doc = {"graph": result.graph.name, "file": result.graph.file, "params": result.graph.params,
+           "ok": result.ok, "fps": result.fps, "frames": result.frames, "seconds": round(result.seconds, 4),
+           "dropped_frames": result.dropped_frames, "late_frames": result.late_frames,
+           "stop_reason": result.stop_reason, "error": result.error,
+           "tick_ms": {n: {k: (round(v, 4) if isinstance(v, float) else v) for k, v in s.items()}
+                       for n, s in result.stats.items()},
+           "after": [r.to_json() for r in result.after.values()]}
+    path = Path(out_dir) / "live.json"
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(doc, indent=1, default=str))
+    return path

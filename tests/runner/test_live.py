@@ -1,0 +1,175 @@
+"""The live loop (`kagura live`): batch part cached, live nodes ticked per frame, after part run once."""
+import json
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from kagura.runner.cache import Cache
+from kagura.runner.live import live_parts, run_live
+from kagura.runner.spec import load_graph
+
+LIVE = """
+    kagura: 1
+    params: {gain: 3, values: [], every: 1, stop: true, fail_at: -1, slow_ms: 0}
+    nodes:
+      a:     {type: test.const, params: {value: 2}}
+      src:   {type: test.live_source, params: {values: "${values}", every: "${every}", stop_when_done: "${stop}"}}
+      g:     {type: test.live_gain, inputs: {value: a.value}, params: {gain: "${gain}"}}
+      rec:   {type: test.live_recorder, inputs: {value: g.value}, params: {fail_at: "${fail_at}", slow_ms: "${slow_ms}"}}
+      after: {type: test.add, inputs: {a: g.value, b: a.value}}
+    outputs: {total: after.value}
+"""
+
+
+def _graph(tmp_path, params=None, text=LIVE):
+    p = tmp_path / "live.yaml"
+    p.write_text(textwrap.dedent(text).lstrip())
+    return load_graph(p, params or {}, out_dir=tmp_path / "out")
+
+
+def test_parts_batch_live_after(tmp_path):
+    g = _graph(tmp_path)
+    live, after = live_parts(g)
+    assert set(live) == {"src", "g", "rec"} and live.index("g") < live.index("rec") and after == ["after"]
+
+
+def test_frames_times_inputs_and_after_part(tmp_path, cache_dir):
+    g = _graph(tmp_path, {"stop": False})
+    r = run_live(g, Cache(cache_dir), frames=5, realtime=False)
+    assert r.ok, r.error
+    assert r.frames == 5 and r.stop_reason == "5 frames"
+    rows = r.final["rec"]["rows"]           # close()'s return is the final output
+    assert [row[0] for row in rows] == pytest.approx([k / 60 for k in range(5)])
+    assert [row[1] for row in rows] == [6.0] * 5        # batch value 2 x gain 3, every frame
+    assert r["total"] == 8.0 and r.after["after"].status == "ran"   # after part: last g.value + a.value
+    assert r.batch.records["a"].status == "ran"
+    # the batch part comes from the cache the second time
+    r2 = run_live(_graph(tmp_path, {"stop": False}), Cache(cache_dir), frames=2, realtime=False)
+    assert r2.ok and r2.batch.records["a"].status == "cached"
+    assert r.stats["g"]["ticks"] == 5 and r.stats["g"]["median_ms"] < 5
+
+
+def test_events_reach_every_node_sorted_and_named_and_a_source_stops_the_loop(tmp_path, cache_dir):
+    g = _graph(tmp_path, {"values": [0.5, 2.0], "every": 2})
+    r = run_live(g, Cache(cache_dir), realtime=False)
+    assert r.ok, r.error
+    # frames 0 and 2 deliver an event each; the poll of frame 3 finds nothing left and stops
+    # the loop after that frame (the frame still runs)
+    assert r.frames == 4 and "played out" in r.stop_reason
+    rows = r.final["rec"]["rows"]
+    assert [row[1] for row in rows] == [1.0, 1.0, 4.0, 4.0]   # gain follows the events
+    assert rows[0][2] == [(0.0, "src", 0.5)] and rows[2][2] == [(pytest.approx(2 / 60), "src", 2.0)]
+    assert rows[1][2] == [] and rows[3][2] == []
+
+
+def test_duration_limit_and_fast_mode_runs_the_same_frame_times(tmp_path, cache_dir):
+    g = _graph(tmp_path, {"stop": False})
+    fast = run_live(g, Cache(cache_dir), duration=0.5, realtime=False)
+    t0 = time.perf_counter()
+    slow = run_live(_graph(tmp_path, {"stop": False}), Cache(cache_dir), duration=0.5, realtime=True)
+    wall = time.perf_counter() - t0
+    assert fast.frames == slow.frames == 30
+    assert [r[0] for r in fast.final["rec"]["rows"]] == [r[0] for r in slow.final["rec"]["rows"]]
+    assert wall >= 29 / 60            # real time: paced by the clock
+    assert fast.seconds < wall
+
+
+def test_late_frames_are_dropped_so_time_stays_on_the_wall_clock(tmp_path, cache_dir):
+    # each frame takes 40 ms at 60 fps (16.7 ms): the loop must skip frames, not fall behind
+    g = _graph(tmp_path, {"stop": False, "slow_ms": 40})
+    t0 = time.perf_counter()
+    r = run_live(g, Cache(cache_dir), duration=1.0, realtime=True)
+    wall = time.perf_counter() - t0
+    assert r.ok and r.dropped_frames > 20 and r.late_frames > 10
+    ts = [row[0] for row in r.final["rec"]["rows"]]
+    assert ts[-1] == pytest.approx(1.0, abs=0.1) and wall < 1.6
+    assert len(ts) + r.dropped_frames >= 55
+
+
+def test_a_failing_tick_names_node_frame_and_line_and_close_still_runs(tmp_path, cache_dir):
+    g = _graph(tmp_path, {"stop": False, "fail_at": 3})
+    r = run_live(g, Cache(cache_dir), frames=10, realtime=False)
+    assert not r.ok and r.stop_reason == "error"
+    assert "live.yaml:7: node 'rec' (test.live_recorder), frame 3 (t=0.050s)" in r.error
+    assert "told to fail" in r.error and r.traceback is None      # an InputError: no traceback
+    assert len(r.final["rec"]["rows"]) == 3                        # close() kept what was recorded
+
+
+def test_close_failure_is_reported(tmp_path, cache_dir):
+    text = LIVE.replace('slow_ms: "${slow_ms}"}', 'slow_ms: "${slow_ms}", fail_on_close: true}')
+    r = run_live(_graph(tmp_path, {"stop": False}, text), Cache(cache_dir), frames=2, realtime=False)
+    assert not r.ok and "node 'rec' (test.live_recorder): close() failed: RuntimeError: close failed on purpose" in r.error
+    # the after part still ran on the last tick's output of g
+    assert r.after["after"].status == "ran"
+
+
+def test_a_graph_without_live_nodes_is_refused(tmp_path, cache_dir):
+    text = """
+        kagura: 1
+        nodes:
+          a: {type: test.const, params: {value: 2}}
+    """
+    with pytest.raises(ValueError, match="has no live node"):
+        run_live(_graph(tmp_path, text=text), Cache(cache_dir), frames=1)
+
+
+def _cli(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "kagura", *map(str, args)], capture_output=True, text=True,
+                          timeout=120, **kw)
+
+
+def test_cli_live_runs_writes_the_report_and_exit_codes(tmp_path):
+    p = tmp_path / "live.yaml"
+    p.write_text(textwrap.dedent(LIVE).lstrip())
+    out = tmp_path / "out"
+    r = _cli("live", p, "--fast", "--frames", 12, "--set", "stop=false", "--out", out, "--cache", tmp_path / "c")
+    assert r.returncode == 0, r.stderr
+    assert "12 frames" in r.stderr and "total = 8" in r.stderr
+    doc = json.loads((out / "live.json").read_text())
+    assert doc["ok"] and doc["frames"] == 12 and set(doc["tick_ms"]) == {"src", "g", "rec"}
+    assert doc["after"][0]["node"] == "after" and doc["after"][0]["status"] == "ran"
+    assert json.loads((out / "run.json").read_text())["counts"]["ran"] == 1   # the batch part
+    # a failing node: exit 1 and the error on stderr
+    r = _cli("live", p, "--fast", "--frames", 12, "--set", "stop=false", "--set", "fail_at=2", "--out", out,
+             "--cache", tmp_path / "c")
+    assert r.returncode == 1 and "frame 2" in r.stderr and "told to fail" in r.stderr
+    # no live node, bad numbers, bad graph: exit 2
+    q = tmp_path / "batch.yaml"
+    q.write_text("kagura: 1\nnodes:\n  a: {type: test.const}\n")
+    r = _cli("live", q, "--out", out)
+    assert r.returncode == 2 and "has no live node" in r.stderr
+    r = _cli("live", p, "--fps", 0, "--out", out)
+    assert r.returncode == 2 and "--fps must be positive" in r.stderr
+    q.write_text("kagura: 1\nnodes:\n  a: {type: test.nope}\n")
+    r = _cli("live", q, "--out", out)
+    assert r.returncode == 2 and "batch.yaml:3" in r.stderr
+
+
+def test_ctrl_c_is_a_clean_stop(tmp_path):
+    p = tmp_path / "live.yaml"
+    p.write_text(textwrap.dedent(LIVE).lstrip())
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "kagura", "live", str(p), "--set", "stop=false", "--out",
+                             str(out), "--cache", str(tmp_path / "c")], stderr=subprocess.PIPE, text=True)
+    # wait until the loop runs (its first line), then interrupt it as a performer would
+    seen = []
+    while not (seen and seen[-1].startswith("live: 3 live nodes at 60 fps")):
+        seen.append(proc.stderr.readline())
+        assert seen[-1], seen
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    doc = json.loads((out / "live.json").read_text())
+    assert doc["ok"] and doc["stop_reason"] == "interrupted (Ctrl-C)" and doc["frames"] > 20
+    assert doc["after"][0]["status"] == "ran"
+
+
+def test_a_source_may_stamp_its_own_arrival_times(tmp_path, cache_dir):
+    text = LIVE.replace('stop_when_done: "${stop}"}', 'stop_when_done: "${stop}", stamped: true}')
+    r = run_live(_graph(tmp_path, {"values": [0.5]}, text), Cache(cache_dir), realtime=False)
+    assert r.ok and r.final["rec"]["rows"][0][2] == [(pytest.approx(-0.001), "src", 0.5)]
