@@ -441,7 +441,11 @@ class _Loader:
         if ps.kind == "input_file":
             p = p if p.is_absolute() else self.cwd / p
             if not p.exists():
-                self.err(f"file not found: {value}", doc, path, node=node, port=ps.name, via=via)
+                hint = ""
+                if Path(os.path.abspath(p)).is_relative_to(Path(os.path.abspath(self.out_dir))):
+                    # the usual cause on a fresh checkout: a graph that reads another's results
+                    hint = " (under the output folder: run the graph that writes it first)"
+                self.err(f"file not found: {value}{hint}", doc, path, node=node, port=ps.name, via=via)
             return str(p)
         return str(p if p.is_absolute() else self.out_dir / p)
 

@@ -75,6 +75,9 @@ def test_valid_graph_loads(tmp_path):
     ("""
       x: {type: test.read_text, params: {path: nowhere.txt}}
     """, 3, "x", "file not found: nowhere.txt"),
+    ("""
+      x: {type: test.read_text, params: {path: out/made/by/another.txt}}
+    """, 3, "x", "file not found: out/made/by/another.txt (under the output folder: run the graph that writes it first)"),
 ])
 def test_each_invalid_graph_names_file_line_and_node(tmp_path, body, line, node, fragment):
     p = write(tmp_path, "kagura: 1\nnodes:\n" + textwrap.indent(textwrap.dedent(body).strip("\n"), "  ") + "\n")
