@@ -150,3 +150,15 @@ class LiveRecorder:
         if self.fail_on_close:
             raise RuntimeError("close failed on purpose")
         return [list(r) for r in self.rows]
+
+
+@node("test.live_clock", output="stamps")
+class LiveClock:
+    """A live node that notes the wall clock (time.perf_counter) at each tick: frame pacing."""
+
+    def __init__(self):
+        self.stamps = []
+
+    def tick(self, t: float, events: list, value: float) -> list:
+        self.stamps.append(time.perf_counter())
+        return self.stamps
