@@ -66,3 +66,59 @@ def voice_features(audio: Audio, *, fps: Annotated[float, Param("capture frame r
 
     v = _vf(audio.samples, audio.sr, fps, n_fft=n_fft, delta_width=delta_width)
     return Track(fps=fps, channels=feature_names(), values=v, meta={"source": audio.name})
+
+
+# --------------------------------------------------------------------------- live nodes
+@node("audio.live_file", version=1, output="block")
+class LiveFile:
+    """Play an audio file in real time as the live loop's audio input (no sound card needed).
+
+    Each tick outputs the block of samples that "arrived" during that frame, at `sr` Hz (the
+    singing model's rate), as a dict (kagura.nodes.audio.stream): samples, sr, t0, index,
+    wrap_at, end. The file is decoded before the loop starts. Without `loop` the tick after
+    the last block ends the loop (StopLive), so a `--fast` run renders the whole file.
+    """
+
+    def __init__(self, *, path: Annotated[str, InputFile("audio file: WAV, FLAC, OGG or MP3 (for the demo, "
+                                                         "`make demo` writes out/singing/demo/*.wav)")],
+                 loop: Annotated[bool, Param("start over at the end instead of stopping the loop")] = False,
+                 gain: Annotated[float, Param("linear gain applied to the samples", ge=0)] = 1.0,
+                 sr: Annotated[int, Param("sample rate of the blocks (Hz): the model's, 24 kHz by default",
+                                          gt=0)] = 24000):
+        from pathlib import Path
+
+        from .io import load_audio
+        from .stream import BlockPlayer
+
+        y, _ = load_audio(path, sr)
+        self.path = path
+        self.player = BlockPlayer(y, sr, loop=loop, gain=gain, name=Path(path).name)
+
+    def tick(self, t: float, events: list) -> dict:
+        from kagura.runner import StopLive
+
+        if self.player.ended:
+            raise StopLive(f"{self.player.name} played to its end ({self.player.duration:.2f} s)")
+        return self.player.block(t)
+
+
+@node("audio.live_input", version=1, output="block")
+class LiveInput:
+    """Audio blocks from a sound-card input (optional: needs the `sounddevice` package and PortAudio).
+
+    Same block dict as audio.live_file. With no sounddevice, no PortAudio or no input device
+    the loop does not start and says so (use audio.live_file to play a recording instead).
+    """
+
+    def __init__(self, *, device: Annotated[str | None, Param("input device name or index; empty: the default")] = None,
+                 sr: Annotated[int, Param("sample rate (Hz): the model's, 24 kHz by default", gt=0)] = 24000):
+        from .stream import open_input_device
+
+        dev = int(device) if device is not None and str(device).strip().isdigit() else device
+        self.input = open_input_device(dev, sr=sr)
+
+    def tick(self, t: float, events: list) -> dict:
+        return self.input.block(t)
+
+    def close(self):
+        self.input.close()

@@ -318,3 +318,58 @@ def evaluate_singing(dataset: SingerDataset, *,
     with atomic_path(figure) as tmp:
         plot_curves(res["curves"], tmp)
     return SingingEvaluation(table=table, individuality=individuality, tempo=tempo, figure=File(figure))
+
+
+# --------------------------------------------------------------------------- live nodes
+@node("face.live_predict", version=1, output="frame")
+class LivePredict:
+    """The singing face, live: each tick pushes the audio block and outputs the newest face frame.
+
+    The frame is a dict (kagura.nodes.face.live): index, t, song_t, weights {ARKit name: value},
+    head {yaw, pitch, roll} in degrees and head_wxyz (the same rotation as a quaternion),
+    latency_s (audio-to-face, >= 0.155 s at 30 fps), and `frames`, every frame this block
+    produced (0, 1 or more), for a recorder. Frames equal face.predict_singing's on the same
+    audio. Until the first frame is out it is the neutral face with index None.
+    """
+
+    def __init__(self, *, threads: Annotated[int, Param("torch CPU threads of the per-block network pass", ge=1)] = 1):
+        self.threads = threads
+        self.predictor = None
+
+    def tick(self, t: float, events: list, model: Model, block: dict, song: SongInfo) -> dict:
+        if self.predictor is None:
+            from .live import LiveFacePredictor
+
+            self.predictor = LiveFacePredictor(model, song, threads=self.threads)
+        return self.predictor.push(block, t)
+
+
+@node("face.record_live", version=1)
+class RecordLive:
+    """Record the live face frames; when the loop ends, write them as the singing-face UsdSkel stage.
+
+    The stage is written by face.write_animation's code (the same writer as the batch singing
+    graph), one time sample per face frame at the model's fps, the song's beats stamped.
+    """
+
+    def __init__(self, *, path: Annotated[str, OutputFile("USD file to write (.usda or .usdc)")],
+                 neck: Annotated[list[float] | None, Param("head joint pivot; empty: the rig's meta 'neck'")] = None):
+        from .live import FaceRecording
+
+        self.path, self.neck = path, neck
+        self.recording = FaceRecording()
+        self.rig = self.song = None
+
+    def tick(self, t: float, events: list, frame: dict, rig: Rig, song: SongInfo | None = None) -> FaceStage:
+        self.rig, self.song = rig, song
+        self.recording.add(frame)
+        return FaceStage(stage=None, report=None)
+
+    def close(self):
+        if self.rig is None:
+            return None  # never ticked: nothing to write
+        rec = self.recording
+        values = rec.values()
+        track = Track(fps=rec.fps, channels=rec.channels, values=values,
+                      meta={"live": True, "latency_s": [min(rec.latencies, default=0.0), max(rec.latencies, default=0.0)]})
+        return write_animation(track, self.rig, self.song, path=self.path, neck=self.neck)

@@ -1,0 +1,193 @@
+"""The live singing face (seed chapter 4; its future work: "real-time control of singing animation").
+
+:class:`LiveFacePredictor` turns audio blocks (:mod:`kagura.nodes.audio.stream`) into face
+frames with :class:`kagura.nodes.face.singing.StreamingSingingPredictor`, whose frames equal
+the offline prediction of the same audio; :class:`FaceRecording` collects the frames of a
+performance for the one singing-face USD writer. Both are plain classes; the live nodes in
+``nodes.py`` are thin declarations over them.
+
+A face frame is a plain dict::
+
+    {"index": int or None, "t": float or None, "song_t": float or None, "fps": float,
+     "weights": {ARKit blendshape name: value in [0, 1]},
+     "head": {"yaw": deg, "pitch": deg, "roll": deg},
+     "head_wxyz": [w, x, y, z],          # the same rotation, R = Ry(yaw) Rx(pitch) Rz(roll)
+     "latency_s": float or None,
+     "frames": [face frames made by this block, oldest first, without a "frames" key]}
+
+``t`` is the frame's performance time (``index / fps`` on the audio's sample clock; a looping
+file keeps counting), ``song_t`` its time in the song (restarts when a file loops).
+``latency_s`` is the audio-to-face latency: the loop time at which the frame came out minus
+``t``; it is at least the stream's :attr:`StreamingSingingPredictor.latency_s` (4 frames of
+delta look-ahead and half an analysis window: 0.155 s at 30 fps and 24 kHz) plus up to one
+loop frame of block quantisation. Before the first frame the dict is the neutral face with
+``index``, ``t`` and ``latency_s`` set to None.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from .arkit import HEAD_CHANNELS
+from .headpose import yaw_pitch_roll_to_quat
+from .singing import StreamingSingingPredictor, model_parts, output_channels
+
+__all__ = ["LiveFacePredictor", "FaceRecording", "neutral_frame"]
+
+_HEAD_KEYS = ("yaw", "pitch", "roll")
+
+
+def _split_channels(channels):
+    head = [channels.index(h) for h in HEAD_CHANNELS] if all(h in channels for h in HEAD_CHANNELS) else None
+    weights = [i for i, c in enumerate(channels) if c not in HEAD_CHANNELS]
+    return weights, head
+
+
+def neutral_frame(channels, fps: float) -> dict:
+    """The face frame before any prediction: every weight 0, head straight."""
+    return {"index": None, "t": None, "song_t": None, "fps": float(fps),
+            "weights": {c: 0.0 for c in channels if c not in HEAD_CHANNELS},
+            "head": dict.fromkeys(_HEAD_KEYS, 0.0), "head_wxyz": [1.0, 0.0, 0.0, 0.0],
+            "latency_s": None, "frames": []}
+
+
+class LiveFacePredictor:
+    """Face frames from audio blocks as they arrive.
+
+    Parameters
+    ----------
+    model : dict or Model
+        a singing-face model (:func:`kagura.nodes.face.singing.train_singing`).
+    song : SongInfo
+        the song being sung (score or estimate); known ahead, like the offline predictor's.
+    threads : int
+        torch threads of the per-block network pass (1 leaves the other core to the loop).
+    """
+
+    def __init__(self, model, song, *, threads: int = 1):
+        self.model, self.song, self.threads = model, song, int(threads)
+        config, _ = model_parts(model)
+        self.sr = int(config["features"].get("sr", 24000))
+        self.fps = float(config["fps"])
+        self.channels = output_channels(config)
+        self._w_idx, self._h_idx = _split_channels(self.channels)
+        self._w_names = [self.channels[i] for i in self._w_idx]
+        self._stream = StreamingSingingPredictor(model, song, threads=self.threads)
+        self._stream_t0 = 0.0      # performance time of the current stream's song time 0
+        self._stream_first = 0     # global index of the current stream's frame 0
+        self._n = 0                # frames emitted so far (global index of the next one)
+        self._last_block = -1
+        self._ended = False
+        self.latest = neutral_frame(self.channels, self.fps)
+
+    @property
+    def latency_s(self) -> float:
+        """The stream's own latency (s): frame time to the moment its audio is complete."""
+        return self._stream.latency_s
+
+    def push(self, block: dict, t: float) -> dict:
+        """Feed one audio block at loop time `t` (s); returns the newest face frame (module doc).
+
+        A block already seen (same ``index``) adds nothing, so a source that repeats its last
+        output does not double the audio.
+        """
+        if block is None or block.get("index", 0) <= self._last_block or self._ended:
+            return {**self.latest, "frames": []}
+        self._last_block = int(block.get("index", self._last_block + 1))
+        sr = int(block.get("sr", self.sr))
+        if sr != self.sr:
+            raise InputError(f"audio block {self._last_block} from {block.get('source') or 'the source'} is at "
+                             f"{sr} Hz; the model expects {self.sr} Hz (set the source's sr to {self.sr})")
+        y = np.asarray(block["samples"], dtype=np.float32)
+        out = []
+        wrap = block.get("wrap_at")
+        if wrap is not None:
+            # a looping file starts over: finish this pass of the song, then a fresh stream
+            out += self._frames(*self._stream.push(y[:wrap]), t)
+            out += self._frames(*self._stream.flush(), t)
+            self._stream_first = self._n
+            self._stream_t0 = float(block["t0"]) + wrap / sr
+            self._stream = StreamingSingingPredictor(self.model, self.song, threads=self.threads)
+            y = y[wrap:]
+        out += self._frames(*self._stream.push(y), t)
+        if block.get("end"):
+            out += self._frames(*self._stream.flush(), t)
+            self._ended = True
+        if out:
+            self.latest = {**out[-1], "frames": out}
+            return self.latest
+        return {**self.latest, "frames": []}
+
+    def _frames(self, first: int, values: np.ndarray, t: float) -> list[dict]:
+        if not len(values):
+            return []
+        v = values.astype(np.float64)
+        if self._h_idx is not None:
+            angles = v[:, self._h_idx]
+            quats = yaw_pitch_roll_to_quat(angles)
+        out = []
+        for k in range(len(v)):
+            i = first + k
+            song_t = i / self.fps
+            ft = self._stream_t0 + song_t
+            f = {"index": self._stream_first + i, "t": ft, "song_t": song_t, "fps": self.fps,
+                 "weights": dict(zip(self._w_names, v[k, self._w_idx].tolist())),
+                 "latency_s": float(t - ft)}
+            if self._h_idx is not None:
+                f["head"] = dict(zip(_HEAD_KEYS, angles[k].tolist()))
+                f["head_wxyz"] = quats[k].tolist()
+            else:
+                f["head"], f["head_wxyz"] = dict.fromkeys(_HEAD_KEYS, 0.0), [1.0, 0.0, 0.0, 0.0]
+            out.append(f)
+        self._n = max(self._n, self._stream_first + first + len(v))
+        return out
+
+
+class FaceRecording:
+    """The frames of a live performance, gathered for one USD stage.
+
+    ``add(frame)`` takes the face frames (module doc) a live predictor outputs each tick and
+    keeps every entry of their ``frames`` list once (by ``index``); :meth:`values` gives them
+    as one array in frame order, ready for
+    :func:`kagura.nodes.face.usdface.write_face_usd` (through the ``face.write_animation`` node).
+    """
+
+    def __init__(self):
+        self.channels: list[str] | None = None
+        self.fps: float | None = None
+        self._rows: list[np.ndarray] = []
+        self._next = 0
+        self.latencies: list[float] = []
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def add(self, frame: dict) -> int:
+        """Record the new frames of one tick's face frame; returns how many were new."""
+        if not frame:
+            return 0
+        new = 0
+        for f in frame.get("frames") or []:
+            i = f["index"]
+            if i < self._next:
+                continue  # seen already (a repeated output)
+            if i > self._next:
+                raise InputError(f"face frame {i} arrived after frame {self._next - 1}: frames "
+                                 f"{self._next}..{i - 1} are missing from the live predictor's output")
+            if self.channels is None:
+                self.channels = list(f["weights"]) + list(HEAD_CHANNELS)
+                self.fps = float(f["fps"])
+            row = [f["weights"].get(c, 0.0) for c in self.channels[:-3]] + [f["head"][k] for k in _HEAD_KEYS]
+            self._rows.append(np.asarray(row, dtype=np.float32))
+            if f.get("latency_s") is not None:
+                self.latencies.append(float(f["latency_s"]))
+            self._next += 1
+            new += 1
+        return new
+
+    def values(self) -> np.ndarray:
+        """The recorded frames [shape=(T, C), float32]: weights, then head yaw/pitch/roll (deg)."""
+        if not self._rows:
+            raise InputError("no face frames were recorded: the live loop stopped before the first frame "
+                             "came out (the singing face lags the audio by about 0.16 s)")
+        return np.stack(self._rows)
