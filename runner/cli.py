@@ -174,7 +174,12 @@ def _cmd_live(args) -> int:
     graph = _load_graph(args)
     if graph is None:
         return EXIT_INVALID
-    if not live_parts(graph)[0]:
+    try:
+        live_nodes = live_parts(graph)[0]
+    except ValueError as e:
+        print(f"kagura live: {e}", file=sys.stderr)
+        return EXIT_INVALID
+    if not live_nodes:
         print(f"kagura live: {args.graph}: graph {graph.name!r} has no live node; run it with `kagura run`",
               file=sys.stderr)
         return EXIT_INVALID

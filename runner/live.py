@@ -103,12 +103,22 @@ class LiveResult:
 
 
 def live_parts(graph: Graph) -> tuple[list[str], list[str]]:
-    """The live nodes and the after-part nodes of `graph`, each in topological order."""
+    """The live nodes and the after-part nodes of `graph`, each in topological order.
+
+    Raises ValueError when a live node reads an after-part node: that batch node would run
+    only once the loop has ended, so it cannot feed a frame.
+    """
     live, after = [], []
     downstream = set()
     for n in graph.order():
         inst = graph.nodes[n]
         if inst.type.live:
+            between = sorted(u for u in inst.upstream() if u in downstream and not graph.nodes[u].type.live)
+            if between:
+                raise ValueError(
+                    f"{inst.loc.file}:{inst.loc.line}: node '{n}' ({inst.type.name}) reads "
+                    f"{', '.join(repr(b) for b in between)}, a batch node downstream of a live node: batch nodes "
+                    "after live nodes run once when the loop ends, so they cannot feed a frame (use a live node)")
             live.append(n)
             downstream.add(n)
         elif any(u in downstream for u in inst.upstream()):
@@ -131,6 +141,12 @@ def _as_outputs(inst, value) -> dict:
             raise TypeError(f"returned a dict without output port(s) {', '.join(missing)}")
         return {k: value[k] for k in t.outputs}
     return {k: getattr(value, k) for k in t.outputs}
+
+
+def _single_port(inst) -> str | None:
+    """The output port of a one-output live node (its tick's return is that port's value)."""
+    t = inst.type
+    return next(iter(t.outputs)) if t.multi_output is None and len(t.outputs) == 1 else None
 
 
 def _where(graph: Graph, n: str) -> str:
@@ -208,6 +224,10 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
 
     tick_s = {n: [] for n in live_nodes}
     outputs: dict = {}
+    # one row per node, resolved once: the per-frame loop does no lookups it can avoid
+    plan = [(n, objects[n].tick, static[n], [(p, refs, many) for p, (refs, many) in wired[n].items()],
+             _single_port(graph.nodes[n]), tick_s[n]) for n in live_nodes]
+    clock = time.perf_counter
     period = 1.0 / fps
     reporter.line(f"live: {len(live_nodes)} live node{'s' * (len(live_nodes) != 1)} at {fps:g} fps"
                   f"{'' if realtime else ' (fast: not paced by the clock)'}"
@@ -237,21 +257,21 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
                     else:
                         events.append(LiveEvent(t, n, item))
             events.sort(key=lambda e: e.t)
-            for n in live_nodes:
+            for n, tick, fixed, links, single, times in plan:
                 current = n
-                ins = dict(static[n])
-                for port, (refs, many) in wired[n].items():
+                ins = dict(fixed)
+                for port, refs, many in links:
                     vals = [outputs[r.node][r.port] for r in refs]
                     ins[port] = vals if many else vals[0]
-                t0 = time.perf_counter()
+                t0 = clock()
                 try:
-                    value = objects[n].tick(t, events, **ins)
+                    value = tick(t, events, **ins)
                 except StopLive as s:
                     stop = str(s) or f"{n} stopped"
                     break
                 finally:
-                    tick_s[n].append(time.perf_counter() - t0)
-                outputs[n] = _as_outputs(graph.nodes[n], value)
+                    times.append(clock() - t0)
+                outputs[n] = {single: value} if single else _as_outputs(graph.nodes[n], value)
             current = None
             k += 1
             result.frames = k

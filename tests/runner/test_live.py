@@ -173,3 +173,16 @@ def test_a_source_may_stamp_its_own_arrival_times(tmp_path, cache_dir):
     text = LIVE.replace('stop_when_done: "${stop}"}', 'stop_when_done: "${stop}", stamped: true}')
     r = run_live(_graph(tmp_path, {"values": [0.5]}, text), Cache(cache_dir), realtime=False)
     assert r.ok and r.final["rec"]["rows"][0][2] == [(pytest.approx(-0.001), "src", 0.5)]
+
+
+def test_a_batch_node_between_live_nodes_is_refused_with_its_line(tmp_path, cache_dir):
+    text = """
+        kagura: 1
+        nodes:
+          a: {type: test.const, params: {value: 2}}
+          g: {type: test.live_gain, inputs: {value: a.value}}
+          mid: {type: test.add, inputs: {a: g.value, b: a.value}}
+          rec: {type: test.live_recorder, inputs: {value: mid.value}}
+    """
+    with pytest.raises(ValueError, match=r"live.yaml:6: node 'rec' \(test.live_recorder\) reads 'mid', a batch node"):
+        run_live(_graph(tmp_path, text=text), Cache(cache_dir), frames=1)
