@@ -271,3 +271,95 @@ def evaluate(library: MotionLibrary, table: TransitionTable, *,
     with atomic_path(report) as tmp:
         Path(tmp).write_text(json.dumps(doc, indent=1))
     return Evaluation(table=tab, report=File(report))
+
+
+# ---------------------------------------------------------------------------- live nodes
+# (seed section 5.5: the mixer under `kagura live`; domain code in motion/live.py)
+
+@node("motion.live_mixer", version=1, output="frame")
+class LiveMixerNode:
+    """The DanceDJ mixer, live: applies the controller's actions each frame and advances one frame.
+
+    Output `frame` (a dict) is what the three-column view draws: the mix and both decks'
+    joint positions in metres (Y up), each deck's clip, beat, tempo, PLAY/SYNC state,
+    crossfader weight and E_trans timeline against the other deck, the master clock, the
+    best CUE beat of each deck, this frame's applied actions and rejected ones (a bad
+    action is shown and counted, never fatal). The master clock follows `song`'s beat grid
+    when connected (as motion.offline_set does), else `bpm`, else the first clip's tempo.
+    """
+
+    def __init__(self, *,
+                 decks: Annotated[dict | None, Param("clips loaded at the start, e.g. {A: bounce, B: wave} (default: clip 0 on A)")] = None,
+                 actions: Annotated[list | None, Param("more actions applied at the start, e.g. [{do: play, deck: A}]")] = None,
+                 bpm: Annotated[float | None, Param("master tempo when no song is connected", gt=0)] = None,
+                 meters_per_unit: Annotated[float, Param("the library's unit in metres (demo/BVH: cm)", gt=0)] = 0.01,
+                 fps: Annotated[float, Param("frame rate shown on frame 0 (then the loop's own)", gt=0)] = 60.0):
+        self.params = dict(decks=decks, actions=actions, bpm=bpm, meters_per_unit=meters_per_unit, fps=fps)
+        self.mixer = None
+
+    def tick(self, t: float, events: list, library: MotionLibrary, actions: list,
+             table: TransitionTable | None = None, song: SongInfo | None = None) -> dict:
+        if self.mixer is None:
+            from .live import LiveMixer
+
+            self.mixer = LiveMixer(library, table, music=_music(song), **self.params)
+        return self.mixer.step(t, actions or [])
+
+
+class LiveRecording(NamedTuple):
+    stage: Stage
+    clip: MotionClip
+
+
+@node("motion.record_live", version=1)
+class RecordLive:
+    """Record a live mix: a UsdSkel stage of the audience's dance, and the set file of the actions.
+
+    On close the recorded poses go through the same writer as motion.write_usd (the `clip`
+    output holds them exactly, e.g. for motion.write_bvh after the loop); the set file
+    (YAML, `kagura_set: 1`, actions stamped with their frame times) renders with
+    motion.offline_set to the same poses (to 1e-9 in --fast runs).
+    """
+
+    def __init__(self, *,
+                 path: Annotated[str, OutputFile("USD stage to write (.usda or .usdc)")] = "live_set.usda",
+                 set_path: Annotated[str | None, OutputFile("set file of the applied actions (YAML)")] = None,
+                 body: Annotated[bool, Param("add a bone-proxy mesh skinned to the skeleton")] = True,
+                 meters_per_unit: Annotated[float, Param("the clip's unit in metres", gt=0)] = 0.01,
+                 name: Annotated[str, Param("clip name")] = "live_set"):
+        from .live import LiveRecorder
+
+        self.rec = LiveRecorder()
+        self.path, self.set_path, self.body, self.mpu, self.name = path, set_path, body, meters_per_unit, name
+        self.library = self.song = None
+
+    def tick(self, t: float, events: list, frame: dict, library: MotionLibrary,
+             song: SongInfo | None = None) -> LiveRecording:
+        self.library, self.song = library, song
+        self.rec.add(frame)
+        return {"stage": None, "clip": None}  # written once, on close
+
+    def close(self) -> dict | None:
+        if self.library is None:
+            return None  # the loop stopped before the first frame: nothing to write
+        from pathlib import Path
+
+        import yaml
+
+        from .usd_io import write_dance_usd
+
+        root, rot = self.rec.arrays()
+        skel = self.library.clips[0]
+        music = _music(self.song)
+        clip = MotionClip(name=self.name, joint_names=list(skel.joint_names), parents=np.asarray(skel.parents),
+                          offsets=np.asarray(skel.offsets), root_translation=root, rotations=rot,
+                          fps=float(self.rec.fps or 60.0),
+                          meta={"music": music, "end_sites": (skel.meta or {}).get("end_sites", {})})
+        write_dance_usd(self.path, clip, music=music, provenance=_provenance(), body=self.body,
+                        meters_per_unit=self.mpu)
+        if self.set_path:
+            doc = self.rec.set_document(name=self.name)
+            with atomic_path(self.set_path) as tmp:
+                # YAML, not JSON: PyYAML (which reads set files) takes JSON's 1e-05 for a string
+                Path(tmp).write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
+        return {"stage": Stage(self.path), "clip": clip}

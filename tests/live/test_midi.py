@@ -1,0 +1,149 @@
+"""MIDI sources: a real mido socket client over 127.0.0.1, recorded files, ports; errors."""
+import socket
+import time
+
+import mido
+import pytest
+
+from kagura.nodes.errors import InputError
+from kagura.nodes.live.midi import FileSource, SocketSource, open_source
+
+
+def _drain(src, want, timeout=2.0):
+    """Poll until `want` messages arrived (the bytes cross the loopback asynchronously)."""
+    got, t_end = [], time.monotonic() + timeout
+    while len(got) < want and time.monotonic() < t_end:
+        got += src.poll(time.monotonic())
+        time.sleep(0.002)
+    return got
+
+
+def test_socket_source_receives_from_mido_clients_and_survives_disconnects():
+    src = open_source("socket:127.0.0.1:0")
+    host, port = src.address
+    try:
+        assert src.poll(0.0) == []  # nobody connected: returns at once
+        # a bridge process: raw MIDI bytes over TCP, as mido.sockets sends them (a mido
+        # SocketPort's close() leaves its file objects holding the connection open)
+        a = socket.create_connection((host, port), timeout=2)
+        b = mido.sockets.connect(host, port)
+        a.sendall(mido.Message("control_change", control=31, value=100, channel=6).bin())
+        b.send(mido.Message("note_on", note=11, velocity=127))
+        got = _drain(src, 2)
+        assert sorted(m.type for _, m in got) == ["control_change", "note_on"]
+        assert src.clients == 2
+        cc = next(m for _, m in got if m.type == "control_change")
+        assert (cc.control, cc.value, cc.channel) == (31, 100, 6)
+        a.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\x01\x00\x00\x00\x00\x00\x00\x00")
+        a.close()  # one bridge dies (a reset, not a polite close) ...
+        b.send(mido.Message("note_on", note=12, velocity=1))
+        got = _drain(src, 1)
+        assert [m.note for _, m in got] == [12]
+        for _ in range(20):
+            src.poll(1.0)
+            if src.clients == 1:
+                break
+            time.sleep(0.005)
+        assert src.clients == 1 and src.disconnected == 1
+        c = mido.sockets.connect(host, port)  # ... and another comes back
+        c.send(mido.Message("pitchwheel", pitch=-300))
+        assert [m.pitch for _, m in _drain(src, 1)] == [-300]
+        b.close()
+        c.close()
+    finally:
+        src.close()
+
+
+def test_socket_messages_are_stamped_on_arrival_and_poll_never_blocks():
+    src = SocketSource("127.0.0.1", 0)
+    try:
+        c = mido.sockets.connect(*src.address)
+        # half a message (status byte only) must not make poll wait for the rest
+        c._wfile.write(bytes([0xB0]))
+        c._wfile.flush()
+        time.sleep(0.05)
+        t0 = time.perf_counter()
+        assert src.poll(3.25) == []
+        assert time.perf_counter() - t0 < 0.01
+        c._wfile.write(bytes([7, 99]))
+        c._wfile.flush()
+        got = _drain(src, 1)
+        assert got[0][1].value == 99 and got[0][0] > 3.25  # the arrival poll's time, not the device's
+        c.close()
+    finally:
+        src.close()
+
+
+@pytest.mark.parametrize("spec,pattern", [
+    ("9080", r"bad MIDI source '9080': use socket:HOST:PORT"),
+    ("socket:127.0.0.1:abc", r"port 'abc' is not a number"),
+    ("socket:127.0.0.1:70000", r"outside 0..65535"),
+    ("osc:1234", r"unknown kind 'osc'"),
+    ("file:", r"file: needs a path"),
+])
+def test_bad_specs_say_what_to_write(spec, pattern):
+    with pytest.raises(InputError, match=pattern):
+        open_source(spec)
+
+
+def test_a_busy_port_is_a_clear_error():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen(1)
+    try:
+        with pytest.raises(InputError, match=r"cannot listen .*another show running"):
+            open_source(f"socket:127.0.0.1:{s.getsockname()[1]}")
+    finally:
+        s.close()
+
+
+def test_no_midi_ports_is_a_clear_error():
+    names = []
+    try:
+        names = mido.get_input_names()
+    except Exception:  # noqa: BLE001 - no ALSA sequencer here
+        pass
+    if names:
+        pytest.skip("this machine has MIDI ports")
+    with pytest.raises(InputError, match=r"no MIDI input ports on this machine; available: none.*"
+                                         r"use socket:HOST:PORT or file:PATH"):
+        open_source("port:DDJ-400")
+
+
+def _write_mid(path, events, bpm=120.0, tpb=480):
+    mid = mido.MidiFile(ticks_per_beat=tpb)
+    tr = mido.MidiTrack()
+    mid.tracks.append(tr)
+    tempo = mido.bpm2tempo(bpm)
+    tr.append(mido.MetaMessage("set_tempo", tempo=tempo))
+    prev = 0
+    for t, msg in events:
+        tick = int(round(mido.second2tick(t, tpb, tempo)))
+        tr.append(msg.copy(time=tick - prev))
+        prev = tick
+    mid.save(str(path))
+
+
+def test_file_source_delivers_each_message_at_its_time(tmp_path):
+    p = tmp_path / "perf.mid"
+    _write_mid(p, [(0.0, mido.Message("note_on", note=1)), (0.5, mido.Message("control_change", control=7, value=3)),
+                   (1.25, mido.Message("note_on", note=2))])
+    src = open_source(f"file:{p}")
+    assert [t for t, _ in src.messages] == pytest.approx([0.0, 0.5, 1.25], abs=1e-9)
+    assert src.end_time == pytest.approx(1.25)
+    frames = {}
+    for f in range(0, 91):  # 60 fps for 1.5 s
+        for t, m in src.poll(f / 60.0):
+            frames[f] = frames.get(f, []) + [(t, m)]
+    assert sorted(frames) == [0, 30, 75]  # 0.5 s = frame 30, 1.25 s = frame 75
+    assert frames[75][0][0] == pytest.approx(1.25)  # stamped with the file's time
+    assert src.exhausted
+
+
+def test_missing_and_corrupt_files_are_named(tmp_path):
+    with pytest.raises(InputError, match=r"file:.*nope\.mid: no such file"):
+        open_source(f"file:{tmp_path / 'nope.mid'}")
+    bad = tmp_path / "bad.mid"
+    bad.write_bytes(b"MThd\x00\x00\x00\x06\x00\x01")  # a truncated header
+    with pytest.raises(InputError, match=r"bad\.mid: not a readable MIDI file"):
+        FileSource(bad)
