@@ -24,4 +24,5 @@ nodes:
   check:   {type: usd.validate, inputs: {stage: record.stage}}
 outputs:
   stage: record.stage
+  recording: record.report
   report: check.report

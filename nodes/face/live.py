@@ -32,7 +32,7 @@ from .arkit import HEAD_CHANNELS
 from .headpose import yaw_pitch_roll_to_quat
 from .singing import StreamingSingingPredictor, model_parts, output_channels
 
-__all__ = ["LiveFacePredictor", "FaceRecording", "neutral_frame"]
+__all__ = ["LiveFacePredictor", "FaceRecording", "neutral_frame", "warm_up"]
 
 _HEAD_KEYS = ("yaw", "pitch", "roll")
 
@@ -49,6 +49,27 @@ def neutral_frame(channels, fps: float) -> dict:
             "weights": {c: 0.0 for c in channels if c not in HEAD_CHANNELS},
             "head": dict.fromkeys(_HEAD_KEYS, 0.0), "head_wxyz": [1.0, 0.0, 0.0, 0.0],
             "latency_s": None, "frames": []}
+
+
+def warm_up(features: dict | None = None, *, threads: int = 1) -> None:
+    """Pay the first-call costs of a live predictor before the loop starts.
+
+    Importing torch, librosa (mel filters) and scipy.signal, building the filters and torch's
+    first LSTM pass take about 1.5 s together: in the first tick they would stall the loop
+    and drop a second and a half of frames. The live node calls this from its constructor,
+    which runs before the first frame; the model is not known yet, so the default feature
+    configuration (or `features`) and a throwaway network are used.
+    """
+    import torch
+
+    from ..audio.features import FeatureConfig, VoiceFeatureStream
+    from . import lstm as _lstm
+
+    cfg = FeatureConfig(**(features or {}))
+    VoiceFeatureStream(cfg).push(np.zeros(int(0.3 * cfg["sr"]), dtype=np.float32))
+    net = _lstm.build_network(8, 2, hidden=8, layers=1)
+    with _lstm.torch_settings(threads, deterministic=None), torch.inference_mode():
+        net(torch.zeros((1, 2, 8)))
 
 
 class LiveFacePredictor:

@@ -333,6 +333,9 @@ class LivePredict:
     """
 
     def __init__(self, *, threads: Annotated[int, Param("torch CPU threads of the per-block network pass", ge=1)] = 1):
+        from .live import warm_up
+
+        warm_up(threads=threads)  # imports and first calls (1.5 s) before the loop, not in its first tick
         self.threads = threads
         self.predictor = None
 
@@ -370,6 +373,12 @@ class RecordLive:
             return None  # never ticked: nothing to write
         rec = self.recording
         values = rec.values()
-        track = Track(fps=rec.fps, channels=rec.channels, values=values,
-                      meta={"live": True, "latency_s": [min(rec.latencies, default=0.0), max(rec.latencies, default=0.0)]})
-        return write_animation(track, self.rig, self.song, path=self.path, neck=self.neck)
+        track = Track(fps=rec.fps, channels=rec.channels, values=values, meta={"live": True})
+        out = write_animation(track, self.rig, self.song, path=self.path, neck=self.neck)
+        lat = sorted(rec.latencies)
+        rows = list(out.report.rows)
+        if lat:
+            rows.append(["audio-to-face latency (s): min, median, max",
+                         f"{lat[0]:.4f}, {lat[len(lat) // 2]:.4f}, {lat[-1]:.4f}"])
+        return FaceStage(stage=out.stage, report=Table(title=f"live {out.report.title}", columns=out.report.columns,
+                                                       rows=rows))

@@ -56,6 +56,10 @@ def test_fast_live_run_equals_offline_prediction_and_the_stage_validates(files, 
     assert r.after["check"].status == "ran"
     stage = out / "singing" / "live_aiko_song_b.usda"
     assert r["stage"].path == str(stage) and validate_stage(stage) == []
+    rows = dict(r["recording"].rows)
+    assert rows["frames"] == 240 and rows["head rotation"] == "yes"
+    lo, med, hi = (float(x) for x in rows["audio-to-face latency (s): min, median, max"].split(", "))
+    assert 0 < lo < 0.154 < med <= hi < 0.154 + 1 / 60 + 1e-3   # the flushed tail comes out sooner
 
     y, song, (ch, off) = _offline(files, small_model)
     fps, names, back, _ = read_usd_weights(stage)
@@ -155,10 +159,15 @@ def test_a_missing_model_file_names_it(files, tmp_path):
         _graph(files, tmp_path / "out", model=str(tmp_path / "nope.npz"))
 
 
-def test_no_sound_device_is_a_clear_error_not_a_crash():
-    # this machine has no sound card; with or without the sounddevice package the answer is an InputError
+def test_no_sound_device_is_a_clear_error_not_a_crash(tmp_path, cache_dir):
+    # no sound card here; without sounddevice, without PortAudio or without a device: an InputError
     with pytest.raises(InputError, match="use audio.live_file"):
         open_input_device()
+    g = tmp_path / "mic.yaml"
+    g.write_text("kagura: 1\nnodes:\n  mic: {type: audio.live_input}\n")
+    r = run_live(load_graph(g, {}, out_dir=tmp_path / "out"), Cache(cache_dir), frames=3, realtime=False)
+    assert not r.ok and "mic.yaml:3: node 'mic' (audio.live_input): could not start" in r.error
+    assert "use audio.live_file" in r.error and r.frames == 0
 
 
 def test_real_time_tick_cost(files, tmp_path, cache_dir):
