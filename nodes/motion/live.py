@@ -46,8 +46,9 @@ class LiveMixer:
         The library's length unit in metres (demo and BVH dances: centimetres) for the
         frame's positions.
     fps : float
-        The frame rate reported on frame 0; from frame 1 on the mixer steps by the loop's own
-        period (``t`` of frame 1), whatever this says.
+        The mixer's frame rate: it steps ``1 / fps`` at a time. The loop must run at this rate
+        (or at a divisor of it: at 30 fps a 60 fps mixer steps twice per tick); frames a
+        real-time loop drops are stepped through, so the recording has every frame.
     """
 
     def __init__(self, library, table=None, music: dict | None = None, bpm: float | None = None,
@@ -72,8 +73,10 @@ class LiveMixer:
             raise InputError("the live mixer needs a clip on a deck at the start (decks: {A: <clip>})")
         self._start = start + [dict(a) for a in (actions or [])]
         self.frame = -1
-        self.dt = None
-        self.fps_guess = float(fps)
+        # the mixer's own step, 1 / fps as the loop and render_set compute it, so a recorded
+        # show renders offline with the same arithmetic
+        self.fps = float(fps)
+        self.dt = 1.0 / self.fps
         self.n_errors = 0
         self.n_actions = 0
         self._hints = {}
@@ -103,12 +106,11 @@ class LiveMixer:
             f, n_steps = 0, 0
             actions = self._start + list(actions)
         else:
-            if self.dt is None:
-                # the loop's period, taken from its second frame: dt = t1 - t0 = 1 / fps as
-                # the loop computes it, so the mixer steps exactly as render_set does
-                self.dt = float(t)
             f = int(round(t / self.dt))
-            n_steps = f - self.frame  # > 1 when a real-time loop dropped frames
+            if abs(t / self.dt - f) > 1e-6:
+                raise InputError(f"the live mixer runs at {1.0 / self.dt:g} fps (its fps parameter) but got frame "
+                                 f"time {t:.6f} s, off its frame grid: set fps to the loop's rate (kagura live --fps)")
+            n_steps = f - self.frame  # > 1 when a real-time loop dropped frames, or ran at a divisor rate
             if n_steps < 1:
                 raise InputError(f"the live mixer got frame time {t} after frame {self.frame}")
         applied, errors = [], []
@@ -133,10 +135,11 @@ class LiveMixer:
         root, rot = poses[-1]
         mix = m.positions(root, rot) * self.scale
         decks = {name: self._deck(name) for name in ("A", "B")}
-        return {"t": float(t), "fps": float(1.0 / self.dt) if self.dt else self.fps_guess, "joints": self.joints,
+        return {"t": float(t), "fps": self.fps, "joints": self.joints,
                 "parents": self.parents, "mix": mix, "decks": decks, "crossfader": float(m.crossfader),
-                "master": {"bpm": float(m.clock.bpm if m.clock.beat_times is None
-                                        else 60.0 * m.clock.beats_per_second(m.t)),
+                # the grid's tempo (regression over its beats), not its local slope: tracked
+                # beats jitter by a hop, which would make the display flicker by +-3 BPM
+                "master": {"bpm": float(m.clock.bpm),
                            "beat": float(m.clock.beat(m.t))},
                 "best_cue": {name: self._hint(name)[1] for name in ("A", "B")},
                 "actions": applied, "errors": errors,
@@ -154,7 +157,7 @@ class LiveMixer:
         root, rot = d.world_pose()
         c = d.clip_index
         clip_bpm = float(self.library.bpm[c]) if c is not None else 0.0
-        master_bpm = float(60.0 * m.clock.beats_per_second(m.t))
+        master_bpm = float(m.clock.bpm)
         meta = d.clip.meta or {}
         return {"positions": pose_positions(m.parents, m.offsets, root, rot) * self.scale,
                 "clip": d.clip.name, "title": str(meta.get("title", d.clip.name)),

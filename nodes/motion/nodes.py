@@ -293,7 +293,7 @@ class LiveMixerNode:
                  actions: Annotated[list | None, Param("more actions applied at the start, e.g. [{do: play, deck: A}]")] = None,
                  bpm: Annotated[float | None, Param("master tempo when no song is connected", gt=0)] = None,
                  meters_per_unit: Annotated[float, Param("the library's unit in metres (demo/BVH: cm)", gt=0)] = 0.01,
-                 fps: Annotated[float, Param("frame rate shown on frame 0 (then the loop's own)", gt=0)] = 60.0):
+                 fps: Annotated[float, Param("the mixer frame rate: the loop runs at it (kagura live --fps) or a divisor", gt=0)] = 60.0):
         self.params = dict(decks=decks, actions=actions, bpm=bpm, meters_per_unit=meters_per_unit, fps=fps)
         self.mixer = None
 

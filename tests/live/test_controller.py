@@ -123,3 +123,16 @@ def test_learn_binds_the_next_control_moved(tmp_path):
     m = read_mapping(out)
     assert m.actions(_cc(33, 63, 1))[0]["value"] == -1.0
     assert shown[0] == "move the control for: crossfader"
+
+
+def test_learn_cli_without_ports_says_what_to_use(tmp_path, capsys):
+    from kagura.nodes.live.learn import main
+
+    try:
+        if mido.get_input_names():
+            pytest.skip("this machine has MIDI ports")
+    except Exception:  # noqa: BLE001 - no ALSA sequencer
+        pass
+    assert main(["port:DDJ", "-o", str(tmp_path / "m.yaml")]) == 2
+    assert "use socket:HOST:PORT or file:PATH" in capsys.readouterr().err
+    assert not (tmp_path / "m.yaml").exists()
