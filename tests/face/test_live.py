@@ -180,3 +180,14 @@ def test_real_time_tick_cost(files, tmp_path, cache_dir):
         print(f"{n}: median {s['median_ms']:.3f} ms, p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.1f} ms")
         assert s["median_ms"] < 16.7          # a frame at 60 Hz
     assert r.stats["voice"]["median_ms"] < 1 and r.stats["record"]["median_ms"] < 1
+
+
+def test_a_slower_loop_gets_two_frames_per_block_and_loses_none(files, small_model, tmp_path, cache_dir):
+    """At 15 ticks/s a block carries two 30-fps frames: the recorder still gets every frame once."""
+    out = tmp_path / "out"
+    r = run_live(_graph(files, out), Cache(cache_dir), fps=15.0, realtime=False)
+    assert r.ok, r.error
+    _, _, (ch, off) = _offline(files, small_model)
+    fps, names, back, _ = read_usd_weights(out / "singing" / "live_aiko_song_b.usda")
+    assert back.shape == (240, 55)
+    np.testing.assert_allclose(back, off[:, [ch.index(c) for c in names]], atol=ATOL)
