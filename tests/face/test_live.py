@@ -137,7 +137,10 @@ def test_a_repeated_block_adds_nothing_and_a_wrong_rate_is_refused(small_model, 
     tk = aiko_takes["song_b"]
     p = LiveFacePredictor(small_model, tk.song)
     player = BlockPlayer(tk.audio[:tk.sr], tk.sr)
-    for k in range(40):
+    first = p.push(player.block(0.05), 0.05)      # 50 ms of audio: no frame is complete yet
+    assert first["index"] is None and first["frames"] == [] and first["head_wxyz"] == [1.0, 0.0, 0.0, 0.0]
+    assert len(first["weights"]) == 52 and set(first["weights"].values()) == {0.0}
+    for k in range(4, 40):
         b = player.block(k / 60)
         p.push(b, k / 60)
         assert p.push(b, k / 60)["frames"] == []    # the same block index again
@@ -191,3 +194,14 @@ def test_a_slower_loop_gets_two_frames_per_block_and_loses_none(files, small_mod
     fps, names, back, _ = read_usd_weights(out / "singing" / "live_aiko_song_b.usda")
     assert back.shape == (240, 55)
     np.testing.assert_allclose(back, off[:, [ch.index(c) for c in names]], atol=ATOL)
+
+
+def test_a_gap_in_the_frames_is_an_error_naming_them():
+    f = {"t": 0.0, "fps": 30.0, "weights": {"browInnerUp": 0.5}, "head": {"yaw": 1.0, "pitch": 0.0, "roll": 0.0}}
+    rec = FaceRecording()
+    assert rec.add({"frames": [{**f, "index": 0}, {**f, "index": 1}]}) == 2
+    assert rec.add({"frames": [{**f, "index": 1}]}) == 0          # repeated: kept once
+    with pytest.raises(InputError, match=r"face frame 4 arrived after frame 1: frames 2..3 are missing"):
+        rec.add({"frames": [{**f, "index": 4}]})
+    assert rec.channels == ["browInnerUp", "headYaw", "headPitch", "headRoll"]
+    np.testing.assert_array_equal(rec.values(), [[0.5, 1.0, 0.0, 0.0]] * 2)
