@@ -300,12 +300,12 @@ def read_mapping(path) -> Mapping:
     InputError
         Every problem of the file, one ``file:line: what`` per line.
     """
-    from ..motion.sets import _yaml_with_lines
+    from ..motion.sets import yaml_with_lines
 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"controller mapping {path}: no such file")
-    data, lines = _yaml_with_lines(path)
+    data, lines = yaml_with_lines(path)
     if not isinstance(data, dict) or not isinstance(data.get("controls"), list):
         raise InputError(f"{path}:1: a mapping needs a 'controls' list (see kagura.nodes.live.controller)")
     unknown = sorted(set(data) - {"kagura_mapping", "name", "doc", "controls"})

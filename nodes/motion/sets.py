@@ -19,15 +19,8 @@ A YAML set::
       file: performance.mid
       mapping: controller.yaml
 
-A controller mapping (YAML) turns MIDI messages into the same actions::
-
-    kagura_mapping: 1
-    controls:
-      - {type: control_change, control: 8, do: crossfader}                  # value / 127
-      - {type: control_change, control: 9, do: speed, deck: A, range: [0.9, 1.1]}
-      - {type: control_change, control: 10, do: scrub, deck: A, relative: true}  # value - 64 frames
-      - {type: note_on, note: 36, do: toggle, deck: A}
-      - {type: note_on, note: 38, do: cue, deck: B, target: best}
+The MIDI recording is turned into actions by the live controller's mapping (the same file
+`kagura live` uses; format in docs/live.md and :mod:`kagura.nodes.live.controller`).
 
 Errors name the file and line of the offending action.
 """
@@ -40,12 +33,11 @@ import numpy as np
 from ..errors import InputError
 from .mixer import ACTIONS, MasterClock, Mixer
 
-__all__ = ["load_set", "read_mapping", "midi_actions", "render_set"]
-
-_MIDI_TYPES = ("control_change", "note_on", "note_off", "pitchwheel")
+__all__ = ["load_set", "midi_actions", "render_set", "yaml_with_lines"]
 
 
-def _yaml_with_lines(path: Path):
+
+def yaml_with_lines(path: Path):
     """safe_load plus, for every mapping in a top-level `actions`/`controls` list, its line."""
     import yaml
 
@@ -68,86 +60,35 @@ def _yaml_with_lines(path: Path):
     return data, lines
 
 
-def read_mapping(path) -> list[dict]:
-    """A controller mapping: MIDI message patterns to mixer actions (see module docs).
-
-    Returns
-    -------
-    controls : list of dict
-        Each with ``type``, the match keys (``control``/``note``/``channel``), ``do``, its
-        arguments and ``line`` (in the mapping file).
-    """
-    path = Path(path)
-    data, lines = _yaml_with_lines(path)
-    if not isinstance(data, dict) or not isinstance(data.get("controls"), list):
-        raise InputError(f"{path}:1: a mapping needs a 'controls' list")
-    out = []
-    for k, c in enumerate(data["controls"]):
-        line = lines.get("controls", [1] * (k + 1))[k]
-        if not isinstance(c, dict):
-            raise InputError(f"{path}:{line}: a control must be a mapping, got {c!r}")
-        if c.get("type") not in _MIDI_TYPES:
-            raise InputError(f"{path}:{line}: control type must be one of {', '.join(_MIDI_TYPES)}, got {c.get('type')!r}")
-        if c.get("do") not in ACTIONS:
-            raise InputError(f"{path}:{line}: unknown action {c.get('do')!r}; actions: {', '.join(ACTIONS)}")
-        if c["type"] == "control_change" and "control" not in c:
-            raise InputError(f"{path}:{line}: a control_change mapping needs 'control' (the CC number)")
-        if c["type"] in ("note_on", "note_off") and "note" not in c:
-            raise InputError(f"{path}:{line}: a {c['type']} mapping needs 'note'")
-        out.append({**c, "line": line})
-    return out
-
-
-def midi_actions(midi_path, mapping: list[dict]) -> list[dict]:
+def midi_actions(midi_path, mapping) -> list[dict]:
     """Mixer actions from a recorded MIDI file of controller events.
+
+    The mapping and the file are read by the live mode's own readers
+    (:func:`kagura.nodes.live.controller.read_mapping`, :class:`kagura.nodes.live.midi.FileSource`),
+    so a recorded performance turns into exactly the actions the live controller applied.
 
     Parameters
     ----------
     midi_path : str or Path
-    mapping : list of dict
-        From :func:`read_mapping`.
+    mapping : Mapping or str or Path
+        A :class:`kagura.nodes.live.controller.Mapping`, or the mapping file to read.
 
     Returns
     -------
     actions : list of dict
-        ``{"at": seconds, "do": ..., ...}`` in time order; messages no control matches are
-        skipped.
+        ``{"at": seconds, "do": ..., ..., "line": mapping line, "source": mapping file}`` in
+        time order; messages no control matches are skipped.
     """
-    import mido
+    from ..live.controller import Mapping, read_mapping
+    from ..live.midi import FileSource
 
-    midi_path = Path(midi_path)
-    try:
-        mid = mido.MidiFile(str(midi_path))
-    except (OSError, EOFError, ValueError, KeyError, IndexError) as e:
-        raise InputError(f"{midi_path}: not a readable MIDI file ({e})") from None
+    if not isinstance(mapping, Mapping):
+        mapping = read_mapping(mapping)
     out = []
-    t = 0.0
-    for msg in mid:  # iterating a MidiFile yields messages with time in seconds (tempo map applied)
-        t += msg.time
-        if msg.type not in _MIDI_TYPES:
-            continue
-        for c in mapping:
-            if c["type"] != msg.type:
-                continue
-            if "channel" in c and c["channel"] != msg.channel:
-                continue
-            if msg.type == "control_change" and c["control"] != msg.control:
-                continue
-            if msg.type in ("note_on", "note_off"):
-                if c["note"] != msg.note or (msg.type == "note_on" and msg.velocity == 0):
-                    continue
-            a = {k: v for k, v in c.items() if k not in ("type", "control", "note", "channel", "range",
-                                                         "relative", "line")}
-            raw = msg.value if msg.type == "control_change" else (msg.pitch if msg.type == "pitchwheel" else None)
-            if raw is not None and "value" not in c:
-                if c.get("relative"):
-                    a["value"] = float(raw - 64)
-                else:
-                    lo, hi = c.get("range", (0.0, 1.0))
-                    span = 127.0 if msg.type == "control_change" else 16383.0
-                    x = (raw if msg.type == "control_change" else raw + 8192) / span
-                    a["value"] = float(lo + x * (hi - lo))
-            out.append({"at": t, **a, "line": c["line"], "source": str(midi_path)})
+    for t, msg in FileSource(midi_path).messages:
+        for a in mapping.actions(msg):
+            src, _, line = str(a.pop("source", "")).rpartition(":")
+            out.append({"at": float(t), **a, "line": int(line) if line.isdigit() else None, "source": src})
     return out
 
 
@@ -162,7 +103,7 @@ def load_set(path) -> dict:
         merged in time order with the YAML ones.
     """
     path = Path(path)
-    data, lines = _yaml_with_lines(path)
+    data, lines = yaml_with_lines(path)
     if not isinstance(data, dict):
         raise InputError(f"{path}:1: a set file must be a mapping with an 'actions' list")
     unknown = sorted(set(data) - {"kagura_set", "fps", "duration", "actions", "midi", "name"})
@@ -189,7 +130,7 @@ def load_set(path) -> dict:
         if not isinstance(m, dict) or "file" not in m or "mapping" not in m:
             raise InputError(f"{path}: 'midi' needs 'file' and 'mapping'")
         base = path.parent
-        out += midi_actions(base / m["file"], read_mapping(base / m["mapping"]))
+        out += midi_actions(base / m["file"], base / m["mapping"])
     for key in ("fps", "duration"):
         v = data.get(key)
         if v is not None and (not isinstance(v, (int, float)) or v <= 0):

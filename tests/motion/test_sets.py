@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from kagura.nodes.errors import InputError
-from kagura.nodes.motion.sets import load_set, midi_actions, read_mapping, render_set
+from kagura.nodes.live.controller import read_mapping
+from kagura.nodes.motion.sets import load_set, midi_actions, render_set
 
 SET = """kagura_set: 1
 fps: 30
@@ -95,7 +96,9 @@ controls:
     mid.save(str(midi))
     acts = midi_actions(midi, read_mapping(mapping))
     assert [a["do"] for a in acts] == ["toggle", "sync", "cue", "play", "sync", "crossfader", "crossfader"]
-    assert acts[2]["at"] == pytest.approx(2.0) and acts[5]["value"] == pytest.approx(64 / 127)
+    # the live mapping puts a fader's centre detent (64) at exactly the middle of its range
+    assert acts[2]["at"] == pytest.approx(2.0) and acts[5]["value"] == pytest.approx(0.5)
+    assert acts[5]["source"] == str(mapping) and acts[5]["line"] == 8
     st = tmp_path / "set.yaml"
     st.write_text("actions:\n  - {at: 0, do: load, deck: A, clip: wave}\n  - {at: 0, do: load, deck: B, clip: clap}\n"
                   "midi: {file: perf.mid, mapping: controller.yaml}\nduration: 5\n")
@@ -108,8 +111,8 @@ controls:
 def test_bad_mapping(tmp_path):
     m = tmp_path / "map.yaml"
     m.write_text("controls:\n  - {type: note_on, do: play, deck: A}\n")
-    with pytest.raises(InputError, match=r"map\.yaml:2: a note_on mapping needs 'note'"):
+    with pytest.raises(InputError, match=r"map\.yaml:2: a control needs exactly one binding"):
         read_mapping(m)
     m.write_text("controls:\n  - {type: sysex, do: play}\n")
-    with pytest.raises(InputError, match=r"map\.yaml:2: control type must be one of"):
+    with pytest.raises(InputError, match=r"map\.yaml:2: type must be control_change, note_on or pitchwheel, got 'sysex'"):
         read_mapping(m)
