@@ -14,10 +14,12 @@ BPY_SPEC ?= bpy==5.0.1
 APT_PACKAGES := python3-venv libgl1 libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 \
                 libsm6 libice6 libxext6 libxcb1
 DEMO_GRAPHS ?= graphs/hello.yaml graphs/character_transfer.yaml graphs/singing_train.yaml graphs/singing_predict.yaml graphs/dance_mix.yaml
+# live graphs, rendered --fast from recorded input (a performer runs them without --fast)
+DEMO_LIVE_GRAPHS ?= graphs/singing_live.yaml graphs/dance_live.yaml
 export KAGURA_CACHE ?= $(CURDIR)/.cache/kagura
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
-.PHONY: demo farm-demo test bench deps clean
+.PHONY: demo farm-demo live-demo test bench deps clean
 
 deps: .deps-stamp
 .deps-stamp:
@@ -44,7 +46,13 @@ $(BLENDER_VENV)/.installed: .deps-stamp
 demo: $(VENV)/.installed
 	@for g in $(DEMO_GRAPHS); do \
 	  echo "== kagura run $$g"; $(KAGURA) run $$g --out out -j 2 || exit 1; done
+	@for g in $(DEMO_LIVE_GRAPHS); do \
+	  echo "== kagura live $$g --fast"; $(KAGURA) live $$g --fast --out out -j 2 || exit 1; done
 	@echo "demo results in out/"
+
+# the DanceDJ show in real time with its browser screen (open the URL it prints); Ctrl-C ends it
+live-demo: $(VENV)/.installed
+	$(KAGURA) live graphs/dance_live.yaml --out out
 
 # the dance set at three tempi as one farm on a dask LocalCluster (after `make demo`: shared nodes come from the cache)
 farm-demo: $(VENV)/.installed

@@ -368,7 +368,8 @@ def _run_after(graph, after_nodes, result: LiveResult, reporter):
 
 
 def write_live_report(result: LiveResult, out_dir: Path) -> Path:
-    """Write ``live.json`` (and the batch part's ``run.json``) under `out_dir`."""
+    """Write ``live.json`` and ``runs/<graph>.live.json`` (and the batch part's ``run.json``)
+    under `out_dir`."""
     from .api import write_run_report
 
     write_run_report(result.batch, out_dir)
@@ -380,6 +381,10 @@ def write_live_report(result: LiveResult, out_dir: Path) -> Path:
                        for n, s in result.stats.items()},
            "after": [r.to_json() for r in result.after.values()]}
     path = Path(out_dir) / "live.json"
+    text = json.dumps(doc, indent=1, default=str)
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(doc, indent=1, default=str))
+        tmp.write_text(text)
+    # as run.json: several graphs may share one output folder, each keeps its own copy
+    with atomic_path(Path(out_dir) / "runs" / f"{result.graph.name}.live.json") as tmp:
+        tmp.write_text(text)
     return path

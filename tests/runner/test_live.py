@@ -131,6 +131,7 @@ def test_cli_live_runs_writes_the_report_and_exit_codes(tmp_path):
     assert "12 frames" in r.stderr and "total = 8" in r.stderr
     doc = json.loads((out / "live.json").read_text())
     assert doc["ok"] and doc["frames"] == 12 and set(doc["tick_ms"]) == {"src", "g", "rec"}
+    assert json.loads((out / "runs" / "live.live.json").read_text()) == doc
     assert doc["after"][0]["node"] == "after" and doc["after"][0]["status"] == "ran"
     assert json.loads((out / "run.json").read_text())["counts"]["ran"] == 1   # the batch part
     # a failing node: exit 1 and the error on stderr
