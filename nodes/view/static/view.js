@@ -75,8 +75,13 @@
     for (let i = 0; i < n; i++) { X[i] = pos[3 * i] / 1000; Y[i] = pos[3 * i + 1] / 1000; Z[i] = pos[3 * i + 2] / 1000; ymax = Math.max(ymax, Y[i]); }
     // camera: fixed scale per skeleton (from the first frame's height, so cm or m both fit),
     // floor fixed, horizontally following the root smoothly so travel stays visible
+    // one scale for all columns (one skeleton): the tallest pose seen so far, so a crouched
+    // first frame does not fix a wrong size and the three characters stay comparable
+    if (S.heightSkel !== sk) { S.heightSkel = sk; S.height = 0; }
+    S.height = Math.max(S.height, ymax * 1.12, 1e-3);
     let cam = S.cams[key];
-    if (!cam || cam.skel !== sk) { cam = S.cams[key] = { skel: sk, height: Math.max(ymax, 1e-3) * 1.12, cx: X[0] }; }
+    if (!cam || cam.skel !== sk) { cam = S.cams[key] = { skel: sk, cx: X[0] }; }
+    cam.height = S.height;
     const dx = X[0] - cam.cx;
     cam.cx += Math.abs(dx) > cam.height ? dx : 0.08 * dx;
     const s = (H * 0.80) / cam.height, floorY = H * 0.90, cxs = W / 2;
@@ -216,7 +221,10 @@
     if (typeof a !== "object" || a === null) return String(a);
     const parts = [a.do];
     if (a.deck) parts.push(a.deck);
-    for (const k of ["clip", "value", "target"]) if (a[k] !== undefined && a[k] !== null) parts.push(String(a[k]));
+    for (const k of ["clip", "value", "target"]) {
+      const v = a[k];
+      if (v !== undefined && v !== null) parts.push(typeof v === "number" && !Number.isInteger(v) ? v.toFixed(2) : String(v));
+    }
     return parts.join(" ");
   }
 

@@ -1,0 +1,110 @@
+"""The DanceDJ view on the real live graph, in real time, with headless Chromium watching.
+
+Runs graphs/dance_live.yaml (the demo MIDI performance -> controller -> motion.live_mixer)
+with a view.dance node added, opens the performer page and the audience page, measures
+frames received and drawn per second in each browser and the view node's tick cost, and
+saves a screenshot of each page.
+
+    .venv/bin/python tests/view/bench_view.py --seconds 12 --png docs/img/live_view.png
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import socket
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+ARGS = ["--no-sandbox", "--use-angle=swiftshader"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=12.0, help="how long to watch (the performance lasts 37 s)")
+    ap.add_argument("--shot-at", type=float, default=9.5, help="seconds into the show for the screenshot")
+    ap.add_argument("--png", default=None, help="performer screenshot (the audience one gets _audience)")
+    ap.add_argument("--gpu", action="store_true", help="SwiftShader GPU compositing instead of --disable-gpu")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    from playwright.sync_api import sync_playwright
+
+    sys.path.insert(0, str(REPO))
+    import tests.view.livenodes  # noqa: F401  (test_view.wall_clock)
+    from kagura.runner.cache import Cache
+    from kagura.runner.live import run_live
+    from kagura.runner.spec import load_graph
+
+    port = free_port()
+    text = (REPO / "graphs" / "dance_live.yaml").read_text()
+    line = (f"  view:    {{type: view.dance, inputs: {{frame: mixer.frame}}, params: {{port: {port}}}}}\n"
+            "  clock:   {type: test_view.wall_clock}\n")
+    text = re.sub(r"(?m)^  record:\n", line + "  record:\n", text, count=1)
+    text = text.replace("${graph_dir}", str(REPO / "graphs"))
+    tmp = Path(tempfile.mkdtemp(prefix="kagura_view_"))
+    (tmp / "dance_live_view.yaml").write_text(text)
+    graph = load_graph(tmp / "dance_live_view.yaml", {}, out_dir=tmp / "out")
+    cache = Cache(Path.home() / ".cache" / "kagura_bench_view")
+    run_live(graph, cache, frames=1, realtime=False)  # the batch part, so the show starts at once
+    result = {}
+    def show():
+        # paced by test_view.wall_clock rather than realtime=True: motion.live_mixer takes its
+        # frame period from the second frame's t, which a real-time loop's start-up skip breaks
+        result["r"] = r = run_live(graph, cache, duration=a.seconds + 2.0, realtime=False)
+        print(f"live: {r.frames} frames, {r.stop_reason}, error {r.error}", file=sys.stderr)
+
+    th = threading.Thread(target=show)
+    th.start()
+    url = f"http://127.0.0.1:{port}/"
+    out = {}
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path="/usr/bin/chromium", headless=True,
+                              args=ARGS + ([] if a.gpu else ["--disable-gpu"]))
+        pages = {"performer": b.new_page(viewport={"width": 1280, "height": 720}),
+                 "audience": b.new_page(viewport={"width": 1280, "height": 720})}
+        t_start = time.time()
+        for name, pg in pages.items():
+            for _ in range(100):  # the server starts on the loop's first tick
+                try:
+                    pg.goto(url + ("?audience=1" if name == "audience" else ""))
+                    break
+                except Exception:  # noqa: BLE001 - connection refused until then
+                    time.sleep(0.1)
+        time.sleep(2.0)
+        s0 = {n: pg.evaluate("({...window.kaguraView.stats, now: performance.now()})") for n, pg in pages.items()}
+        time.sleep(max(0.0, a.shot_at - (time.time() - t_start)))
+        if a.png:
+            png = Path(a.png)
+            pages["performer"].screenshot(path=str(png))
+            pages["audience"].screenshot(path=str(png.with_name(png.stem + "_audience.png")))
+        time.sleep(max(0.0, a.seconds - (time.time() - t_start)))
+        s1 = {n: pg.evaluate("({...window.kaguraView.stats, now: performance.now()})") for n, pg in pages.items()}
+        for n in pages:
+            dt = (s1[n]["now"] - s0[n]["now"]) / 1000
+            out[n] = {"received_fps": round((s1[n]["received"] - s0[n]["received"]) / dt, 1),
+                      "drawn_fps": round((s1[n]["drawn"] - s0[n]["drawn"]) / dt, 1),
+                      "skipped": s1[n]["gaps"] - s0[n]["gaps"], "draw_ms": round(s1[n].get("drawMs", 0), 2)}
+        b.close()
+    th.join()
+    r = result["r"]
+    out["loop"] = {"ok": r.ok, "frames": r.frames, "dropped_frames": r.dropped_frames, "late_frames": r.late_frames,
+                   "view_tick_ms": r.stats["view"], "mixer_tick_ms": r.stats["mixer"],
+                   "compositing": "swiftshader gpu" if a.gpu else "software (--disable-gpu)"}
+    print(json.dumps(out, indent=1))
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=1))
+    return 0 if r.ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
