@@ -173,11 +173,18 @@ def test_no_sound_device_is_a_clear_error_not_a_crash(tmp_path, cache_dir):
     assert "use audio.live_file" in r.error and r.frames == 0
 
 
-def test_real_time_tick_cost(files, tmp_path, cache_dir):
+def test_real_time_tick_cost(files, small_model, tmp_path, cache_dir):
     """Real-time mode for 3 s of the song: the per-tick cost of each live node (printed, see docs)."""
-    r = run_live(_graph(files, tmp_path / "out"), Cache(cache_dir), duration=3.0, realtime=True)
+    out = tmp_path / "out"
+    r = run_live(_graph(files, out), Cache(cache_dir), duration=3.0, realtime=True)
     # stopped by the duration, not by the file: the recorder writes what it has
-    assert r.frames >= 170 and r.after["check"].status == "ran", r.error
+    assert r.frames == 180 and r.after["check"].status == "ran", r.error
+    # frames out by then (3 s less the latency) are the offline ones, dropped loop frames or not
+    _, _, (ch, off) = _offline(files, small_model)
+    _, names, back, _ = read_usd_weights(out / "singing" / "live_aiko_song_b.usda")
+    assert 70 <= len(back) <= 86    # 85 when the last frames were not dropped
+    np.testing.assert_allclose(back, off[:len(back), [ch.index(c) for c in names]], atol=ATOL)
+    print(f"real time: {r.dropped_frames} dropped, {r.late_frames} late of {r.frames}")
     for n in ("voice", "face", "record"):
         s = r.stats[n]
         print(f"{n}: median {s['median_ms']:.3f} ms, p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.1f} ms")
