@@ -78,13 +78,13 @@
     // one scale for all columns (one skeleton): the tallest pose seen so far, so a crouched
     // first frame does not fix a wrong size and the three characters stay comparable
     if (S.heightSkel !== sk) { S.heightSkel = sk; S.height = 0; }
-    S.height = Math.max(S.height, ymax * 1.12, 1e-3);
+    S.height = Math.max(S.height, ymax * 1.04, 1e-3);
     let cam = S.cams[key];
     if (!cam || cam.skel !== sk) { cam = S.cams[key] = { skel: sk, cx: X[0] }; }
     cam.height = S.height;
     const dx = X[0] - cam.cx;
     cam.cx += Math.abs(dx) > cam.height ? dx : 0.08 * dx;
-    const s = (H * 0.80) / cam.height, floorY = H * 0.90, cxs = W / 2;
+    const s = (H * 0.84) / cam.height, floorY = H * 0.91, cxs = W / 2;
     const sx = (x) => cxs + (x - cam.cx) * s, sy = (y) => floorY - y * s;
 
     // floor: a line with ticks every tenth of the figure's height, fixed in the world
