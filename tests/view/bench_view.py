@@ -39,16 +39,13 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     from playwright.sync_api import sync_playwright
 
-    sys.path.insert(0, str(REPO))
-    import tests.view.livenodes  # noqa: F401  (test_view.wall_clock)
     from kagura.runner.cache import Cache
     from kagura.runner.live import run_live
     from kagura.runner.spec import load_graph
 
     port = free_port()
     text = (REPO / "graphs" / "dance_live.yaml").read_text()
-    line = (f"  view:    {{type: view.dance, inputs: {{frame: mixer.frame}}, params: {{port: {port}}}}}\n"
-            "  clock:   {type: test_view.wall_clock}\n")
+    line = f"  view:    {{type: view.dance, inputs: {{frame: mixer.frame}}, params: {{port: {port}}}}}\n"
     text = re.sub(r"(?m)^  record:\n", line + "  record:\n", text, count=1)
     text = text.replace("${graph_dir}", str(REPO / "graphs"))
     tmp = Path(tempfile.mkdtemp(prefix="kagura_view_"))
@@ -58,9 +55,7 @@ def main(argv=None) -> int:
     run_live(graph, cache, frames=1, realtime=False)  # the batch part, so the show starts at once
     result = {}
     def show():
-        # paced by test_view.wall_clock rather than realtime=True: motion.live_mixer takes its
-        # frame period from the second frame's t, which a real-time loop's start-up skip breaks
-        result["r"] = r = run_live(graph, cache, duration=a.seconds + 2.0, realtime=False)
+        result["r"] = r = run_live(graph, cache, duration=a.seconds + 2.0)
         print(f"live: {r.frames} frames, {r.stop_reason}, error {r.error}", file=sys.stderr)
 
     th = threading.Thread(target=show)

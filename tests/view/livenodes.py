@@ -18,22 +18,3 @@ class DemoFrames:
     def tick(self, t: float, events: list) -> dict:
         return self.set.frame()
 
-
-@node("test_view.wall_clock", version=1, output="value")
-class WallClock:
-    """Sleep until wall time ``t``: real-time pacing for a ``realtime=False`` loop, so a
-    benchmark runs at the show's speed without the frame skipping of a late start."""
-
-    def __init__(self):
-        self.start = None
-
-    def tick(self, t: float, events: list) -> float:
-        import time
-
-        now = time.perf_counter()
-        if self.start is None:
-            self.start = now - t
-        wait = self.start + t - now
-        if wait > 0:
-            time.sleep(wait)
-        return float(t)
