@@ -8,12 +8,14 @@ description: >
   a set file that motion.offline_set renders to the same poses. By default a scripted
   performance recorded as MIDI plays (`kagura live graphs/dance_live.yaml --fast` works on
   a fresh clone); a performer passes --set midi=socket:127.0.0.1:9080 (a controller bridge
-  connects) or --set midi=port:NAME.
+  connects) or --set midi=port:NAME, and opens the screen at http://127.0.0.1:8765/
+  (the audience view: /?audience=1).
 params:
   seed: {default: 0, doc: "seed of the demo dances"}
   bpm: {default: 120.0, doc: "tempo of the set's music (the master clock)"}
   midi: {default: "", doc: "MIDI source: socket:HOST:PORT, port:NAME, file:PATH.mid; empty: the demo performance"}
   mapping: {default: "${graph_dir}/controllers/ddj.yaml", doc: "controller mapping YAML"}
+  view_port: {default: 8765, doc: "port of the browser screen on 127.0.0.1 (0: any free port)"}
 nodes:
   # ---- batch part (as graphs/dance_mix.yaml): computed once, cached
   dances:  {type: motion.demo_dances, params: {seed: "${seed}"}}
@@ -34,7 +36,8 @@ nodes:
     type: motion.record_live
     inputs: {frame: mixer.frame, library: library.library, song: grid.song}
     params: {path: dance_live/live_set.usda, set_path: dance_live/live_set.yaml}
-  # the browser view (view.dance, docs/live_view.md) goes here, fed by mixer.frame
+  # the performer's screen and the audience view in a browser (docs/live_view.md)
+  view:    {type: view.dance, inputs: {frame: mixer.frame}, params: {port: "${view_port}"}}
   # ---- after the loop
   check:   {type: usd.validate, inputs: {stage: record.stage}}
 outputs:

@@ -209,12 +209,15 @@ def _cmd_live(args) -> int:
 
 
 def _short(value) -> str:
-    from .types import File
+    from .types import File, Table
 
     if isinstance(value, File):
         return value.path
     if isinstance(value, (int, float, str, bool)):
         return repr(value)
+    if isinstance(value, Table) and len(value.rows) <= 12:
+        # small tables (a validation report, an evaluation) say more than their type name
+        return "\n" + textwrap.indent(value.to_text(), "    ")
     return f"<{type(value).__name__}>"
 
 

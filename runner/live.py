@@ -69,6 +69,7 @@ class LiveResult:
     graph: Graph
     batch: RunResult
     fps: float
+    #: frames ticked (a real-time run that fell behind skipped `dropped_frames` more)
     frames: int = 0
     dropped_frames: int = 0
     late_frames: int = 0
@@ -274,7 +275,7 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
                 outputs[n] = {single: value} if single else _as_outputs(graph.nodes[n], value)
             current = None
             k += 1
-            result.frames = k
+            result.frames += 1
             if stop is not None:
                 result.stop_reason = f"stopped by {stop}"
                 break

@@ -80,6 +80,7 @@ class LiveMixer:
         self.n_errors = 0
         self.n_actions = 0
         self._hints = {}
+        self._pair_costs = {}     # deck -> (clip pair + weights, E_trans block, its sorted values)
 
     def step(self, t: float, actions: list) -> dict:
         """Apply this frame's actions, advance to time ``t`` and describe the frame.
@@ -170,9 +171,12 @@ class LiveMixer:
         """(timeline, best cue) of deck ``name`` against the other deck's next beat.
 
         The timeline is E_trans (eq. 5.1) from the other deck's next beat to every beat of
-        this deck's clip, divided by w1 + w2 (its largest possible value) so 0..1 keeps its
-        meaning across pinch-fader settings. Cached until one of its inputs changes (once a
-        beat), which keeps the tick cheap."""
+        this deck's clip, as its rank among all the beat pairs of the two clips (0 = the
+        smoothest cut between them, 1 = the worst). The seed colours it blue (small) to red
+        (large), and raw E_trans values crowd the middle of 0..1 (every cell the same purple
+        on the screen); the rank spreads them over the whole colour ramp while keeping one
+        meaning for every row of the pair and every pinch-fader setting. Cached until one of
+        its inputs changes (once a beat), which keeps the tick cheap."""
         from .library import e_trans_block
 
         m = self.mixer
@@ -182,14 +186,18 @@ class LiveMixer:
         key = (me.clip_index, other.clip_index, other.current_beat(), m.w1, m.w2)
         hit = self._hints.get(name)
         if hit is None or hit[0] != key:
-            row = e_trans_block(self.table, other.clip_index, me.clip_index, m.w1, m.w2,
-                                rows=[other.current_beat()])[0]
-            scale = max(m.w1 + m.w2, 1e-12)
+            pair = (other.clip_index, me.clip_index, m.w1, m.w2)
+            if self._pair_costs.get(name, (None,))[0] != pair:
+                block = e_trans_block(self.table, other.clip_index, me.clip_index, m.w1, m.w2)
+                self._pair_costs[name] = (pair, block, np.sort(block, axis=None))
+            _, block, ranked = self._pair_costs[name]
+            row = block[min(other.current_beat(), len(block) - 1)]
+            rank = np.searchsorted(ranked, row, side="left") / max(len(ranked) - 1, 1)
             try:
                 best = int(m.best_cue(name))
             except InputError:
                 best = None
-            hit = self._hints[name] = (key, [float(x) for x in row / scale], best)
+            hit = self._hints[name] = (key, [float(x) for x in np.clip(rank, 0.0, 1.0)], best)
         return hit[1], hit[2]
 
 

@@ -42,7 +42,7 @@ def shared(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def fast_run(shared):
-    g = load_graph(GRAPH, out_dir=shared / "out")
+    g = load_graph(GRAPH, {"view_port": 0}, out_dir=shared / "out")
     t0 = time.perf_counter()
     r = run_live(g, open_cache(shared / "cache"), realtime=False)
     return r, shared / "out", time.perf_counter() - t0
@@ -155,7 +155,7 @@ def test_midi_to_applied_frame_latency_over_a_socket_in_real_time(shared, fast_r
                                      "  probe:   {type: testlive.probe, inputs: {frame: mixer.frame}}\n  # ---- after the loop")
     g_path = shared / "dance_live_probe.yaml"
     g_path.write_text(text)
-    g = load_graph(g_path, {"midi": f"socket:127.0.0.1:{port}", "mapping": str(MAPPING)}, out_dir=shared / "out_rt")
+    g = load_graph(g_path, {"midi": f"socket:127.0.0.1:{port}", "mapping": str(MAPPING), "view_port": 0}, out_dir=shared / "out_rt")
     sent = {}
 
     def bridge():

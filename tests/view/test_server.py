@@ -147,13 +147,17 @@ def test_a_client_that_never_reads_never_blocks_publish_and_shutdown_leaves_no_t
         time.sleep(0.01)
     f = big_frame()
     cost = []
-    for i in range(400):
+    # publish until the stuck peer's socket buffers are full and it starts skipping frames: how
+    # many frames fit depends on the kernel's buffer autotuning (up to a few MB), so loop on it
+    i = 0
+    while i < 400 or (view.stats()["dropped"] == 0 and i < 3000):
+        i += 1
         f["t"] = i / 60
         t0 = time.perf_counter()
         view.publish(f)
         cost.append(time.perf_counter() - t0)
         time.sleep(1 / 240)
-    good.read_until(lambda ev: any(e == "frame" and d["seq"] == 400 for e, d in ev), timeout=10)
+    good.read_until(lambda ev: any(e == "frame" and d["seq"] == i for e, d in ev), timeout=10)
     st = view.stats()
     # the stuck peer skipped frames (or was dropped after write_timeout); the good one got the last
     assert st["dropped"] > 0

@@ -1,17 +1,17 @@
 """The DanceDJ view on the real live graph, in real time, with headless Chromium watching.
 
-Runs graphs/dance_live.yaml (the demo MIDI performance -> controller -> motion.live_mixer)
-with a view.dance node added, opens the performer page and the audience page, measures
-frames received and drawn per second in each browser and the view node's tick cost, and
-saves a screenshot of each page.
+Runs graphs/dance_live.yaml (the demo MIDI performance -> controller -> motion.live_mixer ->
+view.dance) in real time, opens the performer page and the audience page in headless
+Chromium, and measures frames received and drawn per second in each browser against the
+loop's own rate (the baseline, same run), the view node's tick cost, and saves a screenshot
+of each page.
 
-    .venv/bin/python tests/view/bench_view.py --seconds 12 --png docs/img/live_view.png
+    .venv/bin/python tests/benchmarks/bench_view.py [--seconds 12] [--png docs/img/live_view.png] [--json out.json]
 """
 from __future__ import annotations
 
 import argparse
 import json
-import re
 import socket
 import sys
 import tempfile
@@ -44,14 +44,9 @@ def main(argv=None) -> int:
     from kagura.runner.spec import load_graph
 
     port = free_port()
-    text = (REPO / "graphs" / "dance_live.yaml").read_text()
-    line = f"  view:    {{type: view.dance, inputs: {{frame: mixer.frame}}, params: {{port: {port}}}}}\n"
-    text = re.sub(r"(?m)^  record:\n", line + "  record:\n", text, count=1)
-    text = text.replace("${graph_dir}", str(REPO / "graphs"))
     tmp = Path(tempfile.mkdtemp(prefix="kagura_view_"))
-    (tmp / "dance_live_view.yaml").write_text(text)
-    graph = load_graph(tmp / "dance_live_view.yaml", {}, out_dir=tmp / "out")
-    cache = Cache(Path.home() / ".cache" / "kagura_bench_view")
+    graph = load_graph(REPO / "graphs" / "dance_live.yaml", {"view_port": port}, out_dir=tmp / "out")
+    cache = Cache(tmp / "cache")
     run_live(graph, cache, frames=1, realtime=False)  # the batch part, so the show starts at once
     result = {}
     def show():
@@ -92,12 +87,26 @@ def main(argv=None) -> int:
         b.close()
     th.join()
     r = result["r"]
-    out["loop"] = {"ok": r.ok, "frames": r.frames, "dropped_frames": r.dropped_frames, "late_frames": r.late_frames,
-                   "view_tick_ms": r.stats["view"], "mixer_tick_ms": r.stats["mixer"],
-                   "compositing": "swiftshader gpu" if a.gpu else "software (--disable-gpu)"}
-    print(json.dumps(out, indent=1))
+    loop_fps = r.frames / max(r.seconds, 1e-9)
+    figures = {"loop_ticked_fps": loop_fps, "loop_dropped_frames": r.dropped_frames,
+               "loop_late_frames": r.late_frames, "compositing_gpu": bool(a.gpu)}
+    for n, st in out.items():
+        figures.update({f"{n}_{k}": v for k, v in st.items()})
+        figures[f"{n}_received_vs_loop_fps_ratio"] = st["received_fps"] / loop_fps
+    for node in ("view", "mixer"):
+        figures.update({f"{node}_tick_{k}": v for k, v in r.stats[node].items() if k != "ticks"})
+    print(f"DanceDJ view: {a.seconds:g} s in real time, 2 headless Chromium pages "
+          f"({'SwiftShader GPU' if a.gpu else 'software compositing, --disable-gpu'})")
+    print(f"  loop ticked {loop_fps:.1f} fps, {r.dropped_frames} dropped")
+    print(f"  {'page':<11}{'received fps':>14}{'vs loop':>9}{'drawn fps':>11}{'skipped':>9}{'draw ms':>9}")
+    for n, st in out.items():
+        print(f"  {n:<11}{st['received_fps']:>14.1f}{figures[n + '_received_vs_loop_fps_ratio']:>9.2f}"
+              f"{st['drawn_fps']:>11.1f}{st['skipped']:>9}{st['draw_ms']:>9.2f}")
+    for node in ("view", "mixer"):
+        print(f"  {node} tick: median {r.stats[node]['median_ms']:.3f} ms, p99 {r.stats[node]['p99_ms']:.2f} ms")
     if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=1))
+        Path(a.json).write_text(json.dumps(figures, indent=1))
+        print(f"wrote {a.json}")
     return 0 if r.ok else 1
 
 
