@@ -18,10 +18,19 @@ def _edges(g: Graph):
                 yield r.node, name, f"{r.port} → {port}"
 
 
+def _event_sources(g: Graph) -> set:
+    """Live nodes with ``poll``: their events reach every live node over the bus, not an edge."""
+    return {n for n, inst in g.nodes.items() if inst.type.live and callable(getattr(inst.type.func, "poll", None))}
+
+
 def to_dot(g: Graph) -> str:
+    sources = _event_sources(g)
     lines = [f'digraph "{g.name}" {{', "  rankdir=LR;", '  node [shape=box, style=rounded, fontname="Helvetica"];']
     for name, inst in g.nodes.items():
-        lines.append(f'  "{name}" [label="{name}\\n{inst.type.name}"];')
+        # live nodes (ticked by `kagura live`) drawn apart from the batch ones
+        style = ', style="rounded,filled", fillcolor="#fde7c8"' if inst.type.live else ""
+        bus = "\\nevents → every live node" if name in sources else ""
+        lines.append(f'  "{name}" [label="{name}\\n{inst.type.name}{bus}"{style}];')
     for a, b, label in _edges(g):
         lines.append(f'  "{a}" -> "{b}" [label="{label}", fontsize=9];')
     lines.append("}")
@@ -53,8 +62,12 @@ def draw_graph(g: Graph, output: str | None = None) -> str:
     fig_w = max(6, 3 * len(layers))
     fig_h = max(3, 1.2 * max((len(l) for l in layers), default=1) + 1)
     fig, ax = plt.subplots(figsize=(min(fig_w, 40), min(fig_h, 40)))
-    boxes = {n: ax.text(x, y, f"{n}\n{g.nodes[n].type.name}", ha="center", va="center", fontsize=8,
-                        bbox=dict(boxstyle="round,pad=0.4", fc="#e8f0fe", ec="#3367d6"))
+    live = {n for n, inst in g.nodes.items() if inst.type.live}
+    sources = _event_sources(g)
+    boxes = {n: ax.text(x, y, f"{n}\n{g.nodes[n].type.name}" + ("\nevents → every live node" if n in sources else ""),
+                        ha="center", va="center", fontsize=8,
+                        bbox=dict(boxstyle="round,pad=0.4", fc="#fde7c8" if n in live else "#e8f0fe",
+                                  ec="#d9822b" if n in live else "#3367d6"))
              for n, (x, y) in pos.items()}
     for a, b, label in _edges(g):
         # arrows end on the boxes' edges, whatever their text width
@@ -66,7 +79,7 @@ def draw_graph(g: Graph, output: str | None = None) -> str:
     ys = [y for _, y in pos.values()] or [0]
     ax.set_ylim(min(ys) - 1, max(ys) + 1)
     ax.set_axis_off()
-    ax.set_title(g.name)
+    ax.set_title(g.name + ("  (orange: live nodes, ticked by kagura live)" if live else ""))
     with atomic_path(out) as tmp:
         fig.savefig(tmp, bbox_inches="tight", dpi=110, format=out.suffix[1:])
     plt.close(fig)

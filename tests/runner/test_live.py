@@ -191,3 +191,14 @@ def test_a_batch_node_between_live_nodes_is_refused_with_its_line(tmp_path, cach
     """
     with pytest.raises(ValueError, match=r"live.yaml:6: node 'rec' \(test.live_recorder\) reads 'mid', a batch node"):
         run_live(_graph(tmp_path, text=text), Cache(cache_dir), frames=1)
+
+
+def test_the_drawing_marks_live_nodes_and_event_sources(tmp_path):
+    from kagura.runner.draw import draw_graph
+
+    dot = draw_graph(_graph(tmp_path))
+    assert '"src" [label="src\\ntest.live_source\\nevents → every live node", style="rounded,filled"' in dot
+    assert '"g" [label="g\\ntest.live_gain", style="rounded,filled"' in dot
+    assert '"a" [label="a\\ntest.const"];' in dot
+    draw_graph(_graph(tmp_path), tmp_path / "g.png")
+    assert (tmp_path / "g.png").stat().st_size > 1000
