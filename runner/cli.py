@@ -162,6 +162,10 @@ def _cmd_run(args) -> int:
         if result.records[ref.node].status in ("ran", "cached"):
             print(f"  {name} = {_short(result[name])}", file=sys.stderr)
     _print_failures(result.failed(), args.quiet)
+    n_live = sum(bool(r.live) for r in result.records.values())
+    if n_live:
+        print(f"  {n_live} node{'s' * (n_live != 1)} (live, or after live ones) skipped: "
+              f"`kagura live {args.graph}` runs them", file=sys.stderr)
     return EXIT_OK if result.ok else EXIT_FAILED
 
 

@@ -308,7 +308,7 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
     done_count = [total - len(run_set)]
     n_cached = sum(r.status == "cached" for r in records.values())
     if n_cached:
-        reporter.line(f"{n_cached} of {total} nodes cached" + (f", {len(live)} live" if live else ""))
+        reporter.line(f"{n_cached} of {total} nodes cached" + (f", {len(live)} left to the live loop" if live else ""))
 
     def load_inputs(inst: NodeInstance) -> dict:
         ins = {}
