@@ -285,6 +285,8 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
                 if behind > 0:
                     result.late_frames += 1
                     skip = int(behind // period)
+                    if limit is not None:
+                        skip = min(skip, limit - k)    # frames past the end were never due
                     if skip:
                         result.dropped_frames += skip
                         k += skip

@@ -179,7 +179,7 @@ def test_real_time_tick_cost(files, small_model, tmp_path, cache_dir):
     r = run_live(_graph(files, out), Cache(cache_dir), duration=3.0, realtime=True)
     # stopped by the duration, not by the file: the recorder writes what it has
     # 180 frames of 60 Hz: ticked, or skipped by the loop when the machine held it up
-    assert 180 <= r.frames + r.dropped_frames <= 181 and r.after["check"].status == "ran", r.error
+    assert r.frames + r.dropped_frames == 180 and r.after["check"].status == "ran", r.error
     # frames out by then (3 s less the latency) are the offline ones, dropped loop frames or not
     _, _, (ch, off) = _offline(files, small_model)
     _, names, back, _ = read_usd_weights(out / "singing" / "live_aiko_song_b.usda")

@@ -76,7 +76,7 @@ def test_duration_limit_and_fast_mode_runs_the_same_frame_times(tmp_path, cache_
     fast_t = [r[0] for r in fast.final["rec"]["rows"]]
     slow_t = [r[0] for r in slow.final["rec"]["rows"]]
     # the same frame times; a loaded machine may make real time skip a few, never add any
-    assert slow.frames == len(slow_t) and 30 <= slow.frames + slow.dropped_frames <= 31
+    assert slow.frames == len(slow_t) and slow.frames + slow.dropped_frames == 30
     assert set(slow_t) <= set(fast_t) and slow.frames >= 20
     assert wall >= 29 / 60            # real time: paced by the clock
     assert fast.seconds < wall
@@ -91,7 +91,7 @@ def test_late_frames_are_dropped_so_time_stays_on_the_wall_clock(tmp_path, cache
     assert r.ok and r.dropped_frames > 20 and r.late_frames > 10
     ts = [row[0] for row in r.final["rec"]["rows"]]
     assert ts[-1] == pytest.approx(1.0, abs=0.1) and wall < 1.6
-    assert len(ts) + r.dropped_frames >= 55
+    assert len(ts) + r.dropped_frames == 60
 
 
 def test_a_failing_tick_names_node_frame_and_line_and_close_still_runs(tmp_path, cache_dir):
