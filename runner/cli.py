@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="kagura", usage="kagura [--version] [--help] COMMAND [ARGS]",
                                      description=_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"kagura {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", help=argparse.SUPPRESS)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", help=argparse.SUPPRESS, prog="kagura")
 
     p = sub.add_parser("run", help="run a graph", description="Run a graph. Exit code 0 when every node "
                        "ran or was cached, 1 when a node failed, 2 when the graph is invalid.")
