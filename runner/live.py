@@ -27,9 +27,10 @@ on the wall clock and the show stays with the music instead of falling behind it
 Stopping. ``frames`` or ``duration`` reached, :class:`StopLive` raised by a node (a file
 source that has played everything), or Ctrl-C, which is how a performer ends a show: all
 three are a clean stop. Any other exception is an error naming the node, the frame and the
-graph file line. In every case each live node's ``close()`` runs (reverse order, so sinks
-see their producers' last frame before those are released); a recorder writes its file
-there, and what ``close()`` returns becomes the node's final output.
+graph file line. In every case each live node's ``close()`` runs, producers first: what
+``close()`` returns becomes the node's final output, and a consumer whose ``close()`` takes
+input ports receives those final outputs (a predictor flushes its look-ahead, the recorder
+after it writes those frames too, then its file).
 """
 from __future__ import annotations
 
@@ -310,19 +311,35 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
         result.stats[n] = ({"ticks": int(ms.size), "median_ms": float(np.median(ms)),
                             "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
                             "mean_ms": float(ms.mean())} if ms.size else {"ticks": 0})
-    _close_all(graph, live_nodes, objects, result, reporter)
+    _close_all(graph, live_nodes, objects, result, reporter, static, wired)
     _run_after(graph, after_nodes, result, reporter)
     return result
 
 
-def _close_all(graph, live_nodes, objects, result: LiveResult, reporter):
-    """close() every started live node, last first; errors are collected, not raised."""
-    for n in reversed(live_nodes):
+def _close_all(graph, live_nodes, objects, result: LiveResult, reporter, static=None, wired=None):
+    """close() every started live node in topological order; errors are collected, not raised.
+
+    Producers close first so that what they still hold reaches their consumers: a close()
+    that declares some of the node's input ports receives them, with each upstream live
+    node's *final* output (what its own close() returned, else its last tick's). A
+    streaming predictor flushes its look-ahead in close(), and the recorder after it gets
+    those last frames in its own close() instead of losing them.
+    """
+    import inspect
+
+    static, wired = static or {}, wired or {}
+    for n in live_nodes:
         close = getattr(objects.get(n), "close", None)
         if not callable(close):
             continue
         try:
-            value = close()
+            wants = set(inspect.signature(close).parameters)
+            kwargs = {p: v for p, v in static.get(n, {}).items() if p in wants}
+            for port, (refs, many) in wired.get(n, {}).items():
+                if port in wants and all(r.node in result.final for r in refs):
+                    vals = [result.final[r.node][r.port] for r in refs]
+                    kwargs[port] = vals if many else vals[0]
+            value = close(**kwargs)
             if value is not None:
                 result.final[n] = _as_outputs(graph.nodes[n], value)
         except Exception as e:  # noqa: BLE001

@@ -139,6 +139,22 @@ class LiveFacePredictor:
             return self.latest
         return {**self.latest, "frames": []}
 
+    def finish(self, t: float) -> dict:
+        """End the performance at loop time `t`: flush the stream's look-ahead.
+
+        The last frames (about the stream's latency) come from the audio heard so far, as at
+        the end of a file, instead of being lost when a show stops by duration or Ctrl-C.
+        Returns the frame dict with those frames (``frames`` empty when already ended).
+        """
+        if self._ended:
+            return {**self.latest, "frames": []}
+        self._ended = True
+        out = self._frames(*self._stream.flush(), t)
+        if out:
+            self.latest = {**out[-1], "frames": out}
+            return self.latest
+        return {**self.latest, "frames": []}
+
     def _frames(self, first: int, values: np.ndarray, t: float) -> list[dict]:
         if not len(values):
             return []

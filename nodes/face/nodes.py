@@ -338,13 +338,19 @@ class LivePredict:
         warm_up(threads=threads)  # imports and first calls (1.5 s) before the loop, not in its first tick
         self.threads = threads
         self.predictor = None
+        self.t = 0.0
 
     def tick(self, t: float, events: list, model: Model, block: dict, song: SongInfo) -> dict:
         if self.predictor is None:
             from .live import LiveFacePredictor
 
             self.predictor = LiveFacePredictor(model, song, threads=self.threads)
+        self.t = t
         return self.predictor.push(block, t)
+
+    def close(self):
+        # the look-ahead's last frames: the recorder's close() receives them as this final frame
+        return None if self.predictor is None else self.predictor.finish(self.t)
 
 
 @node("face.record_live", version=1)
@@ -368,10 +374,11 @@ class RecordLive:
         self.recording.add(frame)
         return FaceStage(stage=None, report=None)
 
-    def close(self):
+    def close(self, frame: dict | None = None):
         if self.rig is None:
             return None  # never ticked: nothing to write
         rec = self.recording
+        rec.add(frame)  # the predictor's flushed frames (those already seen are skipped)
         values = rec.values()
         track = Track(fps=rec.fps, channels=rec.channels, values=values, meta={"live": True})
         out = write_animation(track, self.rig, self.song, path=self.path, neck=self.neck)

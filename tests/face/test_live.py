@@ -150,9 +150,20 @@ def test_a_repeated_block_adds_nothing_and_a_wrong_rate_is_refused(small_model, 
         q.push(bad, 0.0)
 
 
-def test_a_loop_stopped_before_the_first_frame_says_why(files, tmp_path, cache_dir):
-    r = run_live(_graph(files, tmp_path / "out"), Cache(cache_dir), frames=5, realtime=False)
-    assert not r.ok and "no face frames were recorded" in r.error and "face.record_live" in r.error
+def test_a_loop_stopped_early_records_the_audio_heard_and_no_frames_says_why(files, small_model, tmp_path, cache_dir):
+    # 5 loop frames = 83 ms of voice: the predictor's flush in close() still gives its frames
+    out = tmp_path / "out"
+    r = run_live(_graph(files, out), Cache(cache_dir), frames=5, realtime=False)
+    assert r.ok, r.error
+    _, _, back, _ = read_usd_weights(out / "singing" / "live_aiko_song_b.usda")
+    assert 2 <= len(back) <= 3
+    # a recorder that never got a frame says so
+    from kagura.nodes.face.nodes import RecordLive
+
+    rec = RecordLive(path=str(tmp_path / "empty.usda"))
+    rec.tick(0.0, [], {"frames": []}, rig=object(), song=None)
+    with pytest.raises(InputError, match="no face frames were recorded"):
+        rec.close()
 
 
 def test_a_missing_model_file_names_it(files, tmp_path):
@@ -180,11 +191,13 @@ def test_real_time_tick_cost(files, small_model, tmp_path, cache_dir):
     # stopped by the duration, not by the file: the recorder writes what it has
     # 180 frames of 60 Hz: ticked, or skipped by the loop when the machine held it up
     assert r.frames + r.dropped_frames == 180 and r.after["check"].status == "ran", r.error
-    # frames out by then (3 s less the latency) are the offline ones, dropped loop frames or not
+    # every frame of the 3 s heard is recorded: the predictor's close() flushes its look-ahead
+    # and the recorder's close() gets those frames; all but that flushed tail (the stream's
+    # latency, 5 frames) are the offline ones, dropped loop frames or not
     _, _, (ch, off) = _offline(files, small_model)
     _, names, back, _ = read_usd_weights(out / "singing" / "live_aiko_song_b.usda")
-    assert 70 <= len(back) <= 86    # 85 when the last frames were not dropped
-    np.testing.assert_allclose(back, off[:len(back), [ch.index(c) for c in names]], atol=ATOL)
+    assert 89 <= len(back) <= 91
+    np.testing.assert_allclose(back[:-5], off[:len(back) - 5, [ch.index(c) for c in names]], atol=ATOL)
     print(f"real time: {r.dropped_frames} dropped, {r.late_frames} late of {r.frames}")
     for n in ("voice", "face", "record"):
         s = r.stats[n]

@@ -202,3 +202,19 @@ def test_the_drawing_marks_live_nodes_and_event_sources(tmp_path):
     assert '"a" [label="a\\ntest.const"];' in dot
     draw_graph(_graph(tmp_path), tmp_path / "g.png")
     assert (tmp_path / "g.png").stat().st_size > 1000
+
+
+def test_close_runs_producers_first_and_hands_their_final_outputs_on(tmp_path, cache_dir):
+    text = """
+        kagura: 1
+        nodes:
+          a: {type: test.const, params: {value: 2}}
+          g: {type: test.live_gain, inputs: {value: a.value}}
+          hold: {type: test.live_flusher, inputs: {value: g.value}}
+          rec: {type: test.live_collector, inputs: {value: hold.value}}
+    """
+    r = run_live(_graph(tmp_path, text=text), Cache(cache_dir), frames=3, realtime=False)
+    assert r.ok, r.error
+    # ticks gave -1 (nothing held yet), 2, 2; close() flushed 1002 and the collector got it
+    assert r.final["rec"]["values"] == [-1.0, 2.0, 2.0, 1002.0]
+    assert r.final["hold"]["value"] == 1002.0

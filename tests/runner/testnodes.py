@@ -162,3 +162,35 @@ class LiveClock:
     def tick(self, t: float, events: list, value: float) -> list:
         self.stamps.append(time.perf_counter())
         return self.stamps
+
+
+@node("test.live_flusher", output="value")
+class LiveFlusher:
+    """Holds back its last input (a look-ahead) and releases it only in close()."""
+
+    def __init__(self):
+        self.held = None
+
+    def tick(self, t: float, events: list, value: float) -> float:
+        out, self.held = self.held, value
+        return -1.0 if out is None else out
+
+    def close(self):
+        return self.held + 1000.0     # the flushed value
+
+
+@node("test.live_collector", output="values")
+class LiveCollector:
+    """Collects its input every tick, and in close() also the upstream's final value."""
+
+    def __init__(self):
+        self.values = []
+
+    def tick(self, t: float, events: list, value: float) -> list:
+        self.values.append(value)
+        return self.values
+
+    def close(self, value: float | None = None):
+        if value is not None:
+            self.values.append(value)
+        return list(self.values)
