@@ -7,9 +7,9 @@ from .errors import Diagnostic, GraphError, KaguraError
 from .io import atomic_path
 from .live import LiveEvent, StopLive
 from .nodes import InputFile, OutputFile, Param, node
-from .progress import progress, provenance
+from .progress import note, progress, provenance
 from .types import port_type
 
-__all__ = ["node", "Param", "InputFile", "OutputFile", "port_type", "progress", "provenance", "atomic_path",
+__all__ = ["node", "Param", "InputFile", "OutputFile", "port_type", "progress", "note", "provenance", "atomic_path",
            "KaguraError", "GraphError", "Diagnostic",
            "LiveEvent", "StopLive"]

@@ -34,6 +34,7 @@ after it writes those frames too, then its file).
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from dataclasses import dataclass, field
@@ -44,7 +45,7 @@ import numpy as np
 from .cache import Cache
 from .execute import RunResult, error_text, run_local, run_node
 from .io import atomic_path
-from .progress import Reporter
+from .progress import Reporter, current_node, current_run_info
 from .spec import Graph
 
 __all__ = ["LiveEvent", "StopLive", "LiveResult", "live_parts", "run_live", "write_live_report"]
@@ -151,6 +152,21 @@ def _single_port(inst) -> str | None:
     return next(iter(t.outputs)) if t.multi_output is None and len(t.outputs) == 1 else None
 
 
+@contextlib.contextmanager
+def _in_node(graph: Graph, n: str, reporter, keys: dict):
+    """Run a live node's __init__ or close() as the runner runs a batch node: `note` and
+    `progress` reach the reporter, and writers stamp the node's provenance."""
+    inst = graph.nodes[n]
+    token = current_node.set((reporter, n))
+    info = current_run_info.set({"graph": graph.name, "graph_file": graph.file, "node": n,
+                                 "node_type": inst.type.name, "cache_key": keys.get(n, "")})
+    try:
+        yield
+    finally:
+        current_node.reset(token)
+        current_run_info.reset(info)
+
+
 def _where(graph: Graph, n: str) -> str:
     inst = graph.nodes[n]
     return f"{inst.loc.file}:{inst.loc.line}: node '{n}' ({inst.type.name})"
@@ -206,7 +222,8 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
     for n in live_nodes:
         inst = graph.nodes[n]
         try:
-            objects[n] = inst.type.func(**dict(inst.params))
+            with _in_node(graph, n, reporter, batch.keys):
+                objects[n] = inst.type.func(**dict(inst.params))
         except Exception as e:  # noqa: BLE001 - reported with the node's line, others closed
             result.error = f"{_where(graph, n)}: could not start: {error_text(e)[0]}"
             result.traceback = error_text(e)[1]
@@ -229,7 +246,7 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
     # one row per node, resolved once: the per-frame loop does no lookups it can avoid
     plan = [(n, objects[n].tick, static[n], [(p, refs, many) for p, (refs, many) in wired[n].items()],
              _single_port(graph.nodes[n]), tick_s[n]) for n in live_nodes]
-    clock = time.perf_counter
+    clock, set_node, reset_node = time.perf_counter, current_node.set, current_node.reset
     period = 1.0 / fps
     reporter.line(f"live: {len(live_nodes)} live node{'s' * (len(live_nodes) != 1)} at {fps:g} fps"
                   f"{'' if realtime else ' (fast: not paced by the clock)'}"
@@ -266,12 +283,14 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
                     vals = [outputs[r.node][r.port] for r in refs]
                     ins[port] = vals if many else vals[0]
                 t0 = clock()
+                token = set_node((reporter, n))      # 0.1 us: `note` and `progress` name the node
                 try:
                     value = tick(t, events, **ins)
                 except StopLive as s:
                     stop = str(s) or f"{n} stopped"
                     break
                 finally:
+                    reset_node(token)
                     times.append(clock() - t0)
                 outputs[n] = {single: value} if single else _as_outputs(graph.nodes[n], value)
             current = None
@@ -339,7 +358,8 @@ def _close_all(graph, live_nodes, objects, result: LiveResult, reporter, static=
                 if port in wants and all(r.node in result.final for r in refs):
                     vals = [result.final[r.node][r.port] for r in refs]
                     kwargs[port] = vals if many else vals[0]
-            value = close(**kwargs)
+            with _in_node(graph, n, reporter, result.batch.keys):
+                value = close(**kwargs)
             if value is not None:
                 result.final[n] = _as_outputs(graph.nodes[n], value)
         except Exception as e:  # noqa: BLE001

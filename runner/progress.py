@@ -10,7 +10,7 @@ import sys
 import threading
 import time
 
-__all__ = ["progress", "provenance", "Reporter", "current_node", "current_run_info"]
+__all__ = ["progress", "note", "provenance", "Reporter", "current_node", "current_run_info"]
 
 current_node: contextvars.ContextVar = contextvars.ContextVar("kagura_current_node", default=None)
 #: facts about the node run in progress (graph, node, node type, cache key), for provenance
@@ -121,3 +121,17 @@ class _Progress:
 
 
 progress = _Progress()
+
+
+def note(text: str) -> None:
+    """Tell the user something from inside a node (a URL to open, a count worth knowing).
+
+    The line goes through the run's reporter, prefixed with the node's name, so it does not
+    tear a progress bar apart and ``--quiet`` silences it; outside a run it goes to stderr.
+    """
+    ctx = current_node.get()
+    if ctx is None:
+        print(text, file=sys.stderr, flush=True)
+        return
+    reporter, node = ctx
+    reporter.line(f"  {node}: {text}")

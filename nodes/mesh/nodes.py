@@ -10,7 +10,7 @@ from typing import Annotated, Literal, NamedTuple
 import numpy as np
 
 from kagura.nodes.errors import InputError
-from kagura.runner import InputFile, OutputFile, Param, atomic_path, node, progress
+from kagura.runner import InputFile, OutputFile, Param, atomic_path, node, note, progress
 from kagura.runner.types import File, Mesh, Rig, Table
 
 from .types import Correspondence, Regions
@@ -121,7 +121,7 @@ def correspondence(source: Rig, target: Mesh, markers: list | None = None, *,
     m = corr.check_markers(m, len(source.neutral.points), len(target.points), where=where, lines=lines)
     pairs, unmatched, deformed = corr.marker_correspondence(
         source.neutral.points, src_t, target.points, tgt_t, m, iterations=iterations, max_distance=max_distance)
-    print(f"correspondence: {len(pairs)} pairs, {100 * unmatched:.2f}% of target triangles unmatched")
+    note(f"correspondence: {len(pairs)} pairs, {100 * unmatched:.2f}% of target triangles unmatched")
     return Correspondence(pairs=pairs, n_target=len(tgt_t), n_source=len(src_t), unmatched=unmatched,
                           method="markers", deformed_source=deformed, meta={"markers": int(len(m))})
 
@@ -237,7 +237,7 @@ def character_transfer(rig: Rig, target: Mesh, examples: Rig, correspondence: Co
     offsets, info = ct.character_transfer(solver, rough, rough[src_idx], artist, seg.labels, blend=blend,
                                           ridge=ridge, confidence=confidence, on_progress=bar)
     t_ct = time.perf_counter() - t1
-    print(f"character transfer ({blend}, {seg.n_regions} regions, {len(names)} examples): "
+    note(f"character transfer ({blend}, {seg.n_regions} regions, {len(names)} examples): "
           f"DT {t_dt:.2f} s, CT {t_ct:.2f} s for {len(rig.names)} shapes")
     meta = {"method": "character_transfer", "training": names, "blend": blend, "confidence": confidence,
             "weights": info["weights"], "inverted_mappings": info["inverted_mappings"],

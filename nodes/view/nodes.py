@@ -1,10 +1,9 @@
 """View node declarations: the DanceDJ browser screen as a live sink."""
 from __future__ import annotations
 
-import sys
 from typing import Annotated
 
-from kagura.runner import Param, node
+from kagura.runner import Param, node, note
 
 
 @node("view.dance", version=1, output="clients")
@@ -30,8 +29,7 @@ class DanceView:
 
             self.server = ViewServer(self.host, self.port)
             url = self.server.start()
-            # the live loop has no reporter for live nodes: stderr is what the terminal shows
-            print(f"view.dance: performer screen {url}  audience {self.server.audience_url}", file=sys.stderr, flush=True)
+            note(f"performer screen {url}  audience {self.server.audience_url}")
             if self.open_browser:
                 import webbrowser
 
@@ -44,6 +42,6 @@ class DanceView:
             return None
         s = self.server.stats()
         self.server.close()
-        print(f"view.dance: {s['published']} frames published, {s['closed']['count']} browser stream(s), "
-              f"{s['dropped']} frames skipped by slow browsers", file=sys.stderr, flush=True)
+        note(f"{s['published']} frames published, {s['closed']['count']} browser stream(s), "
+             f"{s['dropped']} frames skipped by slow browsers")
         return 0

@@ -218,3 +218,28 @@ def test_close_runs_producers_first_and_hands_their_final_outputs_on(tmp_path, c
     # ticks gave -1 (nothing held yet), 2, 2; close() flushed 1002 and the collector got it
     assert r.final["rec"]["values"] == [-1.0, 2.0, 2.0, 1002.0]
     assert r.final["hold"]["value"] == 1002.0
+
+
+def test_live_nodes_talk_through_the_reporter_with_their_name(tmp_path, cache_dir):
+    import io
+
+    from kagura.runner.progress import Reporter, note
+
+    text = """
+        kagura: 1
+        nodes:
+          a: {type: test.const, params: {value: 2}}
+          talk: {type: test.live_talker, inputs: {value: a.value}}
+    """
+    buf = io.StringIO()
+    r = run_live(_graph(tmp_path, text=text), Cache(cache_dir), frames=2, realtime=False,
+                 reporter=Reporter(buf, tty=False))
+    assert r.ok, r.error
+    lines = buf.getvalue().splitlines()
+    assert "  talk: starting" in lines and "  talk: first tick at t=0.0" in lines
+    assert "  talk: closing, provenance node talk" in lines
+    quiet = io.StringIO()
+    run_live(_graph(tmp_path, text=text), Cache(cache_dir), frames=1, realtime=False,
+             reporter=Reporter(quiet, tty=False, quiet=True))
+    assert quiet.getvalue() == ""
+    note("outside a run")      # goes to stderr, no error

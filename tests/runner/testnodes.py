@@ -194,3 +194,27 @@ class LiveCollector:
         if value is not None:
             self.values.append(value)
         return list(self.values)
+
+
+@node("test.live_talker", output="value")
+class LiveTalker:
+    """Says something through `note` when it starts, on its first tick and when it closes."""
+
+    def __init__(self):
+        from kagura.runner import note
+
+        note("starting")
+        self.said = False
+
+    def tick(self, t: float, events: list, value: float) -> float:
+        from kagura.runner import note
+
+        if not self.said:
+            note(f"first tick at t={t}")
+            self.said = True
+        return value
+
+    def close(self):
+        from kagura.runner import note, provenance
+
+        note(f"closing, provenance node {provenance()['node']}")
