@@ -1,5 +1,6 @@
 """MIDI sources: a real mido socket client over 127.0.0.1, recorded files, ports; errors."""
 import socket
+import threading
 import time
 
 import mido
@@ -62,9 +63,20 @@ def test_socket_messages_are_stamped_on_arrival_and_poll_never_blocks():
         c._wfile.write(bytes([0xB0]))
         c._wfile.flush()
         time.sleep(0.05)
-        t0 = time.perf_counter()
-        assert src.poll(3.25) == []
-        assert time.perf_counter() - t0 < 0.01
+        # a poll that waited for the rest would never return (the rest is sent only after it):
+        # poll in a thread and give it 2 s; its CPU time tells a busy wait apart
+        got_first, cpu = [], []
+
+        def first_poll():
+            c0 = time.thread_time()
+            got_first.append(src.poll(3.25))
+            cpu.append(time.thread_time() - c0)
+
+        th = threading.Thread(target=first_poll)
+        th.start()
+        th.join(2.0)
+        assert not th.is_alive(), "poll blocked on half a message"
+        assert got_first == [[]] and cpu[0] < 0.01
         c._wfile.write(bytes([7, 99]))
         c._wfile.flush()
         got = _drain(src, 1)

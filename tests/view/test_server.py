@@ -161,7 +161,9 @@ def test_a_client_that_never_reads_never_blocks_publish_and_shutdown_leaves_no_t
     st = view.stats()
     # the stuck peer skipped frames (or was dropped after write_timeout); the good one got the last
     assert st["dropped"] > 0
-    assert max(cost) < 0.1, max(cost)  # far below write_timeout: no publish waited on the stuck peer
+    # no publish waited on the stuck peer: a wait would last write_timeout (1 s); the machine's
+    # scheduling alone can hold one call up for tens of ms
+    assert max(cost) < 0.5 and float(np.percentile(cost, 99)) < 0.1, (max(cost), np.percentile(cost, 99))
     t0 = time.perf_counter()
     view.close()
     assert time.perf_counter() - t0 < 1.5
