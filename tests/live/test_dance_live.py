@@ -11,28 +11,14 @@ import numpy as np
 import pytest
 
 from kagura.nodes.motion.live import LiveMixer
-from kagura.runner import node
 from kagura.runner.api import open_cache
 from kagura.runner.live import run_live
 from kagura.runner.spec import load_graph
+from tests.live.probe import PROBE
 
 REPO = Path(__file__).resolve().parents[2]
 GRAPH = REPO / "graphs" / "dance_live.yaml"
 MAPPING = REPO / "graphs" / "controllers" / "ddj.yaml"
-PROBE = []
-
-
-@node("testlive.probe", version=1, output="seen")
-class Probe:
-    """Test only: the wall-clock time each frame's applied actions reached the end of the chain."""
-
-    def __init__(self):
-        PROBE.clear()
-
-    def tick(self, t: float, events: list, frame: dict) -> int:
-        if frame["actions"]:
-            PROBE.append((time.perf_counter(), [dict(a) for a in frame["actions"]]))
-        return len(PROBE)
 
 
 @pytest.fixture(scope="module")
