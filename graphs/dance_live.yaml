@@ -28,9 +28,11 @@ nodes:
   # ---- live part: ticked every frame
   midi:    {type: live.midi_in, inputs: {file: perf.file}, params: {source: "${midi}"}}
   control: {type: live.controller, params: {mapping: "${mapping}", source: midi}}
+  # the DJ's MIDI clock (if the source sends one) drives the master tempo and beat
+  clock:   {type: live.midi_clock, inputs: {actions: control.actions}, params: {source: midi}}
   mixer:
     type: motion.live_mixer
-    inputs: {library: library.library, table: table.table, song: grid.song, actions: control.actions}
+    inputs: {library: library.library, table: table.table, song: grid.song, actions: clock.actions}
     params: {decks: {A: bounce}}
   record:
     type: motion.record_live

@@ -103,3 +103,83 @@ def demo_performance(*,
     with atomic_path(path) as tmp:
         write_midi(tmp, msgs, bpm=bpm)
     return File(path)
+
+
+@node("live.midi_clock", version=1, output="actions")
+class MidiClock:
+    """Follow the DJ's MIDI clock (tempo and beat, seed section 5.3): the master clock's actions.
+
+    Passes the controller's `actions` through first, then appends `master_bpm` when the
+    fitted tempo moved by more than `min_change_bpm` and twice its spread, and `master_phase` (the DJ's beat at
+    this frame) when the mixer's master would drift from the clock's beat by more than
+    `phase_tol` beats, or with each new tempo. Synced decks follow the master through their
+    sync gain. With no clock messages nothing is added: the actions pass through unchanged.
+    """
+
+    #: a tempo fit less sure than this (its standard error, BPM) sends nothing: 12 pulses
+    #: give about 2.4 BPM, 24 pulses (one beat) about 0.9 at 60 fps
+    MAX_SPREAD_BPM = 1.5
+
+    def __init__(self, *,
+                 source: Annotated[str, Param("only events from this source node (empty: all)")] = "",
+                 min_change_bpm: Annotated[float, Param("tempo hysteresis: ignore smaller changes (BPM)", ge=0)] = 0.5,
+                 phase: Annotated[bool, Param("align the master's beat with the clock's (needs start/continue)")] = True,
+                 phase_tol: Annotated[float, Param("re-align the beat when it is off by more than this (beats)", gt=0)] = 0.02,
+                 window_beats: Annotated[float, Param("beats of pulses the tempo is fitted over (at most)", gt=0)] = 4.0):
+        from ..live.clock import CLOCK_TYPES, MidiClockFollower
+
+        self.follower = MidiClockFollower(window_beats=window_beats)
+        self.types = CLOCK_TYPES
+        self.source = source
+        self.min_change = float(min_change_bpm)
+        self.phase = bool(phase)
+        self.tol = float(phase_tol)
+        self.sent_bpm = None    # the tempo the mixer's master runs at, as far as this node knows
+        self.model = None       # (beat, at): the master's beat at `at`, after this node's last phase
+        self._last_t = None
+        self._delay = 0.0
+
+    def tick(self, t: float, events: list, actions: list) -> list:
+        if self._last_t is not None and t > self._last_t:
+            # sockets and ports stamp a message with the frame that polled it: it arrived on
+            # average half a frame earlier (the smallest frame step seen is the frame period)
+            step = t - self._last_t
+            self._delay = step / 2 if not self._delay else min(self._delay, step / 2)
+            # stamping moves a pulse by less than a frame: a tempo change is more than that
+            self.follower.change_s = max(2 * self._delay, 0.004)
+        self._last_t = t
+        f = self.follower
+        seen = False
+        for e in events:
+            if (self.source and e.source != self.source) or getattr(e.message, "type", None) not in self.types:
+                continue
+            f.feed(e.t - self._delay, e.message)
+            seen = True
+        for a in actions:  # a performer's own tempo change: the master keeps its beat, new tempo
+            if a.get("do") == "master_bpm" and self.model is not None:
+                self.model = (self._master_beat(t), t)
+                self.sent_bpm = float(a["value"])
+        if not seen and self.model is None:
+            return actions
+        out = None
+        bpm = f.bpm
+        if bpm is not None and f.spread_bpm > self.MAX_SPREAD_BPM:
+            bpm = None  # a young fit (just after a start or a tempo change): not sure enough yet
+        # hysteresis: a new tempo only when it is both more than min_change_bpm and more than
+        # twice the estimate's spread away (a young fit wanders by BPMs; it must not spam)
+        if bpm is not None and (self.sent_bpm is None
+                                or abs(bpm - self.sent_bpm) > max(self.min_change, 2.0 * f.spread_bpm)):
+            out = list(actions) + [{"do": "master_bpm", "value": round(bpm, 3)}]
+            if self.model is not None:
+                self.model = (self._master_beat(t), t)
+            self.sent_bpm = round(bpm, 3)
+        if self.phase and self.sent_bpm is not None and bpm is not None:
+            b = f.beat(t)
+            if b is not None and (out is not None or self.model is None or abs(b - self._master_beat(t)) > self.tol):
+                out = (out if out is not None else list(actions)) + [{"do": "master_phase", "beat": round(b, 5), "at": t}]
+                self.model = (round(b, 5), t)
+        return actions if out is None else out
+
+    def _master_beat(self, t: float) -> float:
+        b0, at = self.model
+        return b0 + (t - at) * self.sent_bpm / 60.0

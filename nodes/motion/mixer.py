@@ -37,6 +37,7 @@ ACTIONS = {
     "crossfader": "value in [0, 1] (0 = deck A, 1 = deck B), over (seconds, optional ramp)",
     "weights": "w1, w2 of E_trans (the pinch fader)",
     "master_bpm": "value",
+    "master_phase": "beat, at (seconds, optional: default now): the master is at that beat then, tempo kept",
 }
 
 
@@ -81,6 +82,13 @@ class MasterClock:
         self.beat_times = None
         self.bpm = float(bpm)
         self.offset = b - t * self.bpm / 60.0
+
+    def set_phase(self, beat: float, t: float) -> None:
+        """Put the master at beat ``beat`` at time ``t``, keeping the tempo (a MIDI clock follower
+        aligns the master's beat with the DJ's; synced decks catch up through their sync gain,
+        so the jump is never seen). Drops the beat grid: its tempo, :attr:`bpm`, goes on."""
+        self.beat_times = None
+        self.offset = float(beat) - float(t) * self.bpm / 60.0
 
 
 class Deck:
@@ -385,6 +393,10 @@ class Mixer:
             self.w1, self.w2 = float(action["w1"]), float(action["w2"])
         elif act == "master_bpm":
             self.clock.set_bpm(float(val), self.t)
+        elif act == "master_phase":
+            if "beat" not in action:
+                raise InputError("a master_phase action needs a beat")
+            self.clock.set_phase(float(action["beat"]), float(action.get("at", self.t)))
         self.log.append({"t": self.t, **action})
 
     # ---------------------------------------------------------------- time
