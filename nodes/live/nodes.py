@@ -105,7 +105,15 @@ def demo_performance(*,
     return File(path)
 
 
-@node("live.midi_clock", version=1, output="actions")
+from typing import NamedTuple  # noqa: E402 - the MIDI clock node's part of this file starts here
+
+
+class MidiClockOut(NamedTuple):
+    actions: list
+    clock: dict
+
+
+@node("live.midi_clock", version=1)
 class MidiClock:
     """Follow the DJ's MIDI clock (tempo and beat, seed section 5.3): the master clock's actions.
 
@@ -114,6 +122,8 @@ class MidiClock:
     this frame) when the mixer's master would drift from the clock's beat by more than
     `phase_tol` beats, or with each new tempo. Synced decks follow the master through their
     sync gain. With no clock messages nothing is added: the actions pass through unchanged.
+    The `clock` output is the follower's view: {"bpm", "spread_bpm", "beat" (None while
+    stopped), "running", "pulses", "changes"}; bpm is None until a clock has been heard.
     """
 
     #: a tempo fit less sure than this (its standard error, BPM) sends nothing: 12 pulses
@@ -137,30 +147,45 @@ class MidiClock:
         self.sent_bpm = None    # the tempo the mixer's master runs at, as far as this node knows
         self.model = None       # (beat, at): the master's beat at `at`, after this node's last phase
         self._last_t = None
-        self._delay = 0.0
+        self._step = None       # the loop's frame period (the smallest step of t seen)
+        self._wall0 = None      # the loop's start on the wall clock (the earliest tick's wall - t)
+        self._prev_now = None   # the previous tick's time on the wall clock, in loop seconds
+        self._silent = {"bpm": None, "spread_bpm": None, "beat": None, "running": False, "pulses": 0, "changes": 0}
 
-    def tick(self, t: float, events: list, actions: list) -> list:
+    def tick(self, t: float, events: list, actions: list) -> MidiClockOut:
+        import time
+
         if self._last_t is not None and t > self._last_t:
-            # sockets and ports stamp a message with the frame that polled it: it arrived on
-            # average half a frame earlier (the smallest frame step seen is the frame period)
             step = t - self._last_t
-            self._delay = step / 2 if not self._delay else min(self._delay, step / 2)
+            self._step = step if self._step is None else min(self._step, step)
             # stamping moves a pulse by less than a frame: a tempo change is more than that
-            self.follower.change_s = max(2 * self._delay, 0.004)
+            self.follower.change_s = max(self._step, 0.004)
         self._last_t = t
+        # Sockets and ports stamp a message with the frame that polled it (t), but it arrived
+        # at some time since the previous poll: n messages of a steady clock are spread
+        # evenly over that interval, message i at (i + 1/2) / n of it. A frame the loop runs
+        # late polls later than t (and after a skip the interval spans several frames), so
+        # the polls are taken on the wall clock: t plus how late this tick is against the
+        # earliest one. In --fast runs no tick is late by this measure: one message is
+        # stamped half a frame before t.
+        off = time.perf_counter() - t
+        if self._wall0 is None or off < self._wall0:
+            self._wall0 = off
+        now = t + (off - self._wall0)
+        prev = now if self._prev_now is None else self._prev_now
+        self._prev_now = now
         f = self.follower
-        seen = False
-        for e in events:
-            if (self.source and e.source != self.source) or getattr(e.message, "type", None) not in self.types:
-                continue
-            f.feed(e.t - self._delay, e.message)
-            seen = True
+        mine = [e.message for e in events
+                if (not self.source or e.source == self.source) and getattr(e.message, "type", None) in self.types]
+        seen = bool(mine)
+        for i, msg in enumerate(mine):
+            f.feed(prev + (now - prev) * (i + 0.5) / len(mine), msg)
         for a in actions:  # a performer's own tempo change: the master keeps its beat, new tempo
             if a.get("do") == "master_bpm" and self.model is not None:
                 self.model = (self._master_beat(t), t)
                 self.sent_bpm = float(a["value"])
-        if not seen and self.model is None:
-            return actions
+        if not seen and self.model is None and f.pulses == 0:
+            return {"actions": actions, "clock": self._silent}
         out = None
         bpm = f.bpm
         if bpm is not None and f.spread_bpm > self.MAX_SPREAD_BPM:
@@ -178,7 +203,9 @@ class MidiClock:
             if b is not None and (out is not None or self.model is None or abs(b - self._master_beat(t)) > self.tol):
                 out = (out if out is not None else list(actions)) + [{"do": "master_phase", "beat": round(b, 5), "at": t}]
                 self.model = (round(b, 5), t)
-        return actions if out is None else out
+        return {"actions": actions if out is None else out,
+                "clock": {"bpm": f.bpm, "spread_bpm": f.spread_bpm, "beat": f.beat(t), "running": f.running,
+                          "pulses": f.pulses, "changes": f.changes}}
 
     def _master_beat(self, t: float) -> float:
         b0, at = self.model
