@@ -63,8 +63,8 @@ class MidiClockFollower:
     pulses : int
         Clock pulses seen in all (running or not: most DJ software sends clock while stopped,
         and the tempo is followed then too).
-    changes : int
-        Tempo changes detected (line restarts).
+    changes, clipped : int
+        Tempo changes detected (line restarts), and pulses clipped to two frames off the line.
 
     Notes
     -----
@@ -81,6 +81,7 @@ class MidiClockFollower:
         self.gap_s = float(gap_s)
         self.change_s = float(change_s)
         self.changes = 0
+        self.clipped = 0
         self.running = False
         self.position = 0
         self.pulses = 0
@@ -188,9 +189,21 @@ class MidiClockFollower:
             self._base = (c, t)
         elif c - self._base[0] > 8 * self.window:   # rebase: O(window), once every 8 windows
             self._restart(list(self._pts))
+        k = self.min_pulses
+        if self._sa[0] >= 2 * k:
+            # a pulse more than two frames off the line (a frame the loop ran very late, a
+            # hiccup of the sender) is clipped to two frames: stamping alone never moves one
+            # that far, and one stamp must not bend a line of 96. A tempo change moves the
+            # newest pulses past one frame (the test below) before any reaches two
+            line = self._line(self._sa)
+            if line is not None:
+                pred = self._base[1] + line[1] + line[0] * (c - self._base[0])
+                lim = 2.0 * self.change_s
+                if abs(t - pred) > lim:
+                    self.clipped += 1
+                    t = pred + (lim if t > pred else -lim)
         self._push(c, t)
         self._dirty = True
-        k = self.min_pulses
         if self._sa[0] < 3 * k:
             return
         old = self._line([a - b for a, b in zip(self._sa, self._sr)])
@@ -199,10 +212,16 @@ class MidiClockFollower:
         slope, icpt, rms, _ = old
         sr = self._sr
         # mean distance of the newest k pulses from the older pulses' line, from the sums
+        lim = max(self.change_s, 3.5 * rms / k ** 0.5)
         drift = abs(sr[2] - icpt * sr[0] - slope * sr[1]) / sr[0]
-        if drift > max(self.change_s, 3.5 * rms / k ** 0.5):
-            self.changes += 1
-            self._restart(list(self._rec))
+        if drift > lim:
+            # confirmed by the median: a burst (a stalled loop or sender, a few pulses stamped
+            # together) moves the mean, a tempo change moves them all
+            bc, bt = self._base
+            r = sorted(ti - bt - icpt - slope * (ci - bc) for ci, ti in self._rec)
+            if min(abs(r[(k - 1) // 2]), abs(r[k // 2])) > lim:
+                self.changes += 1
+                self._restart(list(self._rec))
 
     # ---------------------------------------------------------------- estimates
     @property

@@ -92,6 +92,36 @@ def test_tempo_and_beat_from_frame_stamped_pulses_follow_a_tempo_change(t0):
     assert np.abs(err).max() < 1 / 24
 
 
+def test_tempo_and_beat_error_after_a_change_table():
+    # docs/live.md's table: 120 -> 126 BPM at three pulse/frame phases, frame-stamped at 60 fps
+    edges = [0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0]   # beats after the change
+    worst = np.zeros((len(edges) - 1, 2))
+    for t0 in (0.2, 0.2031, 0.2077):
+        rows, sent, _ = _follow([(120.0, 4.0), (126.0, 4.0)], t0=t0)
+        t, bpm, _, err = rows.T
+        after = (t - (t0 + 4.0)) * 126 / 60
+        for i, (lo, hi) in enumerate(zip(edges, edges[1:])):
+            m = (after >= lo) & (after < hi)
+            worst[i] = np.maximum(worst[i], [np.abs(bpm[m] - 126).max(), np.abs(err[m]).max()])
+    print("\nbeats after 120 -> 126 BPM | tempo error max (BPM) | beat error max (beats)")
+    for (lo, hi), (e_bpm, e_beat) in zip(zip(edges, edges[1:]), worst):
+        print(f"{lo:g}-{hi:g} | {e_bpm:.2f} | {e_beat:.3f}")
+    assert worst[0, 0] > 3.0                      # the old tempo is still in the window...
+    assert worst[-2:, 0].max() < 0.2              # ...and gone 3 beats after the change
+    assert worst[:, 1].max() < 1 / 24
+
+
+def test_an_hour_long_set_keeps_its_digits():
+    f = MidiClockFollower()
+    p = 60.0 / 128 / PPQ
+    f.feed(0.0, START)
+    for i in range(3600 * 128 // 60 * PPQ):       # an hour at 128 BPM: 184,320 pulses
+        f.feed(1.0 + i * p, CLOCK)
+    t = 1.0 + i * p
+    assert f.bpm == pytest.approx(128.0, abs=1e-6) and f.spread_bpm < 1e-6
+    assert f.beat(t) == pytest.approx(i / PPQ, abs=1e-6) and f.changes == 0
+
+
 @pytest.mark.parametrize("fps", [60.0, 30.0])
 def test_stamping_alone_never_looks_like_a_tempo_change(fps):
     # 20 tempi from 80 to 170 BPM, late frames, sender jitter: no false tempo change. Near
@@ -342,7 +372,7 @@ def test_the_djs_clock_over_a_socket_drives_the_live_mixer_in_real_time(tmp_path
     start = float(np.min(wall - t))              # the loop's start on the wall clock (first frame)
     sent = np.array([float(x) for x in out.split()]) - start    # the pulses in loop time
     assert len(sent) > 250
-    in_show = (t > sent[0] + 1.0) & (t < sent[-1])
+    in_show = (t > sent[0] + 1.0) & (t < sent[-1] - 0.1)   # the STOP comes with the last pulse
     change = sent[0] + 3.0
     truth_bpm = np.where(t < change, 120.0, 126.0)
     truth_beat = _truth_beat(sent, t)
@@ -363,6 +393,11 @@ def test_the_djs_clock_over_a_socket_drives_the_live_mixer_in_real_time(tmp_path
           f"p95 {np.percentile(m_err, 95):.4f} max {m_err.max():.4f} beat; synced deck A phase error median "
           f"{np.median(deck_phase):.4f} beat\n"
           f"  live.midi_clock tick median {st['median_ms'] * 1000:.1f} us, p99 {st['p99_ms'] * 1000:.1f} us")
+    after = (t - change) * 126 / 60
+    for lo, hi in ((0, 1), (1, 2), (2, 3), (3, 6)):
+        m = in_show & (after >= lo) & (after < hi)
+        print(f"  {lo}-{hi} beats after the change: follower tempo error max {np.abs(f_bpm - 126)[m].max():.2f} BPM, "
+              f"master beat error max {np.abs(beat - truth_beat)[m].max():.3f} beat")
     assert synced[in_show].all()
     assert f_tempo.max() < 1.0      # measured 0.21-0.98 (a loaded 2-core machine, frames dropped)
     assert np.median(f_err) < 1 / 48 and np.percentile(f_err, 95) < 1 / 24
