@@ -9,7 +9,8 @@ description: >
   performance recorded as MIDI plays (`kagura live graphs/dance_live.yaml --fast` works on
   a fresh clone); a performer passes --set midi=socket:127.0.0.1:9080 (a controller bridge
   connects) or --set midi=port:NAME, and opens the screen at http://127.0.0.1:8765/
-  (the audience view: /?audience=1).
+  (the audience view: /?audience=1). If that source sends MIDI clock (the DJ software's
+  tempo and beat), live.midi_clock makes it the mixer's master clock.
 params:
   seed: {default: 0, doc: "seed of the demo dances"}
   bpm: {default: 120.0, doc: "tempo of the set's music (the master clock)"}
