@@ -13,12 +13,12 @@ Tempo. The live loop stamps a socket's or port's messages with the frame that po
 pulses reads 0, 16.7 or 33.3 ms and says nothing about the tempo. :class:`MidiClockFollower`
 fits a line to pulse index against arrival time over the last ``window_beats`` beats of
 pulses (least squares from running sums: O(1) per pulse), so the frame quantisation averages
-out over up to 96 pulses. Each new pulse is first compared with the line of the pulses before
-it. One more than a frame off (a late or rushed frame) stays out of the line; when the newest
-``min_pulses`` are off by more than a frame on average, in one direction, the tempo has
-changed (stamping alone cannot do that) and the line restarts from them. The slope gives the
-tempo, the line the beat position between pulses, and the slope's standard error the
-tempo's spread.
+out over up to 96 pulses. Stamping alone moves a pulse by less than a frame. A pulse more than
+two frames off the line (a stalled loop or sender) is clipped to two frames; when the newest
+``min_pulses`` sit more than a frame off the older pulses' line, by their mean and their
+median, the tempo has changed and the line restarts from them. The slope gives the tempo,
+the line the beat position between pulses, and the slope's standard error the tempo's
+spread. Measured errors: docs/live.md, "Following the DJ's tempo (MIDI clock)".
 """
 from __future__ import annotations
 
@@ -47,11 +47,11 @@ class MidiClockFollower:
         A silence longer than this between two pulses (the sender paused, or was
         replaced) restarts the fit, so old pulses do not bend the new line.
     change_s : float
-        A pulse this far (seconds) from the line of the pulses before it is an outlier; the
-        newest ``min_pulses`` this far on average are a tempo change. Frame stamping moves a
-        pulse by less than one frame period, a tempo change moves them further with every
-        pulse: one frame period (the node sets it from the loop's rate) never fires on
-        stamping alone, and a 5 % change fires after about one beat.
+        The newest ``min_pulses`` this far (seconds) from the older pulses' line, by mean and
+        median, are a tempo change; a pulse twice this far off is clipped. Frame stamping
+        moves a pulse by less than one frame period, a tempo change moves them further with
+        every pulse: one frame period (the node sets it from the loop's rate) never fired on
+        stamping alone in the tests, and a 5 % change fires 1.5-2 beats after it.
 
     Attributes
     ----------
@@ -68,8 +68,9 @@ class MidiClockFollower:
 
     Notes
     -----
-    Feed ``t`` already corrected for a known stamping delay (the node passes half a frame: a
-    message that a frame's poll stamps arrived on average half a frame before it).
+    The DJ software's tempo and beat of seed section 5.3 (there: Ableton Link). Feed ``t`` as
+    the best guess of the arrival time: the node passes the middle of the two polls that
+    bracket it, on the wall clock, not the frame that stamped it.
     """
 
     def __init__(self, window_beats: float = 4.0, min_pulses: int = 12, gap_s: float = 0.5,
