@@ -5,11 +5,11 @@ This package knows nothing of any domain. Node packages import only what is expo
 """
 from .errors import Diagnostic, GraphError, KaguraError
 from .io import atomic_path
-from .live import LiveEvent, StopLive
+from .live import LiveEvent, StopLive, loop_time
 from .nodes import InputFile, OutputFile, Param, node
 from .progress import note, progress, provenance
 from .types import port_type
 
 __all__ = ["node", "Param", "InputFile", "OutputFile", "port_type", "progress", "note", "provenance", "atomic_path",
            "KaguraError", "GraphError", "Diagnostic",
-           "LiveEvent", "StopLive"]
+           "LiveEvent", "StopLive", "loop_time"]

@@ -35,6 +35,7 @@ after it writes those frames too, then its file).
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import json
 import time
 from dataclasses import dataclass, field
@@ -48,7 +49,22 @@ from .io import atomic_path
 from .progress import Reporter, current_node, current_run_info
 from .spec import Graph
 
-__all__ = ["LiveEvent", "StopLive", "LiveResult", "live_parts", "run_live", "write_live_report"]
+__all__ = ["LiveEvent", "StopLive", "LiveResult", "live_parts", "run_live", "write_live_report", "loop_time"]
+
+#: the running loop's clock (a callable), for :func:`loop_time`
+_LOOP_CLOCK: contextvars.ContextVar = contextvars.ContextVar("kagura_loop_clock", default=None)
+
+
+def loop_time() -> float | None:
+    """When the current frame really runs, in loop seconds; None outside a live loop.
+
+    In a real-time run it is the wall clock since the loop started (``t`` plus how late the
+    frame is); in a ``--fast`` run it is the frame's ``t`` itself, so a node that uses it
+    (to stamp arrivals between two polls, say) stays deterministic there. Never read the
+    wall clock in a node directly: a fast render would then depend on the machine's speed.
+    """
+    clock = _LOOP_CLOCK.get()
+    return None if clock is None else clock()
 
 
 @dataclass(frozen=True)
@@ -254,10 +270,12 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
     k = 0
     current = None
     start = time.perf_counter()
+    frame_t = [0.0]
+    clock_token = _LOOP_CLOCK.set((lambda: time.perf_counter() - start) if realtime else (lambda: frame_t[0]))
     next_status = start + status_every_s
     try:
         while limit is None or k < limit:
-            t = k * period
+            t = frame_t[0] = k * period
             if realtime:
                 wait = start + t - time.perf_counter()
                 if wait > 0:
@@ -323,6 +341,7 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
         result.traceback = tb
         result.stop_reason = "error"
     result.seconds = time.perf_counter() - start
+    _LOOP_CLOCK.reset(clock_token)
     for n in live_nodes:
         if n in outputs:
             result.final[n] = outputs[n]

@@ -153,7 +153,7 @@ class MidiClock:
         self._silent = {"bpm": None, "spread_bpm": None, "beat": None, "running": False, "pulses": 0, "changes": 0}
 
     def tick(self, t: float, events: list, actions: list) -> MidiClockOut:
-        import time
+        from kagura.runner import loop_time
 
         if self._last_t is not None and t > self._last_t:
             step = t - self._last_t
@@ -165,10 +165,11 @@ class MidiClock:
         # at some time since the previous poll: n messages of a steady clock are spread
         # evenly over that interval, message i at (i + 1/2) / n of it. A frame the loop runs
         # late polls later than t (and after a skip the interval spans several frames), so
-        # the polls are taken on the wall clock: t plus how late this tick is against the
-        # earliest one. In --fast runs no tick is late by this measure: one message is
-        # stamped half a frame before t.
-        off = time.perf_counter() - t
+        # the polls are taken on the loop's clock (kagura.runner.loop_time): t plus how late
+        # this tick is against the earliest one. In --fast runs, and outside a loop, no tick
+        # is late by this measure: one message is stamped half a frame before t.
+        wall = loop_time()      # the loop's clock: t itself in --fast runs (deterministic)
+        off = 0.0 if wall is None else wall - t
         if self._wall0 is None or off < self._wall0:
             self._wall0 = off
         now = t + (off - self._wall0)

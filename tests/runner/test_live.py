@@ -243,3 +243,20 @@ def test_live_nodes_talk_through_the_reporter_with_their_name(tmp_path, cache_di
              reporter=Reporter(quiet, tty=False, quiet=True))
     assert quiet.getvalue() == ""
     note("outside a run")      # goes to stderr, no error
+
+
+def test_loop_time_is_frame_time_when_fast_and_the_wall_clock_in_real_time(tmp_path, cache_dir):
+    from kagura.runner import loop_time
+
+    text = """
+        kagura: 1
+        nodes:
+          a: {type: test.const, params: {value: 2}}
+          lt: {type: test.live_looptime, inputs: {value: a.value}}
+    """
+    fast = run_live(_graph(tmp_path, text=text), Cache(cache_dir), frames=20, realtime=False)
+    assert all(w == t for t, w in fast.final["lt"]["pairs"])          # deterministic
+    real = run_live(_graph(tmp_path, text=text), Cache(cache_dir), frames=20, realtime=True)
+    pairs = real.final["lt"]["pairs"]
+    assert all(w >= t - 1e-4 for t, w in pairs) and pairs[-1][1] == pytest.approx(19 / 60, abs=0.1)
+    assert loop_time() is None                                          # outside a loop

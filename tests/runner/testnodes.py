@@ -218,3 +218,17 @@ class LiveTalker:
         from kagura.runner import note, provenance
 
         note(f"closing, provenance node {provenance()['node']}")
+
+
+@node("test.live_looptime", output="pairs")
+class LiveLoopTime:
+    """Notes (t, kagura.runner.loop_time()) at each tick."""
+
+    def __init__(self):
+        self.pairs = []
+
+    def tick(self, t: float, events: list, value: float) -> list:
+        from kagura.runner import loop_time
+
+        self.pairs.append((t, loop_time()))
+        return self.pairs
