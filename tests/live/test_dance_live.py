@@ -185,33 +185,11 @@ def test_midi_to_applied_frame_latency_over_a_socket_in_real_time(shared, fast_r
 def test_blender_plays_the_recorded_show_as_kagura_posed_it(fast_run):
     """The recorded performance imports into a real Blender: armature, action length, and the
     body's deformation at sampled frames equal kagura's forward kinematics of the recording."""
-    from kagura.nodes.motion.usd_io import bone_proxies, deform_proxies
-    from tests.support.blender import run_blender
+    from tests.support.dance import assert_blender_deforms_like_kagura, blender_dance
 
     r, out, _ = fast_run
     c = r.final["record"]["clip"]
     frames = [0, 700, len(c.rotations) - 1]
-    got = run_blender('''
-        import bpy
-        objs = import_usd(sys.argv[1])
-        frames = [int(f) for f in sys.argv[2].split(",")]
-        mesh = next(o for o in objs if o.type == "MESH")
-        arm = next(o for o in objs if o.type == "ARMATURE")
-        out = {"bones": len(arm.data.bones), "end": bpy.context.scene.frame_end, "frames": {}}
-        for f in frames:
-            bpy.context.scene.frame_set(f)
-            ev = mesh.evaluated_get(bpy.context.evaluated_depsgraph_get())
-            out["frames"][str(f)] = [list(ev.matrix_world @ v.co) for v in ev.data.vertices]
-        print(json.dumps(out))
-    ''', out / "dance_live" / "live_set.usda", ",".join(map(str, frames)))
-    assert got["bones"] == len(c.joint_names) and got["end"] == len(c.rotations) - 1
-    pts, _, _, joint = bone_proxies(c.parents, c.offsets)
-    pts = pts - np.asarray(c.offsets[0]) + c.root_translation[0]
-    offs = np.asarray(c.offsets).copy()
-    offs[0] = c.root_translation[0]
-    expected = deform_proxies(pts, joint, c.parents, offs, c.root_translation[frames], c.rotations[frames])
-    for k, f in enumerate(frames):
-        e = expected[k]
-        # Blender converts the stage's centimetres to metres and Y up to Z up at import
-        np.testing.assert_allclose(np.array(got["frames"][str(f)]), np.c_[e[:, 0], -e[:, 2], e[:, 1]] * 0.01,
-                                   atol=2e-5, err_msg=f"frame {f}")
+    got = blender_dance(out / "dance_live" / "live_set.usda", frames)
+    assert got["end"] == len(c.rotations) - 1
+    assert_blender_deforms_like_kagura(got, c, frames)

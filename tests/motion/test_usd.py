@@ -7,10 +7,10 @@ import pytest
 from kagura.nodes.motion import quat
 from kagura.nodes.motion.bvh import read_bvh
 from kagura.nodes.motion.demo import demo_dance
-from kagura.nodes.motion.usd_io import bone_proxies, deform_proxies, read_usd_motion, write_dance_usd
+from kagura.nodes.motion.usd_io import read_usd_motion, write_dance_usd
 from kagura.nodes.usd.stage import validate_stage
 from kagura.runner.types import MotionClip
-from tests.support.blender import run_blender
+from tests.support.dance import assert_blender_deforms_like_kagura, blender_dance
 
 from .conftest import shared_bvh
 
@@ -64,30 +64,7 @@ def test_cmu_dance_to_usd(tmp_path):
 
 def test_blender_deforms_the_body_like_kagura(written, short_dance):
     frames = [0, 23, 59]
-    got = run_blender('''
-        import bpy
-        objs = import_usd(sys.argv[1])
-        frames = [int(f) for f in sys.argv[2].split(",")]
-        mesh = next(o for o in objs if o.type == "MESH")
-        arm = next(o for o in objs if o.type == "ARMATURE")
-        out = {"bones": len(arm.data.bones), "frames": {}}
-        for f in frames:
-            bpy.context.scene.frame_set(f)
-            ev = mesh.evaluated_get(bpy.context.evaluated_depsgraph_get())
-            out["frames"][str(f)] = [list(ev.matrix_world @ v.co) for v in ev.data.vertices]
-        print(json.dumps(out))
-    ''', written, ",".join(map(str, frames)))
-    c = short_dance
-    assert got["bones"] == len(c.joint_names)
-    pts, _, _, joint = bone_proxies(c.parents, c.offsets)
-    pts = pts - np.asarray(c.offsets[0]) + c.root_translation[0]
-    offs = np.asarray(c.offsets).copy()
-    offs[0] = c.root_translation[0]
-    expected = deform_proxies(pts, joint, c.parents, offs, c.root_translation[frames], c.rotations[frames])
-    for k, f in enumerate(frames):
-        world = np.array(got["frames"][str(f)])
-        e = expected[k]
-        # Blender converts the stage's centimetres to metres and Y up to Z up at import
-        np.testing.assert_allclose(world, np.c_[e[:, 0], -e[:, 2], e[:, 1]] * 0.01, atol=2e-5, err_msg=f"frame {f}")
+    got = blender_dance(written, frames)
+    assert_blender_deforms_like_kagura(got, short_dance, frames)
     # the body really moved between the frames
     assert np.abs(np.array(got["frames"]["59"]) - np.array(got["frames"]["0"])).max() > 0.1
