@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import sys
 import tempfile
 import threading
@@ -24,12 +23,6 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _connect(port: int, tries: int = 600):
@@ -78,13 +71,10 @@ def bench_loop(tmp: Path, n: int) -> dict:
     from kagura.runner.cache import Cache
     from kagura.runner.live import run_live
     from kagura.runner.spec import load_graph
-    from tests.live.probe import PROBE
+    from tests.live.probe import PROBE, dance_live_with, free_port
 
-    port = _free_port()
-    text = (REPO / "graphs" / "dance_live.yaml").read_text().replace(
-        "  # ---- after the loop", "  probe:   {type: testlive.probe, inputs: {frame: mixer.frame}}\n  # ---- after the loop")
-    text = text.replace("${graph_dir}", str(REPO / "graphs"))
-    (tmp / "g.yaml").write_text(text)
+    port = free_port()
+    dance_live_with("{type: testlive.probe, inputs: {frame: mixer.frame}}", tmp / "g.yaml")
     graph = load_graph(tmp / "g.yaml", {"midi": f"socket:127.0.0.1:{port}", "view_port": 0}, out_dir=tmp / "out")
     cache = Cache(tmp / "cache")
     run_live(load_graph(tmp / "g.yaml", {"midi": "", "view_port": 0}, out_dir=tmp / "out"), cache,

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import sys
 import tempfile
 import threading
@@ -20,13 +19,8 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))   # tests.live.probe (free_port)
 ARGS = ["--no-sandbox", "--use-angle=swiftshader"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def main(argv=None) -> int:
@@ -40,6 +34,7 @@ def main(argv=None) -> int:
     from playwright.sync_api import sync_playwright
 
     from kagura.runner.cache import Cache
+    from tests.live.probe import free_port
     from kagura.runner.live import run_live
     from kagura.runner.spec import load_graph
 

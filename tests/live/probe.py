@@ -1,7 +1,9 @@
-"""A live node for tests and benchmarks: when each frame's applied actions reached the end of the chain."""
+"""Live test support (tests and benchmarks): a probe node, a free port, dance_live with a probe."""
 from __future__ import annotations
 
+import socket
 import time
+from pathlib import Path
 
 from kagura.runner import node
 
@@ -20,3 +22,25 @@ class Probe:
         if frame["actions"]:
             PROBE.append((time.perf_counter(), [dict(a) for a in frame["actions"]]))
         return len(PROBE)
+
+
+#: the live DanceDJ graph
+DANCE_LIVE = Path(__file__).resolve().parents[2] / "graphs" / "dance_live.yaml"
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 nothing listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def dance_live_with(probe: str, path) -> Path:
+    """Write graphs/dance_live.yaml with one more live node (`probe`, a YAML mapping line such
+    as ``{type: testlive.probe, inputs: {frame: mixer.frame}}``) as node ``probe`` to `path`."""
+    text = DANCE_LIVE.read_text().replace("${graph_dir}", str(DANCE_LIVE.parent))
+    marker = "  # ---- after the loop"
+    assert marker in text, f"{DANCE_LIVE} lost its '{marker.strip()}' line"
+    path = Path(path)
+    path.write_text(text.replace(marker, f"  probe:   {probe}\n{marker}"))
+    return path

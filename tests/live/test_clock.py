@@ -16,7 +16,7 @@ from kagura.runner import LiveEvent, node
 from kagura.runner.api import open_cache
 from kagura.runner.live import run_live
 from kagura.runner.spec import load_graph
-from tests.live.test_dance_live import _free_port
+from tests.live.probe import dance_live_with, free_port
 
 REPO = Path(__file__).resolve().parents[2]
 GRAPH = REPO / "graphs" / "dance_live.yaml"
@@ -375,11 +375,9 @@ def test_the_djs_clock_over_a_socket_drives_the_live_mixer_in_real_time(tmp_path
     import subprocess
     import sys
 
-    port = _free_port()
-    text = GRAPH.read_text().replace("  # ---- after the loop",
-                                     "  probe:   {type: testlive.clock_probe, inputs: {frame: mixer.frame, clock: clock.clock}}\n  # ---- after the loop")
-    g_path = tmp_path / "dance_live_clock.yaml"
-    g_path.write_text(text)
+    port = free_port()
+    g_path = dance_live_with("{type: testlive.clock_probe, inputs: {frame: mixer.frame, clock: clock.clock}}",
+                             tmp_path / "dance_live_clock.yaml")
     g = load_graph(g_path, {"midi": f"socket:127.0.0.1:{port}", "mapping": str(MAPPING), "view_port": 0},
                    out_dir=tmp_path / "out")
     dj = subprocess.Popen([sys.executable, "-c", DJ, str(port)], stdout=subprocess.PIPE, text=True)

@@ -1,7 +1,6 @@
 """Live DanceDJ end to end: graphs/dance_live.yaml from the demo MIDI performance (--fast),
 the recorded set re-rendered offline, the stage validated, the frame schema, tick times,
 and MIDI -> applied-frame latency over a real socket in real time."""
-import socket
 import threading
 import time
 from pathlib import Path
@@ -14,7 +13,7 @@ from kagura.nodes.motion.live import LiveMixer
 from kagura.runner.api import open_cache
 from kagura.runner.live import run_live
 from kagura.runner.spec import load_graph
-from tests.live.probe import PROBE
+from tests.live.probe import PROBE, dance_live_with, free_port
 
 REPO = Path(__file__).resolve().parents[2]
 GRAPH = REPO / "graphs" / "dance_live.yaml"
@@ -127,20 +126,9 @@ def test_dropped_frames_are_stepped_through_and_off_grid_times_refused(fast_run)
         a.step(3.5 / 60, [])
 
 
-def _free_port():
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def test_midi_to_applied_frame_latency_over_a_socket_in_real_time(shared, fast_run):
-    port = _free_port()
-    text = GRAPH.read_text().replace("  # ---- after the loop",
-                                     "  probe:   {type: testlive.probe, inputs: {frame: mixer.frame}}\n  # ---- after the loop")
-    g_path = shared / "dance_live_probe.yaml"
-    g_path.write_text(text)
+    port = free_port()
+    g_path = dance_live_with("{type: testlive.probe, inputs: {frame: mixer.frame}}", shared / "dance_live_probe.yaml")
     g = load_graph(g_path, {"midi": f"socket:127.0.0.1:{port}", "mapping": str(MAPPING), "view_port": 0}, out_dir=shared / "out_rt")
     sent = {}
 
