@@ -311,12 +311,7 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
         reporter.line(f"{n_cached} of {total} nodes cached" + (f", {len(live)} left to the live loop" if live else ""))
 
     def load_inputs(inst: NodeInstance) -> dict:
-        ins = {}
-        for port, ref in inst.inputs.items():
-            refs = ref if isinstance(ref, list) else [ref]
-            vals = [result.outputs_of(r.node)[r.port] for r in refs]
-            ins[port] = vals if isinstance(ref, list) else vals[0]
-        return ins
+        return inst.gather_inputs(lambda r: result.outputs_of(r.node)[r.port])
 
     def task(n: str):
         inst = graph.nodes[n]

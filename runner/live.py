@@ -146,22 +146,6 @@ def live_parts(graph: Graph) -> tuple[list[str], list[str]]:
     return live, after
 
 
-def _as_outputs(inst, value) -> dict:
-    """A tick's or close()'s return value as {port: value} (mirrors NodeType.call)."""
-    t = inst.type
-    if not t.outputs:
-        return {}
-    if t.multi_output is None:
-        (port,) = t.outputs
-        return {port: value}
-    if isinstance(value, dict):
-        missing = [k for k in t.outputs if k not in value]
-        if missing:
-            raise TypeError(f"returned a dict without output port(s) {', '.join(missing)}")
-        return {k: value[k] for k in t.outputs}
-    return {k: getattr(value, k) for k in t.outputs}
-
-
 def _single_port(inst) -> str | None:
     """The output port of a one-output live node (its tick's return is that port's value)."""
     t = inst.type
@@ -246,14 +230,13 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
             result.stop_reason = "error"
             _close_all(graph, [m for m in live_nodes if m in objects], objects, result, reporter)
             return result
-        static[n], wired[n] = {}, {}
+        wired[n] = {}
         for port, ref in inst.inputs.items():
             refs = ref if isinstance(ref, list) else [ref]
-            if any(r.node in objects or graph.nodes[r.node].type.live for r in refs):
+            if any(graph.nodes[r.node].type.live for r in refs):
                 wired[n][port] = (refs, isinstance(ref, list))
-            else:
-                vals = [batch.outputs_of(r.node)[r.port] for r in refs]
-                static[n][port] = vals if isinstance(ref, list) else vals[0]
+        static[n] = inst.gather_inputs(lambda r: batch.outputs_of(r.node)[r.port],
+                                       ports=set(inst.inputs) - set(wired[n]))
         if callable(getattr(objects[n], "poll", None)):
             sources.append(n)
 
@@ -310,7 +293,7 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
                 finally:
                     reset_node(token)
                     times.append(clock() - t0)
-                outputs[n] = {single: value} if single else _as_outputs(graph.nodes[n], value)
+                outputs[n] = {single: value} if single else graph.nodes[n].type.as_outputs(value)
             current = None
             k += 1
             result.frames += 1
@@ -380,7 +363,7 @@ def _close_all(graph, live_nodes, objects, result: LiveResult, reporter, static=
             with _in_node(graph, n, reporter, result.batch.keys):
                 value = close(**kwargs)
             if value is not None:
-                result.final[n] = _as_outputs(graph.nodes[n], value)
+                result.final[n] = graph.nodes[n].type.as_outputs(value)
         except Exception as e:  # noqa: BLE001
             msg, tb = error_text(e)
             text = f"{_where(graph, n)}: close() failed: {msg}"
@@ -396,20 +379,19 @@ def _run_after(graph, after_nodes, result: LiveResult, reporter):
     for n in after_nodes:
         inst = graph.nodes[n]
         rec = result.after[n] = NodeRecord(n, inst.type.name, location=f"{inst.loc.file}:{inst.loc.line}")
-        ins, missing = {}, []
-        for port, ref in inst.inputs.items():
-            refs = ref if isinstance(ref, list) else [ref]
-            vals = []
-            for r in refs:
-                if r.node in result.final:
-                    vals.append(result.final[r.node].get(r.port))
-                elif r.node in result.after_values:
-                    vals.append(result.after_values[r.node][r.port])
-                elif r.node in result.after or graph.nodes[r.node].type.live:
-                    missing.append(r.node)
-                else:
-                    vals.append(result.batch.outputs_of(r.node)[r.port])
-            ins[port] = vals if isinstance(ref, list) else (vals[0] if vals else None)
+        missing = []
+
+        def value_of(r):
+            if r.node in result.final:
+                return result.final[r.node].get(r.port)
+            if r.node in result.after_values:
+                return result.after_values[r.node][r.port]
+            if r.node in result.after or graph.nodes[r.node].type.live:
+                missing.append(r.node)
+                return None
+            return result.batch.outputs_of(r.node)[r.port]
+
+        ins = inst.gather_inputs(value_of)
         if missing:
             rec.status = "skipped"
             rec.error = f"skipped: upstream {', '.join(sorted(set(missing)))} produced no output"

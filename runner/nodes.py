@@ -190,11 +190,19 @@ class NodeType:
         """Run the node on concrete inputs and params; returns {output port: value}."""
         if self.live:
             raise TypeError(f"{self.name} is a live node: run it with `kagura live`")
-        result = self.func(**inputs, **params)
+        return self.as_outputs(self.func(**inputs, **params))
+
+    def as_outputs(self, result) -> dict:
+        """A node's return value (a function's, a live node's tick or close) as {port: value}."""
+        if not self.outputs:
+            return {}
         if self.multi_output is None:
             (port,) = self.outputs
             return {port: result}
         if isinstance(result, dict):
+            missing = [k for k in self.outputs if k not in result]
+            if missing:
+                raise TypeError(f"returned a dict without output port(s) {', '.join(missing)}")
             return {k: result[k] for k in self.outputs}
         return {k: getattr(result, k) for k in self.outputs}
 

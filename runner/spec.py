@@ -77,6 +77,15 @@ class NodeInstance:
     publish: list
     loc: Loc
 
+    def gather_inputs(self, value_of, ports=None) -> dict:
+        """``{port: value}`` with ``value_of(ref)`` for each reference (a list port gets the
+        list), for all input ports or those in `ports`."""
+        out = {}
+        for port, ref in self.inputs.items():
+            if ports is None or port in ports:
+                out[port] = [value_of(r) for r in ref] if isinstance(ref, list) else value_of(ref)
+        return out
+
     def upstream(self) -> list[str]:
         out = []
         for v in self.inputs.values():
