@@ -3,7 +3,7 @@
 This package knows nothing of any domain. Node packages import only what is exported here
 (and `kagura.runner.types`).
 """
-from .errors import Diagnostic, GraphError, KaguraError
+from .errors import Diagnostic, GraphError, InputError, KaguraError
 from .io import atomic_path
 from .live import LiveEvent, StopLive, loop_time
 from .nodes import InputFile, OutputFile, Param, node
@@ -11,5 +11,5 @@ from .progress import note, progress, provenance
 from .types import port_type
 
 __all__ = ["node", "Param", "InputFile", "OutputFile", "port_type", "progress", "note", "provenance", "atomic_path",
-           "KaguraError", "GraphError", "Diagnostic",
+           "KaguraError", "GraphError", "InputError", "Diagnostic",
            "LiveEvent", "StopLive", "loop_time"]

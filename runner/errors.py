@@ -48,6 +48,13 @@ class GraphError(KaguraError):
         super().__init__("\n".join(lines))
 
 
+class InputError(KaguraError, ValueError):
+    """Bad user input found by a domain function: the message names the file, line or frame and
+    what is wrong. The executor reports it as the user's mistake (no traceback); any other
+    exception from a node is reported as a bug. A ValueError too, so code that catches
+    ValueError around numeric work keeps working."""
+
+
 class NodeFailed(KaguraError):
     """A node raised while running (carried in the run report, not raised to the caller)."""
 

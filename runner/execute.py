@@ -23,6 +23,7 @@ from pathlib import Path
 
 from . import types as T
 from .cache import Cache
+from .errors import InputError
 from .progress import Reporter, current_node, current_run_info
 from .spec import Graph, NodeInstance, Ref
 
@@ -250,8 +251,8 @@ def run_node(inst: NodeInstance, inputs: dict) -> dict:
 
 
 def error_text(e: BaseException) -> tuple[str, str | None]:
-    from kagura.nodes.errors import InputError
-
+    """(message, traceback): a user's mistake (InputError, a missing or unreadable file) is
+    reported as its message alone, anything else as a bug with its traceback."""
     if isinstance(e, (InputError, FileNotFoundError, PermissionError)):
         return str(e), None
     return f"{type(e).__name__}: {e}", traceback.format_exc()

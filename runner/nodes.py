@@ -12,7 +12,6 @@ import importlib
 import importlib.util
 import inspect
 import os
-import pkgutil
 import sys
 import types as _pytypes
 import typing
@@ -396,36 +395,25 @@ def node(name: str, *, version: int = 1, output: str | None = None, cache: bool 
 
 
 def _load_builtin_and_plugins() -> list[str]:
-    """Import every built-in domain's nodes.py and every entry point; returns load problems."""
+    """Import every node module registered in the `kagura.nodes` entry-point group (kagura's own
+    domains are registered there by its pyproject.toml, like any third-party package, so the
+    engine names no domain) and those of ``KAGURA_PLUGINS``; returns load problems."""
     global _LOADED
     problems = []
     if _LOADED:
         return problems
     _LOADED = True
-    import kagura.nodes as pkg
-
-    for info in pkgutil.iter_modules(pkg.__path__):
-        if not info.ispkg:
-            continue
-        modname = f"kagura.nodes.{info.name}.nodes"
+    for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
         try:
-            importlib.import_module(modname)
-        except ModuleNotFoundError as e:
-            if e.name != modname:
-                problems.append(f"{modname}: {e}")
-        except Exception as e:  # a broken domain must not take the whole registry down
-            problems.append(f"{modname}: {type(e).__name__}: {e}")
+            ep.load()
+        except Exception as e:  # a broken package must not take the whole registry down
+            problems.append(f"entry point {ep.name} ({ep.value}): {type(e).__name__}: {e}")
     # KAGURA_PLUGINS=mod1,mod2 loads node modules without packaging them (studio scripts, tests)
     for modname in filter(None, (m.strip() for m in os.environ.get("KAGURA_PLUGINS", "").split(","))):
         try:
             importlib.import_module(modname)
         except Exception as e:
             problems.append(f"KAGURA_PLUGINS module {modname}: {type(e).__name__}: {e}")
-    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
-        try:
-            ep.load()
-        except Exception as e:
-            problems.append(f"entry point {ep.name} ({ep.value}): {type(e).__name__}: {e}")
     _load_builtin_and_plugins.problems = problems
     return problems
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 
 __all__ = ["load_audio", "check_audio", "resample", "ClippingWarning",
            "SILENCE_DBFS", "CLIP_LEVEL"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from kagura.runner import InputFile, Param, node
-from kagura.runner.types import Track
+from kagura.nodes.core.types import Track
 
 from .types import Audio, SongInfo
 

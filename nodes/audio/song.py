@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 
 __all__ = ["SongInfo", "read_midi", "write_midi", "song_from_audio", "song_features",
            "SONG_FEATURES", "melody_candidates"]

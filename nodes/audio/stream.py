@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 
 __all__ = ["BlockPlayer", "empty_block", "open_input_device", "DeviceInput"]
 

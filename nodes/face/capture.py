@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 from .arkit import ARKIT_52, EYE_CHANNELS, HEAD_CHANNELS, canonical_name
 
 __all__ = ["read_livelink_csv", "write_livelink_csv", "read_weights_csv", "read_usd_weights", "read_capture",

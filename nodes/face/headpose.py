@@ -2,13 +2,13 @@
 
 Convention (Y up, right-handed, as kagura's stages): yaw about +Y, pitch about +X, roll
 about +Z, applied intrinsically in that order, ``R = Ry(yaw) Rx(pitch) Rz(roll)``. The
-quaternion math is kagura.nodes.motion.quat's.
+quaternion math is kagura.nodes.core.quat's.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..motion import quat
+from kagura.nodes.core import quat
 
 __all__ = ["yaw_pitch_roll_to_quat", "quat_to_yaw_pitch_roll", "ORDER"]
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 from .arkit import HEAD_CHANNELS
 from .headpose import yaw_pitch_roll_to_quat
 from .singing import StreamingSingingPredictor, model_parts, output_channels

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 
 __all__ = ["save_model", "load_model"]
 

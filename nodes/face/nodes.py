@@ -5,7 +5,8 @@ import json
 from typing import Annotated, Literal, NamedTuple
 
 from kagura.runner import InputFile, OutputFile, Param, atomic_path, node, progress
-from kagura.runner.types import File, Mesh, Model, Rig, Stage, Table, Track
+from kagura.runner.types import File, Stage, Table
+from kagura.nodes.core.types import Mesh, Model, Rig, Track
 
 from ..audio.types import Audio, SongInfo
 from .types import SingerDataset, SingingTake
@@ -116,7 +117,7 @@ def select_takes(dataset: SingerDataset, *,
                  singers: Annotated[list[str], Param("singer names; empty: every singer of the data set")],
                  songs: Annotated[list[str], Param("songs to take of each of them")]) -> list[SingingTake]:
     """Pick takes of the given singers and songs from a data set."""
-    from ..errors import InputError
+    from kagura.runner.errors import InputError
 
     names = singers or sorted({t.singer for t in dataset.takes})
     try:

@@ -22,7 +22,7 @@ import numpy as np
 from ..audio.features import FeatureConfig, VoiceFeatureStream, feature_names, voice_features
 from ..audio.normalize import apply_minmax, fit_minmax, invert_minmax
 from ..audio.song import SONG_FEATURES, SongInfo, song_features
-from ..errors import InputError
+from kagura.runner.errors import InputError
 from . import lstm as _lstm
 from .arkit import EYE_CHANNELS, HEAD_CHANNELS, MOUTH_PREFIXES, split_mouth
 from .mouth import fit_mouth, predict_mouth

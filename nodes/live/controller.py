@@ -40,7 +40,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 from ..motion.mixer import ACTIONS
 
 __all__ = ["Control", "Mapping", "read_mapping", "DECK_ACTIONS", "VALUE_ACTIONS", "learn", "write_mapping", "unit_to_raw"]

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 from .controller import Mapping, unit_to_raw
 
 __all__ = ["DEMO_SCRIPT", "perform", "write_midi"]

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 from .controller import learn
 
 #: what the learn session asks for, in order

@@ -30,7 +30,7 @@ from __future__ import annotations
 import socket
 from pathlib import Path
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 
 __all__ = ["open_source", "SocketSource", "FileSource", "PortSource", "input_port_names", "SPEC_HELP"]
 

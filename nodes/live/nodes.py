@@ -5,6 +5,9 @@ from typing import Annotated
 
 from kagura.runner import InputFile, OutputFile, Param, StopLive, atomic_path, node
 from kagura.runner.types import File
+from kagura.nodes.audio.types import SongInfo
+from kagura.nodes.core.types import MotionClip
+from kagura.nodes.motion.types import MotionLibrary, TransitionTable
 
 
 @node("live.midi_in", version=1, output="messages")
@@ -41,7 +44,7 @@ class MidiIn:
     def tick(self, t: float, events: list, file: File | None = None) -> list:
         if self.src is None:
             if file is None:
-                from ..errors import InputError
+                from kagura.runner.errors import InputError
 
                 raise InputError("live.midi_in needs a source (socket:HOST:PORT, file:PATH.mid, port:NAME) "
                                  "or a connected file")
@@ -85,6 +88,23 @@ class Controller:
                 continue  # not a MIDI message (another kind of source on the bus)
             out += self.mapping.actions(msg)
         return out
+
+
+@node("live.offline_set", version=1, output="clip")
+def offline_set(library: MotionLibrary, table: TransitionTable | None = None, song: SongInfo | None = None, *,
+                set_file: Annotated[str, InputFile("set file: YAML actions and a MIDI recording (`midi: {file, mapping}`)")],
+                fps: Annotated[float | None, Param("output frame rate (default: the set's, else the library's)", gt=0)] = None,
+                duration: Annotated[float | None, Param("seconds (default: the set's, else the music's)", gt=0)] = None,
+                name: Annotated[str, Param("clip name")] = "mix",
+                ) -> MotionClip:
+    """motion.offline_set for a set with a recorded controller performance: the MIDI messages
+    become mixer actions through the same controller mapping `kagura live` applies."""
+    from kagura.nodes.motion.library import song_music
+    from kagura.nodes.motion.sets import render_set_clip
+
+    from .sets import load_set
+
+    return render_set_clip(load_set(set_file), library, table, song_music(song), fps=fps, duration=duration, name=name)
 
 
 @node("live.demo_performance", version=1, output="file")

@@ -22,14 +22,14 @@ Decisions
 - Everything is closed-form and vectorised over triangles: batched 3x3 SVD and eigh, no
   per-triangle scipy calls (speed matters at 100K vertices).
 
-Quaternions are (w, x, y, z), real part first, from :mod:`kagura.nodes.motion.quat` (the one
+Quaternions are (w, x, y, z), real part first, from :mod:`kagura.nodes.core.quat` (the one
 SLERP of the project).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from kagura.nodes.motion import quat
+from kagura.nodes.core import quat
 
 __all__ = [
     "polar",

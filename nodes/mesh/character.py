@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import lsq_linear
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 
 from .blending import blend_linear, blend_polar, count_inverted, decompose
 from .gradient import deformation_gradients, triangle_frames

@@ -26,7 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 
 from .gradient import frame_operator, triangle_normals
 from .solver import factorize

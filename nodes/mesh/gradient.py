@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 
 __all__ = [
     "triangle_normals",

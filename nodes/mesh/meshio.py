@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 
 from .gradient import degenerate_triangles
 

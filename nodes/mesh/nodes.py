@@ -9,9 +9,10 @@ from typing import Annotated, Literal, NamedTuple
 
 import numpy as np
 
-from kagura.nodes.errors import InputError
-from kagura.runner import InputFile, OutputFile, Param, atomic_path, node, note, progress
-from kagura.runner.types import File, Mesh, Rig, Table
+from kagura.runner.errors import InputError
+from kagura.runner import InputFile, OutputFile, Param, atomic_path, node, note, progress, provenance
+from kagura.runner.types import File, Stage, Table
+from kagura.nodes.core.types import Mesh, Rig
 
 from .types import Correspondence, Regions
 
@@ -50,6 +51,47 @@ def read_regions(*, path: Annotated[str, InputFile("JSON/YAML: {region name: [tr
 
     labels, names = read_regions_file(path, n_triangles=n_triangles)
     return Regions(labels=labels, names=names, depth=0, meta={"source": str(path)})
+
+
+# --------------------------------------------------------------------------- USD readers and writer
+# named usd.* since they read and write USD; declared here because they are mesh I/O (see usdrig.py)
+@node("usd.read_mesh", version=1, output="mesh")
+def usd_read_mesh(*, path: Annotated[str, InputFile("a .usd/.usda/.usdc file")],
+              prim: Annotated[str, Param("path of the Mesh prim; empty: the first Mesh")] = "",
+              repair: Repair = "error") -> Mesh:
+    """Read a mesh from USD (polygons fan-triangulated)."""
+    from .usdrig import read_usd_mesh
+
+    return read_usd_mesh(path, prim=prim, repair=repair)
+
+
+@node("usd.read_rig", version=1, output="rig")
+def usd_read_rig(*, path: Annotated[str, InputFile("a .usd/.usda/.usdc file with UsdSkel BlendShapes")],
+             prim: Annotated[str, Param("path of the Mesh prim; empty: the first with blendshapes")] = "",
+             repair: Repair = "error") -> Rig:
+    """Read a blendshape rig (neutral + named UsdSkel BlendShapes, dense or sparse) from USD."""
+    from .usdrig import read_usd_rig
+
+    return read_usd_rig(path, prim=prim, repair=repair)
+
+
+@node("usd.write_rig", version=1, output="stage")
+def usd_write_rig(rig: Rig, regions: Regions | None = None, *,
+              path: Annotated[str, OutputFile("the .usda/.usdc to write")] = "rig.usda",
+              preview: Annotated[bool, Param("add an animation that plays every blendshape in turn")] = True,
+              fps: Annotated[float, Param("frames per second of the preview", gt=0)] = 24.0,
+              meters_per_unit: Annotated[float, Param("stage metersPerUnit (0.01: cm)", gt=0)] = 0.01,
+              sparse: Annotated[bool, Param("write only the moving points of each blendshape")] = False) -> Stage:
+    """Write a rig as a UsdSkel stage: neutral, every blendshape, regions as a face primvar."""
+    from .usdrig import write_rig_stage
+
+    labels = names = None
+    depth = 0
+    if regions is not None:
+        labels, names, depth = regions.labels, regions.names, regions.depth
+    write_rig_stage(path, rig, regions=labels, region_names=names, region_depth=depth, preview=preview, fps=fps,
+                    meters_per_unit=meters_per_unit, sparse=sparse, prov=provenance())
+    return Stage(str(path))
 
 
 # --------------------------------------------------------------------------- demo assets

@@ -27,7 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 
 from .correspondence import triangle_adjacency
 from .solver import thin_blas

@@ -14,7 +14,7 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 
 from .gradient import degenerate_triangles, gradient_operator, tangent_projectors
 

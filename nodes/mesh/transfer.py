@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 
 from .gradient import deformation_gradients, triangle_frames
 from .solver import GradientSolver

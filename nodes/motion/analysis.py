@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
-from . import quat
+from kagura.runner.errors import InputError
+from kagura.nodes.core import quat
 
 __all__ = [
     "weight_effort",

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from . import quat
+from kagura.runner.errors import InputError
+from kagura.nodes.core import quat
 
 __all__ = ["read_bvh", "write_bvh", "euler_channels"]
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import quat
+from kagura.nodes.core import quat
 from .skeleton import forward_kinematics
 
 __all__ = ["humanoid_skeleton", "STYLES", "demo_dance", "demo_library", "drum_track", "FEET"]

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 from . import analysis
 from .library import clip_index, e_trans_block
 from .mixer import MasterClock, Mixer

@@ -15,12 +15,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 from . import analysis
 from .skeleton import check_clip, clip_positions, map_to_skeleton, resample, skeleton_height
 
-__all__ = ["clip_music", "regular_bpm", "track_music", "build_library", "transition_table", "e_trans_block", "candidates",
+__all__ = ["song_music", "clip_music", "regular_bpm", "track_music", "build_library", "transition_table", "e_trans_block", "candidates",
            "timeline", "clip_index"]
+
+
+def song_music(song) -> dict | None:
+    """A SongInfo as the music dict the motion modules use (tempo by regression on the grid)."""
+    if song is None:
+        return None
+    beats = np.asarray(song.beats, dtype=float)
+    bpm = regular_bpm(beats) if len(beats) >= 2 else float(song.tempo_bpm)
+    return {"bpm": bpm, "beat_times": beats.tolist(), "downbeat_times": np.asarray(song.downbeats, dtype=float).tolist(),
+            "duration": float(song.duration), "source": str(song.source)}
 
 
 def clip_music(clip) -> dict | None:

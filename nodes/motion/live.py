@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 from .mixer import MasterClock, Mixer
 from .skeleton import pose_positions
 

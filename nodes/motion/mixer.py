@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
-from . import quat
+from kagura.runner.errors import InputError
+from kagura.nodes.core import quat
 from .analysis import time_to_beat
 from .skeleton import floor_contact_height, foot_joints, frame_at, pose_positions
 

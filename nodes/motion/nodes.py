@@ -7,22 +7,12 @@ from typing import Annotated, NamedTuple
 import numpy as np
 
 from kagura.runner import InputFile, OutputFile, Param, atomic_path, node, progress
-from kagura.runner.types import File, MotionClip, Stage, Table
+from kagura.runner.types import File, Stage, Table
+from kagura.nodes.core.types import MotionClip
 
 from ..audio.types import Audio, SongInfo
+from .library import song_music
 from .types import MotionLibrary, TransitionTable
-
-
-def _music(song) -> dict | None:
-    """A SongInfo as the music dict the motion modules use (tempo by regression on the grid)."""
-    if song is None:
-        return None
-    from .library import regular_bpm
-
-    beats = np.asarray(song.beats, dtype=float)
-    bpm = regular_bpm(beats) if len(beats) >= 2 else float(song.tempo_bpm)
-    return {"bpm": bpm, "beat_times": beats.tolist(), "downbeat_times": np.asarray(song.downbeats, dtype=float).tolist(),
-            "duration": float(song.duration), "source": str(song.source)}
 
 
 def _provenance() -> dict:
@@ -76,7 +66,7 @@ def write_usd(clip: MotionClip, song: SongInfo | None = None, *,
     """
     from .usd_io import write_dance_usd
 
-    write_dance_usd(path, clip, music=_music(song), provenance=_provenance(), body=body,
+    write_dance_usd(path, clip, music=song_music(song), provenance=_provenance(), body=body,
                     meters_per_unit=meters_per_unit)
     return Stage(path)
 
@@ -157,7 +147,7 @@ def library(clips: list[MotionClip], songs: list[SongInfo] | None = None, *,
     """
     from .library import build_library
 
-    music = None if songs is None else [_music(s) for s in songs]
+    music = None if songs is None else [song_music(s) for s in songs]
     return MotionLibrary(**build_library(clips, music, fps=fps, joint_map=joint_map, smooth_s=smooth_s, name=name))
 
 
@@ -177,7 +167,7 @@ def transition_table(library: MotionLibrary, *,
 
 @node("motion.offline_set", version=1, output="clip")
 def offline_set(library: MotionLibrary, table: TransitionTable | None = None, song: SongInfo | None = None, *,
-                set_file: Annotated[str | None, InputFile("set file: YAML actions (optionally with a MIDI recording)")] = None,
+                set_file: Annotated[str | None, InputFile("set file: YAML actions (a MIDI recording: live.offline_set)")] = None,
                 actions: Annotated[list | None, Param("the set's actions inline (same format as a set file's `actions`)")] = None,
                 fps: Annotated[float | None, Param("output frame rate (default: the set's, else the library's)")] = None,
                 duration: Annotated[float | None, Param("seconds (default: the set's, else the music's)")] = None,
@@ -188,31 +178,14 @@ def offline_set(library: MotionLibrary, table: TransitionTable | None = None, so
     The master clock follows `song`'s beat grid (the music the set is mixed to); `cue` with
     `target: best` asks the transition table for the best beat.
     """
-    from ..errors import InputError
-    from .sets import load_set, render_set
+    from kagura.runner.errors import InputError
+
+    from .sets import inline_set, load_set, render_set_clip
 
     if (set_file is None) == (actions is None):
         raise InputError("motion.offline_set needs exactly one of set_file and actions")
-    spec = load_set(set_file) if set_file else {"actions": [dict(a, line=k + 1, source="actions param")
-                                                           for k, a in enumerate(actions)], "path": "actions param"}
-    music = _music(song)
-    r = render_set(spec, library, table, music, fps=fps, duration=duration)
-    skel = library.clips[0]
-    meta = {"music": r["music"], "set": {"events": _jsonable(r["events"]), "crossfader": r["crossfader"],
-                                        "deck_clips": r["deck_clips"], "deck_beats": r["deck_beats"]},
-            "end_sites": (skel.meta or {}).get("end_sites", {})}
-    if "channels" in (skel.meta or {}):
-        meta["channels"] = skel.meta["channels"]
-    return MotionClip(name=name, joint_names=list(skel.joint_names), parents=np.asarray(skel.parents),
-                      offsets=np.asarray(skel.offsets), root_translation=r["root_translation"],
-                      rotations=r["rotations"], fps=r["fps"], meta=meta)
-
-
-def _jsonable(events):
-    out = []
-    for e in events:
-        out.append({k: (v if isinstance(v, (str, int, float, bool)) or v is None else str(v)) for k, v in e.items()})
-    return out
+    spec = load_set(set_file) if set_file else inline_set(actions)
+    return render_set_clip(spec, library, table, song_music(song), fps=fps, duration=duration, name=name)
 
 
 class Evaluation(NamedTuple):
@@ -302,7 +275,7 @@ class LiveMixerNode:
         if self.mixer is None:
             from .live import LiveMixer
 
-            self.mixer = LiveMixer(library, table, music=_music(song), **self.params)
+            self.mixer = LiveMixer(library, table, music=song_music(song), **self.params)
         return self.mixer.step(t, actions or [])
 
 
@@ -350,7 +323,7 @@ class RecordLive:
 
         root, rot = self.rec.arrays()
         skel = self.library.clips[0]
-        music = _music(self.song)
+        music = song_music(self.song)
         clip = MotionClip(name=self.name, joint_names=list(skel.joint_names), parents=np.asarray(skel.parents),
                           offsets=np.asarray(skel.offsets), root_translation=root, rotations=rot,
                           fps=float(self.rec.fps or 60.0),

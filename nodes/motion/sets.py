@@ -19,8 +19,9 @@ A YAML set::
       file: performance.mid
       mapping: controller.yaml
 
-The MIDI recording is turned into actions by the live controller's mapping (the same file
-`kagura live` uses; format in docs/live.md and :mod:`kagura.nodes.live.controller`).
+A MIDI recording is turned into actions by the live controller's mapping, which lives in the
+live domain, above this one: :func:`kagura.nodes.live.sets.load_set` reads such a set (node
+``live.offline_set``) and hands this module's :func:`load_set` its reader.
 
 Errors name the file and line of the offending action.
 """
@@ -30,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 from .mixer import ACTIONS, MasterClock, Mixer
 
-__all__ = ["load_set", "midi_actions", "render_set", "yaml_with_lines"]
+__all__ = ["load_set", "render_set", "render_set_clip", "inline_set", "yaml_with_lines"]
 
 
 
@@ -60,40 +61,15 @@ def yaml_with_lines(path: Path):
     return data, lines
 
 
-def midi_actions(midi_path, mapping) -> list[dict]:
-    """Mixer actions from a recorded MIDI file of controller events.
-
-    The mapping and the file are read by the live mode's own readers
-    (:func:`kagura.nodes.live.controller.read_mapping`, :class:`kagura.nodes.live.midi.FileSource`),
-    so a recorded performance turns into exactly the actions the live controller applied.
+def load_set(path, read_midi=None) -> dict:
+    """Read a set file (YAML, optionally with a MIDI recording; see module docs).
 
     Parameters
     ----------
-    midi_path : str or Path
-    mapping : Mapping or str or Path
-        A :class:`kagura.nodes.live.controller.Mapping`, or the mapping file to read.
-
-    Returns
-    -------
-    actions : list of dict
-        ``{"at": seconds, "do": ..., ..., "line": mapping line, "source": mapping file}`` in
-        time order; messages no control matches are skipped.
-    """
-    from ..live.controller import Mapping, read_mapping
-    from ..live.midi import FileSource
-
-    if not isinstance(mapping, Mapping):
-        mapping = read_mapping(mapping)
-    out = []
-    for t, msg in FileSource(midi_path).messages:
-        for a in mapping.actions(msg):
-            src, _, line = str(a.pop("source", "")).rpartition(":")
-            out.append({"at": float(t), **a, "line": int(line) if line.isdigit() else None, "source": src})
-    return out
-
-
-def load_set(path) -> dict:
-    """Read a set file (YAML, optionally with a MIDI recording; see module docs).
+    path : str or Path
+    read_midi : callable(midi_path, mapping_path) -> list of dict, or None
+        Turns a ``midi:`` recording into actions (:func:`kagura.nodes.live.sets.midi_actions`);
+        without it a set with a ``midi:`` key is refused with a pointer to ``live.offline_set``.
 
     Returns
     -------
@@ -129,8 +105,11 @@ def load_set(path) -> dict:
         m = data["midi"]
         if not isinstance(m, dict) or "file" not in m or "mapping" not in m:
             raise InputError(f"{path}: 'midi' needs 'file' and 'mapping'")
+        if read_midi is None:
+            raise InputError(f"{path}: this set has a MIDI recording ('midi'); render it with live.offline_set, "
+                             "which reads MIDI through the live controller's mapping")
         base = path.parent
-        out += midi_actions(base / m["file"], base / m["mapping"])
+        out += read_midi(base / m["file"], base / m["mapping"])
     for key in ("fps", "duration"):
         v = data.get(key)
         if v is not None and (not isinstance(v, (int, float)) or v <= 0):
@@ -245,3 +224,38 @@ def render_set(set_spec: dict, library, table=None, music: dict | None = None, f
     return {"root_translation": root, "rotations": rot, "fps": fps, "crossfader": xf,
             "deck_clips": deck_clips, "deck_beats": deck_beats, "events": events,
             "music": music or {"bpm": clock.bpm, "beat_times": [], "downbeat_times": []}}
+
+
+def render_set_clip(set_spec: dict, library, table=None, music: dict | None = None, *, fps: float | None = None,
+                    duration: float | None = None, name: str = "mix"):
+    """:func:`render_set` as a MotionClip on the library's skeleton, the set's timeline in its meta.
+
+    Returns
+    -------
+    MotionClip
+        ``meta["set"]`` holds the applied events, the crossfader and the decks' clips and beats
+        per frame; ``meta["music"]`` the music the set followed.
+    """
+    from kagura.nodes.core.types import MotionClip
+
+    r = render_set(set_spec, library, table, music, fps=fps, duration=duration)
+    skel = library.clips[0]
+    meta = {"music": r["music"], "set": {"events": _jsonable(r["events"]), "crossfader": r["crossfader"],
+                                        "deck_clips": r["deck_clips"], "deck_beats": r["deck_beats"]},
+            "end_sites": (skel.meta or {}).get("end_sites", {})}
+    if "channels" in (skel.meta or {}):
+        meta["channels"] = skel.meta["channels"]
+    return MotionClip(name=name, joint_names=list(skel.joint_names), parents=np.asarray(skel.parents),
+                      offsets=np.asarray(skel.offsets), root_translation=r["root_translation"],
+                      rotations=r["rotations"], fps=r["fps"], meta=meta)
+
+
+def inline_set(actions: list) -> dict:
+    """A set from actions given inline (a node parameter): each action's line is its position."""
+    return {"actions": [dict(a, line=k + 1, source="actions param") for k, a in enumerate(actions)],
+            "path": "actions param"}
+
+
+def _jsonable(events):
+    return [{k: (v if isinstance(v, (str, int, float, bool)) or v is None else str(v)) for k, v in e.items()}
+            for e in events]

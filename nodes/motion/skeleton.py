@@ -19,8 +19,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..errors import InputError
-from . import quat
+from kagura.runner.errors import InputError
+from kagura.nodes.core import quat
 
 __all__ = [
     "check_clip",

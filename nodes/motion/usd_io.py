@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from . import quat
+from kagura.runner.errors import InputError
+from kagura.nodes.core import quat
 from .skeleton import check_clip, forward_kinematics, local_translations
 
 __all__ = ["bone_proxies", "write_dance_usd", "read_usd_motion", "deform_proxies"]

@@ -1,19 +1,15 @@
 """USD node declarations.
 
-The rig/mesh readers and the rig writer live in `rig.py` (Character Transfer's I/O); they are
-registered here so the registry's one import per domain finds them.
+The rig and mesh readers and the rig writer (``usd.read_mesh``, ``usd.read_rig``,
+``usd.write_rig``) are declared in the mesh domain, which sits above this one.
 """
 from __future__ import annotations
 
-import importlib.util
 from typing import Annotated
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.runner import Param, node
 from kagura.runner.types import Stage, Table
-
-if importlib.util.find_spec(f"{__package__}.rig") is not None:
-    importlib.import_module(f"{__package__}.rig")   # registers usd.read_* / usd.write_rig
 
 
 @node("usd.validate", version=1, output="report")

@@ -37,7 +37,7 @@ def open_stage(path):
     naming it (USD itself raises a Tf error from deep inside the C++ library)."""
     from pxr import Tf, Usd
 
-    from kagura.nodes.errors import InputError
+    from kagura.runner.errors import InputError
 
     register_schemas()
     path = Path(path)
@@ -133,7 +133,7 @@ def validate_stage(path_or_stage) -> list[str]:
 
     register_schemas()
     if isinstance(path_or_stage, (str, Path)):
-        from kagura.nodes.errors import InputError
+        from kagura.runner.errors import InputError
 
         try:
             stage = open_stage(path_or_stage)

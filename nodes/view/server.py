@@ -35,7 +35,7 @@ from urllib.parse import urlsplit
 
 import numpy as np
 
-from ..errors import InputError
+from kagura.runner.errors import InputError
 
 __all__ = ["ViewServer", "FRAME_KEYS", "DECK_KEYS", "STATIC_DIR", "check_frame", "encode_frame"]
 

@@ -6,7 +6,7 @@ import pytest
 import soundfile as sf
 
 from kagura.nodes.audio.io import ClippingWarning, load_audio
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 
 
 def _tone(sr, seconds=2.0, amp=0.3, stereo=False):

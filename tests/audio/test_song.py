@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from kagura.nodes.audio.song import SongInfo, read_midi, song_features, write_midi
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 
 
 def _midi(path, tracks, tpb=480):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from kagura.nodes.audio.song import song_features, song_from_audio
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.nodes.face.synthetic import make_accompaniment, make_score, perform, synth_voice
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"

@@ -26,7 +26,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from kagura.nodes.motion import analysis, quat  # noqa: E402
+from kagura.nodes.core import quat
+from kagura.nodes.motion import analysis  # noqa: E402
 from kagura.nodes.motion.demo import humanoid_skeleton  # noqa: E402
 from kagura.nodes.motion.library import build_library, candidates, transition_table  # noqa: E402
 from kagura.nodes.motion.mixer import MasterClock, Mixer  # noqa: E402

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.nodes.face.arkit import ARKIT_52, EYE_CHANNELS, HEAD_CHANNELS, split_mouth
 from kagura.nodes.face.capture import read_capture, read_livelink_csv, read_weights_csv, write_livelink_csv
 

@@ -46,8 +46,8 @@ def test_animation_onto_a_rig_read_from_usd(tmp_path, small_model, aiko_takes):
     from kagura.nodes.face.capture import read_usd_weights
     from kagura.nodes.face.nodes import demo_rig, predict_singing, write_animation
     from kagura.nodes.audio.types import Audio
-    from kagura.nodes.usd.rig import read_usd_rig, write_rig_stage
-    from kagura.runner.types import Model
+    from kagura.nodes.mesh.usdrig import read_usd_rig, write_rig_stage
+    from kagura.nodes.core.types import Model
 
     write_rig_stage(tmp_path / "rig.usda", demo_rig())
     rig = read_usd_rig(tmp_path / "rig.usda")

@@ -8,7 +8,7 @@ import soundfile as sf
 from kagura.nodes.audio.io import load_audio
 from kagura.nodes.audio.song import read_midi, write_midi
 from kagura.nodes.audio.stream import BlockPlayer, open_input_device
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.nodes.face.capture import read_usd_weights
 from kagura.nodes.face.live import FaceRecording, LiveFacePredictor
 from kagura.nodes.face.modelio import save_model

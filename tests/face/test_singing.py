@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.nodes.face.arkit import HEAD_CHANNELS
 from kagura.nodes.face.evaluate import face_mse, mean_pose_mse
 from kagura.nodes.face.modelio import load_model, save_model

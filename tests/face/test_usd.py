@@ -70,7 +70,7 @@ def test_blender_imports_animated_shape_keys_and_head(written):
         # kagura's own deformation: blendshapes, then the head rotation about the neck
         shaped = rig["points"] + np.einsum("s,svc->vc", w, rig["offsets"])
         q = yaw_pitch_roll_to_quat(values[f:f + 1, [channels.index(h) for h in HEAD_CHANNELS]])[0]
-        from kagura.nodes.motion.quat import rotate
+        from kagura.nodes.core.quat import rotate
 
         expected = rotate(q, shaped - rig["neck"]) + rig["neck"]
         world = np.array(fr["world"])

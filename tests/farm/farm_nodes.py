@@ -15,9 +15,10 @@ from typing import Annotated
 
 import numpy as np
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.runner import InputFile, OutputFile, Param, atomic_path, node, provenance
-from kagura.runner.types import File, Model
+from kagura.runner.types import File
+from kagura.nodes.core.types import Model
 
 
 def _mark(what: str):

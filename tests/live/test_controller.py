@@ -6,7 +6,7 @@ from pathlib import Path
 import mido
 import pytest
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.nodes.live.controller import learn, read_mapping
 from kagura.nodes.live.midi import SocketSource
 from kagura.nodes.motion.mixer import ACTIONS

@@ -50,7 +50,7 @@ def test_the_demo_performance_plays_to_the_end_and_validates(fast_run):
 
 def test_a_live_run_records_what_the_offline_set_renders(fast_run):
     """The seed's design: a live show and the same actions rendered offline are one dance."""
-    from kagura.nodes.motion.nodes import _music
+    from kagura.nodes.motion.library import song_music
     from kagura.nodes.motion.sets import load_set, render_set
 
     r, out, _ = fast_run
@@ -60,7 +60,7 @@ def test_a_live_run_records_what_the_offline_set_renders(fast_run):
     lib = r.batch.outputs_of("library")["library"]
     table = r.batch.outputs_of("table")["table"]
     song = r.batch.outputs_of("grid")["song"]
-    offline = render_set(spec, lib, table, _music(song))
+    offline = render_set(spec, lib, table, song_music(song))
     live = r.final["record"]["clip"]
     assert offline["rotations"].shape == live.rotations.shape
     assert np.abs(offline["rotations"] - live.rotations).max() <= 1e-9
@@ -120,7 +120,7 @@ def test_dropped_frames_are_stepped_through_and_off_grid_times_refused(fast_run)
     fa = a.step(3 / 60, [])  # a real-time loop skipped frames 1 and 2
     assert fa["pose"]["rotations"].shape == (3, 21, 4)
     assert np.array_equal(fa["pose"]["rotations"][-1], fb["pose"]["rotations"][0])
-    from kagura.nodes.errors import InputError
+    from kagura.runner.errors import InputError
 
     with pytest.raises(InputError, match=r"runs at 60 fps .* off its frame grid: set fps"):
         a.step(3.5 / 60, [])

@@ -6,7 +6,7 @@ import time
 import mido
 import pytest
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.nodes.live.midi import FileSource, SocketSource, open_source
 
 

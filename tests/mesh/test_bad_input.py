@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.nodes.mesh import correspondence as corr
 from kagura.nodes.mesh import meshio, nodes, solver, transfer
-from kagura.nodes.usd import rig as usdrig
-from kagura.runner.types import Mesh, Rig
+from kagura.nodes.mesh import usdrig
+from kagura.nodes.core.types import Mesh, Rig
 
 TRI_OBJ = """\
 v 0 0 0

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.nodes.mesh import demo, meshio
-from kagura.nodes.usd import rig as usdrig
+from kagura.nodes.mesh import usdrig
 from kagura.nodes.usd.stage import validate_stage
-from kagura.runner.types import Mesh, Rig
+from kagura.nodes.core.types import Mesh, Rig
 from tests.support.blender import run_blender
 
 QUAD_OBJ = """\

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from kagura.runner.types import MotionClip
+from kagura.nodes.core.types import MotionClip
 
 SHARED_BVH = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "bvh"
 

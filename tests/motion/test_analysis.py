@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from kagura.nodes.errors import InputError
-from kagura.nodes.motion import analysis, quat
+from kagura.runner.errors import InputError
+from kagura.nodes.core import quat
+from kagura.nodes.motion import analysis
 
 
 def test_weight_effort_of_a_constant_spin():
@@ -91,7 +92,11 @@ def test_pose_distance_is_zero_for_a_moved_copy():
     xb, yb, _ = analysis.pose_windows(pb, np.array([0, 4]), 4, 4)
     xc, yc, _ = analysis.pose_windows(pc, np.array([0]), 4, 4)
     d = analysis.pose_distance(xa, ya, xb, yb, w, dtype=np.complex128)
-    assert d[0, 0] < 1e-9 and d[1, 1] < 1e-9 and d[0, 1] > 1.0
+    # the closed form |a|^2 + |b|^2 - 2|a*b| cancels to zero here, so float64 leaves a floor of
+    # sqrt(eps * |a|^2 / w) (about 1e-6 cm on these 40 cm clouds, whichever BLAS sums it)
+    floor = np.sqrt(64 * np.finfo(np.float64).eps * ((np.abs(xa) ** 2).sum(1) + (ya ** 2).sum(1)).max() / w)
+    assert floor < 1e-4
+    assert d[0, 0] < floor and d[1, 1] < floor and d[0, 1] > 1.0
     assert analysis.pose_distance(xa, ya, xc, yc, w, dtype=np.complex128)[0, 0] == pytest.approx(10.0)
 
 

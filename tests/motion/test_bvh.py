@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from kagura.nodes.errors import InputError
-from kagura.nodes.motion import quat
+from kagura.runner.errors import InputError
+from kagura.nodes.core import quat
 from kagura.nodes.motion.bvh import read_bvh, write_bvh
 from kagura.nodes.motion.skeleton import clip_positions
-from kagura.runner.types import MotionClip
+from kagura.nodes.core.types import MotionClip
 
 from .conftest import shared_bvh
 

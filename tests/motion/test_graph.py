@@ -8,7 +8,7 @@ import kagura
 from kagura.nodes.motion.bvh import read_bvh
 from kagura.nodes.motion.usd_io import read_usd_motion
 from kagura.nodes.usd.stage import validate_stage
-from kagura.runner.types import MotionClip
+from kagura.nodes.core.types import MotionClip
 
 GRAPH = Path(__file__).resolve().parents[2] / "graphs" / "dance_mix.yaml"
 

@@ -5,14 +5,14 @@ import mir_eval
 import numpy as np
 import pytest
 
-from kagura.nodes.errors import InputError
-from kagura.nodes.motion import quat
+from kagura.runner.errors import InputError
+from kagura.nodes.core import quat
 from kagura.nodes.motion.bvh import read_bvh
 from kagura.nodes.motion.demo import demo_dance, drum_track
 from kagura.nodes.motion.library import build_library, candidates, e_trans_block, track_music, transition_table
 from kagura.nodes.motion.skeleton import clip_positions, frame_at, map_to_skeleton, resample
 from kagura.nodes.motion.types import MotionLibrary, TransitionTable
-from kagura.runner.types import MotionClip
+from kagura.nodes.core.types import MotionClip
 
 from .conftest import shared_bvh
 

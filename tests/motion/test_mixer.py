@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from kagura.nodes.errors import InputError
-from kagura.nodes.motion import quat
+from kagura.runner.errors import InputError
+from kagura.nodes.core import quat
 from kagura.nodes.motion.evaluate import transition_quality
 from kagura.nodes.motion.mixer import MasterClock, Mixer
 

@@ -3,9 +3,11 @@ import mido
 import numpy as np
 import pytest
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.nodes.live.controller import read_mapping
-from kagura.nodes.motion.sets import load_set, midi_actions, render_set
+from kagura.nodes.live.sets import load_set, midi_actions
+from kagura.nodes.motion import sets as motion_sets
+from kagura.nodes.motion.sets import render_set
 
 SET = """kagura_set: 1
 fps: 30
@@ -106,6 +108,9 @@ controls:
     t = np.arange(len(r["crossfader"])) / 60.0
     assert r["crossfader"][t < 2.49].max() == 0 and r["crossfader"][-1] == 1.0
     assert (r["deck_beats"][t > 3, 1] > 0).all()
+    # motion, below live, reads no MIDI: its own reader points to the node that does
+    with pytest.raises(InputError, match=r"set\.yaml: this set has a MIDI recording .*live\.offline_set"):
+        motion_sets.load_set(st)
 
 
 def test_bad_mapping(tmp_path):

@@ -4,12 +4,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from kagura.nodes.motion import quat
+from kagura.nodes.core import quat
 from kagura.nodes.motion.bvh import read_bvh
 from kagura.nodes.motion.demo import demo_dance
 from kagura.nodes.motion.usd_io import read_usd_motion, write_dance_usd
 from kagura.nodes.usd.stage import validate_stage
-from kagura.runner.types import MotionClip
+from kagura.nodes.core.types import MotionClip
 from tests.support.dance import assert_blender_deforms_like_kagura, blender_dance
 
 from .conftest import shared_bvh

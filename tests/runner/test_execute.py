@@ -9,7 +9,8 @@ import pytest
 
 import kagura
 from kagura.runner.cache import Cache
-from kagura.runner.types import Track, decode, encode, fingerprint
+from kagura.runner.types import decode, encode, fingerprint
+from kagura.nodes.core.types import Track
 
 
 def graph(tmp_path, text, name="g.yaml"):

@@ -6,9 +6,10 @@ from typing import Annotated, Literal, NamedTuple
 
 import numpy as np
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.runner import InputFile, OutputFile, Param, atomic_path, node
-from kagura.runner.types import File, Track
+from kagura.runner.types import File
+from kagura.nodes.core.types import Track
 
 
 @node("test.const", output="value")

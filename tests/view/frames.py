@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 
 __all__ = ["DemoSet", "demo_engine", "timeline_costs"]
 
@@ -22,7 +22,7 @@ def demo_engine():
         from kagura.nodes.motion.demo import demo_library
         from kagura.nodes.motion.library import build_library, transition_table
         from kagura.nodes.motion.types import MotionLibrary, TransitionTable
-        from kagura.runner.types import MotionClip
+        from kagura.nodes.core.types import MotionClip
 
         lib = MotionLibrary(**build_library([MotionClip(**d) for d in demo_library()], name="demo"))
         _ENGINE["v"] = (lib, TransitionTable(**transition_table(lib)))

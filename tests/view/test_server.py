@@ -10,7 +10,7 @@ import urllib.request
 import numpy as np
 import pytest
 
-from kagura.nodes.errors import InputError
+from kagura.runner.errors import InputError
 from kagura.nodes.view.server import ViewServer, check_frame, encode_frame
 
 from .frames import DemoSet

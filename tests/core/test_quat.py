@@ -1,11 +1,11 @@
-"""kagura.nodes.motion.quat against scipy's Rotation (an independent implementation)."""
+"""kagura.nodes.core.quat against scipy's Rotation (an independent implementation)."""
 import itertools
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from kagura.nodes.motion import quat as Q
+from kagura.nodes.core import quat as Q
 
 ORDERS = [a + b + c for a, b, c in itertools.product("xyz", repeat=3) if a != b and b != c]
 ORDERS += [o.upper() for o in ORDERS]

@@ -1,4 +1,10 @@
-"""Blendshape rigs and meshes in USD: readers, the rig writer, and their nodes.
+"""Blendshape rigs and meshes in USD: the readers and the rig writer (their nodes are in
+:mod:`kagura.nodes.mesh.nodes`, under the names ``usd.read_mesh``, ``usd.read_rig`` and
+``usd.write_rig``).
+
+They sit in the mesh domain, above usd: reading a rig triangulates and checks the mesh with
+mesh's own I/O, and writing one labels regions, both mesh concepts; usd itself stays a layer
+of stage helpers that every domain can use.
 
 Reading: a ``UsdGeom.Mesh`` (the first one, or the prim at `prim`) with its points and
 polygons (fan-triangulated, :func:`kagura.nodes.mesh.meshio.triangulate`), and for a rig the
@@ -14,22 +20,16 @@ optional preview animation that plays every blendshape in turn.
 """
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated
-
 import numpy as np
 
-from kagura.nodes.errors import InputError
-from kagura.nodes.mesh.types import Regions
-from kagura.runner import InputFile, OutputFile, Param, node, provenance
-from kagura.runner.types import Mesh, Rig, Stage
+from kagura.nodes.core.types import Mesh, Rig
+from kagura.runner.errors import InputError
 
-__all__ = ["read_usd_mesh", "read_usd_rig", "write_rig_stage", "preview_weights",
-           "read_mesh", "read_rig", "write_rig"]
+__all__ = ["read_usd_mesh", "read_usd_rig", "write_rig_stage", "preview_weights"]
 
 
 def _open(path):
-    from .stage import open_stage
+    from kagura.nodes.usd.stage import open_stage
 
     return open_stage(path)
 
@@ -49,7 +49,7 @@ def _find_mesh(stage, path, prim):
 
 
 def _mesh_arrays(mesh, path, repair):
-    from kagura.nodes.mesh.meshio import check_mesh, triangulate
+    from .meshio import check_mesh, triangulate
 
     where = f"{path}:{mesh.GetPath()}"
     pts = np.asarray(mesh.GetPointsAttr().Get() or [], dtype=np.float64).reshape(-1, 3)
@@ -64,7 +64,7 @@ def _mesh_arrays(mesh, path, repair):
     keep_faces = tri_to_face
     p, t, dropped = check_mesh(pts, tri, where=where, repair=repair)
     if dropped:
-        from kagura.nodes.mesh.gradient import degenerate_triangles
+        from .gradient import degenerate_triangles
 
         keep = np.setdiff1d(np.arange(len(tri)), degenerate_triangles(pts, tri))
         keep_faces = tri_to_face[keep]
@@ -167,7 +167,7 @@ def write_rig_stage(path, rig, *, regions=None, region_names=None, region_depth=
     -------
     pathlib.Path
     """
-    from .skel import SkelAnimation, Skeleton, SkinnedMesh, write_skel_stage
+    from kagura.nodes.usd.skel import SkelAnimation, Skeleton, SkinnedMesh, write_skel_stage
 
     tri = np.asarray(rig.neutral.triangles, dtype=np.int64)
     face_primvars, reg = {}, None
@@ -189,42 +189,3 @@ def write_rig_stage(path, rig, *, regions=None, region_names=None, region_depth=
         anim = SkelAnimation(n_frames=len(w), blendshape_names=list(rig.names), blendshape_weights=w)
     return write_skel_stage(path, skeleton=skeleton, meshes=[mesh], animation=anim, fps=fps,
                             meters_per_unit=meters_per_unit, provenance=prov, regions=reg)
-
-
-# --------------------------------------------------------------------------- nodes
-Repair = Annotated[str, Param("what to do with zero-area triangles: 'error' or 'drop_degenerate'",
-                              choices=("error", "drop_degenerate"))]
-
-
-@node("usd.read_mesh", version=1, output="mesh")
-def read_mesh(*, path: Annotated[str, InputFile("a .usd/.usda/.usdc file")],
-              prim: Annotated[str, Param("path of the Mesh prim; empty: the first Mesh")] = "",
-              repair: Repair = "error") -> Mesh:
-    """Read a mesh from USD (polygons fan-triangulated)."""
-    return read_usd_mesh(path, prim=prim, repair=repair)
-
-
-@node("usd.read_rig", version=1, output="rig")
-def read_rig(*, path: Annotated[str, InputFile("a .usd/.usda/.usdc file with UsdSkel BlendShapes")],
-             prim: Annotated[str, Param("path of the Mesh prim; empty: the first with blendshapes")] = "",
-             repair: Repair = "error") -> Rig:
-    """Read a blendshape rig (neutral + named UsdSkel BlendShapes, dense or sparse) from USD."""
-    return read_usd_rig(path, prim=prim, repair=repair)
-
-
-@node("usd.write_rig", version=1, output="stage")
-def write_rig(rig: Rig, regions: Regions | None = None, *,
-              path: Annotated[str, OutputFile("the .usda/.usdc to write")] = "rig.usda",
-              preview: Annotated[bool, Param("add an animation that plays every blendshape in turn")] = True,
-              fps: Annotated[float, Param("frames per second of the preview", gt=0)] = 24.0,
-              meters_per_unit: Annotated[float, Param("stage metersPerUnit (0.01: cm)", gt=0)] = 0.01,
-              sparse: Annotated[bool, Param("write only the moving points of each blendshape")] = False) -> Stage:
-    """Write a rig as a UsdSkel stage: neutral, every blendshape, regions as a face primvar."""
-    labels = names = None
-    depth = 0
-    if regions is not None:
-        labels, names, depth = regions.labels, regions.names, regions.depth
-    write_rig_stage(path, rig, regions=labels, region_names=names, region_depth=depth, preview=preview, fps=fps,
-                    meters_per_unit=meters_per_unit, sparse=sparse, prov=provenance())
-    return Stage(str(path))
-
