@@ -106,3 +106,55 @@ def test_the_checker_sees_a_violation(tmp_path, monkeypatch):
     got = _imports("kagura.nodes.mesh.bad", fake)
     assert got == [("kagura.nodes.live.controller", 4)]
     assert LAYERS[_domain(got[0][0])] >= LAYERS["mesh"]
+
+
+def draw(path: str) -> None:
+    """The domain graph as a picture (docs/img/layers.png): one row per layer, an arrow per
+    domain-to-domain dependence, labelled with how many import statements make it."""
+    import collections
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    counts = collections.Counter()
+    for m, t, _ in EDGES:
+        a, b = _domain(m), _domain(t)
+        if a and b and a != b:
+            counts[a, b] += 1
+    rows = collections.defaultdict(list)
+    for d, layer in sorted(LAYERS.items(), key=lambda x: (x[1], x[0])):
+        rows[layer].append(d)
+    pos = {"engine (kagura.runner)": (0.5, -1.0)}
+    for layer, ds in rows.items():
+        # alternate layers spread wide and narrow, so that long arrows pass between boxes
+        spread = 0.8 if layer % 2 == 0 else 0.45
+        for k, d in enumerate(ds):
+            x = 0.5 if len(ds) == 1 else 0.5 - spread / 2 + spread * k / (len(ds) - 1)
+            pos[d] = (x, float(layer))
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    for (a, b), n in counts.items():
+        ax.annotate("", xy=pos[b], xytext=pos[a],
+                    arrowprops=dict(arrowstyle="->", color="#4a6fa5", lw=0.6 + 0.15 * min(n, 12), shrinkA=18, shrinkB=18))
+        mx, my = (pos[a][0] + pos[b][0]) / 2, (pos[a][1] + pos[b][1]) / 2
+        ax.text(mx, my, str(n), fontsize=7, color="#4a6fa5", ha="center", va="center",
+                bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none"))
+    for d, (x, y) in pos.items():
+        ax.text(x, y, d, ha="center", va="center", fontsize=10,
+                bbox=dict(boxstyle="round,pad=0.4", fc="#f3e6c4" if d in LAYERS else "#dddddd", ec="#555555"))
+    for layer in rows:
+        ax.text(-0.02, layer, f"layer {layer}", ha="right", va="center", fontsize=9, color="#777777")
+    ax.set_xlim(-0.15, 1.05)
+    ax.set_ylim(-1.5, max(rows) + 0.5)
+    ax.axis("off")
+    ax.set_title("kagura's domains: every arrow points down (numbers: import statements)", fontsize=10)
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+
+
+if __name__ == "__main__":
+    # python tests/test_layers.py --draw docs/img/layers.png
+    if len(sys.argv) == 3 and sys.argv[1] == "--draw":
+        draw(sys.argv[2])
+    else:
+        sys.exit("usage: python tests/test_layers.py --draw PNG")
