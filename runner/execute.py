@@ -1,9 +1,16 @@
 """Cache keys and the local executor.
 
 Keys are Merkle hashes, as in Bazel, Nix and DVC: a node's key hashes its type, version, the
-digest of its module's source, its canonical parameters (the *content* of files it reads) and
-its inputs' keys. All keys of a graph are known before anything runs, so a fully cached graph
-costs a key computation and a manifest check per node.
+digest of the code it runs, its canonical parameters (the *content* of files it reads) and its
+inputs' keys. The code digest (``NodeType.code_digest``, runner/nodes.py) covers the module
+defining the node and the kagura modules it imports, transitively and module by module, each
+hashed as its syntax tree without docstrings: a comment, a docstring or a blank line changes no
+key, an edited helper two imports down reruns its nodes, and code of domains the node does not
+import (MIDI code, for a Character Transfer) is not in it. The engine (kagura.runner) is not
+either, but for the modules named in ``CODE_KEY_MODULES``, whose results flow into node outputs.
+All keys of a graph are known before anything runs, so a fully cached graph costs a key
+computation and a manifest check per node (plus, once per process and node module, parsing
+the modules its code key covers).
 
 The local executor runs independent branches in a thread pool (numpy, scipy and torch release
 the GIL in their kernels), stops the dependants of a failed node and finishes the rest.

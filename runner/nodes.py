@@ -6,10 +6,10 @@ the return annotation declares the outputs. See docs/writing_nodes.md.
 """
 from __future__ import annotations
 
+import ast
 import difflib
 import hashlib
 import importlib
-import importlib.util
 import inspect
 import os
 import sys
@@ -176,13 +176,14 @@ class NodeType:
 
     @property
     def code_digest(self) -> str:
-        """Hash of the source the node depends on, so editing it invalidates cache entries
-        (a common complaint about DVC and Snakemake): every module of the node's package and
-        of the packages those modules import, function-level imports included (see
-        :func:`source_closure`). The engine itself (kagura.runner) is not part of it."""
+        """Hash of the code the node runs, so editing it invalidates cache entries (a common
+        complaint about DVC and Snakemake): the module defining the node and the kagura modules
+        it imports, transitively (see :func:`source_closure`), each as its syntax tree without
+        docstrings, so comments, docstrings and blank lines never change it. The engine itself
+        (kagura.runner) is not part of it. Computed once per process: the code that runs is the
+        code imported, whatever happens to the files afterwards."""
         if self._code_digest is None:
-            module = getattr(self.func, "__module__", "")
-            self._code_digest = _closure_digest(module if _is_package(module) else module.rpartition(".")[0] or module)
+            self._code_digest = _closure_digest(getattr(self.func, "__module__", ""))
         return self._code_digest
 
     def call(self, inputs: dict, params: dict) -> dict:
@@ -223,103 +224,177 @@ def _strip_optional(tp):
     return tp, False
 
 
-def _is_package(modname: str) -> bool:
-    mod = sys.modules.get(modname)
-    return bool(mod is not None and hasattr(mod, "__path__"))
+# --------------------------------------------------------------------------- code keys
+# The engine is left out of every key: a fix in the scheduler or the CLI must not throw away a
+# studio's cached solves. The exceptions are engine modules whose *results* flow into node
+# outputs: the YAML-with-line-numbers reader turns a user's file into the data a node computes
+# on (marker pairs, controller mappings, regions), so a change there may change what nodes return.
+# A module listed here that does not exist is skipped.
+CODE_KEY_MODULES = ("kagura.runner.yamlines",)
+_ENGINE = "kagura.runner"
 
 
-def _package_dirs(name: str) -> tuple[str, list[Path]] | None:
-    """The longest package prefix of dotted `name` and its folders. Only packages are ever
-    imported on the way (importing a module to find it would run its top-level code, e.g. a
-    test's conftest)."""
-    parts = name.split(".")
-    top = sys.modules.get(parts[0])
-    if top is None or not hasattr(top, "__path__"):
-        return None
-    dirs = [Path(p) for p in top.__path__]
-    found = (parts[0], dirs)
-    for i, part in enumerate(parts[1:], start=2):
-        prefix = ".".join(parts[:i])
-        mod = sys.modules.get(prefix)
-        if mod is not None:
-            sub = [Path(p) for p in getattr(mod, "__path__", [])]
-        else:
-            # find_spec imports only the parent, a package already known: never a leaf module.
-            # (It honours editable installs' folder mappings, which a plain walk would miss.)
-            try:
-                spec = importlib.util.find_spec(prefix)
-            except (ImportError, ValueError):
-                spec = None
-            sub = [Path(p) for p in (spec.submodule_search_locations or [])] if spec else []
-        if not sub:
-            break
-        dirs = sub
-        found = (".".join(parts[:i]), dirs)
-    return found
+@dataclass(frozen=True)
+class _ParsedModule:
+    digest: str       # of the AST dump without docstrings and positions
+    imports: tuple    # ((level, module or "", (name, ...)), ...) as written, every import statement
+    is_package: bool
 
 
-def _imported_packages(path: Path, package: str) -> set[str]:
-    """Dotted names a module imports anywhere in its body (relative imports resolved)."""
-    import ast
+_PARSED: dict[tuple, _ParsedModule] = {}           # (path, size, mtime_ns) -> parsed
+_CLOSURES: dict[str, str] = {}                    # node module -> digest, for this process's life
 
+
+def _is_string_statement(stmt) -> bool:
+    return isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant) and isinstance(stmt.value.value, str)
+
+
+def _parse_module(path: Path) -> _ParsedModule | None:
+    """The code digest and the import statements of one source file, memoised on
+    (path, size, mtime_ns); None when it cannot be read."""
     try:
-        tree = ast.parse(path.read_text())
-    except (OSError, SyntaxError, ValueError):
-        return set()
-    found = set()
-    for n in ast.walk(tree):
-        if isinstance(n, ast.Import):
-            found.update(a.name for a in n.names)
-        elif isinstance(n, ast.ImportFrom):
-            if n.level:
-                base = package.split(".")
-                base = base[: len(base) - (n.level - 1)] if n.level > 1 else base
-                target = ".".join(base + ([n.module] if n.module else []))
-            else:
-                target = n.module or ""
-            found.add(target)
-            found.update(f"{target}.{a.name}" for a in n.names)
+        st = path.stat()
+        sig = (str(path), st.st_size, st.st_mtime_ns)
+        if sig in _PARSED:
+            return _PARSED[sig]
+        raw = path.read_bytes()
+    except OSError:
+        return None
+    try:
+        tree = ast.parse(raw, filename=str(path))
+    except (SyntaxError, ValueError):
+        # a module that does not parse fails when its node imports it; its bytes still key it
+        parsed = _ParsedModule(digest=hashlib.blake2b(raw, digest_size=16).hexdigest(), imports=(),
+                               is_package=path.name == "__init__.py")
+    else:
+        imports = []
+        for n in ast.walk(tree):
+            if isinstance(n, ast.Import):
+                imports += [(0, a.name, ()) for a in n.names]
+            elif isinstance(n, ast.ImportFrom):
+                imports.append((n.level, n.module or "", tuple(a.name for a in n.names)))
+            # A bare string statement (docstring or not) does nothing; dropping them all makes a
+            # docstring edit and a comment edit equally invisible to the key.
+            for fname in ("body", "orelse", "finalbody"):
+                stmts = getattr(n, fname, None)
+                if isinstance(stmts, list):
+                    setattr(n, fname, [s for s in stmts if not _is_string_statement(s)])
+        # without line/column attributes, so moving code down by a blank line changes nothing
+        dump = ast.dump(tree, include_attributes=False)
+        parsed = _ParsedModule(digest=hashlib.blake2b(dump.encode(), digest_size=16).hexdigest(),
+                               imports=tuple(imports), is_package=path.name == "__init__.py")
+    _PARSED[sig] = parsed
+    return parsed
+
+
+def _locate(name: str, memo: dict) -> tuple[Path | None, list | None] | None:
+    """(source file, submodule folders) of dotted module `name`, or None when there is none.
+
+    Never imports: a module already imported is taken from sys.modules (its file is the code that
+    runs), any other is asked of the import system's finders with its parent's folders, as
+    importlib would, so an editable install's folder mapping is honoured without running a
+    package's ``__init__``."""
+    if name in memo:
+        return memo[name]
+    memo[name] = None
+    mod = sys.modules.get(name)
+    if mod is not None:
+        file = getattr(mod, "__file__", None)
+        search = list(getattr(mod, "__path__", None) or []) or None
+        found = (Path(file) if file and file.endswith(".py") else None, search)
+    else:
+        parent, _, _ = name.rpartition(".")
+        path = None
+        if parent:
+            ploc = _locate(parent, memo)
+            if ploc is None or not ploc[1]:
+                return None
+            path = ploc[1]
+        spec = None
+        for finder in sys.meta_path:
+            find = getattr(finder, "find_spec", None)
+            try:
+                spec = find(name, path) if find else None
+            except (ImportError, ValueError, TypeError):
+                spec = None
+            if spec is not None:
+                break
+        if spec is None:
+            return None
+        origin = spec.origin if spec.has_location else None
+        found = (Path(origin) if origin and origin.endswith(".py") else None,
+                 list(spec.submodule_search_locations or []) or None)
+    memo[name] = found
     return found
 
 
-_CLOSURES: dict[str, str] = {}
+def _followed(name: str, tops: tuple) -> bool:
+    if name in CODE_KEY_MODULES:
+        return True
+    return name.split(".")[0] in tops and not (name == _ENGINE or name.startswith(_ENGINE + "."))
 
 
-def source_closure(package: str) -> list[Path]:
-    """Source files of `package` and, transitively, of the packages of the same top-level
-    distribution that they import anywhere (``kagura.nodes.face`` pulls in
-    ``kagura.nodes.audio`` and ``kagura.nodes.motion``), excluding the engine ``kagura.runner``.
-    Found by reading the source (ast), never by importing."""
-    top = package.split(".")[0]
-    seen, todo, files = set(), [package], []
+def _has_source(name: str, memo: dict) -> bool:
+    loc = _locate(name, memo)
+    return loc is not None and loc[0] is not None
+
+
+def _import_targets(name: str, parsed: _ParsedModule, tops: tuple, memo: dict) -> set[str]:
+    """The modules module `name` imports anywhere in its body (function-level imports too):
+    ``import a.b`` is ``a.b``; ``from a import b`` is ``a.b`` when that is a submodule, else the
+    package ``a`` (its ``__init__``); relative imports are resolved against `name`'s package.
+    Only modules of the distributions in `tops` count, the engine excepted."""
+    package = name if parsed.is_package else name.rpartition(".")[0]
+    found = set()
+    for level, module, names in parsed.imports:
+        if level:
+            base = package.split(".")
+            base = base[: len(base) - (level - 1)] if level > 1 else base
+            module = ".".join(base + ([module] if module else []))
+        if module.split(".")[0] not in tops:
+            continue
+        targets = {f"{module}.{n}" if n != "*" and _has_source(f"{module}.{n}", memo) else module
+                   for n in names} if names else {module}
+        found.update(t for t in targets if _followed(t, tops) and _has_source(t, memo))
+    return found
+
+
+def _module_closure(module: str) -> dict[str, Path]:
+    """{dotted name: source file} of `module` and, transitively, of the modules it imports
+    (see :func:`_import_targets`), within its own distribution and kagura's."""
+    tops = tuple(dict.fromkeys((module.split(".")[0], "kagura")))
+    memo: dict = {}
+    files: dict[str, Path] = {}
+    todo = [module]
     while todo:
-        pkg = todo.pop()
-        if pkg in seen or pkg.startswith("kagura.runner"):
+        name = todo.pop()
+        if name in files or not _has_source(name, memo):
             continue
-        seen.add(pkg)
-        located = _package_dirs(pkg)
-        if located is None or located[0] != pkg:
-            continue
-        pfiles = sorted(f for d in located[1] for f in d.glob("*.py"))
-        files += pfiles
-        for f in pfiles:
-            for name in _imported_packages(f, pkg):
-                if name.split(".")[0] != top or name.startswith("kagura.runner"):
-                    continue
-                hit = _package_dirs(name)
-                if hit is not None and hit[0] not in seen:
-                    todo.append(hit[0])
-    return sorted(set(files))
+        files[name] = _locate(name, memo)[0]
+        parsed = _parse_module(files[name])
+        if parsed is not None:
+            todo += sorted(_import_targets(name, parsed, tops, memo) - files.keys())
+    return dict(sorted(files.items()))
 
 
-def _closure_digest(package: str) -> str:
-    if package not in _CLOSURES:
+def source_closure(module: str) -> list[Path]:
+    """Source files a node's code key covers: its module (dotted name, e.g.
+    ``kagura.nodes.mesh.nodes``) and the kagura modules it imports, transitively, at module
+    granularity and function-level imports included, the engine kagura.runner excepted (bar
+    :data:`CODE_KEY_MODULES`). Found by reading the source (ast), never by importing."""
+    return sorted(_module_closure(module).values())
+
+
+def _closure_digest(module: str) -> str:
+    if module not in _CLOSURES:
         h = hashlib.blake2b(digest_size=12)
-        for f in source_closure(package):
-            h.update(f"{f.name}\0".encode())
-            h.update(f.read_bytes())
-        _CLOSURES[package] = h.hexdigest()
-    return _CLOSURES[package]
+        for name, path in _module_closure(module).items():
+            parsed = _parse_module(path)
+            # a module's dotted name, not its path: the key is the same in every checkout and
+            # on every farm worker
+            h.update(f"{name}\0{parsed.digest if parsed else 'unreadable'}\n".encode())
+        _CLOSURES[module] = h.hexdigest()
+    return _CLOSURES[module]
 
 
 _REGISTRY: dict[str, NodeType] = {}

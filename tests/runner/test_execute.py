@@ -249,7 +249,7 @@ def test_cache_key_covers_the_domain_modules_a_node_imports_without_importing_th
     monkeypatch.delenv("STUDIO_LOUD_IMPORTED", raising=False)
     mod = importlib.import_module("studio_pkg.nodes")
     nt = mod.double.__kagura_node__
-    files = {p.name for p in source_closure("studio_pkg")}
+    files = {p.name for p in source_closure("studio_pkg.nodes")}
     assert {"solve.py", "loud.py", "nodes.py"} <= files
     assert "STUDIO_LOUD_IMPORTED" not in __import__("os").environ, "finding sources must not import modules"
     before = nt.code_digest
