@@ -46,6 +46,8 @@ __all__ = [
     "individuality_mappings",
     "region_weights",
     "blend_mappings",
+    "blended_mappings",
+    "solve_blended",
     "character_transfer",
     "training_indices",
 ]
@@ -167,46 +169,19 @@ def blend_mappings(mappings, weights, *, blend="polar", decomposed=None):
     return blend_polar(q, logs, weights)
 
 
-def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, *,
-                       blend="polar", ridge=1e-4, confidence="explained", weights=None,
-                       on_progress=None):
-    """Refine rough blendshapes with the individuality of a few artist examples.
-
-    Parameters
-    ----------
-    solver : GradientSolver
-        Factorised on the target's rest mesh (the one Deformation Transfer used).
-    rough_offsets : np.ndarray [shape=(K, V, 3)]
-        Every rough blendshape (Deformation Transfer) as offsets from the rest mesh.
-    rough_examples : np.ndarray [shape=(M, V, 3)]
-        The rough (Deformation Transfer) versions of the M training expressions, as offsets.
-    artist_offsets : np.ndarray [shape=(M, V, 3)]
-        The artist's training examples as offsets from the rest mesh.
-    labels : np.ndarray [shape=(F,), int]
-        Region of every target triangle.
-    blend : {"polar", "linear"}
-    ridge, confidence :
-        See :func:`region_weights`.
-    weights : np.ndarray [shape=(K, R, M)] or None
-        Blending weights given by hand; None estimates them.
-    on_progress : callable or None
-
-    Returns
-    -------
-    offsets : np.ndarray [shape=(K, V, 3)]
-        Refined blendshapes as offsets from the rest mesh.
-    info : dict
-        ``weights`` [shape=(K, R, M)], ``inverted_mappings`` [shape=(K,)] (blended mappings
-        with det <= 0 per blendshape), ``inverted_examples`` (training mappings with det <= 0).
-    """
-    if not isinstance(solver, GradientSolver):
-        raise TypeError("solver must be a GradientSolver factorised on the target")
-    rest, tri = solver.rest, solver.triangles
+def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, *, blend, ridge,
+           confidence, weights):
+    """What every blended mapping needs: the learnt mappings (eq. 3.10), their polar parts and
+    the region weights (eq. 3.16-3.17), after checking the shapes of the arrays."""
+    rest = np.asarray(rest, dtype=np.float64)
+    tri = np.asarray(triangles, dtype=np.int64)
     rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
     artist_offsets = np.asarray(artist_offsets, dtype=np.float64)
     labels = np.asarray(labels, dtype=np.int64)
     rough_ex = np.asarray(rough_examples, dtype=np.float64)
     K, M = len(rough_offsets), len(rough_ex)
+    if blend not in ("polar", "linear"):
+        raise InputError(f"blend must be 'polar' or 'linear', got {blend!r}")
     if rough_ex.shape != (M,) + rest.shape:
         raise InputError(f"expected {M} rough examples of shape {rest.shape}, got {rough_ex.shape}")
     if artist_offsets.shape != (M,) + rest.shape:
@@ -227,26 +202,169 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
     weights = np.asarray(weights, dtype=np.float64)
     if weights.shape != (K, R, M):
         raise InputError(f"blending weights have shape {weights.shape}, expected {(K, R, M)}")
-    out = np.empty_like(rough_offsets)
+    return f, dec, weights, labels
+
+
+def _blend_one(f, dec, triangle_weights, blend):
+    """Blended mapping of the triangles whose region takes something from the examples.
+
+    Triangles whose region has all weights (near) zero keep the identity mapping, i.e. plain
+    DT; only the others are blended (for a local expression, most keep the identity).
+
+    Returns
+    -------
+    active : np.ndarray [shape=(n,), int64], the blended triangles
+    F : np.ndarray [shape=(n, 3, 3)], their mappings
+    """
+    on = (triangle_weights > _WEIGHT_EPS).any(axis=1)
+    if on.all():
+        return np.arange(len(on)), blend_mappings(f, triangle_weights, blend=blend, decomposed=dec)
+    act = np.flatnonzero(on)
+    if not len(act):
+        return act, np.zeros((0, 3, 3))
+    sub = None if dec is None else (dec[0][:, act], dec[1][:, act], 0)
+    return act, blend_mappings(None if dec is not None else f[:, act], triangle_weights[act], blend=blend,
+                               decomposed=sub)
+
+
+def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, *,
+                     blend="polar", ridge=1e-4, confidence="explained", weights=None, on_progress=None):
+    """The individuality of the artist examples, blended per region for every rough blendshape.
+
+    Learns ``f_m = t_m s_m^-1`` per example and triangle (eq. 3.10), fits region weights
+    ``v_r ~= B_r w_r`` (eq. 3.16-3.17) and blends per triangle, polar (eq. 3.18-3.20:
+    ``Rot = prod_m slerp(I, q(R_m), w_m)``, ``Sym = expm(sum_m w_m logm(S_m))``,
+    ``F = Rot Sym``) or linear (``I + sum_m w_m (f_m - I)``, the fig. 3.5 baseline).
+
+    Parameters
+    ----------
+    rest : np.ndarray [shape=(V, 3)]
+        Target rest mesh T0.
+    triangles : np.ndarray [shape=(F, 3), int]
+    rough_offsets : np.ndarray [shape=(K, V, 3)]
+        Every rough blendshape (Deformation Transfer) as offsets from `rest`.
+    rough_examples : np.ndarray [shape=(M, V, 3)]
+        The rough versions of the M training expressions, as offsets.
+    artist_offsets : np.ndarray [shape=(M, V, 3)]
+        The artist's training examples as offsets.
+    labels : np.ndarray [shape=(F,), int]
+        Region of every target triangle.
+    blend : {"polar", "linear"}
+    ridge, confidence :
+        See :func:`region_weights`.
+    weights : np.ndarray [shape=(K, R, M)] or None
+        Blending weights given by hand; None estimates them.
+    on_progress : callable or None
+
+    Returns
+    -------
+    active : np.ndarray [shape=(N,), int64]
+        Triangle of every stored mapping; blendshape k's are rows ``starts[k]:starts[k+1]``
+        (a triangle not listed keeps the identity).
+    mappings : np.ndarray [shape=(N, 3, 3)]
+    starts : np.ndarray [shape=(K + 1,), int64]
+    info : dict
+        ``weights`` [shape=(K, R, M)], ``inverted_mappings`` [shape=(K,)] (blended mappings
+        with det <= 0 per blendshape), ``inverted_examples`` (learnt mappings with det <= 0).
+    """
+    f, dec, weights, labels = _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels,
+                                     blend=blend, ridge=ridge, confidence=confidence, weights=weights)
+    K = len(weights)
+    acts, maps = [], []
     inverted = np.zeros(K, dtype=np.int64)
     for k in range(K):
+        act, Fa = _blend_one(f, dec, weights[k][labels], blend)
+        inverted[k] = count_inverted(Fa)
+        acts.append(act)
+        maps.append(Fa)
+        if on_progress is not None:
+            on_progress(k + 1)
+    starts = np.zeros(K + 1, dtype=np.int64)
+    starts[1:] = np.cumsum([len(a) for a in acts])
+    active = np.concatenate(acts).astype(np.int64) if K else np.zeros(0, np.int64)
+    mappings = np.concatenate(maps) if K else np.zeros((0, 3, 3))
+    return active, mappings, starts, {"weights": weights, "inverted_mappings": inverted,
+                                      "inverted_examples": count_inverted(f)}
+
+
+def solve_blended(solver, rough_offsets, blended, *, on_progress=None):
+    """The final solve (eq. 3.21-3.23): ``min ||A X - [F_i J_i]||`` per blendshape.
+
+    Parameters
+    ----------
+    solver : GradientSolver
+        Factorised on the target's rest mesh (the one Deformation Transfer used).
+    rough_offsets : np.ndarray [shape=(K, V, 3)]
+        Every rough blendshape as offsets; ``J_i`` is the gradient rest -> rough.
+    blended : iterable of K ``(active [shape=(n_k,)], F [shape=(n_k, 3, 3)])``
+        Blended mappings of the triangles that take individuality (the others keep ``J_i``).
+    on_progress : callable or None
+
+    Returns
+    -------
+    offsets : np.ndarray [shape=(K, V, 3)], refined blendshapes as offsets from the rest mesh
+    """
+    if not isinstance(solver, GradientSolver):
+        raise TypeError("solver must be a GradientSolver factorised on the target")
+    rest, tri = solver.rest, solver.triangles
+    rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
+    rest_inv = np.linalg.inv(triangle_frames(rest, tri))
+    out = np.empty_like(rough_offsets)
+    n = 0
+    for k, (act, Fa) in enumerate(blended):
+        n = k + 1
+        if k >= len(rough_offsets):
+            raise InputError(f"more sets of blended mappings than the {len(rough_offsets)} rough blendshapes")
         J = deformation_gradients(rest, rest + rough_offsets[k], tri, rest_inverse=rest_inv)
-        wk = weights[k][labels]
-        # triangles whose region has all weights (near) zero keep the identity mapping, i.e.
-        # plain DT; only the others are blended (most triangles, for a local expression)
-        on = (wk > _WEIGHT_EPS).any(axis=1)
-        if on.all():
-            Fa = blend_mappings(f, wk, blend=blend, decomposed=dec)
-            inverted[k] = count_inverted(Fa)
+        if len(act) == len(tri):
             J = Fa @ J
-        elif on.any():
-            act = np.flatnonzero(on)
-            sub = None if dec is None else (dec[0][:, act], dec[1][:, act], 0)
-            Fa = blend_mappings(None if dec is not None else f[:, act], wk[act], blend=blend, decomposed=sub)
-            inverted[k] = count_inverted(Fa)
+        elif len(act):
             J[act] = Fa @ J[act]
         out[k] = solver.solve(J) - rest
         if on_progress is not None:
             on_progress(k + 1)
-    return out, {"weights": weights, "inverted_mappings": inverted,
-                 "inverted_examples": count_inverted(f)}
+    if n != len(rough_offsets):
+        raise InputError(f"{n} sets of blended mappings for {len(rough_offsets)} rough blendshapes")
+    return out
+
+
+def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, *,
+                       blend="polar", ridge=1e-4, confidence="explained", weights=None,
+                       on_progress=None):
+    """Refine rough blendshapes with the individuality of a few artist examples.
+
+    :func:`blended_mappings` then :func:`solve_blended`, one blendshape at a time (the mappings
+    of a 100K-vertex face's 52 shapes would take 750 MB at once).
+
+    Parameters
+    ----------
+    solver : GradientSolver
+        Factorised on the target's rest mesh (the one Deformation Transfer used).
+    rough_offsets, rough_examples, artist_offsets, labels, blend, ridge, confidence, weights :
+        As in :func:`blended_mappings`, shapes (K, V, 3), (M, V, 3), (M, V, 3), (F,) and
+        (K, R, M) or None; the rest mesh and triangles are the solver's.
+    on_progress : callable or None
+
+    Returns
+    -------
+    offsets : np.ndarray [shape=(K, V, 3)]
+        Refined blendshapes as offsets from the rest mesh.
+    info : dict
+        ``weights`` [shape=(K, R, M)], ``inverted_mappings`` [shape=(K,)] (blended mappings
+        with det <= 0 per blendshape), ``inverted_examples`` (training mappings with det <= 0).
+    """
+    if not isinstance(solver, GradientSolver):
+        raise TypeError("solver must be a GradientSolver factorised on the target")
+    f, dec, weights, labels = _learn(solver.rest, solver.triangles, rough_offsets, rough_examples,
+                                     artist_offsets, labels, blend=blend, ridge=ridge, confidence=confidence,
+                                     weights=weights)
+    inverted = np.zeros(len(weights), dtype=np.int64)
+
+    def each():
+        for k in range(len(weights)):
+            act, Fa = _blend_one(f, dec, weights[k][labels], blend)
+            inverted[k] = count_inverted(Fa)
+            yield act, Fa
+
+    out = solve_blended(solver, rough_offsets, each(), on_progress=on_progress)
+    return out, {"weights": weights, "inverted_mappings": inverted, "inverted_examples": count_inverted(f)}

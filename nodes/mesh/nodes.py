@@ -14,7 +14,7 @@ from kagura.runner import InputFile, OutputFile, Param, atomic_path, node, note,
 from kagura.runner.types import File, Stage, Table
 from kagura.nodes.core.types import Mesh, Rig
 
-from .types import Correspondence, Regions
+from .types import BlendedMappings, Correspondence, Regions
 
 Repair = Annotated[Literal["error", "drop_degenerate"],
                    Param("what to do with zero-area triangles: raise, or drop them")]
@@ -31,9 +31,11 @@ def read_mesh(*, path: Annotated[str, InputFile("an .obj or .ply mesh")], repair
 
 
 @node("mesh.read_rig", version=1, output="rig")
-def read_rig(*, folder: Annotated[str, Param("folder with one .obj/.ply per shape")],
+def read_rig(*, folder: Annotated[str, InputFile("folder with one .obj/.ply per shape (hashed by content: "
+                                                 "an edited sculpt reruns the reader)")],
              neutral: Annotated[str, Param("file stem of the neutral mesh")] = "neutral",
-             names: Annotated[list | None, Param("blendshapes to read, in order; None: every other file")] = None,
+             names: Annotated[list[str] | None, Param("blendshapes to read, in order; None: every other "
+                                                      "file")] = None,
              repair: Repair = "error") -> Rig:
     """Read a blendshape rig from a folder of OBJ/PLY files (one per shape, same topology)."""
     from .meshio import read_rig_folder
@@ -104,7 +106,7 @@ class DemoAssets(NamedTuple):
 
 
 @node("mesh.demo_assets", version=1)
-def demo_assets(*, seed: Annotated[int, Param("seed of the target's triangulation jitter")] = 0,
+def demo_assets(*, seed: Annotated[int, Param("seed of the target's triangulation jitter", ge=0)] = 0,
                 target_spacing: Annotated[float | None, Param("target triangulation spacing in (u, v) "
                                                               "units; smaller = more vertices", gt=0)] = None
                 ) -> DemoAssets:
@@ -197,8 +199,8 @@ def _dt(source: Rig, target: Mesh, pairs, pins, on_progress=None):
 
 @node("mesh.deformation_transfer", version=1, output="rig")
 def deformation_transfer(rig: Rig, target: Mesh, correspondence: Correspondence | None = None, *,
-                         pins: Annotated[list | None, Param("target vertices held at rest; None: one per "
-                                                            "component where the source moves least")] = None
+                         pins: Annotated[list[int] | None, Param("target vertices held at rest; None: one per "
+                                                                 "component where the source moves least")] = None
                          ) -> Rig:
     """Transfer every blendshape of `rig` onto `target` (Sumner & Popovic 2004), factorising once."""
     from .meshio import check_mesh
@@ -214,6 +216,136 @@ def deformation_transfer(rig: Rig, target: Mesh, correspondence: Correspondence 
 
 
 # --------------------------------------------------------------------------- character transfer
+# Three stages a TD can see and swap: mesh.segment -> mesh.blend_map -> mesh.solve_transfer,
+# after mesh.deformation_transfer; mesh.character_transfer composes them in one node.
+Training = Annotated[list[str] | None, Param("names of the artist examples to learn from; None: every shape "
+                                             "of `examples`")]
+Depth = Annotated[int, Param("levels of the region segmentation (2**depth leaves)", ge=0, le=8)]
+LevelWeights = Annotated[list[list[float]] | None, Param("[geometry, motion] weight per level; None: the "
+                                                         "defaults")]
+Blend = Annotated[Literal["polar", "linear"], Param("mapping blending: polar (eq. 3.18-3.20) or the linear "
+                                                    "baseline of fig. 3.5")]
+Confidence = Annotated[Literal["explained", "none"], Param("scale region weights by the share of motion they "
+                                                           "explain, or not (the seed)")]
+Ridge = Annotated[float, Param("ridge weight of the region fits", ge=0)]
+
+
+def _training(training, examples: Rig) -> list:
+    names = list(training) if training is not None else list(examples.names)
+    if not names:
+        raise InputError("no training examples: give at least one artist example")
+    return names
+
+
+def _artist(examples: Rig, names: list, target: Mesh):
+    """The artist's sculpts of the training expressions [shape=(M, V, 3)], checked against the target."""
+    from .character import training_indices
+    from .transfer import check_shapes
+
+    ex_idx = training_indices(examples.names, names, where="artist examples")
+    if examples.offsets.shape[1] != len(target.points):
+        raise InputError(f"the artist examples have {examples.offsets.shape[1]} vertices but the target has "
+                         f"{len(target.points)}; sculpt them on the target mesh")
+    check_shapes(target.points, examples.offsets, examples.names, what="artist examples")
+    return examples.offsets[ex_idx]
+
+
+def _segment(target: Mesh, artist, depth, level_weights) -> Regions:
+    from .segmentation import DEFAULT_LEVEL_WEIGHTS, hierarchical_segmentation
+
+    lw = [tuple(w) for w in level_weights] if level_weights is not None else DEFAULT_LEVEL_WEIGHTS
+    labels = hierarchical_segmentation(target.points, target.triangles, artist, depth=depth, level_weights=lw)
+    return Regions(labels=labels, names=[f"region{r:02d}" for r in range(int(labels.max()) + 1)], depth=depth,
+                   meta={"level_weights": [list(w) for w in lw]})
+
+
+def _check_regions(regions: Regions, target: Mesh) -> Regions:
+    if regions.labels.shape != (len(target.triangles),):
+        raise InputError(f"the regions label {len(regions.labels)} triangles but the target has "
+                         f"{len(target.triangles)}")
+    return regions
+
+
+def _ct_rig(dt: Rig, offsets, *, training, blend, confidence, info, solver, t_dt, t_ct) -> Rig:
+    """The refined rig, with the meta mesh.evaluate and the USD writer read."""
+    meta = {"method": "character_transfer", "training": list(training), "blend": blend, "confidence": confidence,
+            "weights": info["weights"], "inverted_mappings": info["inverted_mappings"],
+            "inverted_examples": int(info["inverted_examples"]), "pins": solver.pins.tolist(),
+            "backend": solver.backend, "seconds_dt": t_dt, "seconds_ct": t_ct}
+    return Rig(neutral=dt.neutral, names=list(dt.names), offsets=offsets, meta=meta)
+
+
+@node("mesh.segment", version=1, output="regions")
+def segment(target: Mesh, examples: Rig, *, training: Training = None, depth: Depth = 4,
+            level_weights: LevelWeights = None) -> Regions:
+    """Hierarchical region segmentation of the target from the artist's examples (seed eq.
+    3.11-3.15, fig. 3.4): 2-means splits of triangle features (rest positions, the examples'
+    displacements), geometry first, motion in the later levels; connected patches.
+
+    `examples` is a rig on the target's mesh holding the artist's sculpts.
+    """
+    from .meshio import check_mesh
+
+    check_mesh(target.points, target.triangles, where=f"target mesh {target.name!r}")
+    return _segment(target, _artist(examples, _training(training, examples), target), depth, level_weights)
+
+
+@node("mesh.blend_map", version=1, output="mappings")
+def blend_map(dt: Rig, examples: Rig, regions: Regions, *, training: Training = None, blend: Blend = "polar",
+              confidence: Confidence = "explained", ridge: Ridge = 1e-4) -> BlendedMappings:
+    """The individuality of the artist's examples, blended per region for every rough blendshape.
+
+    Learns ``f_m = t_m s_m^-1`` per example and triangle (eq. 3.10), fits each region's weights
+    ``v_r ~= B_r w_r`` by bounded least squares (eq. 3.16-3.17) and blends the mappings, polar
+    (eq. 3.18-3.20: ``Rot = prod_m slerp(I, q(R_m), w_m)``, ``Sym = expm(sum_m w_m logm S_m)``,
+    ``F = Rot Sym``) or linear (``I + sum_m w_m (f_m - I)``, fig. 3.5). `dt` is the rough rig
+    on the target (mesh.deformation_transfer), `regions` any segmentation of its triangles.
+    """
+    from .character import blended_mappings, training_indices
+
+    names = _training(training, examples)
+    rough_idx = training_indices(dt.names, names, where="rough rig")
+    artist = _artist(examples, names, dt.neutral)
+    _check_regions(regions, dt.neutral)
+    active, maps, starts, info = blended_mappings(
+        dt.neutral.points, dt.neutral.triangles, dt.offsets, dt.offsets[rough_idx], artist, regions.labels,
+        blend=blend, ridge=ridge, confidence=confidence,
+        on_progress=progress.callback("blending mappings", len(dt.names)))
+    return BlendedMappings(names=list(dt.names), n_triangles=len(dt.neutral.triangles), active=active,
+                           mappings=maps, starts=starts, weights=info["weights"], training=names, blend=blend,
+                           inverted=info["inverted_mappings"], inverted_examples=int(info["inverted_examples"]),
+                           meta={"confidence": confidence, "ridge": ridge, "regions": regions.n_regions})
+
+
+@node("mesh.solve_transfer", version=1, output="rig")
+def solve_transfer(dt: Rig, mappings: BlendedMappings, *,
+                   pins: Annotated[list[int] | None, Param("target vertices held at rest; None: those "
+                                                           "Deformation Transfer held (dt's meta)")] = None
+                   ) -> Rig:
+    """The global solve of Character Transfer (seed eq. 3.21-3.23): per blendshape, the vertex
+    positions whose gradients best match ``B_i = F_i J_i``, the blended mapping times the
+    rough gradient, with the target's one factorisation. Continuous across region borders."""
+    from .character import solve_blended
+    from .solver import GradientSolver
+
+    if list(mappings.names) != list(dt.names) or mappings.n_triangles != len(dt.neutral.triangles):
+        raise InputError(f"the blended mappings are of {len(mappings.names)} blendshapes on {mappings.n_triangles} "
+                         f"triangles, the rough rig has {len(dt.names)} on {len(dt.neutral.triangles)}")
+    solver = GradientSolver(dt.neutral.points, dt.neutral.triangles,
+                            pins=pins if pins is not None else dt.meta.get("pins"))
+    t0 = time.perf_counter()
+    offsets = solve_blended(solver, dt.offsets, (mappings.of(k) for k in range(len(dt.names))),
+                            on_progress=progress.callback("character transfer solve", len(dt.names)))
+    t_ct = time.perf_counter() - t0
+    note(f"character transfer solve ({mappings.blend}, {len(mappings.training)} examples): {t_ct:.2f} s for "
+         f"{len(dt.names)} shapes")
+    info = {"weights": mappings.weights, "inverted_mappings": mappings.inverted,
+            "inverted_examples": mappings.inverted_examples}
+    return _ct_rig(dt, offsets, training=mappings.training, blend=mappings.blend,
+                   confidence=mappings.meta.get("confidence", "explained"), info=info, solver=solver,
+                   t_dt=dt.meta.get("seconds"), t_ct=t_ct)
+
+
 class CharacterTransferResult(NamedTuple):
     rig: Rig
     dt: Rig
@@ -222,72 +354,43 @@ class CharacterTransferResult(NamedTuple):
 
 @node("mesh.character_transfer", version=1)
 def character_transfer(rig: Rig, target: Mesh, examples: Rig, correspondence: Correspondence | None = None,
-                       regions: Regions | None = None, *,
-                       training: Annotated[list | None, Param("names of the artist examples to learn from; "
-                                                              "None: every shape of `examples`")] = None,
-                       blend: Annotated[Literal["polar", "linear"],
-                                        Param("mapping blending: polar (eq. 3.18-3.20) or the linear "
-                                              "baseline of fig. 3.5")] = "polar",
-                       depth: Annotated[int, Param("levels of the region segmentation (2**depth leaves)",
-                                                   ge=0, le=8)] = 4,
-                       level_weights: Annotated[list | None, Param("[geometry, motion] weight per level; "
-                                                                   "None: the defaults")] = None,
-                       confidence: Annotated[Literal["explained", "none"],
-                                             Param("scale region weights by the share of motion they "
-                                                   "explain, or not (the seed)")] = "explained",
-                       ridge: Annotated[float, Param("ridge weight of the region fits", ge=0)] = 1e-4,
-                       pins: Annotated[list | None, Param("target vertices held at rest")] = None
+                       regions: Regions | None = None, *, training: Training = None, blend: Blend = "polar",
+                       depth: Depth = 4, level_weights: LevelWeights = None, confidence: Confidence = "explained",
+                       ridge: Ridge = 1e-4,
+                       pins: Annotated[list[int] | None, Param("target vertices held at rest")] = None
                        ) -> CharacterTransferResult:
     """Character Transfer: refine Deformation-Transferred blendshapes with the individuality of
     a few artist examples (seed ch. 3). One factorisation serves DT and the final solve.
 
     `examples` is a rig on the target's mesh holding the artist's sculpts (named after source
     shapes); `regions` (optional) replaces the automatic segmentation with hand-made regions.
+    The stages as nodes: mesh.deformation_transfer, mesh.segment, mesh.blend_map,
+    mesh.solve_transfer (this node blends and solves one blendshape at a time, so it never
+    holds every blended mapping at once).
     """
     from . import character as ct
     from .meshio import check_mesh
-    from .segmentation import DEFAULT_LEVEL_WEIGHTS, hierarchical_segmentation
-    from .transfer import check_shapes
 
     check_mesh(target.points, target.triangles, where=f"target mesh {target.name!r}")
-    names = list(training) if training is not None else list(examples.names)
-    if not names:
-        raise InputError("no training examples: give at least one artist example")
+    names = _training(training, examples)
     src_idx = ct.training_indices(rig.names, names, where="source rig")
-    ex_idx = ct.training_indices(examples.names, names, where="artist examples")
-    if examples.offsets.shape[1] != len(target.points):
-        raise InputError(f"the artist examples have {examples.offsets.shape[1]} vertices but the target has "
-                         f"{len(target.points)}; sculpt them on the target mesh")
-    check_shapes(target.points, examples.offsets, examples.names, what="artist examples")
+    artist = _artist(examples, names, target)
     pairs = _check_corr(correspondence, rig, target)
     t0 = time.perf_counter()
     solver, rough = _dt(rig, target, pairs, pins)
     t_dt = time.perf_counter() - t0
-    artist = examples.offsets[ex_idx]
-    if regions is not None:
-        if regions.labels.shape != (len(target.triangles),):
-            raise InputError(f"the regions label {len(regions.labels)} triangles but the target has "
-                             f"{len(target.triangles)}")
-        seg = regions
-    else:
-        lw = [tuple(w) for w in level_weights] if level_weights is not None else DEFAULT_LEVEL_WEIGHTS
-        labels = hierarchical_segmentation(target.points, target.triangles, artist, depth=depth, level_weights=lw)
-        seg = Regions(labels=labels, names=[f"region{r:02d}" for r in range(int(labels.max()) + 1)], depth=depth,
-                      meta={"level_weights": [list(w) for w in lw]})
+    seg = _check_regions(regions, target) if regions is not None else _segment(target, artist, depth, level_weights)
     bar = progress.callback("character transfer", len(rig.names))
     t1 = time.perf_counter()
     offsets, info = ct.character_transfer(solver, rough, rough[src_idx], artist, seg.labels, blend=blend,
                                           ridge=ridge, confidence=confidence, on_progress=bar)
     t_ct = time.perf_counter() - t1
     note(f"character transfer ({blend}, {seg.n_regions} regions, {len(names)} examples): "
-          f"DT {t_dt:.2f} s, CT {t_ct:.2f} s for {len(rig.names)} shapes")
-    meta = {"method": "character_transfer", "training": names, "blend": blend, "confidence": confidence,
-            "weights": info["weights"], "inverted_mappings": info["inverted_mappings"],
-            "inverted_examples": int(info["inverted_examples"]), "pins": solver.pins.tolist(),
-            "backend": solver.backend, "seconds_dt": t_dt, "seconds_ct": t_ct}
+         f"DT {t_dt:.2f} s, CT {t_ct:.2f} s for {len(rig.names)} shapes")
     dt_rig = Rig(neutral=target, names=list(rig.names), offsets=rough,
                  meta={"method": "deformation_transfer", "pins": solver.pins.tolist()})
-    return CharacterTransferResult(Rig(neutral=target, names=list(rig.names), offsets=offsets, meta=meta), dt_rig, seg)
+    return CharacterTransferResult(_ct_rig(dt_rig, offsets, training=names, blend=blend, confidence=confidence,
+                                           info=info, solver=solver, t_dt=t_dt, t_ct=t_ct), dt_rig, seg)
 
 
 # --------------------------------------------------------------------------- evaluation
@@ -300,7 +403,7 @@ class Evaluation(NamedTuple):
 @node("mesh.evaluate", version=1)
 def evaluate(truth: Rig, dt: Rig, ct: Rig, ct_hand: Rig | None = None, ct_linear: Rig | None = None, *,
              frames: Annotated[int, Param("frames of the random animation (Table 3.2)", ge=1)] = 270,
-             seed: Annotated[int, Param("seed of the random animation")] = 0) -> Evaluation:
+             seed: Annotated[int, Param("seed of the random animation", ge=0)] = 0) -> Evaluation:
     """The seed's Tables 3.1 (held-out RMSE) and 3.2 (random animation RMSE), and inverted
     triangles, against the artist's sculpts of every expression (`truth`)."""
     from . import evaluation as ev
@@ -357,8 +460,8 @@ class BlendingStudy(NamedTuple):
 
 @node("mesh.blending_study", version=1)
 def blending_study(dt: Rig, examples: Rig, regions: Regions, *,
-                   training: Annotated[list, Param("names of the artist examples")],
-                   seed: Annotated[int, Param("seed the demo assets were made with")] = 0,
+                   training: Annotated[list[str], Param("names of the artist examples")],
+                   seed: Annotated[int, Param("seed the demo assets were made with", ge=0)] = 0,
                    target_spacing: Annotated[float | None, Param("as in mesh.demo_assets", gt=0)] = None,
                    figure: Annotated[str, OutputFile("PNG of linear vs polar blending (fig. 3.5)")] = "fig3_5_blending.png"
                    ) -> BlendingStudy:
@@ -456,10 +559,10 @@ class Suggestion(NamedTuple):
 
 @node("mesh.suggest_next", version=1)
 def suggest_next(dt: Rig, regions: Regions, truth: Rig | None = None, *,
-                 training: Annotated[list, Param("names of the examples already sculpted")],
+                 training: Annotated[list[str], Param("names of the examples already sculpted")],
                  count: Annotated[int, Param("how many suggestions", ge=1)] = 4,
                  n_random: Annotated[int, Param("random orders to compare with (needs truth)", ge=0)] = 4,
-                 seed: Annotated[int, Param("seed of the random orders")] = 0,
+                 seed: Annotated[int, Param("seed of the random orders", ge=0)] = 0,
                  figure: Annotated[str, OutputFile("PNG of the error curve")] = "suggest_next.png") -> Suggestion:
     """Rank the expressions the artist should sculpt next by how much of the motion the current
     examples leave unexplained they would explain (beyond the seed). With `truth`, check the

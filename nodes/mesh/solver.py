@@ -166,7 +166,7 @@ class GradientSolver:
         """
         g = np.asarray(gradients, dtype=np.float64)
         if g.shape != (self.n_triangles, 3, 3):
-            raise ValueError(f"expected gradients of shape ({self.n_triangles}, 3, 3), got {g.shape}")
+            raise InputError(f"expected gradients of shape ({self.n_triangles}, 3, 3), got {g.shape}")
         # the block of triangle j is (G_j P_j)^T = P_j G_j^T
         return np.matmul(self.projectors, g.transpose(0, 2, 1)).reshape(-1, 3)
 

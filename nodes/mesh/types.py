@@ -1,4 +1,5 @@
-"""Port types of the mesh domain: a triangle correspondence and a region segmentation."""
+"""Port types of the mesh domain: a triangle correspondence, a region segmentation and the
+blended individuality mappings of Character Transfer."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -7,7 +8,7 @@ import numpy as np
 
 from kagura.runner import port_type
 
-__all__ = ["Correspondence", "Regions"]
+__all__ = ["Correspondence", "Regions", "BlendedMappings"]
 
 
 @port_type
@@ -49,3 +50,52 @@ class Regions:
     @property
     def n_regions(self) -> int:
         return len(self.names)
+
+
+@port_type
+@dataclass(eq=False)
+class BlendedMappings:
+    """The individuality of the artist's examples, blended per region for every blendshape
+    (seed eq. 3.18-3.20): what the final solve of Character Transfer multiplies the rough
+    gradients by, ``B_i = F_i J_i`` (eq. 3.21).
+
+    Only the triangles whose region takes something from the examples are stored (the others
+    keep the identity, i.e. plain DT), blendshape after blendshape, as in a CSR matrix:
+
+    names : list of K blendshape names (those of the rough rig, in its order)
+    n_triangles : F, triangles of the target mesh
+    active : np.ndarray [shape=(N,), int64], triangle of every stored mapping; blendshape k's
+        are rows ``starts[k]:starts[k + 1]``
+    mappings : np.ndarray [shape=(N, 3, 3), float64], the blended mapping ``F_i`` of each
+    starts : np.ndarray [shape=(K + 1,), int64]
+    weights : np.ndarray [shape=(K, R, M), float64], the region weights they were blended with
+        (eq. 3.16-3.17): one row per region, one column per training example
+    training : list of M names of the artist examples the mappings were learnt from
+    blend : ``"polar"`` (eq. 3.18-3.20) or ``"linear"`` (the fig. 3.5 baseline)
+    inverted : np.ndarray [shape=(K,), int64], blended mappings with det <= 0 per blendshape
+    inverted_examples : learnt (unblended) mappings with det <= 0, over all examples
+    """
+
+    names: list
+    n_triangles: int
+    active: np.ndarray
+    mappings: np.ndarray
+    starts: np.ndarray
+    weights: np.ndarray
+    training: list
+    blend: str = "polar"
+    inverted: np.ndarray | None = None
+    inverted_examples: int = 0
+    meta: dict = field(default_factory=dict)
+
+    def of(self, k: int):
+        """Blendshape k's ``(active [shape=(n_k,)], mappings [shape=(n_k, 3, 3)])``."""
+        a, b = int(self.starts[k]), int(self.starts[k + 1])
+        return self.active[a:b], self.mappings[a:b]
+
+    def dense(self, k: int) -> np.ndarray:
+        """Blendshape k's mapping of every triangle [shape=(F, 3, 3)], the identity where none is stored."""
+        out = np.broadcast_to(np.eye(3), (self.n_triangles, 3, 3)).copy()
+        act, m = self.of(k)
+        out[act] = m
+        return out
