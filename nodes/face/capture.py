@@ -172,7 +172,7 @@ def read_livelink_csv(path, *, fps: float | None = None, head_units: str = "radi
     if head_units == "radians":
         vals[:, len(ARKIT_52):] = np.degrees(vals[:, len(ARKIT_52):])
     elif head_units != "degrees":
-        raise ValueError(f"head_units must be 'radians' or 'degrees', got {head_units!r}")
+        raise InputError(f"{path}: head_units must be 'radians' or 'degrees', got {head_units!r}")
     vals, dropped = _fill_gaps(vals, steps, on_gap, path, np.arange(2, len(body) + 2), fps)
     span = (frames[-1] - frames[0]) / fps
     meta = {"source": str(path), "format": "livelinkface", "timecode_start": body[0][tc_col].strip(),
@@ -296,7 +296,7 @@ def read_capture(path, *, fmt: str = "auto", **kw):
             fmt = "livelinkface" if "timecode" in first.split(",")[0] else "csv"
     readers = {"livelinkface": read_livelink_csv, "csv": read_weights_csv, "usd": read_usd_weights}
     if fmt not in readers:
-        raise ValueError(f"unknown capture format {fmt!r}; known: {sorted(readers)}")
+        raise InputError(f"{path}: unknown capture format {fmt!r}; known: {sorted(readers)}")
     return readers[fmt](path, **kw)
 
 

@@ -11,6 +11,8 @@ import warnings
 
 import numpy as np
 
+from kagura.runner.errors import InputError
+
 __all__ = ["nmf_fit", "nmf_encode", "nmf_decode"]
 
 
@@ -33,7 +35,7 @@ def nmf_fit(X: np.ndarray, k: int = 7, *, seed: int = 0, max_iter: int = 1000) -
 
     X = np.clip(np.asarray(X, dtype=np.float64), 0.0, None)
     if not 1 <= k <= X.shape[1]:
-        raise ValueError(f"NMF needs 1 <= K <= {X.shape[1]} (the number of face parameters), got K = {k}")
+        raise InputError(f"nmf_k = {k}: NMF needs 1 <= K <= {X.shape[1]} (the number of face parameters)")
     from sklearn.exceptions import ConvergenceWarning
 
     model = NMF(n_components=k, init="nndsvda", max_iter=max_iter, tol=1e-4, random_state=seed)

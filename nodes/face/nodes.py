@@ -5,6 +5,7 @@ import json
 from typing import Annotated, Literal, NamedTuple
 
 from kagura.runner import InputFile, OutputFile, Param, atomic_path, node, progress
+from kagura.runner.errors import InputError
 from kagura.runner.types import File, Stage, Table
 from kagura.nodes.core.types import Mesh, Model, Rig, Track
 
@@ -24,7 +25,7 @@ def _provenance() -> dict | None:
 def read_capture(*, path: Annotated[str, InputFile("Live Link Face CSV, CSV of named weights with a time "
                                                    "column, or USD with a SkelAnimation")],
                  format: Annotated[Literal["auto", "livelinkface", "csv", "usd"], Param("file format")] = "auto",
-                 fps: Annotated[float | None, Param("capture rate; empty infers it from the file")] = None,
+                 fps: Annotated[float | None, Param("capture rate; empty infers it from the file", gt=0)] = None,
                  ) -> Track:
     """Read a facial capture into a Track of ARKit-named channels (head and eye angles in degrees).
 
@@ -117,8 +118,6 @@ def select_takes(dataset: SingerDataset, *,
                  singers: Annotated[list[str], Param("singer names; empty: every singer of the data set")],
                  songs: Annotated[list[str], Param("songs to take of each of them")]) -> list[SingingTake]:
     """Pick takes of the given singers and songs from a data set."""
-    from kagura.runner.errors import InputError
-
     names = singers or sorted({t.singer for t in dataset.takes})
     try:
         return [dataset.get(who, s) for who in names for s in songs]
@@ -128,7 +127,8 @@ def select_takes(dataset: SingerDataset, *,
 
 @node("face.train_singing", version=1, output="model")
 def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | None = None, *,
-                  inputs: Annotated[list[str], Param("input groups: sing, song, mouth (Table 4.1's ablation)")] =
+                  inputs: Annotated[list[Literal["sing", "song", "mouth"]],
+                                    Param("input groups (Table 4.1's ablation); 'mouth' needs 'sing'")] =
                   ["sing", "song", "mouth"],  # noqa: B006 (a parameter default, never mutated)
                   nmf_k: Annotated[int | None, Param("NMF components of the outputs; empty: no compression", ge=1)] = 7,
                   look_back: Annotated[int, Param("LSTM look-back window (frames)", ge=1)] = 20,
@@ -181,16 +181,85 @@ def load_model(*, path: Annotated[str, InputFile("model file written by face.sav
     return Model(kind=m["kind"], config=m["config"], arrays=m["arrays"])
 
 
+class SingingFeatures(NamedTuple):
+    features: Track
+    mouth: Track
+
+
+@node("face.singing_features", version=1)
+def singing_features(model: Model, audio: Audio, song: SongInfo) -> SingingFeatures:
+    """The singing-face network's inputs for a whole song, and the mouth weights.
+
+    `features` [T frames, D_in channels named by the model's ``input_names``]: the voice
+    features, song information and mouth estimate the model was trained with, min-max
+    normalised with its training ranges. `mouth` [T, M]: the mouth model's weights in [0, 1]
+    (ARKit mouth and jaw names), which face.nmf_decode puts in front of the decoded face.
+    Both at the model's frame rate.
+    """
+    from .singing import model_parts, singing_inputs
+
+    config, _ = model_parts(model)
+    x, mouth = singing_inputs(model, audio.samples, audio.sr, song)
+    meta = {"audio": audio.name, "song": song.source, "model": config["train"]["takes"]}
+    return SingingFeatures(features=Track(fps=config["fps"], channels=list(config["input_names"]), values=x, meta=meta),
+                           mouth=Track(fps=config["fps"], channels=list(config["mouth_channels"]), values=mouth,
+                                       meta=dict(meta)))
+
+
+@node("face.lstm_predict", version=1, output="activations")
+def lstm_predict(model: Model, features: Track, *,
+                 threads: Annotated[int, Param("torch CPU threads", ge=1)] = 2) -> Track:
+    """The LSTM (seed section 4.3) over look-back windows of the features: the NMF activations.
+
+    `activations` [T frames, K channels ``nmf:0 .. nmf:K-1``]: ``H`` of ``X ~= H W^T`` on the
+    model's basis (>= 0). A model trained without NMF predicts the normalised face
+    parameters directly: its channels are ``norm:<name>`` [T, D].
+    """
+    from .singing import activation_channels, check_channels, lstm_activations, model_parts
+
+    config, _ = model_parts(model)
+    check_channels("features", features.channels, config["input_names"])
+    h = lstm_activations(model, features.values, threads=threads)
+    return Track(fps=features.fps, channels=activation_channels(config), values=h, start=features.start,
+                 meta=dict(features.meta))
+
+
+@node("face.nmf_decode", version=1, output="animation")
+def nmf_decode(model: Model, activations: Track, mouth: Track | None = None) -> Track:
+    """Decode activations into the face: ``X = H W^T`` on the model's NMF basis, un-normalised,
+    the mouth weights (optional) in front.
+
+    `animation` [T frames, channels: mouth, non-mouth weights in [0, 1], head yaw/pitch/roll
+    in degrees], at the activations' frame rate. The activations may come from any source
+    on the model's basis, not only face.lstm_predict. For a model trained without NMF the
+    activations are the normalised parameters (``norm:<name>``) and decoding only
+    un-normalises them; activations whose channels are not the model's are an error.
+    """
+    from .singing import activation_channels, check_channels, decode_activations, model_parts
+
+    config, _ = model_parts(model)
+    check_channels("activations", activations.channels, activation_channels(config))
+    if mouth is not None:
+        check_channels("mouth", mouth.channels, config["mouth_channels"])
+        if mouth.fps != activations.fps or mouth.n_frames != activations.n_frames:
+            raise InputError(f"mouth: {mouth.n_frames} frames at {mouth.fps:g} fps for {activations.n_frames} frames "
+                             f"of activations at {activations.fps:g} fps")
+    channels, values = decode_activations(model, activations.values, None if mouth is None else mouth.values)
+    return Track(fps=activations.fps, channels=channels, values=values, start=activations.start,
+                 meta=dict(activations.meta))
+
+
 @node("face.predict_singing", version=1, output="animation")
 def predict_singing(model: Model, audio: Audio, song: SongInfo, *,
                     threads: Annotated[int, Param("torch CPU threads", ge=1)] = 2) -> Track:
     """Face animation for a whole song: mouth weights from the mouth model, non-mouth weights and
-    head yaw/pitch/roll (degrees) from the LSTM, at the model's frame rate."""
-    from .singing import predict_singing as _predict
+    head yaw/pitch/roll (degrees) from the LSTM, at the model's frame rate.
 
-    channels, values = _predict(model, audio.samples, audio.sr, song, threads=threads)
-    return Track(fps=model.config["fps"], channels=channels, values=values,
-                 meta={"audio": audio.name, "song": song.source, "model": model.config["train"]["takes"]})
+    face.singing_features -> face.lstm_predict -> face.nmf_decode in one node (the stages a
+    graph can show and swap one by one).
+    """
+    inputs = singing_features(model, audio, song)
+    return nmf_decode(model, lstm_predict(model, inputs.features, threads=threads), inputs.mouth)
 
 
 @node("face.demo_rig", version=1, output="rig")
@@ -239,6 +308,8 @@ def write_animation(animation: Track, rig: Rig, song: SongInfo | None = None, *,
     else:
         counts = np.full(len(rig.neutral.triangles), 3)
         idx = np.asarray(rig.neutral.triangles).ravel()
+    if neck is not None and len(neck) != 3:
+        raise InputError(f"{path}: neck needs 3 numbers (the head joint's x, y, z), got {list(neck)}")
     if neck is None:
         neck = rig.meta.get("neck") or [float(pts[:, 0].mean()), float(pts[:, 1].min()), float(pts[:, 2].mean())]
     music = None
@@ -283,6 +354,8 @@ def evaluate_singing(dataset: SingerDataset, *,
     """
     from .evaluate import ABLATIONS, evaluate_singers, overall, plot_curves
 
+    if not seeds:
+        raise InputError("seeds: give at least one training seed (the tables average over them)")
     n_singers = len({t.singer for t in dataset.takes})
     n_models = n_singers * (len(ABLATIONS) * len(seeds) + (1 if tempo_song else 0))
     res = evaluate_singers(dataset, train_song=train_song, test_song=test_song, tempo_song=tempo_song,

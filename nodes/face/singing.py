@@ -29,7 +29,9 @@ from .mouth import fit_mouth, predict_mouth
 from .nmf import nmf_decode, nmf_encode, nmf_fit
 
 __all__ = ["SingingTake", "MODEL_KIND", "INPUT_GROUPS", "check_take", "stretch_take",
-           "train_singing", "predict_singing", "StreamingSingingPredictor", "model_parts", "output_channels"]
+           "train_singing", "predict_singing", "singing_inputs", "lstm_activations", "decode_activations",
+           "StreamingSingingPredictor", "model_parts", "output_channels", "activation_channels",
+           "check_channels"]
 
 MODEL_KIND = "kagura.singing_face"
 #: the seed's input groups (Table 4.1 ablates them): voice, song information, mouth shapes
@@ -172,9 +174,9 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     """
     inputs = tuple(inputs)
     if not inputs or set(inputs) - set(INPUT_GROUPS):
-        raise ValueError(f"inputs must be a non-empty subset of {INPUT_GROUPS}, got {inputs}")
+        raise InputError(f"inputs: must be a non-empty subset of {list(INPUT_GROUPS)}, got {list(inputs)}")
     if "mouth" in inputs and "sing" not in inputs:
-        raise ValueError("the mouth features are estimated from the voice: 'mouth' needs 'sing'")
+        raise InputError(f"inputs {list(inputs)}: the mouth features are estimated from the voice: 'mouth' needs 'sing'")
     if not takes:
         raise InputError("no takes to train on")
     fps = float(takes[0].fps)
@@ -250,12 +252,28 @@ def _lstm_state(arrays):
     return {k[5:]: v for k, v in arrays.items() if k.startswith("lstm.")}
 
 
+def _activations(config, arrays, y):
+    """Network outputs [shape=(T, K)] (tanh, in [-1, 1]) -> the activations the decoder takes.
+
+    With NMF, the network predicts ``H`` scaled to [0, 1] by its training maximum; negative
+    outputs have no meaning as activations and are cut to 0.
+    """
+    if config["nmf_k"]:
+        return np.clip(y, 0.0, None) * arrays["h_scale"]
+    return y
+
+
+def _denormalise(config, arrays, h):
+    """Activations [shape=(T, K)] -> face parameters in capture units [shape=(T, D)]:
+    ``X = H W^T`` (seed section 4.3; NOTES.md section 2), then the min-max normaliser inverted."""
+    if config["nmf_k"]:
+        h = nmf_decode(h, arrays["nmf_W"])
+    return invert_minmax(h, arrays["out_lo"], arrays["out_hi"])
+
+
 def _decode(config, arrays, y):
     """Network outputs [shape=(T, K)] -> face parameters in capture units [shape=(T, D)]."""
-    if config["nmf_k"]:
-        h = np.clip(y, 0.0, None) * arrays["h_scale"]
-        y = nmf_decode(h, arrays["nmf_W"])
-    return invert_minmax(y, arrays["out_lo"], arrays["out_hi"])
+    return _denormalise(config, arrays, _activations(config, arrays, y))
 
 
 def output_channels(config) -> list[str]:
@@ -263,16 +281,37 @@ def output_channels(config) -> list[str]:
     return list(config["mouth_channels"]) + list(config["targets"])
 
 
-def _clip_weights(config, values):
+def activation_channels(config) -> list[str]:
+    """Channel names of the activations: ``nmf:0 .. nmf:K-1``, or, for a model trained without
+    NMF, ``norm:<target>`` (the normalised face parameters, which the network predicts directly)."""
+    if config["nmf_k"]:
+        return [f"nmf:{k}" for k in range(int(config["nmf_k"]))]
+    return [f"norm:{t}" for t in config["targets"]]
+
+
+def check_channels(what: str, got, want) -> None:
+    """InputError unless a track's channels are the ones a model stage expects, in order."""
+    got, want = list(got), list(want)
+    if got == want:
+        return
+    i = next(i for i in range(max(len(got), len(want))) if got[i:i + 1] != want[i:i + 1])
+    have = repr(got[i]) if i < len(got) else "missing"
+    expect = repr(want[i]) if i < len(want) else "no channel"
+    raise InputError(f"{what}: channel {i} is {have} where the model has {expect} ({len(got)} channels, the "
+                     f"model's {len(want)}): made with another model?")
+
+
+def _clip_weights(config, values, channels=None):
     """Blendshape weights to [0, 1] (head angles untouched)."""
-    n_w = len(output_channels(config)) - len(HEAD_CHANNELS)
+    n_w = len(channels if channels is not None else output_channels(config)) - len(HEAD_CHANNELS)
     values[:, :n_w] = np.clip(values[:, :n_w], 0.0, 1.0)
     return values
 
 
-def predict_singing(model, audio: np.ndarray, sr: int, song: SongInfo, *, n_frames: int | None = None,
-                    threads: int = 2) -> tuple[list[str], np.ndarray]:
-    """Face animation for a whole song (offline).
+def singing_inputs(model, audio: np.ndarray, sr: int, song: SongInfo, *,
+                   n_frames: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The network's inputs and the mouth weights for a whole song (the first stage of
+    :func:`predict_singing`).
 
     Parameters
     ----------
@@ -287,10 +326,10 @@ def predict_singing(model, audio: np.ndarray, sr: int, song: SongInfo, *, n_fram
 
     Returns
     -------
-    channels : list of str
-        :func:`output_channels` (mouth, non-mouth, head yaw/pitch/roll).
-    values : np.ndarray [shape=(n_frames, C), float32]
-        weights in [0, 1], head angles in degrees.
+    x : np.ndarray [shape=(T, D_in)]
+        min-max normalised inputs (training ranges), columns ``config["input_names"]``.
+    mouth : np.ndarray [shape=(T, M), float32]
+        mouth weights in [0, 1] from the mouth model, columns ``config["mouth_channels"]``.
     """
     config, arrays = model_parts(model)
     cfg = FeatureConfig(**config["features"])
@@ -303,12 +342,96 @@ def predict_singing(model, audio: np.ndarray, sr: int, song: SongInfo, *, n_fram
     mouth_params = {"coef": arrays["mouth_coef"], "offsets": np.asarray(config["mouth_offsets"])}
     mouth = predict_mouth(voice_n, mouth_params)
     raw = _raw_inputs(voice_n, song, n, fps, config["inputs"], mouth_params, config["song"])
-    x = apply_minmax(raw, arrays["in_lo"], arrays["in_hi"])
+    return apply_minmax(raw, arrays["in_lo"], arrays["in_hi"]), mouth
+
+
+def lstm_activations(model, x: np.ndarray, *, threads: int = 2) -> np.ndarray:
+    """The LSTM's prediction for a whole input sequence (seed section 4.3).
+
+    Parameters
+    ----------
+    model : dict or Model
+    x : np.ndarray [shape=(T, D_in)]
+        normalised inputs (:func:`singing_inputs`).
+
+    Returns
+    -------
+    h : np.ndarray [shape=(T, K)]
+        NMF activations ``H`` of ``X ~= H W^T`` (>= 0, in the basis' units), channels
+        :func:`activation_channels`; for a model trained without NMF, the normalised face
+        parameters [shape=(T, D)] themselves.
+    """
+    config, arrays = model_parts(model)
+    x = np.asarray(x)
+    if x.ndim != 2 or x.shape[1] != len(arrays["in_lo"]):
+        raise InputError(f"network inputs of shape {x.shape}; the model takes {len(arrays['in_lo'])} per frame")
     L = config["lstm"]
-    y = _lstm.predict_lstm(_lstm_state(arrays), x, len(arrays["h_scale"]) if config["nmf_k"] else len(config["targets"]),
+    y = _lstm.predict_lstm(_lstm_state(arrays), x, len(activation_channels(config)),
                            look_back=L["look_back"], hidden=L["hidden"], layers=L["layers"], threads=threads)
-    values = np.concatenate([mouth, _decode(config, arrays, y)], axis=1)
-    return output_channels(config), _clip_weights(config, values).astype(np.float32)
+    return _activations(config, arrays, y)
+
+
+def decode_activations(model, h: np.ndarray, mouth: np.ndarray | None = None) -> tuple[list[str], np.ndarray]:
+    """Face parameters from activations: ``X = H W^T`` on the model's NMF basis, un-normalised
+    (seed section 4.3), the mouth weights in front; blendshape weights clipped to [0, 1].
+
+    A model trained without NMF decodes by un-normalising alone (its activations are the
+    normalised parameters), so one graph serves both kinds of model.
+
+    Parameters
+    ----------
+    model : dict or Model
+    h : np.ndarray [shape=(T, K)]
+        activations (:func:`lstm_activations`, or any other source on the same basis, e.g.
+        :func:`kagura.nodes.face.nmf.nmf_encode` of a capture).
+    mouth : np.ndarray [shape=(T, M)] or None
+        mouth weights, columns ``config["mouth_channels"]``; None leaves them out.
+
+    Returns
+    -------
+    channels : list of str
+        ``config["mouth_channels"]`` (with `mouth`), the non-mouth weights, head yaw/pitch/roll.
+    values : np.ndarray [shape=(T, C), float32]
+        weights in [0, 1], head angles in degrees.
+    """
+    config, arrays = model_parts(model)
+    h = np.asarray(h)
+    k = len(activation_channels(config))
+    if h.ndim != 2 or h.shape[1] != k:
+        raise InputError(f"activations of shape {h.shape}; the model decodes {k} per frame")
+    parts, channels = [_denormalise(config, arrays, h)], list(config["targets"])
+    if mouth is not None:
+        mouth = np.asarray(mouth)
+        if mouth.shape != (len(h), len(config["mouth_channels"])):
+            raise InputError(f"mouth weights of shape {mouth.shape} for {len(h)} frames of activations; the model "
+                             f"has {len(config['mouth_channels'])} mouth channels")
+        parts.insert(0, mouth)
+        channels = list(config["mouth_channels"]) + channels
+    values = np.concatenate(parts, axis=1)
+    return channels, _clip_weights(config, values, channels).astype(np.float32)
+
+
+def predict_singing(model, audio: np.ndarray, sr: int, song: SongInfo, *, n_frames: int | None = None,
+                    threads: int = 2) -> tuple[list[str], np.ndarray]:
+    """Face animation for a whole song (offline): :func:`singing_inputs`, then
+    :func:`lstm_activations`, then :func:`decode_activations`.
+
+    Parameters
+    ----------
+    model, audio, sr, song, n_frames :
+        as :func:`singing_inputs`.
+    threads : int
+        torch CPU threads.
+
+    Returns
+    -------
+    channels : list of str
+        :func:`output_channels` (mouth, non-mouth, head yaw/pitch/roll).
+    values : np.ndarray [shape=(n_frames, C), float32]
+        weights in [0, 1], head angles in degrees.
+    """
+    x, mouth = singing_inputs(model, audio, sr, song, n_frames=n_frames)
+    return decode_activations(model, lstm_activations(model, x, threads=threads), mouth)
 
 
 class StreamingSingingPredictor:
@@ -343,7 +466,7 @@ class StreamingSingingPredictor:
         self._past = max(0, -int(min(self.config["mouth_offsets"])))
         L = self.config["lstm"]
         self._look_back = L["look_back"]
-        n_out = len(self.arrays["h_scale"]) if self.config["nmf_k"] else len(self.config["targets"])
+        n_out = len(activation_channels(self.config))
         self._net = _lstm.LSTMRunner(_lstm_state(self.arrays), len(self.arrays["in_lo"]), n_out,
                                      hidden=L["hidden"], layers=L["layers"], threads=threads)
         self._voice = np.zeros((0, len(self.arrays["voice_lo"])), dtype=np.float32)  # normalised, recent

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kagura.runner.errors import InputError
 from ..audio.song import SongInfo
 from .arkit import ARKIT_52, HEAD_CHANNELS
 
@@ -380,9 +381,9 @@ def make_take(singer: str, song: str, *, seed: int = 0, fps: float = 30.0, sr: i
     (55, 24000)
     """
     if singer not in SINGERS:
-        raise ValueError(f"unknown singer {singer!r}; known: {sorted(SINGERS)}")
+        raise InputError(f"unknown demo singer {singer!r}; known: {sorted(SINGERS)}")
     if song not in SONGS:
-        raise ValueError(f"unknown song {song!r}; known: {sorted(SONGS)}")
+        raise InputError(f"unknown demo song {song!r}; known: {sorted(SONGS)}")
     score, vowels, cons = make_score(song, seed=seed, tempo_scale=tempo_scale, bars=bars)
     perf = perform(score, singer, seed=seed)
     audio = synth_voice(perf, vowels, cons, score, singer, sr=sr, seed=seed)

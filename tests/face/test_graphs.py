@@ -30,7 +30,7 @@ def test_prediction_graph_from_wav_midi_and_model_file(tmp_path, small_model, ai
     assert res.ok, {k: r.status for k, r in res.records.items()}
     stage = out / "singing" / "aiko_song_b.usda"
     assert stage.is_file() and validate_stage(stage) == []
-    anim = res.outputs_of("predict")["animation"]
+    anim = res.outputs_of("decode")["animation"]
     assert anim.values.shape == (180, 55) and anim.fps == 30.0
     assert np.all((anim.values[:, :52] >= 0) & (anim.values[:, :52] <= 1))
     # a second run is a cache hit everywhere
