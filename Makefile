@@ -16,7 +16,8 @@ APT_PACKAGES := python3-venv libgl1 libx11-6 libxrender1 libxfixes3 libxi6 libxk
 DEMO_GRAPHS ?= graphs/hello.yaml graphs/character_transfer.yaml graphs/singing_train.yaml graphs/singing_predict.yaml graphs/dance_mix.yaml
 # live graphs, rendered --fast from recorded input (a performer runs them without --fast)
 DEMO_LIVE_GRAPHS ?= graphs/singing_live.yaml graphs/dance_live.yaml
-export KAGURA_CACHE ?= $(CURDIR)/.cache/kagura
+# the node cache is the CLI's own ($KAGURA_CACHE, else ~/.cache/kagura): a plain `kagura run`
+# after `make demo` finds the demo's results (`kagura cache info` names the one in use)
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
 .PHONY: demo farm-demo live-demo test bench deps clean
@@ -62,6 +63,7 @@ test: $(VENV)/.installed $(BLENDER_VENV)/.installed
 	$(PY) -m pytest -q -p no:cacheprovider tests
 
 bench: $(VENV)/.installed
+	@mkdir -p out/bench
 	@for b in tests/benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b --json out/bench/$$(basename $$b .py).json || exit 1; done
 
 clean:

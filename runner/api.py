@@ -1,25 +1,33 @@
 """The Python API: what the CLI does, for pipeline scripts and DCC shelves."""
 from __future__ import annotations
 
+import errno
 import json
 import os
+import re
 import time
 from pathlib import Path
 
 from . import spec as S
 from .cache import Cache, default_cache_dir
-from .execute import RunResult, compute_keys, run_local
+from .errors import InputError
+from .execute import RunResult, check_paths, compute_keys, run_local
 from .io import atomic_path
 from .progress import Reporter
 
-__all__ = ["load", "validate", "run", "Result", "write_run_report"]
+__all__ = ["load", "validate", "run", "Result", "write_run_report", "report_stem", "writable_out"]
 
 Result = RunResult
 
 
 def load(path, params: dict | None = None, *, out="out", cwd=None) -> S.Graph:
-    """Load and validate a graph file (raises GraphError listing every problem)."""
-    return S.load_graph(path, params, out_dir=out, cwd=cwd)
+    """Load and validate a graph file (raises GraphError listing every problem).
+
+    The graph remembers `out` (as ``graph.out_dir``), so :func:`run` can hold its output
+    files inside that folder."""
+    graph = S.load_graph(path, params, out_dir=out, cwd=cwd)
+    graph.out_dir = Path(cwd or os.getcwd()) / out
+    return graph
 
 
 def validate(path, params: dict | None = None, *, out="out", cwd=None) -> list:
@@ -35,7 +43,7 @@ def validate(path, params: dict | None = None, *, out="out", cwd=None) -> list:
 
 def run(graph, params: dict | None = None, *, out="out", cache="default", jobs: int = 1, force=(),
         executor: str = "local", scheduler: str | None = None, reporter: Reporter | None = None,
-        run_report: bool = True) -> RunResult:
+        run_report: bool = True, write_outside=()) -> RunResult:
     """Run a graph (a Graph or a path to one) and return its Result.
 
     Parameters
@@ -52,9 +60,23 @@ def run(graph, params: dict | None = None, *, out="out", cache="default", jobs: 
     force : iterable of str
         Node names to rerun even when cached.
     executor : {"local", "dask"}
+    write_outside : iterable of str or Path
+        Folders outside `out` that output files may be written under. Without them an output
+        path that resolves outside `out` (``../x``, an absolute path) is refused, as is one
+        onto an input file or the graph file of the same run; checked before anything runs.
+        (A Graph not made by :func:`load` carries no output folder: only overwrites are checked.)
+
+    Raises
+    ------
+    InputError
+        An output path refused as above, `out` not writable, or a cache folder that is not
+        kagura's.
     """
     if not isinstance(graph, S.Graph):
         graph = load(graph, params, out=out)
+    check_paths(graph, getattr(graph, "out_dir", None), write_outside)
+    if run_report or any(ps.kind == "output_file" for inst in graph.nodes.values() for ps in inst.type.params.values()):
+        writable_out(out)
     cache = open_cache(cache, reporter)
     t0 = time.perf_counter()
     if executor == "local":
@@ -76,14 +98,39 @@ def open_cache(cache, reporter: Reporter | None = None) -> Cache:
     (disabled) or a Cache; corrupt entries are reported through `reporter` and recomputed."""
     if isinstance(cache, Cache):
         return cache
-    return Cache(default_cache_dir() if cache == "default" else cache,
-                 on_corrupt=lambda key, why: (reporter or Reporter()).line(
-                     f"warning: cache entry {key[:12]} failed verification ({why}); recomputing"))
+    say = (reporter or Reporter()).line
+    return Cache(default_cache_dir() if cache == "default" else cache, on_warning=say,
+                 on_corrupt=lambda key, why: say(f"warning: cache entry {key[:12]} failed verification ({why}); recomputing"))
+
+
+def writable_out(out) -> Path:
+    """Create the output folder `out` if needed and check that it can be written.
+
+    Raises
+    ------
+    InputError
+        One line naming the folder and why (read-only, not a folder, no permission).
+    """
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES))
+    except OSError as e:
+        raise InputError(f"output folder {out}: cannot write there ({e.strerror or e})") from None
+    return out
+
+
+def report_stem(name) -> str:
+    """The graph's name as a file name for ``runs/``: letters, digits, ``_ . -``, no leading
+    dot, so ``name: ../../x`` or ``name: /etc/x`` stays inside the output folder."""
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name)).lstrip(".")[:120]
+    return stem or "graph"
 
 
 def write_run_report(result: RunResult, out_dir: Path) -> Path:
-    """Write ``run.json`` (and ``runs/<graph>.json``): one record per node (status, seconds,
-    cache key, peak memory)."""
+    """Write ``run.json`` (and ``runs/<graph>.json``, named by :func:`report_stem`): one
+    record per node (status, seconds, cache key, peak memory)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "run.json"
     doc = {"graph": result.graph.name, "file": result.graph.file, "params": result.graph.params,
@@ -94,6 +141,6 @@ def write_run_report(result: RunResult, out_dir: Path) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
     # several graphs may share one output folder (make demo does): each also keeps its own copy
-    with atomic_path(out_dir / "runs" / f"{result.graph.name}.json") as tmp:
+    with atomic_path(out_dir / "runs" / f"{report_stem(result.graph.name)}.json") as tmp:
         tmp.write_text(text)
     return path

@@ -8,6 +8,18 @@ Layout (a plain directory; on a farm, a shared filesystem path)::
                           /out-<port>.npz   its arrays (np.savez, loaded with allow_pickle=False)
       tmp/                                  entries being written
       corrupt/                              entries that failed verification, kept for a look
+      CACHEDIR.TAG                          the marker: this folder is a kagura cache
+
+The cache owns only what it made. The marker (a `CACHEDIR.TAG <https://bford.info/cachedir/>`_,
+which backup tools also skip) is written when kagura creates the folder, or finds it empty;
+``clear`` and ``gc`` refuse a folder without it and remove only kagura-named entries inside,
+never following a symlink. A folder made before the marker existed is *adopted* (the marker
+written) when a run or ``kagura cache info`` opens it and everything in it has kagura's
+layout and names; a folder holding anything else is refused by every command, so
+``--cache ~`` or ``--cache my_project`` never becomes a cache that ``clear`` could empty.
+
+A cache that cannot be written (a read-only mount, another user's folder) is used read-only:
+hits are served, misses computed and not stored, and ``on_warning`` is told once.
 
 Writes are atomic: an entry is written to ``tmp/`` and renamed into place in one
 ``os.rename`` of a directory, which either happens whole or not at all, also when two
@@ -17,8 +29,10 @@ fails is moved to ``corrupt/``, reported, and recomputed: never trusted.
 """
 from __future__ import annotations
 
+import errno
 import json
 import os
+import re
 import shutil
 import time
 import uuid
@@ -28,12 +42,22 @@ from pathlib import Path
 import numpy as np
 
 from . import types as T
-from .errors import CacheCorrupt
+from .errors import CacheCorrupt, InputError
 
-__all__ = ["Cache", "default_cache_dir", "CacheEntryInfo"]
+__all__ = ["Cache", "default_cache_dir", "CacheEntryInfo", "MARKER"]
 
 _MANIFEST = "manifest.json"
 _SCHEMA = 1
+MARKER = "CACHEDIR.TAG"
+_SIGNATURE = "Signature: 8a477f597d28d172789f06886806bc55"
+_MARKER_TEXT = (f"{_SIGNATURE}\n# This folder is a kagura cache, made by kagura (a content-addressed store of\n"
+                "# node outputs). `kagura cache clear` empties it; kagura deletes only in folders with this file.\n")
+_SUBDIRS = ("entries", "tmp", "corrupt")
+# the names kagura gives what it writes (keys are hex digests): anything else is not ours
+_NAMES = {"entries": re.compile(r"[0-9a-f]{2}"), "tmp": re.compile(r"[0-9a-f]{2,}\.\d+\.[0-9a-f]+"),
+          "corrupt": re.compile(r"[0-9a-f]{2,}\.[0-9a-f]+")}
+_ENTRY = re.compile(r"[0-9a-f]{2,}")
+_ENTRY_FILE = re.compile(r"manifest\.json|out-[\w.-]+\.(json|npz)")
 
 
 def default_cache_dir() -> Path:
@@ -65,15 +89,112 @@ def _fsync_dir(path: Path):
         os.close(fd)
 
 
-class Cache:
-    """A cache directory. ``Cache(None)`` is a disabled cache that stores nothing."""
+def _is_real_dir(p: Path) -> bool:
+    return p.is_dir() and not p.is_symlink()
 
-    def __init__(self, root, *, on_corrupt=None):
+
+def _foreign(root: Path) -> str | None:
+    """The first thing under `root` that kagura would not have written (a path relative to
+    `root`), or None when all of it has the cache's layout and names. Symlinks are foreign."""
+    for child in sorted(root.iterdir()):
+        if child.name == MARKER:
+            continue
+        if child.name not in _SUBDIRS or not _is_real_dir(child):
+            return child.name
+        for item in sorted(child.iterdir()):
+            rel = f"{child.name}/{item.name}"
+            if not _NAMES[child.name].fullmatch(item.name) or not _is_real_dir(item):
+                return rel
+            for sub in sorted(item.iterdir()):
+                if child.name == "entries":
+                    if not (_ENTRY.fullmatch(sub.name) and sub.name.startswith(item.name) and _is_real_dir(sub)):
+                        return f"{rel}/{sub.name}"
+                    files = sub.iterdir()
+                else:
+                    files = [sub]
+                for f in files:
+                    if not _ENTRY_FILE.fullmatch(f.name) or f.is_symlink() or not f.is_file():
+                        return str(f.relative_to(root))
+    return None
+
+
+def _has_marker(root: Path) -> bool:
+    """Whether `root` holds kagura's marker (other tools write CACHEDIR.TAG too)."""
+    try:
+        text = (root / MARKER).read_text(errors="replace")[:4096] if (root / MARKER).is_file() else ""
+    except OSError:
+        return False
+    return text.startswith(_SIGNATURE) and "kagura cache" in text
+
+
+def _remove_tree(p: Path) -> None:
+    """Remove a directory kagura wrote; a symlink is unlinked, never followed."""
+    if p.is_symlink() or not p.is_dir():
+        p.unlink(missing_ok=True)
+    else:
+        shutil.rmtree(p, ignore_errors=True)
+
+
+class Cache:
+    """A cache directory. ``Cache(None)`` is a disabled cache that stores nothing.
+
+    Parameters
+    ----------
+    root : str or Path or None
+    on_corrupt : callable(key, why), optional
+        Told about each entry that failed verification (it is recomputed).
+    on_warning : callable(text), optional
+        Told once when the cache turns out read-only.
+    adopt : bool
+        Write the marker into a folder without one whose content all has the cache's layout
+        (a cache made by an older kagura). ``clear`` and ``gc`` open with False.
+
+    Raises
+    ------
+    InputError
+        `root` exists and holds files kagura did not write (or, with ``adopt=False``, has no
+        marker).
+    """
+
+    def __init__(self, root, *, on_corrupt=None, on_warning=None, adopt: bool = True):
         self.root = Path(root) if root is not None else None
         self.on_corrupt = on_corrupt or (lambda key, why: None)
+        self.on_warning = on_warning or (lambda text: None)
+        self.read_only = False
         if self.root is not None:
-            for sub in ("entries", "tmp", "corrupt"):
-                (self.root / sub).mkdir(parents=True, exist_ok=True)
+            self._claim(adopt)
+
+    def _claim(self, adopt: bool):
+        root = self.root
+        if root.exists() and not root.is_dir():
+            raise InputError(f"cache {root}: not a folder")
+        marked = _has_marker(root)
+        if not marked and root.is_dir() and any(root.iterdir()):
+            bad = _foreign(root)
+            if bad is not None:
+                raise InputError(f"cache {root}: not a kagura cache (no {MARKER}, and it holds {bad}, which kagura "
+                                 "did not write); name a new or empty folder, or a kagura cache")
+            if not adopt:
+                raise InputError(f"cache {root}: no {MARKER} (made by an older kagura?); `kagura cache info "
+                                 f"--cache {root}` adopts it when everything in it is kagura's")
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+            if not marked:
+                (root / MARKER).write_text(_MARKER_TEXT)
+            for sub in _SUBDIRS:
+                (root / sub).mkdir(exist_ok=True)
+            if not os.access(root / "tmp", os.W_OK | os.X_OK):
+                raise PermissionError(errno.EACCES, os.strerror(errno.EACCES))
+        except OSError as e:
+            if e.errno not in (errno.EACCES, errno.EPERM, errno.EROFS):
+                raise
+            self._go_read_only(e)
+
+    def _go_read_only(self, e: OSError):
+        if not self.read_only:
+            self.read_only = True
+            self.on_warning(f"warning: cache {self.root} is read-only ({e.strerror}): cached results are used, "
+                            "new ones are not stored")
 
     @property
     def enabled(self) -> bool:
@@ -88,10 +209,17 @@ class Cache:
     # ------------------------------------------------------------------ write
     def put(self, key: str, node_type: str, outputs: dict, extra: dict | None = None) -> None:
         """Store {port: value} under `key` atomically (no-op if the key is already stored)."""
-        if not self.enabled or self.has(key):
+        if not self.enabled or self.read_only or self.has(key):
             return
         tmp = self.root / "tmp" / f"{key}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
-        tmp.mkdir(parents=True)
+        try:
+            tmp.mkdir(parents=True)
+        except OSError as e:
+            # made read-only while we run (or never writable to this user): keep computing
+            if e.errno not in (errno.EACCES, errno.EPERM, errno.EROFS):
+                raise
+            self._go_read_only(e)
+            return
         try:
             files = {}
             ports = {}
@@ -191,36 +319,55 @@ class Cache:
         out = []
         if not self.enabled:
             return out
-        for m in (self.root / "entries").glob("*/*/" + _MANIFEST):
+        for d in self._owned("entries"):
+            m = d / _MANIFEST
+            if not m.is_file():
+                continue
             try:
                 info = json.loads(m.read_text())
             except (OSError, ValueError):
-                info = {"key": m.parent.name, "node_type": "?", "created": m.stat().st_mtime}
-            size = sum(f.stat().st_size for f in m.parent.iterdir() if f.is_file())
-            out.append(CacheEntryInfo(info.get("key", m.parent.name), info.get("node_type", "?"),
-                                      info.get("created", 0.0), size))
+                info = {}
+            info = info if isinstance(info, dict) else {}
+            created = info.get("created")
+            created = created if isinstance(created, (int, float)) else m.lstat().st_mtime
+            size = sum(f.lstat().st_size for f in d.iterdir() if f.is_file() and not f.is_symlink())
+            out.append(CacheEntryInfo(d.name, str(info.get("node_type", "?")), created, size))
         return out
+
+    def _owned(self, sub: str) -> list[Path]:
+        """What kagura wrote directly under `sub` (an entry's folder for ``entries``): only
+        real folders with kagura's names, so a symlink or a stranger's file is never touched."""
+        top = self.root / sub
+        if not _is_real_dir(top):
+            return []
+        if sub != "entries":
+            return [p for p in top.iterdir() if _NAMES[sub].fullmatch(p.name) and _is_real_dir(p)]
+        return [e for d in top.iterdir() if _NAMES["entries"].fullmatch(d.name) and _is_real_dir(d)
+                for e in d.iterdir() if _ENTRY.fullmatch(e.name) and _is_real_dir(e)]
 
     def gc(self, older_than_s: float) -> tuple[int, int]:
         """Remove entries created more than `older_than_s` ago, stale temp dirs and
         quarantined entries. Returns (entries removed, bytes freed)."""
         now = time.time()
         n = freed = 0
+        owned = {e.name for e in self._owned("entries")}
         for e in self.entries():
-            if now - e.created > older_than_s:
-                shutil.rmtree(self._dir(e.key), ignore_errors=True)
+            if e.key in owned and now - e.created > older_than_s:
+                _remove_tree(self._dir(e.key))
                 n += 1
                 freed += e.size
         for sub in ("tmp", "corrupt"):
-            for p in (self.root / sub).iterdir():
+            for p in self._owned(sub):
                 # a temp dir younger than an hour may belong to a run in progress
-                if sub == "corrupt" or now - p.stat().st_mtime > 3600:
-                    shutil.rmtree(p, ignore_errors=True)
+                if sub == "corrupt" or now - p.lstat().st_mtime > 3600:
+                    _remove_tree(p)
         return n, freed
 
     def clear(self) -> int:
-        n = len(self.entries())
-        for sub in ("entries", "tmp", "corrupt"):
-            shutil.rmtree(self.root / sub, ignore_errors=True)
-            (self.root / sub).mkdir(parents=True, exist_ok=True)
+        """Remove every entry, temp dir and quarantined entry; returns the entries removed."""
+        n = 0
+        for sub in _SUBDIRS:
+            for p in self._owned(sub):
+                _remove_tree(p)
+                n += sub == "entries"
         return n

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import sys
@@ -45,6 +46,12 @@ def _add_graph_args(p, out=True):
         p.add_argument("--out", default="out", help="output folder (default: out)")
 
 
+def _add_write_outside(p):
+    p.add_argument("--write-outside", action="append", default=[], metavar="DIR",
+                   help="let output files be written under DIR, outside --out (repeatable; without it an "
+                        "output path that resolves outside --out is refused)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from kagura import __version__
 
@@ -62,6 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="append", default=[], metavar="NODE", help="rerun NODE even if cached (repeatable)")
     p.add_argument("--executor", choices=("local", "dask"), default="local")
     p.add_argument("--scheduler", default=None, help="dask scheduler address (default: a LocalCluster on 127.0.0.1)")
+    _add_write_outside(p)
     p.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
 
     p = sub.add_parser("live", help="tick a graph's live nodes at a fixed frame rate",
@@ -78,6 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=None, help="stop after this many frames")
     p.add_argument("--fast", action="store_true",
                    help="do not pace frames by the clock (same frame times: renders a recorded performance quickly)")
+    _add_write_outside(p)
     p.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
 
     p = sub.add_parser("validate", help="check a graph without running it")
@@ -92,7 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_graph_args(p, out=False)
     p.add_argument("-o", "--output", default=None, help="file to write: .dot, .svg or .png (default: print DOT)")
 
-    p = sub.add_parser("cache", help="inspect or clean the cache")
+    p = sub.add_parser("cache", help="inspect or clean the cache",
+                       description="info names the cache in use and what it holds (and adopts a cache made by an "
+                       "older kagura, whose folder holds only kagura's entries); gc and clear remove only what kagura "
+                       f"wrote, in a folder with its marker file (CACHEDIR.TAG), and refuse any other folder.")
     p.add_argument("action", choices=("info", "gc", "clear"))
     p.add_argument("--cache", default=None, help="cache folder")
     p.add_argument("--older-than", type=_parse_duration, default=_parse_duration("30d"),
@@ -123,11 +135,12 @@ def _print_errors(e, stream=sys.stderr):
 
 def _load_graph(args):
     """The graph of a run/live command line, or None after printing every problem."""
+    from .api import load
     from .errors import GraphError
-    from .spec import load_graph, parse_overrides
+    from .spec import parse_overrides
 
     try:
-        return load_graph(args.graph, parse_overrides(args.sets), out_dir=args.out)
+        return load(args.graph, parse_overrides(args.sets), out=args.out)
     except GraphError as e:
         _print_errors(e)
         return None
@@ -151,7 +164,8 @@ def _cmd_run(args) -> int:
     cache = None if args.no_cache else (args.cache or "default")
     try:
         result = run(graph, out=args.out, cache=cache, jobs=args.jobs, force=args.force,
-                     executor=args.executor, scheduler=args.scheduler, reporter=reporter)
+                     executor=args.executor, scheduler=args.scheduler, reporter=reporter,
+                     write_outside=args.write_outside)
     except KeyError as e:
         print(f"kagura run: {e.args[0]}", file=sys.stderr)
         return EXIT_INVALID
@@ -170,7 +184,8 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_live(args) -> int:
-    from .api import open_cache
+    from .api import open_cache, writable_out
+    from .execute import check_paths
     from .live import live_parts, run_live, write_live_report
     from .progress import Reporter
 
@@ -188,9 +203,11 @@ def _cmd_live(args) -> int:
               file=sys.stderr)
         return EXIT_INVALID
     for flag, value in (("--fps", args.fps), ("--frames", args.frames), ("--duration", args.duration)):
-        if value is not None and not value > 0:
-            print(f"kagura live: {flag} must be positive, got {value}", file=sys.stderr)
+        if value is not None and not (value > 0 and math.isfinite(value)):
+            print(f"kagura live: {flag} must be positive and finite, got {value}", file=sys.stderr)
             return EXIT_INVALID
+    check_paths(graph, graph.out_dir, args.write_outside)
+    writable_out(args.out)
     cache = open_cache(None if args.no_cache else (args.cache or "default"), reporter)
     result = run_live(graph, cache, fps=args.fps, duration=args.duration, frames=args.frames,
                       realtime=not args.fast, jobs=args.jobs, reporter=reporter)
@@ -299,11 +316,14 @@ def _cmd_graph(args) -> int:
 def _cmd_cache(args) -> int:
     from .cache import Cache, default_cache_dir
 
-    cache = Cache(args.cache or default_cache_dir())
+    # only info adopts a cache made before the marker; gc and clear delete, so they never guess
+    cache = Cache(args.cache or default_cache_dir(), adopt=args.action == "info")
     if args.action == "info":
         entries = cache.entries()
         total = sum(e.size for e in entries)
-        print(f"cache: {cache.root}\nentries: {len(entries)}\nsize: {total / 2**20:.1f} MiB")
+        source = "--cache" if args.cache else "$KAGURA_CACHE" if os.environ.get("KAGURA_CACHE") else "the user cache dir"
+        ro = " (read-only: hits are used, nothing is stored)" if cache.read_only else ""
+        print(f"cache: {cache.root} (from {source}){ro}\nentries: {len(entries)}\nsize: {total / 2**20:.1f} MiB")
         by_type: dict = {}
         for e in entries:
             n, s = by_type.get(e.node_type, (0, 0))
@@ -334,11 +354,24 @@ def main(argv=None) -> int:
     handler = {"run": _cmd_run, "validate": _cmd_validate, "nodes": _cmd_nodes, "describe": _cmd_describe,
                "graph": _cmd_graph, "cache": _cmd_cache, "farm": _cmd_farm,
                "live": _cmd_live}[args.command]
+    from .errors import KaguraError
+
     try:
-        return handler(args)
+        code = handler(args)
+        sys.stdout.flush()
+        return code
     except KeyboardInterrupt:
         print("kagura: interrupted", file=sys.stderr)
         return 130
+    except KaguraError as e:
+        # a user's mistake found outside any node (a path, a cache folder): its message alone
+        print(f"kagura {args.command}: {e}", file=sys.stderr)
+        return EXIT_INVALID
+    except BrokenPipeError:
+        # the reader left (`kagura nodes | head -1`): what it read is what it wanted; point
+        # stdout at /dev/null so the interpreter's last flush does not complain either
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ import contextvars
 import hashlib
 import json
 import os
+import stat
 import threading
 import time
 import traceback
@@ -35,21 +36,43 @@ from .progress import Reporter, current_node, current_run_info
 from .spec import Graph, NodeInstance, Ref
 
 __all__ = ["compute_keys", "NodeRecord", "RunResult", "run_local", "run_node", "FileDigests", "new_records",
-           "cached_outputs", "file_outputs_intact", "error_text", "RSS_SAMPLER"]
+           "cached_outputs", "file_outputs_intact", "error_text", "RSS_SAMPLER", "check_paths", "regular_file"]
 
 STATUSES = ("ran", "cached", "failed", "skipped")
 
 
+_SPECIAL = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
+            (stat.S_ISBLK, "a block device"))
+
+
+def regular_file(path: str) -> os.stat_result:
+    """``os.stat(path)`` of a regular file or folder; anything else is refused before it is
+    opened (a FIFO blocks the reader forever, ``/dev/zero`` never ends).
+
+    Raises
+    ------
+    InputError
+        `path` is (or links to) a FIFO, socket or device.
+    """
+    st = os.stat(path)
+    for test, kind in _SPECIAL:
+        if test(st.st_mode):
+            raise InputError(f"{path}: {kind}, not a regular file (kagura reads only files and folders)")
+    return st
+
+
 class FileDigests:
-    """Content digests of input files, memoised on (size, mtime) within a process."""
+    """Content digests of input files, memoised on (size, mtime) within a process.
+
+    Special files are refused (:func:`regular_file`); inside a folder only regular files count."""
 
     def __init__(self):
         self._memo: dict = {}
         self._lock = threading.Lock()
 
     def __call__(self, path: str) -> str:
-        st = os.stat(path)
-        if os.path.isdir(path):
+        st = regular_file(path)
+        if stat.S_ISDIR(st.st_mode):
             parts = []
             for p in sorted(Path(path).rglob("*")):
                 if p.is_file():
@@ -74,7 +97,10 @@ def _canonical_params(inst: NodeInstance, digests) -> dict:
         spec = inst.type.params[name]
         if spec.kind == "input_file" and value is not None:
             # content, not name: a moved or touched file does not rerun, an edited one does
-            out[name] = {"file_digest": digests(value) if os.path.exists(value) else f"missing:{value}"}
+            try:
+                out[name] = {"file_digest": digests(value) if os.path.exists(value) else f"missing:{value}"}
+            except InputError as e:
+                raise InputError(f"{inst.loc.file}:{inst.loc.line}: node {inst.name!r}, {name}: {e}") from None
         else:
             out[name] = value
     return out
@@ -140,13 +166,18 @@ class RunResult:
         return c
 
     def outputs_of(self, node: str) -> dict:
+        """{port: value} of `node`: kept from the run, else loaded from the cache, else (an
+        entry found corrupt, or removed since) computed again from its inputs and stored."""
         if node not in self.values:
             rec = self.records[node]
             if rec.status not in ("ran", "cached"):
                 raise KeyError(f"node {node!r} did not produce outputs (status: {rec.status})")
             got = self.cache.get(self.keys[node])
             if got is None:
-                raise KeyError(f"outputs of {node!r} are not in the cache")
+                inst = self.graph.nodes[node]
+                got = run_node(inst, inst.gather_inputs(lambda r: self.outputs_of(r.node)[r.port]))
+                if inst.type.cache:
+                    self.cache.put(self.keys[node], inst.type.name, got, {"node": node, "graph": self.graph.name})
             self.values[node] = got
         return self.values[node]
 
@@ -246,6 +277,51 @@ def cached_outputs(inst: NodeInstance, key: str, cache: Cache) -> tuple[bool, di
     return True, got
 
 
+def check_paths(graph: Graph, out_dir=None, write_outside=()) -> None:
+    """Refuse, before anything runs, output files that would land outside `out_dir` (unless
+    under one of the `write_outside` folders) or onto an input of the same run.
+
+    Paths are compared resolved (symlinks followed), so ``out/../../x``, an absolute path
+    and a link into an input folder are all seen for what they are.
+
+    Parameters
+    ----------
+    graph : Graph
+    out_dir : str or Path, optional
+        The run's output folder; None skips the outside check (only overwrites are refused).
+    write_outside : iterable of str or Path
+        Folders outside `out_dir` that output files may be written under (the explicit opt-in).
+
+    Raises
+    ------
+    InputError
+        One line per offending output, naming its node, parameter and graph line (and, for an
+        overwrite, the input's).
+    """
+    def files(kind):
+        for inst in graph.nodes.values():
+            for pname, ps in inst.type.params.items():
+                if ps.kind == kind and isinstance(inst.params.get(pname), str):
+                    yield inst, pname, inst.params[pname]
+
+    inputs = {os.path.realpath(graph.file): f"the graph file {graph.file}"} if graph.file else {}
+    for inst, pname, value in files("input_file"):
+        inputs.setdefault(os.path.realpath(value),
+                          f"the input {value} of node {inst.name!r}, {pname} ({inst.loc.file}:{inst.loc.line})")
+    allowed = [Path(os.path.realpath(d)) for d in ([out_dir] if out_dir is not None else []) + list(write_outside)]
+    problems = []
+    for inst, pname, value in files("output_file"):
+        real = os.path.realpath(value)
+        where = f"{inst.loc.file}:{inst.loc.line}: node {inst.name!r}, {pname}"
+        if real in inputs:
+            problems.append(f"{where}: output {value} would overwrite {inputs[real]}")
+        elif out_dir is not None and not any(Path(real).is_relative_to(d) for d in allowed):
+            problems.append(f"{where}: output {value} is outside the output folder {out_dir} "
+                            "(--write-outside DIR allows writing under DIR)")
+    if problems:
+        raise InputError("\n".join(problems))
+
+
 def run_node(inst: NodeInstance, inputs: dict) -> dict:
     """Call one node and check its outputs against its declared types."""
     outputs = inst.type.call(inputs, dict(inst.params))
@@ -297,21 +373,27 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
             result.values[n] = got
         records[n].status = "cached"
     # a node that runs needs its cached inputs: load (and so verify) them now, and rerun any
-    # upstream whose entry turns out corrupt, transitively
+    # upstream whose entry turns out corrupt, transitively; the graph's outputs are loaded too,
+    # so a corrupt one is recomputed in this run rather than found missing after it
     run_set = set(to_run)
     work = list(to_run)
+
+    def need(u: str):
+        if u in run_set or u in result.values or u in live:
+            return
+        got = cache.get(keys[u])
+        if got is None:
+            run_set.add(u)
+            records[u].status = "pending"
+            work.append(u)
+        else:
+            result.values[u] = got
+
+    for ref in graph.outputs.values():
+        need(ref.node)
     while work:
-        n = work.pop()
-        for u in graph.nodes[n].upstream():
-            if u in run_set or u in result.values:
-                continue
-            got = cache.get(keys[u])
-            if got is None:
-                run_set.add(u)
-                records[u].status = "pending"
-                work.append(u)
-            else:
-                result.values[u] = got
+        for u in graph.nodes[work.pop()].upstream():
+            need(u)
     total = len(order)
     done_count = [total - len(run_set)]
     n_cached = sum(r.status == "cached" for r in records.values())
@@ -326,6 +408,7 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
         rec = records[n]
         slot = RSS_SAMPLER.begin()
         t0 = time.perf_counter()
+        reporter.node_started(n)
         token = current_node.set((reporter, n))
         info_token = current_run_info.set({"graph": graph.name, "graph_file": graph.file, "node": n,
                                            "node_type": inst.type.name, "cache_key": keys[n]})

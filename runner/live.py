@@ -216,8 +216,25 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
         result.error = f"the batch part failed ({bad}); the live loop did not start"
         result.stop_reason = "error"
         return result
+    started = _start_live_nodes(graph, live_nodes, batch, result, reporter)
+    if started is None:
+        return result
+    loop = _Loop(graph, live_nodes, *started, result, reporter, limit=limit, realtime=realtime,
+                 status_every_s=status_every_s)
+    loop.run()
+    loop.record_stats()
+    _close_all(graph, live_nodes, loop.objects, result, reporter, loop.static, loop.wired)
+    _run_after(graph, after_nodes, result, reporter)
+    return result
 
-    # instantiate, and resolve each input once: a batch value or a live node's port
+
+def _start_live_nodes(graph: Graph, live_nodes: list[str], batch: RunResult, result: LiveResult, reporter):
+    """Instantiate the live nodes and resolve each input once: a batch value or a live node's port.
+
+    Returns ``(objects, static, wired, sources)``: the node objects, their inputs from the batch
+    part, their inputs from live nodes (``port: (refs, is_list)``) and the event sources; or
+    None when a node could not start (`result` says why; those started are closed).
+    """
     objects, static, wired, sources = {}, {}, {}, []
     for n in live_nodes:
         inst = graph.nodes[n]
@@ -229,7 +246,7 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
             result.traceback = error_text(e)[1]
             result.stop_reason = "error"
             _close_all(graph, [m for m in live_nodes if m in objects], objects, result, reporter)
-            return result
+            return None
         wired[n] = {}
         for port, ref in inst.inputs.items():
             refs = ref if isinstance(ref, list) else [ref]
@@ -239,102 +256,139 @@ def run_live(graph: Graph, cache: Cache, *, fps: float = 60.0, duration: float |
                                        ports=set(inst.inputs) - set(wired[n]))
         if callable(getattr(objects[n], "poll", None)):
             sources.append(n)
+    return objects, static, wired, sources
 
-    tick_s = {n: [] for n in live_nodes}
-    outputs: dict = {}
-    # one row per node, resolved once: the per-frame loop does no lookups it can avoid
-    plan = [(n, objects[n].tick, static[n], [(p, refs, many) for p, (refs, many) in wired[n].items()],
-             _single_port(graph.nodes[n]), tick_s[n]) for n in live_nodes]
-    clock, set_node, reset_node = time.perf_counter, current_node.set, current_node.reset
-    period = 1.0 / fps
-    reporter.line(f"live: {len(live_nodes)} live node{'s' * (len(live_nodes) != 1)} at {fps:g} fps"
-                  f"{'' if realtime else ' (fast: not paced by the clock)'}"
-                  + (f", {limit} frames" if limit is not None else ", Ctrl-C stops"))
-    k = 0
-    current = None
-    start = time.perf_counter()
-    frame_t = [0.0]
-    clock_token = _LOOP_CLOCK.set((lambda: time.perf_counter() - start) if realtime else (lambda: frame_t[0]))
-    next_status = start + status_every_s
-    try:
-        while limit is None or k < limit:
-            t = frame_t[0] = k * period
-            if realtime:
-                wait = start + t - time.perf_counter()
-                if wait > 0:
-                    time.sleep(wait)
-            stop = None
-            events = []
-            for n in sources:
-                current = n
-                try:
-                    got = objects[n].poll(t) or []
-                except StopLive as s:
-                    stop, got = str(s) or f"{n} stopped", []
-                for item in got:
-                    if isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], (int, float)):
-                        events.append(LiveEvent(float(item[0]), n, item[1]))
-                    else:
-                        events.append(LiveEvent(t, n, item))
-            events.sort(key=lambda e: e.t)
-            for n, tick, fixed, links, single, times in plan:
-                current = n
-                ins = dict(fixed)
-                for port, refs, many in links:
-                    vals = [outputs[r.node][r.port] for r in refs]
-                    ins[port] = vals if many else vals[0]
-                t0 = clock()
-                token = set_node((reporter, n))      # 0.1 us: `note` and `progress` name the node
-                try:
-                    value = tick(t, events, **ins)
-                except StopLive as s:
-                    stop = str(s) or f"{n} stopped"
+
+class _Loop:
+    """The frames of one live run: poll the sources, tick the live nodes, keep to the clock.
+
+    The outcome (frames, stop reason, late and dropped frames, an error naming the node and
+    frame) goes into the run's :class:`LiveResult`; the nodes' last outputs stay in `outputs`.
+    """
+
+    def __init__(self, graph: Graph, live_nodes, objects, static, wired, sources, result: LiveResult,
+                 reporter, *, limit, realtime: bool, status_every_s: float):
+        self.graph, self.live_nodes, self.objects, self.static, self.wired = graph, live_nodes, objects, static, wired
+        self.sources, self.result, self.reporter = sources, result, reporter
+        self.limit, self.realtime, self.status_every_s = limit, realtime, status_every_s
+        self.period = 1.0 / result.fps
+        self.tick_s = {n: [] for n in live_nodes}
+        self.outputs: dict = {}
+        # one row per node, resolved once: the per-frame loop does no lookups it can avoid
+        self.plan = [(n, objects[n].tick, static[n], [(p, refs, many) for p, (refs, many) in wired[n].items()],
+                      _single_port(graph.nodes[n]), self.tick_s[n]) for n in live_nodes]
+        self.current = None      # the node being polled or ticked, named if it raises
+        self.frame_t = 0.0
+        self.start = 0.0
+
+    def run(self) -> None:
+        """Frames until the limit, a StopLive, Ctrl-C or an error."""
+        result, period, limit, realtime = self.result, self.period, self.limit, self.realtime
+        n_live = len(self.live_nodes)
+        self.reporter.line(f"live: {n_live} live node{'s' * (n_live != 1)} at {result.fps:g} fps"
+                           f"{'' if realtime else ' (fast: not paced by the clock)'}"
+                           + (f", {limit} frames" if limit is not None else ", Ctrl-C stops"))
+        k = 0
+        self.start = start = time.perf_counter()
+        clock_token = _LOOP_CLOCK.set((lambda: time.perf_counter() - start) if realtime else (lambda: self.frame_t))
+        next_status = start + self.status_every_s
+        try:
+            while limit is None or k < limit:
+                t = self.frame_t = k * period
+                if realtime:
+                    wait = start + t - time.perf_counter()
+                    if wait > 0:
+                        time.sleep(wait)
+                events, stop = self._poll(t)
+                stop = self._tick(t, events) or stop
+                self.current = None
+                k += 1
+                result.frames += 1
+                if stop is not None:
+                    result.stop_reason = f"stopped by {stop}"
                     break
-                finally:
-                    reset_node(token)
-                    times.append(clock() - t0)
-                outputs[n] = {single: value} if single else graph.nodes[n].type.as_outputs(value)
-            current = None
-            k += 1
-            result.frames += 1
-            if stop is not None:
-                result.stop_reason = f"stopped by {stop}"
-                break
-            now = time.perf_counter()
-            if realtime:
-                behind = now - (start + k * period)
-                if behind > 0:
-                    result.late_frames += 1
-                    skip = int(behind // period)
-                    if limit is not None:
-                        skip = min(skip, limit - k)    # frames past the end were never due
-                    if skip:
-                        result.dropped_frames += skip
-                        k += skip
-            if now >= next_status:
-                next_status = now + status_every_s
-                reporter.status(f"live: frame {result.frames} t={t:.1f}s, {result.dropped_frames} dropped")
-        else:
-            result.stop_reason = f"{limit} frames"
-    except KeyboardInterrupt:
-        result.stop_reason = "interrupted (Ctrl-C)"
-    except Exception as e:  # noqa: BLE001 - one node failed: stop, close everything, report
-        msg, tb = error_text(e)
-        result.error = f"{_where(graph, current)}, frame {k} (t={k * period:.3f}s): {msg}" if current else msg
-        result.traceback = tb
-        result.stop_reason = "error"
-    result.seconds = time.perf_counter() - start
-    _LOOP_CLOCK.reset(clock_token)
-    for n in live_nodes:
-        if n in outputs:
-            result.final[n] = outputs[n]
-        ms = np.asarray(tick_s[n]) * 1000.0
-        result.stats[n] = ({"ticks": int(ms.size), "median_ms": float(np.median(ms)),
-                            "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
-                            "mean_ms": float(ms.mean())} if ms.size else {"ticks": 0})
-    _close_all(graph, live_nodes, objects, result, reporter, static, wired)
-    _run_after(graph, after_nodes, result, reporter)
-    return result
+                now = time.perf_counter()
+                if realtime:
+                    k = self._skip_missed(now, k)
+                if now >= next_status:
+                    next_status = now + self.status_every_s
+                    self.reporter.status(f"live: frame {result.frames} t={t:.1f}s, {result.dropped_frames} dropped")
+            else:
+                result.stop_reason = f"{limit} frames"
+        except KeyboardInterrupt:
+            result.stop_reason = "interrupted (Ctrl-C)"
+        except Exception as e:  # noqa: BLE001 - one node failed: stop, close everything, report
+            msg, tb = error_text(e)
+            if self.current:
+                msg = f"{_where(self.graph, self.current)}, frame {k} (t={k * period:.3f}s): {msg}"
+            result.error, result.traceback = msg, tb
+            result.stop_reason = "error"
+        result.seconds = time.perf_counter() - start
+        _LOOP_CLOCK.reset(clock_token)
+
+    def _poll(self, t: float):
+        """Poll every event source: (the frame's events sorted by time, a source's stop or None)."""
+        stop, events = None, []
+        for n in self.sources:
+            self.current = n
+            try:
+                got = self.objects[n].poll(t) or []
+            except StopLive as s:
+                stop, got = str(s) or f"{n} stopped", []
+            for item in got:
+                # a source may stamp its own arrival time: (t, payload)
+                if isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], (int, float)):
+                    events.append(LiveEvent(float(item[0]), n, item[1]))
+                else:
+                    events.append(LiveEvent(t, n, item))
+        events.sort(key=lambda e: e.t)
+        return events, stop
+
+    def _tick(self, t: float, events: list):
+        """Tick every live node in order, each on this frame's upstream outputs; a StopLive's
+        reason ends the frame (the nodes after it do not tick), else None."""
+        outputs, nodes, reporter = self.outputs, self.graph.nodes, self.reporter
+        clock, set_node, reset_node = time.perf_counter, current_node.set, current_node.reset
+        for n, tick, fixed, links, single, times in self.plan:
+            self.current = n
+            ins = dict(fixed)
+            for port, refs, many in links:
+                vals = [outputs[r.node][r.port] for r in refs]
+                ins[port] = vals if many else vals[0]
+            t0 = clock()
+            token = set_node((reporter, n))      # 0.1 us: `note` and `progress` name the node
+            try:
+                value = tick(t, events, **ins)
+            except StopLive as s:
+                return str(s) or f"{n} stopped"
+            finally:
+                reset_node(token)
+                times.append(clock() - t0)
+            outputs[n] = {single: value} if single else nodes[n].type.as_outputs(value)
+        return None
+
+    def _skip_missed(self, now: float, k: int) -> int:
+        """In real time, count a late frame and skip the frames already past due: the next k."""
+        behind = now - (self.start + k * self.period)
+        if behind > 0:
+            self.result.late_frames += 1
+            skip = int(behind // self.period)
+            if self.limit is not None:
+                skip = min(skip, self.limit - k)    # frames past the end were never due
+            if skip:
+                self.result.dropped_frames += skip
+                k += skip
+        return k
+
+    def record_stats(self) -> None:
+        """Each live node's last outputs and tick times (ms) into the result."""
+        for n in self.live_nodes:
+            if n in self.outputs:
+                self.result.final[n] = self.outputs[n]
+            ms = np.asarray(self.tick_s[n]) * 1000.0
+            self.result.stats[n] = ({"ticks": int(ms.size), "median_ms": float(np.median(ms)),
+                                     "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
+                                     "mean_ms": float(ms.mean())} if ms.size else {"ticks": 0})
 
 
 def _close_all(graph, live_nodes, objects, result: LiveResult, reporter, static=None, wired=None):
@@ -411,7 +465,7 @@ def _run_after(graph, after_nodes, result: LiveResult, reporter):
 def write_live_report(result: LiveResult, out_dir: Path) -> Path:
     """Write ``live.json`` and ``runs/<graph>.live.json`` (and the batch part's ``run.json``)
     under `out_dir`."""
-    from .api import write_run_report
+    from .api import report_stem, write_run_report
 
     write_run_report(result.batch, out_dir)
     doc = {"graph": result.graph.name, "file": result.graph.file, "params": result.graph.params,
@@ -426,6 +480,6 @@ def write_live_report(result: LiveResult, out_dir: Path) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
     # as run.json: several graphs may share one output folder, each keeps its own copy
-    with atomic_path(Path(out_dir) / "runs" / f"{result.graph.name}.live.json") as tmp:
+    with atomic_path(Path(out_dir) / "runs" / f"{report_stem(result.graph.name)}.live.json") as tmp:
         tmp.write_text(text)
     return path

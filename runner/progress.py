@@ -39,6 +39,11 @@ class Reporter:
         self.lock = threading.Lock()
         self._last_plain: dict = {}
         self._bar_shown = False
+        self._node_t0: dict = {}
+
+    def node_started(self, node: str) -> None:
+        """Mark `node`'s start: its progress lines show time since then, not since the run's."""
+        self._node_t0[node] = time.monotonic()
 
     def _write(self, text: str):
         with self.lock:
@@ -69,14 +74,17 @@ class Reporter:
             self._write(text)
 
     def update(self, node: str, desc: str, done: int, total: int | None, started: float):
+        """`done` of `total` steps of `desc` in `node`, whose steps began at `started`
+        (monotonic): the time shown is the node's own, the ETA the steps' rate."""
         if self.quiet:
             return
-        elapsed = time.monotonic() - started
+        now = time.monotonic()
+        elapsed = now - self._node_t0.get(node, started)
         if self.tty:
             if total:
                 frac = min(done / total, 1.0)
                 bar = "#" * int(frac * 24) + "-" * (24 - int(frac * 24))
-                eta = elapsed / frac - elapsed if frac > 0 else 0
+                eta = (now - started) * (1 / frac - 1) if frac > 0 else 0
                 text = f"  {node}: {desc} [{bar}] {done}/{total} {elapsed:.0f}s eta {eta:.0f}s"
             else:
                 text = f"  {node}: {desc} {done} {elapsed:.0f}s"
@@ -85,10 +93,10 @@ class Reporter:
                 self.stream.flush()
                 self._bar_shown = True
         else:
-            # plain lines: at most one every 5 s per node, plus the last step
+            # plain lines: the first (0 steps: the node is at work), then at most one every
+            # 5 s per node, plus the last step
             key = (node, desc)
             last = self._last_plain.get(key, -1e9)
-            now = time.monotonic()
             if now - last >= 5 or (total and done >= total):
                 self._last_plain[key] = now
                 tot = f"/{total}" if total else ""
@@ -117,6 +125,7 @@ class _Progress:
         if ctx is None:
             return lambda done: None
         reporter, node = ctx
+        reporter.update(node, desc, 0, total, started)
         return lambda done: reporter.update(node, desc, done, total, started)
 
 

@@ -24,6 +24,7 @@ they change; per frame only numbers are sent: positions as integer millimetres.
 """
 from __future__ import annotations
 
+import ipaddress
 import json
 import socket
 import threading
@@ -150,6 +151,11 @@ class _Handler(BaseHTTPRequestHandler):
 
     def do_GET(self):
         view = self.server.view
+        why = view._refuse_host(self.headers.get("Host"))
+        if why:
+            # DNS rebinding: a page from evil.example whose name now points here sends its own
+            # name as Host; only the names this server is reached by are answered
+            return self._send(421, "text/plain; charset=utf-8", f"{why}\n".encode())
         path = urlsplit(self.path).path
         if path == "/events":
             view._stream(self)
@@ -168,6 +174,7 @@ class _Handler(BaseHTTPRequestHandler):
         self.send_header("Content-Type", ctype)
         self.send_header("Content-Length", str(len(body)))
         self.send_header("Cache-Control", "no-store")
+        self.server.view._cors_headers(self)
         self.end_headers()
         self.wfile.write(body)
 
@@ -193,6 +200,14 @@ class ViewServer:
         Seconds a send to one browser may make no progress before its stream is closed.
     keepalive : float
         Seconds between comment lines while no frame comes (detects vanished browsers).
+    cors_origin : str or None
+        An origin (``"http://host:port"``) whose pages may read the stream and the state
+        across origins: it is sent as ``Access-Control-Allow-Origin``. None (the default)
+        sends no CORS header, so only the server's own page reads them.
+    allowed_hosts : iterable of str
+        Host names, besides IP addresses, ``localhost`` and the bound host, that requests may
+        name in their ``Host:`` header (a LAN name of the projector laptop's peer). Any other
+        name is answered 421: that is what a DNS-rebinding page would send.
 
     Examples
     --------
@@ -203,10 +218,12 @@ class ViewServer:
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, write_timeout: float = 2.0,
-                 keepalive: float = 1.0):
+                 keepalive: float = 1.0, cors_origin: str | None = None, allowed_hosts=()):
         if not 0 <= int(port) <= 65535:
             raise InputError(f"view: port must be in 0..65535, got {port}")
         self.host, self.port = str(host), int(port)
+        self.cors_origin = cors_origin
+        self.allowed_hosts = {"localhost", self.host.lower(), *(h.lower() for h in allowed_hosts)}
         self.write_timeout, self.keepalive = float(write_timeout), float(keepalive)
         self._files = {p.name: p.read_bytes() for p in STATIC_DIR.iterdir() if p.is_file()}
         self._cond = threading.Condition()
@@ -281,6 +298,33 @@ class ViewServer:
 
     def __exit__(self, *exc):
         self.close()
+
+    # ------------------------------------------------------------------ requests
+    def _refuse_host(self, header: str | None) -> str | None:
+        """Why a request's ``Host:`` header is refused (None when it names this server: an
+        IP address, ``localhost``, the bound host or an allowed name, with our port if any)."""
+        if not header:
+            return "missing Host header"
+        parts = urlsplit(f"//{header.strip()}")
+        try:
+            name, port = (parts.hostname or "").lower(), parts.port
+        except ValueError:
+            return f"bad Host header {header!r}"
+        if port is not None and port != self.port:
+            return f"Host {header!r} names another port (this server: {self.port})"
+        try:
+            ipaddress.ip_address(name)
+            return None
+        except ValueError:
+            pass
+        if name in self.allowed_hosts:
+            return None
+        return f"Host {header!r} is not a name of this server (use http://127.0.0.1:{self.port}/)"
+
+    def _cors_headers(self, h) -> None:
+        if self.cors_origin:
+            h.send_header("Access-Control-Allow-Origin", self.cors_origin)
+            h.send_header("Vary", "Origin")
 
     # ------------------------------------------------------------------ the loop's side
     def publish(self, frame: dict) -> int:
@@ -374,6 +418,7 @@ class ViewServer:
         h.send_header("Content-Type", "text/event-stream")
         h.send_header("Cache-Control", "no-store")
         h.send_header("X-Accel-Buffering", "no")
+        self._cors_headers(h)
         h.end_headers()
         client = _Client(h.client_address, h.connection)
         with self._cond:

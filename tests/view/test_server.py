@@ -141,7 +141,7 @@ def test_a_client_that_never_reads_never_blocks_publish_and_shutdown_leaves_no_t
     stuck = socket.socket()
     stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
     stuck.connect(("127.0.0.1", view.port))
-    stuck.sendall(b"GET /events HTTP/1.1\r\nHost: x\r\n\r\n")
+    stuck.sendall(b"GET /events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
     good = SSE(view.port)
     while view.clients < 2:
         time.sleep(0.01)
