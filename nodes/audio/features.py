@@ -25,6 +25,8 @@ import functools
 
 import numpy as np
 
+from kagura.runner.errors import InputError
+
 __all__ = ["FeatureConfig", "feature_names", "frame_centers", "n_frames_for", "base_features",
            "add_deltas", "voice_features", "VoiceFeatureStream", "N_VOICE"]
 
@@ -36,6 +38,8 @@ class FeatureConfig(dict):
 
     Keys: ``sr`` (24000), ``fps`` (30.0), ``n_fft`` (1024), ``n_mels`` (40), ``n_mfcc`` (13),
     ``fmin`` (40.0), ``fmax`` (None: sr / 2), ``delta_width`` (9), ``amin`` (1e-10).
+    Settings come from node parameters and from model files, so a bad one is an
+    :class:`InputError`.
     """
 
     DEFAULTS = {"sr": 24000, "fps": 30.0, "n_fft": 1024, "n_mels": 40, "n_mfcc": 13,
@@ -44,10 +48,10 @@ class FeatureConfig(dict):
     def __init__(self, **kw):
         unknown = set(kw) - set(self.DEFAULTS)
         if unknown:
-            raise ValueError(f"unknown feature settings {sorted(unknown)}; known: {sorted(self.DEFAULTS)}")
+            raise InputError(f"voice features: unknown settings {sorted(unknown)}; known: {sorted(self.DEFAULTS)}")
         super().__init__({**self.DEFAULTS, **kw})
         if self["delta_width"] < 3 or self["delta_width"] % 2 == 0:
-            raise ValueError(f"delta_width must be odd and >= 3, got {self['delta_width']}")
+            raise InputError(f"voice features: delta_width must be odd and >= 3, got {self['delta_width']}")
 
 
 def feature_names(n_mfcc: int = 13) -> list[str]:

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 from collections import deque
 
+from kagura.runner.errors import InputError
+
 __all__ = ["MidiClockFollower", "PPQ", "CLOCK_TYPES"]
 
 #: MIDI clock pulses per quarter note (MIDI 1.0)
@@ -76,7 +78,7 @@ class MidiClockFollower:
     def __init__(self, window_beats: float = 4.0, min_pulses: int = 12, gap_s: float = 0.5,
                  change_s: float = 1 / 60):
         if not window_beats > 0:
-            raise ValueError(f"window_beats must be positive, got {window_beats}")
+            raise InputError(f"MIDI clock: window_beats must be positive, got {window_beats}")
         self.window = max(int(round(window_beats * PPQ)), 3)
         self.min_pulses = max(int(min_pulses), 3)
         self.gap_s = float(gap_s)

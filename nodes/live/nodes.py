@@ -112,7 +112,7 @@ def demo_performance(*,
                      mapping: Annotated[str, InputFile("controller mapping the performer plays")],
                      bpm: Annotated[float, Param("tempo of the music the set is mixed to", gt=0)] = 120.0,
                      lead_in_s: Annotated[float, Param("time of the music's first beat (s)", ge=0)] = 0.5,
-                     until_beat: Annotated[float | None, Param("drop the script's gestures from this beat on")] = None,
+                     until_beat: Annotated[float | None, Param("drop the script's gestures from this beat on", ge=0)] = None,
                      path: Annotated[str, OutputFile("MIDI file to write")] = "demo_performance.mid") -> File:
     """A scripted DJ performance (loads, PLAY, SYNC, CUE best, crossfades, jog, tempo fader)
     played on a controller mapping and recorded as a MIDI file: the demo input of live DanceDJ."""

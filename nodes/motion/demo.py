@@ -14,12 +14,15 @@ answer. Everything is deterministic for a given seed.
 """
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
+from kagura.runner.errors import InputError
 from kagura.nodes.core import quat
 from .skeleton import forward_kinematics
 
-__all__ = ["humanoid_skeleton", "STYLES", "demo_dance", "demo_library", "drum_track", "FEET"]
+__all__ = ["humanoid_skeleton", "STYLES", "DanceStyle", "demo_dance", "demo_library", "drum_track", "FEET"]
 
 #: name, parent, offset (cm; Y up, the character faces +Z, its left is +X)
 _JOINTS = [
@@ -148,6 +151,9 @@ STYLES = {
     "robot": (_robot, 5.0, 1.0, 140.0),
 }
 
+#: the style names as a type, so a node parameter listing styles is checked when a graph loads
+DanceStyle = Literal["bounce", "march", "wave", "clap", "step_touch", "robot"]
+
 
 def _choreography(style: str, k: int, rng) -> dict:
     """Key pose of beat ``k``: 8-beat phrases, the style's own move alternating with moves
@@ -202,9 +208,14 @@ def demo_dance(style: str, bpm: float | None = None, n_beats: int = 33, fps: flo
         ``MotionClip`` fields (``name = style``); ``meta["music"]`` holds the ground truth:
         ``bpm``, ``beat_times``, ``downbeat_times`` (4/4) and ``key_times`` (when each key
         pose is actually reached, the jittered beats).
+
+    Raises
+    ------
+    InputError
+        If `style` is not one of :data:`STYLES`.
     """
     if style not in STYLES:
-        raise ValueError(f"unknown dance style {style!r}; styles: {', '.join(STYLES)}")
+        raise InputError(f"unknown dance style {style!r}; styles: {', '.join(STYLES)}")
     fn, sharp, sway, default_bpm = STYLES[style]
     bpm = float(bpm or default_bpm)
     rng = np.random.default_rng([seed, list(STYLES).index(style)])

@@ -11,6 +11,7 @@ from kagura.runner.types import File, Stage, Table
 from kagura.nodes.core.types import MotionClip
 
 from ..audio.types import Audio, SongInfo
+from .demo import DanceStyle
 from .library import song_music
 from .types import MotionLibrary, TransitionTable
 
@@ -79,8 +80,8 @@ class DemoDances(NamedTuple):
 @node("motion.demo_dances", version=2)
 def demo_dances(*, n_beats: Annotated[int, Param("beats per dance (8k + 1 loops seamlessly)", ge=8)] = 33,
                 fps: Annotated[float, Param("frame rate", gt=0)] = 60.0,
-                seed: Annotated[int, Param("timing jitter and sway phase")] = 0,
-                styles: Annotated[list[str] | None, Param("subset of bounce, march, wave, clap, step_touch, robot")] = None,
+                seed: Annotated[int, Param("timing jitter and sway phase", ge=0)] = 0,
+                styles: Annotated[list[DanceStyle] | None, Param("subset of bounce, march, wave, clap, step_touch, robot")] = None,
                 sr: Annotated[int, Param("music sample rate", gt=0)] = 22050,
                 ) -> DemoDances:
     """Six procedural dances at known tempi (96-140 BPM) on a 21-joint humanoid, and a drum track for each.
@@ -106,7 +107,7 @@ def demo_music(*, bpm: Annotated[float, Param("tempo", gt=0)] = 120.0,
                n_beats: Annotated[int, Param("beats", ge=4)] = 96,
                lead_in_s: Annotated[float, Param("time of the first beat (s)", ge=0)] = 0.5,
                sr: Annotated[int, Param("sample rate", gt=0)] = 22050,
-               seed: Annotated[int, Param("noise seed")] = 0,
+               seed: Annotated[int, Param("noise seed", ge=0)] = 0,
                path: Annotated[str | None, OutputFile("WAV file to write as well (optional)")] = None,
                ) -> Audio:
     """A drum track at a steady tempo: the music an offline demo set is mixed to."""
@@ -135,7 +136,7 @@ def beat_track(audio: list[Audio], *,
 
 @node("motion.library", version=1, output="library")
 def library(clips: list[MotionClip], songs: list[SongInfo] | None = None, *,
-            fps: Annotated[float | None, Param("common frame rate (default: the first clip's)")] = None,
+            fps: Annotated[float | None, Param("common frame rate (default: the first clip's)", gt=0)] = None,
             joint_map: Annotated[dict | None, Param("{clip joint: library joint} for clips on another skeleton")] = None,
             smooth_s: Annotated[float, Param("Weight Effort smoothing (s); 0.03-0.05 for noisy mocap", ge=0)] = 0.0,
             name: Annotated[str, Param("library name")] = "library",
@@ -168,9 +169,9 @@ def transition_table(library: MotionLibrary, *,
 @node("motion.offline_set", version=1, output="clip")
 def offline_set(library: MotionLibrary, table: TransitionTable | None = None, song: SongInfo | None = None, *,
                 set_file: Annotated[str | None, InputFile("set file: YAML actions (a MIDI recording: live.offline_set)")] = None,
-                actions: Annotated[list | None, Param("the set's actions inline (same format as a set file's `actions`)")] = None,
-                fps: Annotated[float | None, Param("output frame rate (default: the set's, else the library's)")] = None,
-                duration: Annotated[float | None, Param("seconds (default: the set's, else the music's)")] = None,
+                actions: Annotated[list[dict] | None, Param("the set's actions inline (same format as a set file's `actions`)")] = None,
+                fps: Annotated[float | None, Param("output frame rate (default: the set's, else the library's)", gt=0)] = None,
+                duration: Annotated[float | None, Param("seconds (default: the set's, else the music's)", gt=0)] = None,
                 name: Annotated[str, Param("clip name")] = "mix",
                 ) -> MotionClip:
     """Render a DJ set: timed mixer actions (play, sync, cue, crossfade ...) drive the two decks.
@@ -197,7 +198,7 @@ class Evaluation(NamedTuple):
 def evaluate(library: MotionLibrary, table: TransitionTable, *,
              n_trials: Annotated[int, Param("random transitions per method", ge=1)] = 200,
              fade_beats: Annotated[float, Param("crossfade length in beats", gt=0)] = 1.0,
-             seed: Annotated[int, Param("trial seed")] = 0,
+             seed: Annotated[int, Param("trial seed", ge=0)] = 0,
              tolerance_s: Annotated[float, Param("beat F-measure window (s)", gt=0)] = 0.07,
              figures: Annotated[str, OutputFile("folder for the PNG figures")] = "figures",
              report: Annotated[str, OutputFile("JSON report")] = "dance_evaluation.json",
@@ -263,7 +264,7 @@ class LiveMixerNode:
 
     def __init__(self, *,
                  decks: Annotated[dict | None, Param("clips loaded at the start, e.g. {A: bounce, B: wave} (default: clip 0 on A)")] = None,
-                 actions: Annotated[list | None, Param("more actions applied at the start, e.g. [{do: play, deck: A}]")] = None,
+                 actions: Annotated[list[dict] | None, Param("more actions applied at the start, e.g. [{do: play, deck: A}]")] = None,
                  bpm: Annotated[float | None, Param("master tempo when no song is connected", gt=0)] = None,
                  meters_per_unit: Annotated[float, Param("the library's unit in metres (demo/BVH: cm)", gt=0)] = 0.01,
                  fps: Annotated[float, Param("the mixer frame rate: the loop runs at it (kagura live --fps) or a divisor", gt=0)] = 60.0):

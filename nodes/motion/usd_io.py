@@ -174,7 +174,8 @@ def read_usd_motion(path, name: str | None = None) -> dict:
     Raises
     ------
     InputError
-        No stage, no Skeleton with a SkelAnimation, joints out of parent order, no samples.
+        No stage, no Skeleton with a SkelAnimation, joints out of parent order, no samples,
+        a zero rotation quaternion (naming its joint and frame).
     """
     from pxr import UsdSkel
 
@@ -211,6 +212,12 @@ def read_usd_motion(path, name: str | None = None) -> dict:
     # Gf quaternions convert to numpy as (imaginary..., real): reorder to w, x, y, z
     rot = rot[..., [3, 0, 1, 2]][:, order]
     tr = tr[:, order]
+    zero = np.argwhere(np.linalg.norm(rot, axis=-1) < 1e-12)
+    if len(zero):
+        # a zero quaternion encodes no rotation: say where, rather than fail in quat.normalize
+        f, j = zero[0]
+        raise InputError(f"{path}: SkelAnimation rotation of joint {names[j]!r} at time code {times[f]:g} "
+                         f"(frame {f}) is a zero quaternion")
     meta = {"source": str(path)}
     moving = [k for k in range(1, len(joints)) if np.abs(tr[:, k] - offsets[k]).max() > 1e-5]
     if moving:

@@ -68,3 +68,13 @@ def test_n_frames_pads_or_cuts():
     assert voice_features(y, SR, fps=30.0, n_frames=75).shape == (75, 42)
     short = voice_features(y, SR, fps=30.0, n_frames=40)
     np.testing.assert_allclose(short[:30], voice_features(y, SR, fps=30.0)[:30], atol=1e-5)
+
+
+def test_bad_settings_are_input_errors():
+    # settings come from node parameters and model files: the user's mistake, not a bug
+    from kagura.runner.errors import InputError
+
+    with pytest.raises(InputError, match=r"unknown settings \['n_mfc'\]; known: \['amin'"):
+        FeatureConfig(n_mfc=13)
+    with pytest.raises(InputError, match=r"delta_width must be odd and >= 3, got 8"):
+        FeatureConfig(delta_width=8)

@@ -427,3 +427,10 @@ def test_the_djs_clock_over_a_socket_drives_the_live_mixer_in_real_time(tmp_path
     assert m_tempo.max() < 2.0      # measured 0.14-1.08: the follower plus the hysteresis
     assert np.median(m_err) < 1 / 48 and np.percentile(m_err, 95) < 1 / 24
     assert np.median(deck_phase) < 0.05
+
+
+def test_a_window_of_no_beats_is_an_input_error():
+    from kagura.runner.errors import InputError
+
+    with pytest.raises(InputError, match=r"MIDI clock: window_beats must be positive, got 0"):
+        MidiClockFollower(window_beats=0)

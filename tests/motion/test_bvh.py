@@ -134,6 +134,9 @@ BAD = {
     "bad offset": (SMALL.replace("OFFSET 8 -5 0", "OFFSET 8 x 0"), r"m\.bvh:22: OFFSET of joint 'leg' must be a number, found 'x'"),
     "two rotations": (SMALL.replace("CHANNELS 3 Zrotation Yrotation Xrotation", "CHANNELS 2 Zrotation Yrotation"),
                       r"joint 'leg' has 2 rotation channels"),
+    # an Euler order the quaternion code could not read never gets past the reader
+    "repeated rotation": (SMALL.replace("CHANNELS 3 Zrotation Yrotation Xrotation", "CHANNELS 3 Zrotation Zrotation Xrotation"),
+                          r"m\.bvh:23: joint 'leg' lists a channel twice"),
 }
 
 

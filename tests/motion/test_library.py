@@ -130,3 +130,8 @@ def test_cmu_dances_analyse(tmp_path):
     tab = TransitionTable(**transition_table(lib))
     assert np.isfinite(tab.pose_distance).all() and tab.pose_scale > 0
     assert candidates(tab, 0, 2, 1, k=3)
+
+
+def test_an_unknown_dance_style_is_an_input_error():
+    with pytest.raises(InputError, match=r"unknown dance style 'tango'; styles: bounce, march, wave"):
+        demo_dance("tango")

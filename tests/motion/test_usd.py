@@ -68,3 +68,21 @@ def test_blender_deforms_the_body_like_kagura(written, short_dance):
     assert_blender_deforms_like_kagura(got, short_dance, frames)
     # the body really moved between the frames
     assert np.abs(np.array(got["frames"]["59"]) - np.array(got["frames"]["0"])).max() > 0.1
+
+
+def test_a_zero_rotation_in_the_file_names_its_joint_and_frame(written, short_dance, tmp_path):
+    from pxr import Usd, UsdSkel, Vt
+
+    from kagura.runner.errors import InputError
+
+    stage = Usd.Stage.Open(str(written))
+    anim = next(UsdSkel.Animation(p) for p in stage.Traverse() if p.IsA(UsdSkel.Animation))
+    rot = np.array(anim.GetRotationsAttr().Get(5), dtype=np.float32)
+    assert str(anim.GetJointsAttr().Get()[3]).endswith(short_dance.joint_names[3])
+    rot[3] = 0.0
+    anim.GetRotationsAttr().Set(Vt.QuatfArray.FromNumpy(rot), 5)
+    bad = tmp_path / "zero.usda"
+    stage.Export(str(bad))
+    with pytest.raises(InputError, match=rf"zero\.usda: SkelAnimation rotation of joint "
+                                         rf"'{short_dance.joint_names[3]}' at time code 5 \(frame 5\)"):
+        read_usd_motion(bad)
