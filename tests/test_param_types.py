@@ -27,7 +27,7 @@ MEASURES = re.compile(r"""^(
 
 #: domains whose node parameters are still being typed by their owners in this wave
 #: (issue 10: face.read_capture's fps and the face and mesh seeds have no bound yet)
-PENDING = {"face", "mesh"}
+PENDING = set()
 
 
 def _domain(nt) -> str | None:

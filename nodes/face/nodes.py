@@ -59,7 +59,7 @@ def make_take(audio: Audio, capture: Track, song: SongInfo, *,
 
 
 @node("face.demo_singers", version=1, output="dataset")
-def demo_singers(*, seed: Annotated[int, Param("seed of every random choice")] = 0,
+def demo_singers(*, seed: Annotated[int, Param("seed of every random choice", ge=0)] = 0,
                  fps: Annotated[float, Param("capture frame rate", gt=0)] = 30.0,
                  tempo_test: Annotated[bool, Param("also make each singer's last song 20 % faster")] = True,
                  ) -> SingerDataset:
@@ -138,7 +138,7 @@ def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | Non
                   epochs: Annotated[int, Param("training epochs (seed: 200)", ge=1)] = 200,
                   lr: Annotated[float, Param("Adam learning rate", gt=0)] = 1e-3,
                   weight_decay: Annotated[float, Param("Adam L2 weight penalty", ge=0)] = 0.0,
-                  seed: Annotated[int, Param("seed of initialisation and batch order")] = 0,
+                  seed: Annotated[int, Param("seed of initialisation and batch order", ge=0)] = 0,
                   threads: Annotated[int, Param("torch CPU threads", ge=1)] = 2,
                   min_duration: Annotated[float, Param("shortest take accepted for training (s)", ge=0)] = 20.0,
                   ) -> Model:
