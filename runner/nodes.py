@@ -21,7 +21,7 @@ from pathlib import Path
 
 from . import types as T
 
-__all__ = ["node", "Param", "InputFile", "OutputFile", "NodeType", "PortSpec", "ParamSpec",
+__all__ = ["node", "Param", "InputFile", "InputDir", "OutputFile", "NodeType", "PortSpec", "ParamSpec",
            "registry", "get_node_type", "all_node_types", "closest_names", "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "kagura.nodes"
@@ -44,6 +44,13 @@ class Param:
 class InputFile(Param):
     """A path the node reads: resolved against the working directory, must exist at validation,
     and its content (not its name or mtime) goes into the cache key."""
+
+
+@dataclass(frozen=True)
+class InputDir(InputFile):
+    """A folder the node reads: an :class:`InputFile` whose cache key covers the relative name
+    and content of every regular file under it, so an edited, added, renamed or removed file
+    reruns the node (and, through the key, everything downstream)."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +90,7 @@ class ParamSpec:
 
     @property
     def kind(self) -> str:
+        # a folder shares a file's machinery (FileDigests hashes a folder's names and contents)
         if isinstance(self.meta, InputFile):
             return "input_file"
         if isinstance(self.meta, OutputFile):
@@ -103,6 +111,11 @@ class ParamSpec:
         if m.choices is not None and value not in m.choices:
             return f"must be one of {list(m.choices)}, got {value!r}"
         return None
+
+    @property
+    def is_dir(self) -> bool:
+        """A folder to read (:class:`InputDir`) rather than a file."""
+        return isinstance(self.meta, InputDir)
 
     def type_text(self) -> str:
         return _type_text(self.type)
@@ -422,21 +435,23 @@ def node(name: str, *, version: int = 1, output: str | None = None, cache: bool 
             raise TypeError(f"{name}: a live node class needs a tick(self, t, events, **inputs) method")
         # a live node: parameters from __init__, input ports from tick (after t and events)
         targets = [obj.__init__, obj.tick] if live else [obj]
-        hints = {}
+        # each parameter with the hints of its own function: a live node's tick may take an
+        # input of the same name as an __init__ parameter, and one must not retype the other
         params_ = []
         for target in targets:
-            hints.update(typing.get_type_hints(target, include_extras=True))
+            target_hints = typing.get_type_hints(target, include_extras=True)
             skip = {"self", "t", "events"} if live else set()
-            params_ += [p for p in inspect.signature(target).parameters.values() if p.name not in skip]
+            params_ += [(p, target_hints) for p in inspect.signature(target).parameters.values() if p.name not in skip]
+        hints = target_hints   # the return annotation: the function's, or a live node's tick's
         inputs, params = {}, {}
-        for p in params_:
+        for p, hints_of_p in params_:
             if p.kind in (p.VAR_KEYWORD, p.VAR_POSITIONAL) and live:
                 continue
             if p.kind is p.KEYWORD_ONLY:
-                tp, meta = _unwrap(hints.get(p.name, typing.Any))
+                tp, meta = _unwrap(hints_of_p.get(p.name, typing.Any))
                 params[p.name] = ParamSpec(p.name, tp, p.default, meta)
             elif p.kind in (p.POSITIONAL_OR_KEYWORD, p.POSITIONAL_ONLY):
-                tp, optional = _strip_optional(_unwrap(hints[p.name])[0])
+                tp, optional = _strip_optional(_unwrap(hints_of_p[p.name])[0])
                 optional = optional or p.default is None
                 item = typing.get_args(tp)[0] if typing.get_origin(tp) is list else tp
                 if not T.is_port_type(item):

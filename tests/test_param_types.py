@@ -170,3 +170,13 @@ def test_a_value_only_the_domain_can_check_is_reported_as_the_users_mistake(tmp_
     rec = result.records["feats"]
     assert (rec.status, rec.traceback) == ("failed", None), rec
     assert rec.error == "voice features: delta_width must be odd and >= 3, got 8"
+
+
+def test_a_live_nodes_parameter_keeps_its_type_beside_an_input_of_the_same_name():
+    # motion.live_mixer: __init__(*, actions: list[dict] | None) and tick(..., actions: list)
+    nt = {t.name: t for t in all_node_types()}["motion.live_mixer"]
+    assert nt.inputs["actions"].type is list
+    spec = nt.params["actions"]
+    assert spec.meta.doc and "actions" in spec.meta.doc
+    assert spec.check([{"do": "play", "deck": "A"}]) is None
+    assert spec.check([5]) is not None
