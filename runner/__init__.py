@@ -6,10 +6,10 @@ This package knows nothing of any domain. Node packages import only what is expo
 from .errors import Diagnostic, GraphError, InputError, KaguraError
 from .io import atomic_path
 from .live import LiveEvent, StopLive, loop_time
-from .nodes import InputFile, OutputFile, Param, node
+from .nodes import InputDir, InputFile, OutputFile, Param, node
 from .progress import note, progress, provenance
 from .types import port_type
 
-__all__ = ["node", "Param", "InputFile", "OutputFile", "port_type", "progress", "note", "provenance", "atomic_path",
+__all__ = ["node", "Param", "InputFile", "InputDir", "OutputFile", "port_type", "progress", "note", "provenance", "atomic_path",
            "KaguraError", "GraphError", "InputError", "Diagnostic",
            "LiveEvent", "StopLive", "loop_time"]

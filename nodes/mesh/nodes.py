@@ -10,7 +10,7 @@ from typing import Annotated, Literal, NamedTuple
 import numpy as np
 
 from kagura.runner.errors import InputError
-from kagura.runner import InputFile, OutputFile, Param, atomic_path, node, note, progress, provenance
+from kagura.runner import InputDir, InputFile, OutputFile, Param, atomic_path, node, note, progress, provenance
 from kagura.runner.types import File, Stage, Table
 from kagura.nodes.core.types import Mesh, Rig
 
@@ -31,8 +31,8 @@ def read_mesh(*, path: Annotated[str, InputFile("an .obj or .ply mesh")], repair
 
 
 @node("mesh.read_rig", version=1, output="rig")
-def read_rig(*, folder: Annotated[str, InputFile("folder with one .obj/.ply per shape (hashed by content: "
-                                                 "an edited sculpt reruns the reader)")],
+def read_rig(*, folder: Annotated[str, InputDir("folder with one .obj/.ply per shape (hashed by names and "
+                                                "content: an edited sculpt reruns the reader)")],
              neutral: Annotated[str, Param("file stem of the neutral mesh")] = "neutral",
              names: Annotated[list[str] | None, Param("blendshapes to read, in order; None: every other "
                                                       "file")] = None,

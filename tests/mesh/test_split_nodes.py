@@ -3,11 +3,13 @@
 - the split graph gives the composite node's rig, with its automatic regions and with
   hand-made regions swapped in (read by mesh.read_regions);
 - parameters are typed tightly enough that the loader names a wrong one with file:line;
-- mesh.read_rig hashes its folder by content: an edited sculpt reruns the reader.
+- mesh.read_rig hashes its folder by names and content: an edited or added sculpt reruns the
+  reader and everything downstream; a touched one does not.
 """
 from __future__ import annotations
 
 import json
+import os
 import textwrap
 
 import numpy as np
@@ -149,7 +151,7 @@ def write_obj(path, points, triangles):
     path.write_text("\n".join(lines) + "\n")
 
 
-def test_editing_a_sculpt_in_the_rig_folder_reruns_the_reader(tmp_path):
+def test_editing_a_sculpt_in_the_rig_folder_reruns_the_reader_and_everything_downstream(tmp_path):
     u, v = np.meshgrid(np.arange(4.0), np.arange(4.0))
     pts = np.c_[u.ravel(), v.ravel(), np.zeros(16)]
     tri = np.array([[i * 4 + j, i * 4 + j + 1, i * 4 + j + 4] for i in range(3) for j in range(3)]
@@ -157,25 +159,42 @@ def test_editing_a_sculpt_in_the_rig_folder_reruns_the_reader(tmp_path):
     rig = tmp_path / "rig"
     rig.mkdir()
     write_obj(rig / "neutral.obj", pts, tri)
+    write_obj(tmp_path / "target.obj", pts, tri)
     smile = pts.copy()
     smile[5, 2] = 0.5
     write_obj(rig / "smile.obj", smile, tri)
     g = tmp_path / "read.yaml"
-    g.write_text(f"kagura: 1\nname: read\nnodes:\n  read: {{type: mesh.read_rig, params: {{folder: {rig}}}}}\n")
+    g.write_text(textwrap.dedent(f"""\
+        kagura: 1
+        name: read
+        nodes:
+          read: {{type: mesh.read_rig, params: {{folder: {rig}}}}}
+          target: {{type: mesh.read_mesh, params: {{path: {tmp_path / "target.obj"}}}}}
+          dt: {{type: mesh.deformation_transfer, inputs: {{rig: read.rig, target: target.mesh}}}}
+        """))
     cache, out = tmp_path / "cache", tmp_path / "out"
 
     def run():
         res = kagura.run(g, out=out, cache=cache)
         assert res.ok
-        return res.records["read"].status, res["read.rig"].offsets
+        return {n: r.status for n, r in res.records.items()}, res
 
-    assert run()[0] == "ran"
-    assert run()[0] == "cached"
+    assert set(run()[0].values()) == {"ran"}
+    assert set(run()[0].values()) == {"cached"}
+    os.utime(rig / "smile.obj", ns=(1, 1))                 # touched, not edited: still cached
+    assert set(run()[0].values()) == {"cached"}
     smile[5, 2] = 0.75
     write_obj(rig / "smile.obj", smile, tri)
-    status, offsets = run()
-    assert status == "ran" and offsets[0, 5, 2] == pytest.approx(0.75)
-    assert run()[0] == "cached"
+    status, res = run()
+    assert status == {"read": "ran", "target": "cached", "dt": "ran"}
+    assert res["read.rig"].offsets[0, 5, 2] == pytest.approx(0.75)
+    # same vertex order and triangles: DT on its own neutral gives the shape back
+    assert res["dt.rig"].offsets[0, 5, 2] == pytest.approx(0.75, abs=1e-6)
+    assert set(run()[0].values()) == {"cached"}
+    # a new sculpt in the folder is a new input too
+    write_obj(rig / "frown.obj", pts - [0, 0, 0.1], tri)
+    status, res = run()
+    assert status == {"read": "ran", "target": "cached", "dt": "ran"} and res["dt.rig"].names == ["frown", "smile"]
 
 
 def test_a_folder_that_does_not_exist_is_named_at_load_time(tmp_path):
