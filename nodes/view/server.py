@@ -305,8 +305,8 @@ class ViewServer:
         IP address, ``localhost``, the bound host or an allowed name, with our port if any)."""
         if not header:
             return "missing Host header"
-        parts = urlsplit(f"//{header.strip()}")
         try:
+            parts = urlsplit(f"//{header.strip()}")
             name, port = (parts.hostname or "").lower(), parts.port
         except ValueError:
             return f"bad Host header {header!r}"
