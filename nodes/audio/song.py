@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from kagura.runner.errors import InputError
+from .pitch import notes_from_pitch, track_pitch
 
 __all__ = ["SongInfo", "read_midi", "write_midi", "song_from_audio", "song_features",
            "SONG_FEATURES", "melody_candidates"]
@@ -273,16 +274,16 @@ def song_from_audio(y: np.ndarray, sr: int, *, melody: np.ndarray | None = None,
         the song (mix or accompaniment) used for beat tracking.
     sr : int
     melody : np.ndarray [shape=(m,)] or None
-        the sung voice at `sr`, for the melody (YIN f0 on voiced frames, rounded to
-        semitones and split into notes); default: `y`.
+        the sung voice at `sr`, for the melody (:func:`kagura.nodes.audio.pitch.track_pitch`,
+        split into notes by :func:`~kagura.nodes.audio.pitch.notes_from_pitch`); default: `y`.
     beats_per_bar : int
         meter to assume. The downbeat is the beat phase (of `beats_per_bar`) with the
         strongest mean low-frequency (< 200 Hz) onset strength: a heuristic for music whose
         kick drum or bass marks the bar, wrong for music that does not.
     fmin, fmax : float
-        YIN's f0 search range (Hz); 1600 Hz reaches a soprano's G6.
+        the pitch search range (Hz); 1600 Hz reaches a soprano's G6.
     min_note_s : float
-        shorter pitch segments are merged into their neighbours.
+        shorter notes are dropped.
 
     Raises
     ------
@@ -304,15 +305,10 @@ def song_from_audio(y: np.ndarray, sr: int, *, melody: np.ndarray | None = None,
     phase = int(np.argmax([strength[p::beats_per_bar].mean() for p in range(beats_per_bar)]))
     in_bar = (np.arange(len(beats)) - phase) % beats_per_bar
 
-    v = y if melody is None else melody
-    f0 = librosa.yin(v, fmin=fmin, fmax=fmax, sr=sr, frame_length=2048, hop_length=hop)
-    rms = librosa.feature.rms(y=v, frame_length=2048, hop_length=hop)[0][:len(f0)]
-    voiced = rms > np.max(rms) * 10 ** (-30 / 20)
-    if not voiced.any():
+    track = track_pitch(y if melody is None else melody, sr, fmin=fmin, fmax=fmax)
+    if not track["voiced"].any():
         raise InputError(f"{name}: no voiced frame found for the melody")
-    pitch = np.where(voiced, np.round(librosa.hz_to_midi(f0[:len(rms)])), 0.0)
-    t = librosa.frames_to_time(np.arange(len(pitch)), sr=sr, hop_length=hop)
-    notes = _segments(pitch, t, hop / sr, min_note_s)
+    notes = notes_from_pitch(track, min_note_s=min_note_s)
     if not len(notes):
         raise InputError(f"{name}: no note longer than {min_note_s} s found for the melody")
     periods = np.diff(beats)
@@ -320,23 +316,6 @@ def song_from_audio(y: np.ndarray, sr: int, *, melody: np.ndarray | None = None,
                     beats_per_bar=np.full(len(beats), beats_per_bar, dtype=np.int64),
                     tempo_bpm=60.0 / float(np.median(periods)), duration=len(y) / sr,
                     source=f"audio:{name}", meta={"downbeat_phase": phase})
-
-
-def _segments(pitch, t, dt, min_len):
-    """Notes (onset, offset, pitch) from a per-frame semitone track (0 = unvoiced)."""
-    n_min = max(int(round(min_len / dt)), 1)
-    p = pitch.copy()
-    # short runs take the pitch of the run before them (vibrato and octave blips)
-    change = np.flatnonzero(np.diff(p) != 0) + 1
-    starts = np.r_[0, change]
-    ends = np.r_[change, len(p)]
-    for s, e in zip(starts, ends):
-        if e - s < n_min and s > 0:
-            p[s:e] = p[s - 1]
-    change = np.flatnonzero(np.diff(p) != 0) + 1
-    starts, ends = np.r_[0, change], np.r_[change, len(p)]
-    notes = [(t[s], t[e - 1] + dt, p[s]) for s, e in zip(starts, ends) if p[s] > 0 and e - s >= n_min]
-    return np.array(notes, dtype=np.float64).reshape(-1, 3)
 
 
 # --------------------------------------------------------------------------- features
