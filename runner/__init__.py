@@ -1,7 +1,8 @@
 """kagura's graph engine: node declaration, port types, YAML graphs, cache and executors.
 
-This package knows nothing of any domain. Node packages import only what is exported here
-(and `kagura.runner.types`).
+This package knows nothing of any domain. Node packages import only what is exported here,
+`kagura.runner.types` and `kagura.runner.yamlines` (the YAML-with-lines reader; imported by
+that full name, so a node's cache key covers it).
 """
 from .errors import Diagnostic, GraphError, InputError, KaguraError
 from .io import atomic_path

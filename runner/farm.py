@@ -38,13 +38,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from .api import open_cache
 from .errors import GraphError, KaguraError
 from .io import atomic_path
 from .progress import Reporter
 from .spec import load_graph, parse_overrides
+from .yamlines import YamlError, read_yaml
 
 __all__ = ["MatrixError", "MatrixRow", "Instance", "FarmResult", "read_matrix", "farm", "farm_main"]
 
@@ -143,24 +142,20 @@ def _row_id(explicit, index: int, n: int) -> str:
 
 def _read_yaml_rows(path: Path, shown: str) -> list[MatrixRow]:
     try:
-        tree = yaml.compose(path.read_text(), Loader=yaml.SafeLoader)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        raise MatrixError(f"{shown}:{mark.line + 1 if mark else '?'}: not valid YAML: {getattr(e, 'problem', e)}") from None
-    if tree is None or not isinstance(tree, yaml.SequenceNode):
-        line = tree.start_mark.line + 1 if tree is not None else 1
-        raise MatrixError(f"{shown}:{line}: a YAML matrix must be a list of mappings, one per instance "
+        doc = read_yaml(path, shown=shown, what="matrix")
+    except YamlError as e:
+        raise MatrixError(str(e)) from None
+    if not isinstance(doc.data, list):
+        raise MatrixError(f"{doc.where()}: a YAML matrix must be a list of mappings, one per instance "
                           "(- {param: value, ...})")
     rows = []
-    n = len(tree.value)
-    for i, item in enumerate(tree.value):
-        line = item.start_mark.line + 1
-        value = yaml.safe_load(yaml.serialize(item))
-        if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
-            raise MatrixError(f"{shown}:{line}: row {i} must be a mapping of graph parameter: value, "
+    n = len(doc.data)
+    for i, value in enumerate(doc.data):
+        if not isinstance(value, dict):
+            raise MatrixError(f"{doc.where(i)}: row {i} must be a mapping of graph parameter: value, "
                               f"got {type(value).__name__} {value!r}")
         explicit = value.pop("id", None)
-        rows.append(MatrixRow(_row_id(explicit, i, n), value, f"{shown}:{line}"))
+        rows.append(MatrixRow(_row_id(explicit, i, n), value, doc.where(i)))
     return rows
 
 

@@ -1,7 +1,7 @@
 """Graph files: YAML (format version 1) to a validated, flattened graph.
 
-Loading is safe (PyYAML's SafeLoader composes the document; no tags are constructed) and
-validates everything before any node runs. Every problem is collected, each with the file and
+Loading is safe (:mod:`kagura.runner.yamlines`: no tags, bounded aliases, duplicate keys
+reported) and validates everything before any node runs. Every problem is collected, each with the file and
 line, the node and the port or parameter, and raised together as one GraphError.
 
 Format::
@@ -38,6 +38,7 @@ import yaml
 from . import nodes as N
 from . import types as T
 from .errors import Diagnostic, GraphError
+from .yamlines import YamlDoc, YamlError, read_yaml
 
 __all__ = ["Ref", "NodeInstance", "Graph", "load_graph", "parse_overrides", "FORMAT_VERSION"]
 
@@ -109,45 +110,6 @@ class Graph:
         return list(nx.lexicographical_topological_sort(self.dag))
 
 
-# --------------------------------------------------------------------------- YAML with lines
-_PLAIN_TAGS = {"tag:yaml.org,2002:map", "tag:yaml.org,2002:seq"}
-
-
-class _Doc:
-    """Plain Python data composed from YAML plus the line of every key path."""
-
-    def __init__(self, file: str):
-        self.file = file
-        self.lines: dict[tuple, int] = {}
-        self.dups: list[tuple[tuple, int, int]] = []
-
-    def build(self, node, path=()):
-        self.lines.setdefault(path, node.start_mark.line + 1)
-        if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)) and node.tag not in _PLAIN_TAGS:
-            # mappings and sequences are built here, not by the SafeLoader: refuse tags ourselves
-            raise yaml.constructor.ConstructorError(None, None, f"tag {node.tag!r} is not allowed", node.start_mark)
-        if isinstance(node, yaml.MappingNode):
-            out = {}
-            for k, v in node.value:
-                key = self.build(k, path + ("<key>",))
-                key = str(key)
-                if key in out:
-                    self.dups.append((path + (key,), self.lines[path + (key,)], k.start_mark.line + 1))
-                self.lines[path + (key,)] = k.start_mark.line + 1
-                out[key] = self.build(v, path + (key,))
-            return out
-        if isinstance(node, yaml.SequenceNode):
-            return [self.build(v, path + (i,)) for i, v in enumerate(node.value)]
-        return yaml.SafeLoader.construct_object(self._loader, node, deep=True)
-
-    def line(self, *path) -> int | None:
-        while path and path not in self.lines:
-            path = path[:-1]
-        return self.lines.get(path)
-
-    _loader = yaml.SafeLoader("")
-
-
 def _parse_scalar(text: str):
     try:
         return yaml.safe_load(text)
@@ -167,6 +129,23 @@ def parse_overrides(items: list[str]) -> dict:
 
 
 # --------------------------------------------------------------------------- loader
+@dataclass
+class _Scope:
+    """One graph file while it loads: where it sits, its parameters and what its nodes offer."""
+
+    file: Path
+    doc: YamlDoc
+    data: dict
+    via: tuple              # the subgraph nodes that include this file, outermost first
+    prefix: str             # its nodes' names in the flattened graph start with this
+    bindings: dict          # graph input -> (Ref, type) bound by the including graph
+    gparams: dict
+    input_types: dict = field(default_factory=dict)
+    kinds: dict = field(default_factory=dict)     # local node name -> ("type", NodeType) | ("graph", plan)
+    offers: dict = field(default_factory=dict)    # local node name -> {port: (Ref, type)}; None: not yet loaded
+    flat: dict = field(default_factory=dict)      # flattened name -> NodeInstance
+
+
 class _Loader:
     def __init__(self, out_dir: Path, cwd: Path):
         self.out_dir = out_dir
@@ -174,7 +153,7 @@ class _Loader:
         self.errors: list[Diagnostic] = []
         self.stack: list[str] = []
 
-    def err(self, msg, doc: _Doc | None, path=(), node=None, port=None, via=()):
+    def err(self, msg, doc: YamlDoc | None, path=(), node=None, port=None, via=()):
         self.errors.append(Diagnostic(msg, file=doc.file if doc else None,
                                       line=doc.line(*path) if doc else None, node=node, port=port, via=via))
 
@@ -182,28 +161,19 @@ class _Loader:
         """Load `file`; returns (nodes dict, outputs {name: (Ref, type)}, meta) or None."""
         file = Path(file)
         shown = _display_path(file, self.cwd)
-        doc = _Doc(shown)
         if str(file.resolve()) in self.stack:
             self.err("subgraph includes itself: " + " -> ".join(self.stack + [str(file.resolve())]), None, via=via)
             return None
         try:
-            text = file.read_text()
-        except OSError as e:
-            self.err(f"cannot read graph file: {e.strerror}", doc, via=via)
+            doc = read_yaml(file, shown=shown, what="graph file", allow_duplicates=True)
+        except YamlError as e:
+            self.errors.append(Diagnostic(e.problem, file=e.file, line=e.line, via=via))
             return None
-        try:
-            # the C composer (libyaml) where present: 10x faster on big graphs, same nodes and marks
-            tree = yaml.compose(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
-            data = doc.build(tree) if tree is not None else None
-        except yaml.YAMLError as e:
-            mark = getattr(e, "problem_mark", None)
-            self.errors.append(Diagnostic(f"not valid YAML: {getattr(e, 'problem', e)}", file=shown,
-                                          line=mark.line + 1 if mark else None, via=via))
-            return None
+        data = doc.data
         if not isinstance(data, dict):
             self.err("a graph file must be a mapping with `kagura: 1` and `nodes:`", doc, via=via)
             return None
-        for path, first, second in doc.dups:
+        for path, first, second in doc.duplicates:
             what = "node" if path[:1] == ("nodes",) and len(path) == 2 else "key"
             self.errors.append(Diagnostic(f"duplicate {what} name {path[-1]!r} (first defined on line {first})",
                                           file=shown, line=second, node=path[-1] if what == "node" else None, via=via))
@@ -256,192 +226,211 @@ class _Loader:
         return value
 
     def _load_body(self, file, doc, data, overrides, via, prefix, bindings):
-        gparams = self._graph_params(file, doc, data, overrides, via)
+        g = _Scope(file, doc, data, via, prefix, bindings, self._graph_params(file, doc, data, overrides, via))
         raw_nodes = data.get("nodes")
         if not isinstance(raw_nodes, dict) or not raw_nodes:
             self.err("`nodes` must be a non-empty mapping of node name: {type: ..., ...}", doc, ("nodes",), via=via)
             raw_nodes = {}
-        declared_inputs = data.get("inputs") or {}
-        input_types = {}
-        for k, v in (declared_inputs.items() if isinstance(declared_inputs, dict) else []):
+        self._declare_inputs(g)
+        # what each node offers is known before any reference is checked, so order is free
+        for name, spec in raw_nodes.items():
+            self._declare_node(g, name, spec)
+        # subgraphs are loaded before references are resolved (their outputs are ports)
+        graphs = [name for name, (kind, _) in g.kinds.items() if kind == "graph"]
+        for name in graphs:
+            self._plan_subgraph(g, name)
+        for name in graphs:
+            self._load_subgraph(g, name)
+        for name, (kind, nt) in g.kinds.items():
+            if kind == "type":
+                g.flat[prefix + name] = self._typed_node(g, name, nt, raw_nodes[name])
+        outputs = {}
+        for oname, text in (data.get("outputs") or {}).items():
+            r = self._resolve(g, text, ("outputs", oname), None, oname)
+            if r is not None:
+                outputs[oname] = r
+        self.last_meta = {"name": g.gparams["name"], "description": data.get("description", ""), "params": g.gparams}
+        return g.flat, outputs, g.input_types
+
+    def _declare_inputs(self, g: _Scope) -> None:
+        """The graph's typed entry points (``inputs:``), into `g.input_types`."""
+        declared = g.data.get("inputs") or {}
+        for k, v in (declared.items() if isinstance(declared, dict) else []):
             tname = v.get("type") if isinstance(v, dict) else v
             tp = _parse_type(tname)
             if tp is None:
                 self.err(f"input {k!r}: unknown port type {tname!r} (known: {', '.join(sorted(T.PORT_TYPES))})",
-                         doc, ("inputs", k), via=via)
-            input_types[k] = tp
-        # first pass: what each node offers, so references can be checked in any order
-        offers: dict[str, dict] = {}     # local node name -> {port: (Ref in flattened graph, type)}
-        kinds: dict[str, object] = {}
-        flat: dict[str, NodeInstance] = {}
-        for name, spec in raw_nodes.items():
-            path = ("nodes", name)
-            if not _NAME.match(str(name)) or name == "input":
-                self.err(f"invalid node name {name!r}: use letters, digits, _ and - (and not 'input')", doc, path, node=name, via=via)
-            if not isinstance(spec, dict):
-                self.err("a node must be a mapping with `type:` (or `graph:`)", doc, path, node=name, via=via)
-                continue
-            for k in spec:
-                if k not in _NODE_KEYS:
-                    self.err(f"unknown key {k!r} (expected {', '.join(sorted(_NODE_KEYS))})", doc, path + (k,), node=name, via=via)
-            if "graph" in spec:
-                kinds[name] = ("graph", spec)
-            elif "type" in spec:
-                nt = N.get_node_type(spec["type"])
-                if nt is None:
-                    near = N.closest_names(str(spec["type"]))
-                    hint = f" (did you mean {' or '.join(repr(n) for n in near)}?)" if near else " (`kagura nodes` lists them)"
-                    self.err(f"unknown node type {spec['type']!r}{hint}", doc, path + ("type",), node=name, via=via)
-                    continue
-                kinds[name] = ("type", nt)
-                offers[name] = {p: (Ref(prefix + name, p), s.type) for p, s in nt.outputs.items()}
-            else:
-                self.err("a node needs `type:` (a node type) or `graph:` (a subgraph file)", doc, path, node=name, via=via)
-        # subgraphs are loaded before references are resolved (their outputs are ports)
-        for name, (kind, spec) in list(kinds.items()):
-            if kind != "graph":
-                continue
-            path = ("nodes", name)
-            sub_file = Path(self._subst(spec["graph"], gparams, doc, path + ("graph",), name, via))
-            if not sub_file.is_absolute():
-                sub_file = (file.parent / sub_file)
-            sub_params = self._subst(spec.get("params") or {}, gparams, doc, path + ("params",), name, via)
-            sub_via = via + ((doc.file, doc.line(*path), name),)
-            # the subgraph's inputs are bound to our references, resolved after this pass
-            sub_bind = {}
-            for port, ref in (spec.get("inputs") or {}).items():
-                sub_bind[port] = (ref, doc, path + ("inputs", port))
-            kinds[name] = ("graph", (spec, sub_file, sub_params, sub_via, sub_bind))
-            offers[name] = None   # filled below
-        # resolve a reference text to (Ref(s), type) in the flattened graph
-        def resolve(text, rpath, node, port):
-            if isinstance(text, list):
-                items = [resolve(t, rpath + (i,), node, port) for i, t in enumerate(text)]
-                if any(i is None for i in items):
-                    return None
-                return [r for r, _ in items], list[items[0][1]] if items else None
-            if not isinstance(text, str) or "." not in text:
-                self.err(f"input must reference an output as node.port, got {text!r}", doc, rpath, node=node, port=port, via=via)
+                         g.doc, ("inputs", k), via=g.via)
+            g.input_types[k] = tp
+
+    def _declare_node(self, g: _Scope, name, spec) -> None:
+        """First pass over one node: its kind (type or subgraph) and, for a typed node, its outputs."""
+        path, doc, via = ("nodes", name), g.doc, g.via
+        if not _NAME.match(str(name)) or name == "input":
+            self.err(f"invalid node name {name!r}: use letters, digits, _ and - (and not 'input')", doc, path, node=name, via=via)
+        if not isinstance(spec, dict):
+            self.err("a node must be a mapping with `type:` (or `graph:`)", doc, path, node=name, via=via)
+            return
+        for k in spec:
+            if k not in _NODE_KEYS:
+                self.err(f"unknown key {k!r} (expected {', '.join(sorted(_NODE_KEYS))})", doc, path + (k,), node=name, via=via)
+        if "graph" in spec:
+            g.kinds[name] = ("graph", spec)
+        elif "type" in spec:
+            nt = N.get_node_type(spec["type"])
+            if nt is None:
+                near = N.closest_names(str(spec["type"]))
+                hint = f" (did you mean {' or '.join(repr(n) for n in near)}?)" if near else " (`kagura nodes` lists them)"
+                self.err(f"unknown node type {spec['type']!r}{hint}", doc, path + ("type",), node=name, via=via)
+                return
+            g.kinds[name] = ("type", nt)
+            g.offers[name] = {p: (Ref(g.prefix + name, p), s.type) for p, s in nt.outputs.items()}
+        else:
+            self.err("a node needs `type:` (a node type) or `graph:` (a subgraph file)", doc, path, node=name, via=via)
+
+    def _plan_subgraph(self, g: _Scope, name) -> None:
+        """A subgraph node's file, parameters and input bindings (resolved when it is loaded)."""
+        spec = g.kinds[name][1]
+        path = ("nodes", name)
+        sub_file = Path(self._subst(spec["graph"], g.gparams, g.doc, path + ("graph",), name, g.via))
+        if not sub_file.is_absolute():
+            sub_file = g.file.parent / sub_file
+        sub_params = self._subst(spec.get("params") or {}, g.gparams, g.doc, path + ("params",), name, g.via)
+        sub_via = g.via + ((g.doc.file, g.doc.line(*path), name),)
+        sub_bind = {port: (ref, path + ("inputs", port)) for port, ref in (spec.get("inputs") or {}).items()}
+        g.kinds[name] = ("graph", (spec, sub_file, sub_params, sub_via, sub_bind))
+        g.offers[name] = None   # its outputs, once loaded
+
+    def _load_subgraph(self, g: _Scope, name) -> None:
+        """Load a subgraph with its inputs bound to our references; its nodes join `g.flat`."""
+        spec, sub_file, sub_params, sub_via, sub_bind = g.kinds[name][1]
+        doc, via = g.doc, g.via
+        bound = {}
+        for port, (ref, rpath) in sub_bind.items():
+            r = self._resolve(g, self._subst(ref, g.gparams, doc, rpath, name, via), rpath, name, port)
+            if r is not None:
+                bound[port] = r
+        loaded = self.load(sub_file, sub_params, sub_via, g.prefix + name + "/", bound)
+        if loaded is None:
+            g.offers[name] = {}
+            return
+        sub_nodes, sub_outputs, sub_inputs = loaded
+        for port in sub_bind:
+            if port not in sub_inputs:
+                self.err(f"subgraph {sub_file.name} has no input {port!r} (inputs: {', '.join(sub_inputs) or 'none'})",
+                         doc, ("nodes", name, "inputs", port), node=name, port=port, via=via)
+        for port, tp in sub_inputs.items():
+            if port not in sub_bind:
+                self.err(f"subgraph input {port!r} ({T.type_name(tp)}) is not connected",
+                         doc, ("nodes", name, "inputs"), node=name, port=port, via=via)
+            elif port in bound and tp is not None and not _compatible(bound[port][1], tp):
+                self.err(f"type mismatch: {T.type_name(bound[port][1])} into subgraph input of type {T.type_name(tp)}",
+                         doc, ("nodes", name, "inputs", port), node=name, port=port, via=via)
+        g.flat.update(sub_nodes)
+        g.offers[name] = sub_outputs
+
+    def _resolve(self, g: _Scope, text, rpath, node, port):
+        """A reference text (``node.port``, ``input.port`` or a list of them) as (Ref(s), type)
+        in the flattened graph, or None after recording why not."""
+        doc, via = g.doc, g.via
+        if isinstance(text, list):
+            items = [self._resolve(g, t, rpath + (i,), node, port) for i, t in enumerate(text)]
+            if any(i is None for i in items):
                 return None
-            src, sport = text.rsplit(".", 1)
-            if src == "input":
-                if sport not in bindings and sport not in input_types:
-                    self.err(f"no graph input {sport!r} (declared inputs: {', '.join(input_types) or 'none'})",
-                             doc, rpath, node=node, port=port, via=via)
-                    return None
-                if sport not in bindings:
-                    self.err(f"graph input {sport!r} is not connected (connect it where this graph is used as a subgraph)",
-                             doc, rpath, node=node, port=port, via=via)
-                    return None
-                return bindings[sport]
-            if src not in kinds:
-                near = __import__("difflib").get_close_matches(src, list(kinds), 2)
-                hint = f" (did you mean {' or '.join(near)}?)" if near else ""
-                self.err(f"references unknown node {src!r}{hint}", doc, rpath, node=node, port=port, via=via)
-                return None
-            avail = offers.get(src)
-            if avail is None:
-                return None
-            if sport not in avail:
-                self.err(f"node {src!r} has no output {sport!r} (outputs: {', '.join(avail) or 'none'})",
+            return [r for r, _ in items], list[items[0][1]] if items else None
+        if not isinstance(text, str) or "." not in text:
+            self.err(f"input must reference an output as node.port, got {text!r}", doc, rpath, node=node, port=port, via=via)
+            return None
+        src, sport = text.rsplit(".", 1)
+        if src == "input":
+            if sport not in g.bindings and sport not in g.input_types:
+                self.err(f"no graph input {sport!r} (declared inputs: {', '.join(g.input_types) or 'none'})",
                          doc, rpath, node=node, port=port, via=via)
                 return None
-            return avail[sport]
-        # load subgraphs in dependency-free order: bind their inputs to already-known refs
-        pending = [n for n, (k, _) in kinds.items() if k == "graph"]
-        for name in pending:
-            spec, sub_file, sub_params, sub_via, sub_bind = kinds[name][1]
-            resolved_bind = {}
-            for port, (ref, d, rpath) in sub_bind.items():
-                r = resolve(self._subst(ref, gparams, d, rpath, name, via), rpath, name, port)
-                if r is not None:
-                    resolved_bind[port] = r
-            loaded = self.load(sub_file, sub_params, sub_via, prefix + name + "/", resolved_bind)
-            if loaded is None:
-                offers[name] = {}
+            if sport not in g.bindings:
+                self.err(f"graph input {sport!r} is not connected (connect it where this graph is used as a subgraph)",
+                         doc, rpath, node=node, port=port, via=via)
+                return None
+            return g.bindings[sport]
+        if src not in g.kinds:
+            near = __import__("difflib").get_close_matches(src, list(g.kinds), 2)
+            hint = f" (did you mean {' or '.join(near)}?)" if near else ""
+            self.err(f"references unknown node {src!r}{hint}", doc, rpath, node=node, port=port, via=via)
+            return None
+        avail = g.offers.get(src)
+        if avail is None:
+            return None
+        if sport not in avail:
+            self.err(f"node {src!r} has no output {sport!r} (outputs: {', '.join(avail) or 'none'})",
+                     doc, rpath, node=node, port=port, via=via)
+            return None
+        return avail[sport]
+
+    def _typed_node(self, g: _Scope, name, nt: N.NodeType, spec: dict) -> NodeInstance:
+        """One node of a registered type: its checked parameters, inputs and published outputs."""
+        path = ("nodes", name)
+        params = self._node_params(g, name, nt, spec)
+        inputs = self._node_inputs(g, name, nt, spec)
+        publish = spec.get("outputs") or []
+        if isinstance(publish, str):
+            publish = [publish]
+        for p in publish:
+            if p not in nt.outputs:
+                self.err(f"unknown output {p!r} (outputs: {', '.join(nt.outputs)})", g.doc, path + ("outputs",), node=name, via=g.via)
+        return NodeInstance(g.prefix + name, nt, params, inputs, list(publish), Loc(g.doc.file, g.doc.line(*path), g.via))
+
+    def _node_params(self, g: _Scope, name, nt: N.NodeType, spec: dict) -> dict:
+        """A typed node's parameters: substituted, checked against the node type, defaults filled."""
+        path, doc, via = ("nodes", name), g.doc, g.via
+        pvals = self._subst(spec.get("params") or {}, g.gparams, doc, path + ("params",), name, via)
+        if not isinstance(pvals, dict):
+            self.err("`params` must be a mapping", doc, path + ("params",), node=name, via=via)
+            pvals = {}
+        params = {}
+        for pname, pval in pvals.items():
+            ps = nt.params.get(pname)
+            ppath = path + ("params", pname)
+            if ps is None:
+                near = __import__("difflib").get_close_matches(pname, list(nt.params), 2)
+                hint = f" (did you mean {' or '.join(near)}?)" if near else f" (parameters: {', '.join(nt.params) or 'none'})"
+                self.err(f"unknown parameter{hint}", doc, ppath, node=name, port=pname, via=via)
                 continue
-            sub_nodes, sub_outputs, sub_inputs = loaded
-            for port in sub_bind:
-                if port not in sub_inputs:
-                    self.err(f"subgraph {sub_file.name} has no input {port!r} (inputs: {', '.join(sub_inputs) or 'none'})",
-                             doc, ("nodes", name, "inputs", port), node=name, port=port, via=via)
-            for port, tp in sub_inputs.items():
-                if port not in sub_bind:
-                    self.err(f"subgraph input {port!r} ({T.type_name(tp)}) is not connected",
-                             doc, ("nodes", name, "inputs"), node=name, port=port, via=via)
-                elif port in resolved_bind and tp is not None and not _compatible(resolved_bind[port][1], tp):
-                    self.err(f"type mismatch: {T.type_name(resolved_bind[port][1])} into subgraph input of type {T.type_name(tp)}",
-                             doc, ("nodes", name, "inputs", port), node=name, port=port, via=via)
-            flat.update(sub_nodes)
-            offers[name] = sub_outputs
-        # typed nodes
-        for name, (kind, nt) in kinds.items():
-            if kind != "type":
+            if (why := ps.check(pval)) is not None:
+                self.err(f"bad value: {why}", doc, ppath, node=name, port=pname, via=via)
                 continue
-            flat_name = prefix + name
-            path = ("nodes", name)
-            spec = raw_nodes[name]
-            pvals = self._subst(spec.get("params") or {}, gparams, doc, path + ("params",), name, via)
-            if not isinstance(pvals, dict):
-                self.err("`params` must be a mapping", doc, path + ("params",), node=name, via=via)
-                pvals = {}
-            params = {}
-            for pname, pval in pvals.items():
-                ps = nt.params.get(pname)
-                ppath = path + ("params", pname)
-                if ps is None:
-                    near = __import__("difflib").get_close_matches(pname, list(nt.params), 2)
-                    hint = f" (did you mean {' or '.join(near)}?)" if near else f" (parameters: {', '.join(nt.params) or 'none'})"
-                    self.err(f"unknown parameter{hint}", doc, ppath, node=name, port=pname, via=via)
-                    continue
-                if (why := ps.check(pval)) is not None:
-                    self.err(f"bad value: {why}", doc, ppath, node=name, port=pname, via=via)
-                    continue
-                params[pname] = self._resolve_path(ps, pval, doc, ppath, name, via)
-            for pname, ps in nt.params.items():
-                if pname not in params and pname not in pvals:
-                    if ps.required:
-                        self.err(f"missing required parameter ({ps.type_text()}: {ps.meta.doc})", doc, path, node=name, port=pname, via=via)
-                    else:
-                        params[pname] = self._resolve_path(ps, ps.default, doc, path, name, via)
-            inputs = {}
-            for port, text in (spec.get("inputs") or {}).items():
-                ipath = path + ("inputs", port)
-                ps = nt.inputs.get(port)
-                if ps is None:
-                    self.err(f"unknown input port (inputs: {', '.join(nt.inputs) or 'none'})", doc, ipath, node=name, port=port, via=via)
-                    continue
-                text = self._subst(text, gparams, doc, ipath, name, via)
-                if ps.is_list and isinstance(text, str):
-                    text_r = resolve(text, ipath, name, port)
+            params[pname] = self._resolve_path(ps, pval, doc, ppath, name, via)
+        for pname, ps in nt.params.items():
+            if pname not in params and pname not in pvals:
+                if ps.required:
+                    self.err(f"missing required parameter ({ps.type_text()}: {ps.meta.doc})", doc, path, node=name, port=pname, via=via)
                 else:
-                    text_r = resolve(text, ipath, name, port)
-                if text_r is None:
-                    continue
-                ref, tp = text_r
-                if not _compatible(tp, ps.type):
-                    self.err(f"type mismatch: {T.type_name(tp)} from {_refs_text(ref)} into input of type {ps.type_name}",
-                             doc, ipath, node=name, port=port, via=via)
-                    continue
-                inputs[port] = ref
-            for port, ps in nt.inputs.items():
-                if port not in inputs and not ps.optional and port not in (spec.get("inputs") or {}):
-                    self.err(f"missing required input ({ps.type_name})", doc, path, node=name, port=port, via=via)
-            publish = spec.get("outputs") or []
-            if isinstance(publish, str):
-                publish = [publish]
-            for p in publish:
-                if p not in nt.outputs:
-                    self.err(f"unknown output {p!r} (outputs: {', '.join(nt.outputs)})", doc, path + ("outputs",), node=name, via=via)
-            flat[flat_name] = NodeInstance(flat_name, nt, params, inputs, list(publish), Loc(doc.file, doc.line(*path), via))
-        outputs = {}
-        for oname, text in (data.get("outputs") or {}).items():
-            r = resolve(text, ("outputs", oname), None, oname)
-            if r is not None:
-                outputs[oname] = r
-        meta = {"name": gparams["name"], "description": data.get("description", ""), "params": gparams}
-        self.last_meta = meta
-        return flat, outputs, input_types
+                    params[pname] = self._resolve_path(ps, ps.default, doc, path, name, via)
+        return params
+
+    def _node_inputs(self, g: _Scope, name, nt: N.NodeType, spec: dict) -> dict:
+        """A typed node's inputs: each reference resolved and its type checked against the port."""
+        path, doc, via = ("nodes", name), g.doc, g.via
+        given = spec.get("inputs") or {}
+        inputs = {}
+        for port, text in given.items():
+            ipath = path + ("inputs", port)
+            ps = nt.inputs.get(port)
+            if ps is None:
+                self.err(f"unknown input port (inputs: {', '.join(nt.inputs) or 'none'})", doc, ipath, node=name, port=port, via=via)
+                continue
+            resolved = self._resolve(g, self._subst(text, g.gparams, doc, ipath, name, via), ipath, name, port)
+            if resolved is None:
+                continue
+            ref, tp = resolved
+            if not _compatible(tp, ps.type):
+                self.err(f"type mismatch: {T.type_name(tp)} from {_refs_text(ref)} into input of type {ps.type_name}",
+                         doc, ipath, node=name, port=port, via=via)
+                continue
+            inputs[port] = ref
+        for port, ps in nt.inputs.items():
+            if port not in inputs and not ps.optional and port not in given:
+                self.err(f"missing required input ({ps.type_name})", doc, path, node=name, port=port, via=via)
+        return inputs
 
     def _resolve_path(self, ps: N.ParamSpec, value, doc, path, node, via):
         if value is None or ps.kind == "value":

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from kagura.runner.errors import InputError
+from kagura.runner.yamlines import read_yaml
 from ..motion.mixer import ACTIONS
 
 __all__ = ["Control", "Mapping", "read_mapping", "DECK_ACTIONS", "VALUE_ACTIONS", "learn", "write_mapping", "unit_to_raw"]
@@ -300,12 +301,11 @@ def read_mapping(path) -> Mapping:
     InputError
         Every problem of the file, one ``file:line: what`` per line.
     """
-    from ..motion.sets import yaml_with_lines
-
     path = Path(path)
     if not path.is_file():
         raise InputError(f"controller mapping {path}: no such file")
-    data, lines = yaml_with_lines(path)
+    doc = read_yaml(path, what="controller mapping")
+    data = doc.data
     if not isinstance(data, dict) or not isinstance(data.get("controls"), list):
         raise InputError(f"{path}:1: a mapping needs a 'controls' list (see kagura.nodes.live.controller)")
     unknown = sorted(set(data) - {"kagura_mapping", "name", "doc", "controls"})
@@ -313,7 +313,7 @@ def read_mapping(path) -> Mapping:
         if unknown else []
     controls, seen = [], {}
     for k, entry in enumerate(data["controls"]):
-        line = lines.get("controls", [1] * (k + 1))[k]
+        line = doc.line("controls", k)
         c = _parse_control(entry, str(path), line, problems)
         if c is None:
             continue

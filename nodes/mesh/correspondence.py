@@ -27,6 +27,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from kagura.runner.errors import InputError
+from kagura.runner.yamlines import read_yaml
 
 from .gradient import frame_operator, triangle_normals
 from .solver import factorize
@@ -61,31 +62,20 @@ def read_markers(path):
     InputError
         Naming the file and line of a malformed entry.
     """
-    import yaml
-
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise InputError(f"{path}: cannot read marker file ({e.strerror})") from None
-    try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)     # keeps line numbers; JSON is YAML
-    except yaml.YAMLError as e:
-        raise InputError(f"{path}: not valid YAML/JSON: {e}") from None
+    doc = read_yaml(path, what="marker file")          # JSON is YAML
+    root, at = doc.data, ()
     if root is None:
         raise InputError(f"{path}: the marker file is empty")
-    if isinstance(root, yaml.MappingNode):
-        items = {k.value: v for k, v in root.value}
-        if "markers" not in items:
-            raise InputError(f"{path}:{root.start_mark.line + 1}: expected a list of marker pairs "
-                             "or a 'markers:' key")
-        root = items["markers"]
-    if not isinstance(root, yaml.SequenceNode):
-        raise InputError(f"{path}:{root.start_mark.line + 1}: expected a list of marker pairs")
+    if isinstance(root, dict):
+        if "markers" not in root:
+            raise InputError(f"{doc.where()}: expected a list of marker pairs or a 'markers:' key")
+        root, at = root["markers"], ("markers",)
+    if not isinstance(root, list):
+        raise InputError(f"{doc.where(*at)}: expected a list of marker pairs")
     markers, lines = [], []
-    for item in root.value:
-        line = item.start_mark.line + 1
-        value = _node_value(item)
+    for i, value in enumerate(root):
+        line = doc.line(*at, i)
         if isinstance(value, dict):
             value = [value.get("source"), value.get("target")]
         if (not isinstance(value, list) or len(value) != 2
@@ -97,12 +87,6 @@ def read_markers(path):
     if not markers:
         raise InputError(f"{path}: the marker list is empty; give at least one source/target pair")
     return np.asarray(markers, dtype=np.int64), lines
-
-
-def _node_value(node):
-    import yaml
-
-    return yaml.load(yaml.serialize(node), Loader=yaml.SafeLoader)
 
 
 def check_markers(markers, n_source, n_target, *, where="markers", lines=None):

@@ -122,6 +122,7 @@ class Deck:
         self._anchor_yaw = quat.identity()
         self._anchor_t = np.zeros(3)
         self._memo = None
+        self._jumped = False
         if clip is not None:
             self.load(clip, beat_times)
 
@@ -229,6 +230,23 @@ class Deck:
         t = np.asarray(root_xz_target, dtype=float) - quat.rotate(self._anchor_yaw, root)
         t[1] = 0.0
         self._anchor_t = t
+
+    def settle_at(self, root_xz_target: np.ndarray, heading: float) -> None:
+        """:meth:`anchor_to`, and the last jump is absorbed (:attr:`jumped` clears): the mixer
+        places a deck this way when it follows the mix or comes in after a CUE."""
+        self.anchor_to(root_xz_target, heading)
+        self._jumped = False
+
+    def shift_anchor(self, offset: np.ndarray) -> None:
+        """Move the anchor by ``offset`` [shape=(3,)] in world space (the mixer's foot-lock
+        correction, kept when a crossfade ends)."""
+        self._anchor_t = self._anchor_t + np.asarray(offset, dtype=float)
+
+    @property
+    def jumped(self) -> bool:
+        """The playhead jumped (a load or CUE) and the deck was not placed since: the mixer
+        re-anchors it to the mix before it is heard."""
+        return self._jumped
 
     def advance(self, dt: float, t_master: float, clock: MasterClock | None) -> None:
         """Move the playhead by ``dt`` seconds of wall time starting at master time ``t_master``."""
@@ -431,17 +449,16 @@ class Mixer:
             r, q = live[0].world_pose()
             self.last_root, self.last_heading = r, float(quat.yaw(q[0]))
         for d in live:
-            if d._jumped and self.weight(d.name) > 0.0:
+            if d.jumped and self.weight(d.name) > 0.0:
                 # an audible deck that jumped (CUE) continues from where the mix was
-                d.anchor_to(self.last_root, self.last_heading)
-                d._jumped = False
+                d.settle_at(self.last_root, self.last_heading)
         x = self.weight("B")
         pos = None
         if x <= 0.0 or x >= 1.0:
             solo = self.decks["A"] if x <= 0.0 else self.decks["B"]
             if np.any(self._lock_offset):
                 # the blend ended: the foot-lock correction becomes part of the deck's anchor
-                solo._anchor_t = solo._anchor_t + self._lock_offset
+                solo.shift_anchor(self._lock_offset)
                 self._lock_offset = np.zeros(3)
             self._lock_foot = self._lock_prev = None
             root, rot = solo.world_pose()
@@ -456,8 +473,7 @@ class Mixer:
         for d in live:
             if self.weight(d.name) <= 0.0:
                 # silent decks follow the mix, so they come in exactly where it is
-                d.anchor_to(root, self.last_heading)
-                d._jumped = False
+                d.settle_at(root, self.last_heading)
         self._cache = (root, rot, pos)
         return root, rot
 

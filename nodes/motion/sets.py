@@ -32,33 +32,10 @@ from pathlib import Path
 import numpy as np
 
 from kagura.runner.errors import InputError
+from kagura.runner.yamlines import read_yaml
 from .mixer import ACTIONS, MasterClock, Mixer
 
-__all__ = ["load_set", "render_set", "render_set_clip", "inline_set", "yaml_with_lines"]
-
-
-
-def yaml_with_lines(path: Path):
-    """safe_load plus, for every mapping in a top-level `actions`/`controls` list, its line."""
-    import yaml
-
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise InputError(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
-        root = yaml.compose(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f"{path}:{mark.line + 1}" if mark else str(path)
-        raise InputError(f"{where}: not valid YAML ({getattr(e, 'problem', e)})") from None
-    lines = {}
-    if isinstance(root, __import__("yaml").MappingNode):
-        for k, v in root.value:
-            if isinstance(v, __import__("yaml").SequenceNode):
-                lines[k.value] = [item.start_mark.line + 1 for item in v.value]
-    return data, lines
+__all__ = ["load_set", "render_set", "render_set_clip", "inline_set"]
 
 
 def load_set(path, read_midi=None) -> dict:
@@ -79,18 +56,19 @@ def load_set(path, read_midi=None) -> dict:
         merged in time order with the YAML ones.
     """
     path = Path(path)
-    data, lines = yaml_with_lines(path)
+    doc = read_yaml(path, what="set file")
+    data = doc.data
     if not isinstance(data, dict):
         raise InputError(f"{path}:1: a set file must be a mapping with an 'actions' list")
     unknown = sorted(set(data) - {"kagura_set", "fps", "duration", "actions", "midi", "name"})
     if unknown:
-        raise InputError(f"{path}:1: unknown set keys {unknown}; known: kagura_set, name, fps, duration, actions, midi")
+        raise InputError(f"{doc.where(unknown[0])}: unknown set keys {unknown}; known: kagura_set, name, fps, duration, actions, midi")
     acts = data.get("actions") or []
     if not isinstance(acts, list):
-        raise InputError(f"{path}:1: 'actions' must be a list")
+        raise InputError(f"{doc.where('actions')}: 'actions' must be a list")
     out = []
     for k, a in enumerate(acts):
-        line = lines.get("actions", [1] * (k + 1))[k]
+        line = doc.line("actions", k)
         if not isinstance(a, dict):
             raise InputError(f"{path}:{line}: an action must be a mapping, got {a!r}")
         if ("beat" in a) == ("at" in a):
@@ -104,7 +82,7 @@ def load_set(path, read_midi=None) -> dict:
     if data.get("midi"):
         m = data["midi"]
         if not isinstance(m, dict) or "file" not in m or "mapping" not in m:
-            raise InputError(f"{path}: 'midi' needs 'file' and 'mapping'")
+            raise InputError(f"{doc.where('midi')}: 'midi' needs 'file' and 'mapping'")
         if read_midi is None:
             raise InputError(f"{path}: this set has a MIDI recording ('midi'); render it with live.offline_set, "
                              "which reads MIDI through the live controller's mapping")
@@ -113,7 +91,7 @@ def load_set(path, read_midi=None) -> dict:
     for key in ("fps", "duration"):
         v = data.get(key)
         if v is not None and (not isinstance(v, (int, float)) or v <= 0):
-            raise InputError(f"{path}: {key} must be a positive number, got {v!r}")
+            raise InputError(f"{doc.where(key)}: {key} must be a positive number, got {v!r}")
     return {"actions": out, "fps": data.get("fps"), "duration": data.get("duration"), "path": str(path),
             "name": data.get("name", path.stem)}
 
