@@ -1,10 +1,19 @@
 """Triangle correspondence between a source and a target mesh (Sumner & Popovic 2004, sec. 5).
 
 Same topology: the identity. Different topology: a few user-given marker vertex pairs drive
-an iterative deformation of the source onto the target (smoothness, identity and
-closest-point terms, markers as hard constraints), and the deformed source triangles are
+an iterative deformation of the source onto the target, and the deformed source triangles are
 paired with target triangles by centroid distance where their normals differ by less than
-90 degrees (NOTES.md section 1, step 3).
+90 degrees (NOTES.md section 1, step 3). The deformation minimises the paper's three terms
+(Sumner & Popovic 2004, eq. 8-11), the markers held as hard constraints::
+
+    E_S = sum_i sum_{j in adj(i)} ||T_i - T_j||_F^2       smoothness: neighbours deform alike
+    E_I = sum_i ||T_i - I||_F^2                          identity: no needless deformation
+    E_C = sum_v ||v - c_v||^2                            closest valid point c_v on the target
+    min  w_S E_S + w_I E_I + w_C E_C
+
+with ``T_i`` the affine part of triangle ``i``'s deformation (the frame operator of
+:mod:`kagura.nodes.mesh.gradient`); ``w_C`` rises over the iterations
+(:func:`deform_source_to_target`).
 
 Decisions where the seed and the paper leave a choice
 -----------------------------------------------------
