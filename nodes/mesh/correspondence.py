@@ -4,7 +4,7 @@ Same topology: the identity. Different topology: a few user-given marker vertex 
 an iterative deformation of the source onto the target, and the deformed source triangles are
 paired with target triangles by centroid distance where their normals differ by less than
 90 degrees (NOTES.md section 1, step 3). The deformation minimises the paper's three terms
-(Sumner & Popovic 2004, eq. 8-11), the markers held as hard constraints::
+(Sumner & Popovic 2004, sec. 5.1), the markers held as hard constraints::
 
     E_S = sum_i sum_{j in adj(i)} ||T_i - T_j||_F^2       smoothness: neighbours deform alike
     E_I = sum_i ||T_i - I||_F^2                          identity: no needless deformation
