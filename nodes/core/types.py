@@ -105,6 +105,12 @@ class MotionClip:
     root_translation : np.ndarray [shape=(T, 3)]
     rotations : np.ndarray [shape=(T, J, 4)], parent-local unit quaternions (w, x, y, z)
     meta : format details (BVH channel orders, end sites, units) so files round-trip
+    translations : np.ndarray [shape=(T, J, 3)] or None
+        per-frame parent-local offsets of every joint, for skeletons whose joints translate
+        (BVH joints with position channels); ``[:, 0]`` is ignored (``root_translation``
+        places the root).
+        None: ``offsets`` hold at every frame. Older clips kept these as
+        ``meta["translations"] = {joint: (T, 3)}``, which readers still accept.
     """
 
     name: str
@@ -115,6 +121,7 @@ class MotionClip:
     rotations: np.ndarray
     fps: float
     meta: dict = field(default_factory=dict)
+    translations: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:

@@ -8,8 +8,11 @@ and frame time in ``meta`` and writes the same layout back, so a file read and w
 kagura differs from the original only by float formatting (and by the choice between equal
 Euler triples, see :func:`write_bvh`).
 
-Root position channels are added to the root OFFSET (the convention of Blender's and
-MotionBuilder's importers; CMU files have a non-zero root offset and small channel values).
+Position channels are absolute, the convention Blender's and MotionBuilder's importers and
+the CMU and Bandai Namco files share: the root's give its world position, a non-root joint's
+give its offset from its parent at that frame (replacing its OFFSET), and an axis a joint
+lists no channel for is 0 (Blender's reading). OFFSETs are the rest skeleton. Joints that
+translate keep their per-frame offsets in the clip's ``translations``.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ import numpy as np
 
 from kagura.runner.errors import InputError
 from kagura.nodes.core import quat
+from .skeleton import local_translations
 
 __all__ = ["read_bvh", "write_bvh", "euler_channels"]
 
@@ -132,9 +136,10 @@ def read_bvh(path, name: str | None = None) -> dict:
     fields : dict
         The fields of a ``MotionClip``: ``name, joint_names, parents [shape=(J,)],
         offsets [shape=(J, 3)], root_translation [shape=(T, 3)], rotations [shape=(T, J, 4)]
-        (float64, wxyz), fps, meta`` with ``meta = {"channels": [[...] per joint],
-        "end_sites": {joint: [x, y, z]}, "frame_time": float, "source": str}`` and, when
-        non-root joints carry position channels, ``meta["translations"]``.
+        (float64, wxyz), fps, meta, translations`` with ``meta = {"channels": [[...] per
+        joint], "end_sites": {joint: [x, y, z]}, "frame_time": float, "source": str}`` and
+        ``translations`` [shape=(T, J, 3)] the per-frame local offsets when non-root joints
+        carry position channels (else None).
 
     Raises
     ------
@@ -220,8 +225,8 @@ def _to_fields(path, name, skel, values, frame_time) -> dict:
     T = len(values)
     offsets = np.array(skel["offsets"], dtype=float)
     rotations = np.empty((T, J, 4))
-    root = np.broadcast_to(offsets[0], (T, 3)).copy()
-    translations = {}
+    local = np.broadcast_to(offsets, (T, J, 3)).copy()
+    moving = False
     col = 0
     for j, chans in enumerate(skel["channels"]):
         block = values[:, col:col + len(chans)]
@@ -234,21 +239,17 @@ def _to_fields(path, name, skel, values, frame_time) -> dict:
             rotations[:, j] = quat.identity()
         pos_cols = [(k, _POS[c]) for k, c in enumerate(chans) if c in _POS]
         if pos_cols:
-            p = np.broadcast_to(offsets[j], (T, 3)).copy()
+            local[:, j] = 0.0
             for k, axis in pos_cols:
-                p[:, axis] += block[:, k]
-            if j == 0:
-                root = p
-            else:
-                translations[skel["names"][j]] = p
+                local[:, j, axis] = block[:, k]
+            moving |= j > 0
     meta = {"channels": skel["channels"], "end_sites": skel["end_sites"], "frame_time": float(frame_time),
             "source": str(path)}
-    if translations:
-        meta["translations"] = translations
     return {"name": name or path.stem, "joint_names": skel["names"],
             "parents": np.array(skel["parents"], dtype=np.int64), "offsets": offsets,
-            "root_translation": root, "rotations": rotations,
-            "fps": _fps_from_frame_time(frame_time), "meta": meta}
+            "root_translation": local[:, 0].copy(), "rotations": rotations,
+            "fps": _fps_from_frame_time(frame_time), "meta": meta,
+            "translations": local if moving else None}
 
 
 def euler_channels(rotations: np.ndarray, order: str) -> np.ndarray:
@@ -287,6 +288,19 @@ def euler_channels(rotations: np.ndarray, order: str) -> np.ndarray:
     return out
 
 
+def _with_positions(chans: list, local: np.ndarray, offset: np.ndarray) -> list:
+    """A joint's channel list, with Xposition Yposition Zposition put in front of it when the
+    joint's local offsets [shape=(T, 3)] are not what its channels would read back as (a
+    translating joint without position channels, or with only some: an axis without a
+    channel reads as 0)."""
+    have = {_POS[c] for c in chans if c in _POS}
+    reads_as = np.array([local[:, a] if a in have else (np.full(len(local), offset[a]) if not have else 0.0 * local[:, a])
+                         for a in range(3)]).T
+    if np.abs(reads_as - local).max(initial=0.0) <= 1e-9 * max(1.0, float(np.abs(local).max(initial=0.0))):
+        return list(chans)
+    return [c for c in ("Xposition", "Yposition", "Zposition") if _POS[c] not in have] + list(chans)
+
+
 def write_bvh(clip, path, precision: int = 6) -> None:
     """Write a clip as BVH text.
 
@@ -296,7 +310,9 @@ def write_bvh(clip, path, precision: int = 6) -> None:
         Channel layout, end sites and frame time come from ``clip.meta`` when present
         (a clip read by :func:`read_bvh`); otherwise root ``Xposition Yposition Zposition
         Zrotation Yrotation Xrotation``, joints ``Zrotation Yrotation Xrotation``, an End
-        Site on every leaf and frame time ``1 / fps``.
+        Site on every leaf and frame time ``1 / fps``. A joint whose local offsets
+        (``translations``, the root's ``root_translation``) are not what its channels would
+        read back as gets Xposition Yposition Zposition channels, so nothing is dropped.
     path : str or Path
         Written as given (callers that need atomic writes pass a temporary path).
     precision : int
@@ -311,10 +327,16 @@ def write_bvh(clip, path, precision: int = 6) -> None:
     """
     names = list(clip.joint_names)
     J = len(names)
+    T = len(clip.rotations)
     meta = clip.meta or {}
     channels = meta.get("channels")
     if channels is None or len(channels) != J:
         channels = [_DEFAULT_ROOT] + [_DEFAULT_JOINT] * (J - 1)
+    offsets = np.asarray(clip.offsets, dtype=float)
+    local = local_translations(clip)
+    local = np.broadcast_to(offsets, (T, J, 3)).copy() if local is None else local.copy()
+    local[:, 0] = clip.root_translation
+    channels = [_with_positions(chans, local[:, j], offsets[j]) for j, chans in enumerate(channels)]
     parents = np.asarray(clip.parents)
     children = [[] for _ in range(J)]
     for j in range(1, J):
@@ -322,7 +344,6 @@ def write_bvh(clip, path, precision: int = 6) -> None:
     end_sites = meta.get("end_sites")
     if end_sites is None:
         end_sites = {names[j]: [0.0, 0.0, 0.0] for j in range(J) if not children[j]}
-    offsets = np.asarray(clip.offsets, dtype=float)
     fmt = f"{{:.{precision}f}}"
 
     lines = ["HIERARCHY"]
@@ -343,27 +364,21 @@ def write_bvh(clip, path, precision: int = 6) -> None:
         lines.append(pad + "}")
 
     emit(0, 0)
-    T = len(clip.rotations)
     ft = meta.get("frame_time")
     if ft is None or abs(_fps_from_frame_time(ft) - clip.fps) > 1e-6 * clip.fps:
         ft = 1.0 / clip.fps
-    translations = meta.get("translations") or {}
     cols = []
     for j, chans in enumerate(channels):
         rot_idx = [k for k, c in enumerate(chans) if c in _ROT]
         eul = euler_channels(np.asarray(clip.rotations[:, j]), "".join(_ROT[chans[k]] for k in rot_idx)) \
             if rot_idx else None
-        if j == 0:
-            pos = np.asarray(clip.root_translation, dtype=float)
-        else:
-            pos = np.asarray(translations.get(names[j], np.broadcast_to(offsets[j], (T, 3))), dtype=float)
         r = 0
         for c in chans:
             if c in _ROT:
                 cols.append(eul[:, r])
                 r += 1
             else:
-                cols.append(pos[:, _POS[c]] - offsets[j, _POS[c]])
+                cols.append(local[:, j, _POS[c]])
     values = np.stack(cols, axis=1) if cols else np.zeros((T, 0))
     lines += ["MOTION", f"Frames: {T}", f"Frame Time: {ft:.6f}" if abs(ft - round(ft, 6)) < 1e-12 else f"Frame Time: {ft!r}"]
     # Rounding first and adding 0.0 turns -0.0 into 0.0, so "-0.000000" never appears.

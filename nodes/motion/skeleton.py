@@ -9,8 +9,9 @@ Conventions
 - ``parents[0] == -1`` and ``parents[j] < j`` (a joint follows its parent, as in a BVH file).
 - ``root_translation[t]`` is the root joint's position in the world frame (it replaces
   ``offsets[0]``); ``rotations[t, j]`` is joint ``j``'s rotation relative to its parent.
-- Optional per-frame translations of non-root joints (BVH joints with position channels)
-  live in ``meta["translations"]`` as ``{joint_name: (T, 3) array}``.
+- Skeletons whose joints translate (BVH joints with position channels) carry per-frame
+  local offsets in ``clip.translations`` [shape=(T, J, 3)]; :func:`local_translations`
+  also reads the older ``meta["translations"]`` form.
 """
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ __all__ = [
     "clip_positions",
     "pose_positions",
     "local_translations",
+    "with_translations",
     "resample",
     "skeleton_difference",
     "map_to_skeleton",
@@ -37,6 +39,7 @@ __all__ = [
     "foot_joints",
     "floor_contact_height",
     "frame_at",
+    "translations_at",
 ]
 
 
@@ -74,6 +77,14 @@ def check_clip(clip, where: str = "") -> None:
         raise InputError(tag + f"frame {f} holds a non-finite value")
     if not clip.fps > 0:
         raise InputError(tag + f"fps must be positive, got {clip.fps}")
+    tr = getattr(clip, "translations", None)
+    if tr is not None:
+        tr = np.asarray(tr)
+        if tr.shape != (rot.shape[0], J, 3):
+            raise InputError(tag + f"translations must have shape ({rot.shape[0]}, {J}, 3), got {tr.shape}")
+        if not np.isfinite(tr).all():
+            f = int(np.argwhere(~np.isfinite(tr).all(axis=(1, 2)))[0, 0])
+            raise InputError(tag + f"frame {f} holds a non-finite joint translation")
 
 
 @lru_cache(maxsize=64)
@@ -148,6 +159,7 @@ def pose_positions(parents, offsets, root_translation, rotations) -> np.ndarray:
     ----------
     parents : np.ndarray [shape=(J,)]
     offsets : np.ndarray [shape=(J, 3)]
+        Rest offsets, or this pose's local translations (:func:`translations_at`).
     root_translation : np.ndarray [shape=(3,)]
     rotations : np.ndarray [shape=(J, 4)]
 
@@ -173,8 +185,14 @@ def pose_positions(parents, offsets, root_translation, rotations) -> np.ndarray:
 
 
 def local_translations(clip) -> np.ndarray | None:
-    """Per-frame local joint offsets [shape=(T, J, 3)] when some joints carry position
-    channels (``meta["translations"]``), else None."""
+    """Per-frame local joint offsets [shape=(T, J, 3)] of a skeleton whose joints translate.
+
+    ``clip.translations`` when set; else the older form ``meta["translations"]`` (``{joint:
+    (T, 3)}``, the other joints at their offsets); else None (offsets hold at every frame).
+    """
+    tr = getattr(clip, "translations", None)
+    if tr is not None:
+        return np.asarray(tr, dtype=float)
     extra = (clip.meta or {}).get("translations") or {}
     if not extra:
         return None
@@ -183,6 +201,15 @@ def local_translations(clip) -> np.ndarray | None:
     for name, values in extra.items():
         out[:, clip.joint_names.index(name)] = values
     return out
+
+
+def with_translations(clip, translations):
+    """``dataclasses.replace`` of ``clip`` with per-frame local offsets [shape=(T, J, 3)] or None,
+    dropping the older ``meta["translations"]`` so the two never disagree."""
+    meta = clip.meta or {}
+    if "translations" in meta:
+        meta = {k: v for k, v in meta.items() if k != "translations"}
+    return dataclasses.replace(clip, translations=translations, meta=meta)
 
 
 def clip_positions(clip, frames=None) -> np.ndarray:
@@ -270,6 +297,19 @@ def frame_at(clip, t: float):
     return root, quat.slerp(clip.rotations[i], clip.rotations[j], a)
 
 
+def translations_at(clip, t: float) -> np.ndarray:
+    """Local joint offsets [shape=(J, 3)] at time ``t`` seconds (linear between frames, clamped),
+    the partner of :func:`frame_at` for skeletons whose joints translate; the rest offsets
+    for one whose joints do not."""
+    tr = local_translations(clip)
+    if tr is None:
+        return np.asarray(clip.offsets, dtype=float)
+    x = min(max(t * clip.fps, 0.0), len(tr) - 1.0)
+    i = int(x)
+    a = x - i
+    return (1.0 - a) * tr[i] + a * tr[min(i + 1, len(tr) - 1)]
+
+
 def resample(clip, fps: float):
     """The clip at another frame rate (same duration, SLERP between frames).
 
@@ -297,10 +337,12 @@ def resample(clip, fps: float):
     a = (x - i)
     root = (1 - a)[:, None] * clip.root_translation[i] + a[:, None] * clip.root_translation[j]
     rot = quat.slerp(clip.rotations[i], clip.rotations[j], np.broadcast_to(a[:, None], (n, len(clip.joint_names))))
-    meta = {k: v for k, v in (clip.meta or {}).items() if k != "frame_time"}
-    if meta.get("translations"):
-        meta["translations"] = {k: (1 - a)[:, None] * v[i] + a[:, None] * v[j] for k, v in meta["translations"].items()}
-    return dataclasses.replace(clip, root_translation=root, rotations=rot, fps=float(fps), meta=meta)
+    meta = {k: v for k, v in (clip.meta or {}).items() if k not in ("frame_time", "translations")}
+    tr = local_translations(clip)
+    if tr is not None:
+        tr = (1 - a)[:, None, None] * tr[i] + a[:, None, None] * tr[j]
+    return dataclasses.replace(clip, root_translation=root, rotations=rot, fps=float(fps), meta=meta,
+                               translations=tr)
 
 
 def skeleton_difference(clip, reference, rel_tol: float = 0.02) -> list[str]:
@@ -376,8 +418,12 @@ def map_to_skeleton(clip, reference, joint_map: dict | None = None):
         raise InputError(f"joint map for clip {clip.name!r} names joints that do not exist: {bad[:10]}")
     T = len(clip.rotations)
     rot = quat.identity((T, len(ref)))
+    src_tr = local_translations(clip)
+    tr = None if src_tr is None else np.broadcast_to(np.asarray(reference.offsets, dtype=float), (T, len(ref), 3)).copy()
     for a, b in joint_map.items():
         rot[:, ref.index(b)] = clip.rotations[:, clip.joint_names.index(a)]
+        if tr is not None and ref.index(b) > 0:
+            tr[:, ref.index(b)] = src_tr[:, clip.joint_names.index(a)]
     meta = dict(clip.meta or {})
     meta.pop("translations", None)
     meta.pop("channels", None)
@@ -387,4 +433,4 @@ def map_to_skeleton(clip, reference, joint_map: dict | None = None):
             meta[key] = reference.meta[key]
     return dataclasses.replace(clip, joint_names=ref, parents=np.asarray(reference.parents).copy(),
                                offsets=np.asarray(reference.offsets, dtype=float).copy(),
-                               rotations=rot, meta=meta)
+                               rotations=rot, meta=meta, translations=tr)

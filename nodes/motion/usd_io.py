@@ -169,7 +169,7 @@ def read_usd_motion(path, name: str | None = None) -> dict:
     -------
     fields : dict
         ``MotionClip`` fields; ``meta["music"]`` from KaguraMusicAPI when present,
-        ``meta["translations"]`` for non-root joints whose translation is animated.
+        ``translations`` [shape=(T, J, 3)] when non-root joints' translations are animated.
 
     Raises
     ------
@@ -219,15 +219,14 @@ def read_usd_motion(path, name: str | None = None) -> dict:
         raise InputError(f"{path}: SkelAnimation rotation of joint {names[j]!r} at time code {times[f]:g} "
                          f"(frame {f}) is a zero quaternion")
     meta = {"source": str(path)}
-    moving = [k for k in range(1, len(joints)) if np.abs(tr[:, k] - offsets[k]).max() > 1e-5]
-    if moving:
-        meta["translations"] = {names[k]: tr[:, k].copy() for k in moving}
+    moving = len(joints) > 1 and np.abs(tr[:, 1:] - offsets[1:]).max() > 1e-5
     music = _read_music(stage)
     if music:
         meta["music"] = music
     fps = float(stage.GetTimeCodesPerSecond())
     return {"name": name or path.stem, "joint_names": names, "parents": parents, "offsets": offsets,
-            "root_translation": tr[:, 0].copy(), "rotations": quat.normalize(rot), "fps": fps, "meta": meta}
+            "root_translation": tr[:, 0].copy(), "rotations": quat.normalize(rot), "fps": fps, "meta": meta,
+            "translations": tr if moving else None}
 
 
 def _read_music(stage) -> dict | None:

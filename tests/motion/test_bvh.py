@@ -62,15 +62,16 @@ def test_small_layout_is_read_as_declared(tmp_path):
     assert list(c.parents) == [-1, 0, 1, 0]
     assert c.fps == 30.0 and c.meta["frame_time"] == 0.033333
     assert c.meta["end_sites"] == {"slider": [0.0, 4.0, 0.0], "leg": [0.0, -40.0, 0.0]}
-    # root position channels are added to the root OFFSET, in channel order X, Y, Z
-    np.testing.assert_allclose(c.root_translation[1], [1.5, 92.0, 3.0])
+    # root position channels are the root's absolute position (the OFFSET is only its rest place)
+    np.testing.assert_allclose(c.root_translation[1], [1.5, 2.0, 3.0])
     # root rotation: channels Y, Z, X in that order -> R = Ry Rz Rx
     np.testing.assert_allclose(quat.to_matrix(c.rotations[0, 0]),
                                quat.to_matrix(quat.from_euler([10, 20, 30], "YZX", degrees=True)), atol=1e-12)
     np.testing.assert_allclose(quat.to_matrix(c.rotations[2, 1]),
                                quat.to_matrix(quat.from_euler([11, 12, 13], "XZY", degrees=True)), atol=1e-12)
-    # the 6-channel joint's translation replaces its offset per frame
-    np.testing.assert_allclose(c.meta["translations"]["slider"][2], [5 + 1, 2, 5])
+    # the 6-channel joint's position channels replace its offset per frame; the others keep theirs
+    np.testing.assert_allclose(c.translations[2, 2], [1, 2, 5])
+    np.testing.assert_allclose(c.translations[:, 3], np.broadcast_to([8, -5, 0], (3, 3)))
 
 
 def test_round_trip_keeps_layout_and_values(tmp_path):
@@ -83,7 +84,7 @@ def test_round_trip_keeps_layout_and_values(tmp_path):
     assert back.meta["frame_time"] == src.meta["frame_time"]
     assert np.rad2deg(quat.angle_between(src.rotations, back.rotations)).max() < 1e-4
     np.testing.assert_allclose(back.root_translation, src.root_translation, atol=1e-6)
-    np.testing.assert_allclose(back.meta["translations"]["slider"], src.meta["translations"]["slider"], atol=1e-6)
+    np.testing.assert_allclose(back.translations[:, 1:], src.translations[:, 1:], atol=1e-6)
     np.testing.assert_allclose(clip_positions(back), clip_positions(src), atol=1e-5)
 
 
@@ -95,7 +96,7 @@ def test_written_euler_curves_do_not_wrap(tmp_path):
     rot = np.repeat(src.rotations[:1], T, axis=0)
     rot[:, 3] = quat.from_euler(np.stack([ang, 0 * ang, 0 * ang], 1), "ZYX", degrees=True)
     clip = MotionClip(**{**src.__dict__, "rotations": rot, "root_translation": np.repeat(src.root_translation[:1], T, 0),
-                         "meta": {**src.meta, "translations": {"slider": np.repeat(src.meta["translations"]["slider"][:1], T, 0)}}})
+                         "translations": np.repeat(src.translations[:1], T, 0)})
     out = tmp_path / "spin.bvh"
     write_bvh(clip, out)
     lines = out.read_text().splitlines()

@@ -62,6 +62,20 @@ def test_cmu_dance_to_usd(tmp_path):
     assert np.rad2deg(quat.angle_between(back.rotations, c.rotations)).max() < 1e-3
 
 
+def test_bandai_dance_to_usd_keeps_joint_translations(tmp_path):
+    from kagura.nodes.motion.skeleton import clip_positions
+
+    c = MotionClip(**read_bvh(shared_bvh("bandai/dataset-1_walk_musical_001.bvh")))
+    path = tmp_path / "bandai.usdc"
+    write_dance_usd(path, c)
+    assert validate_stage(path) == []
+    back = MotionClip(**read_usd_motion(path))
+    assert back.translations is not None
+    # float32 in USD: positions a few metres from the origin keep about 1e-4 cm
+    np.testing.assert_allclose(back.translations[:, 1:], c.translations[:, 1:], atol=1e-3)
+    np.testing.assert_allclose(clip_positions(back), clip_positions(c), atol=1e-3)
+
+
 def test_blender_deforms_the_body_like_kagura(written, short_dance):
     frames = [0, 23, 59]
     got = blender_dance(written, frames)

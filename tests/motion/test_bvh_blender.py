@@ -1,0 +1,70 @@
+"""kagura's BVH reading and writing against Blender's own importer, on the real CMU and Bandai
+Namco files (../shared/data/bvh): joint world positions equal at sampled frames."""
+import numpy as np
+import pytest
+
+from kagura.nodes.core.types import MotionClip
+from kagura.nodes.motion.bvh import read_bvh, write_bvh
+from kagura.nodes.motion.skeleton import clip_positions
+
+from .blender_bvh import blender_bvh_positions
+from .conftest import shared_bvh
+
+FILES = ["cmu_005_02.bvh", "bandai/dataset-1_walk_musical_001.bvh"]
+TOL_CM = 1e-3
+
+
+def _frames(clip, n=6):
+    return np.linspace(0, clip.n_frames - 1, n).astype(int)
+
+
+def _compare(path, clip, frames):
+    names, theirs = blender_bvh_positions(path, frames)
+    assert sorted(names) == sorted(clip.joint_names)
+    ours = clip_positions(clip, frames)[:, [clip.joint_names.index(n) for n in names]]
+    return float(np.linalg.norm(ours - theirs, axis=-1).max())
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_fk_equals_blender_import(name):
+    path = shared_bvh(name)
+    clip = MotionClip(**read_bvh(path))
+    err = _compare(path, clip, _frames(clip))
+    assert err < TOL_CM, f"{name}: kagura's FK is {err:.2e} cm from Blender's import"
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_written_file_imports_as_the_source(tmp_path, name):
+    clip = MotionClip(**read_bvh(shared_bvh(name)))
+    out = tmp_path / "written.bvh"
+    write_bvh(clip, out)
+    err = _compare(out, clip, _frames(clip))
+    assert err < TOL_CM, f"{name}: Blender's import of the written file is {err:.2e} cm from the source's FK"
+
+
+def test_bandai_keeps_its_joint_translations(tmp_path):
+    clip = MotionClip(**read_bvh(shared_bvh("bandai/dataset-1_walk_musical_001.bvh")))
+    # position channels replace the OFFSETs: joints from toes to the head joint of a walking
+    # performer span 1.2-1.7 m (added to the OFFSETs they made a 2.5 m skeleton)
+    pos = clip_positions(clip)
+    assert 120 < np.median(np.ptp(pos[..., 1], axis=1)) < 170
+    hips = clip.joint_names.index("Hips")
+    hip_height = pos[:, hips, 1]
+    assert hip_height.std() > 0.5, "the walk's hip bob is lost"
+    out = tmp_path / "rt.bvh"
+    write_bvh(clip, out)
+    back = MotionClip(**read_bvh(out))
+    assert back.meta["channels"] == clip.meta["channels"]
+    np.testing.assert_allclose(back.translations[:, 1:], clip.translations[:, 1:], atol=1e-6)
+    np.testing.assert_allclose(clip_positions(back)[:, hips, 1], hip_height, atol=1e-5)
+
+
+def test_translations_get_position_channels_when_the_layout_has_none(tmp_path):
+    # a translating joint written with a rotation-only layout must gain position channels
+    clip = MotionClip(**read_bvh(shared_bvh("bandai/dataset-1_walk_musical_001.bvh")))
+    J = len(clip.joint_names)
+    meta = {**clip.meta, "channels": [clip.meta["channels"][0]] + [["Zrotation", "Xrotation", "Yrotation"]] * (J - 1)}
+    out = tmp_path / "rot_only.bvh"
+    write_bvh(MotionClip(**{**clip.__dict__, "meta": meta}), out)
+    back = MotionClip(**read_bvh(out))
+    np.testing.assert_allclose(clip_positions(back), clip_positions(clip), atol=1e-4)
