@@ -4,7 +4,10 @@ Given the rough, Deformation-Transferred blendshapes of a target and a few artis
 training examples of the same target, refine every rough blendshape with the character's
 individuality (NOTES.md section 1, steps 4, 6, 7, 8):
 
-1. individuality mappings ``f_m = t_m s_m^-1`` per training example and triangle (eq. 3.10);
+0. a local linear individuality map per triangle, learnt from all examples at once (beyond the
+   seed, see below), that turns the rough gradient ``J`` into ``I + A (J - I)``;
+1. individuality mappings ``f_m = t_m s_m^-1`` per training example and triangle (eq. 3.10),
+   ``s_m`` the rough gradient after step 0;
 2. per-region blending weights: bounded least squares ``v_r ~= B_r w_r`` (eq. 3.16-3.17);
 3. blended mapping per triangle: polar (eq. 3.18-3.20) or linear (the fig. 3.5 baseline);
 4. global solve ``min ||A X - [F_i J_i]||`` with the target's factorised normal matrix
@@ -14,6 +17,21 @@ Region segmentation (eq. 3.11-3.15) lives in :mod:`kagura.nodes.mesh.segmentatio
 
 Decisions where the seed is silent
 ----------------------------------
+- The seed's region weights pick examples by how much the input expression looks like them
+  (eq. 3.16); an expression that is no mix of the four examples (most of a 52-shape rig) gets
+  weights near 0 and comes out as plain DT, whatever the examples say about the *region*. So
+  before the seed's blending every triangle learns from all examples how this character
+  reshapes a local motion: a 3x3 ``A_i`` with ``t_m - I ~= A_i (s_m - I)`` (the displacement
+  gradient, left-multiplied: the gradient-domain form of a per-vertex linear offset map, and
+  independent of the topology), by ridge regression toward the identity. Where no example
+  moves a triangle, ``A_i = I``: plain DT. Per region the map is trusted only as far as it
+  predicts a held-out example (leave-one-out over the examples), so a region whose examples
+  carry expression-specific individuality (a smile that only one expression has) falls back
+  to DT. The seed's per-region blending then adds, on top, what each
+  example does beyond that map (``f_m = t_m (I + A (s_m - I))^-1``), so a training expression
+  given as input is still reproduced exactly.
+- A blendshape that *is* a training example (its rough offsets equal the example's) gets the
+  one-hot weight of its example exactly, so the rig holds the artist's sculpt as sculpted.
 - Weights are scaled by the share of the region's input motion the fit explains
   (``confidence="explained"``, the default; ``"none"`` is the bounded fit alone). Beyond the
   seed, whose future work asks for better coefficient estimation: on the demo it cuts the
@@ -42,7 +60,12 @@ from .solver import GradientSolver, thin_blas
 #: rotation and stretch, and skipping them skips the blending of those triangles
 _WEIGHT_EPS = 1e-3
 
+#: defaults of the local linear individuality map (see the module docstring)
+LOCAL_RIDGE = 0.03
+
 __all__ = [
+    "local_mappings",
+    "apply_local",
     "individuality_mappings",
     "region_weights",
     "blend_mappings",
@@ -65,7 +88,84 @@ def training_indices(names, training_names, *, where="rig"):
     return [names.index(n) for n in training_names]
 
 
-def individuality_mappings(rest, triangles, rough, artist, *, rest_inverse=None):
+def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None, *, ridge=LOCAL_RIDGE,
+                   rest_inverse=None):
+    """Per-triangle linear individuality map learnt from every example (beyond the seed).
+
+    Per triangle ``i``, ridge regression toward the identity,
+
+        A_i = argmin sum_m ||A D_mi - E_mi||^2 + lam ||A - I||^2 = (C_i + lam I)(G_i + lam I)^-1
+
+    with ``D_mi = s_mi - I`` the rough displacement gradient (eq. 3.5), ``E_mi = t_mi - I`` the
+    artist's, ``G_i = sum_m D_mi D_mi^T``, ``C_i = sum_m E_mi D_mi^T`` and ``lam = ridge * c``,
+    ``c`` the mean over triangles of ``trace G_i``. Then, per region, the map is trusted as far
+    as it predicts an example it was not learnt from: ``A_i <- I + alpha_r (A_i - I)``, with
+    ``alpha_r`` in [0, 1] the least-squares scale of the leave-one-out change over DT,
+    ``alpha_r = -sum_m <s_m - t_m, (A^(-m) - I) D_m> / sum_m |(A^(-m) - I) D_m|^2`` over the
+    region's triangles. A region that only one example moves cannot be checked that way; it
+    keeps ``alpha = 1`` (its one example is all the artist said there).
+
+    Parameters
+    ----------
+    rest : np.ndarray [shape=(V, 3)]
+    triangles : np.ndarray [shape=(F, 3), int]
+    rough_examples, artist_offsets : np.ndarray [shape=(M, V, 3)], offsets from `rest`
+    labels : np.ndarray [shape=(F,), int] or None
+        Regions of the leave-one-out trust; None: trust everywhere.
+    ridge : float
+
+    Returns
+    -------
+    A : np.ndarray [shape=(F, 3, 3)], the identity where no example moves
+    alpha : np.ndarray [shape=(R,)], the trust of every region (empty without `labels`)
+    """
+    rest = np.asarray(rest, dtype=np.float64)
+    tri = np.asarray(triangles, dtype=np.int64)
+    F = len(tri)
+    eye = np.eye(3)
+    if rest_inverse is None:
+        rest_inverse = np.linalg.inv(triangle_frames(rest, tri))
+    D = np.stack([deformation_gradients(rest, rest + r, tri, rest_inverse=rest_inverse)
+                  for r in np.asarray(rough_examples, dtype=np.float64)]) - eye
+    E = np.stack([deformation_gradients(rest, rest + a, tri, rest_inverse=rest_inverse)
+                  for a in np.asarray(artist_offsets, dtype=np.float64)]) - eye
+    DD = D @ D.transpose(0, 1, 3, 2)                      # (M, F, 3, 3)
+    ED = E @ D.transpose(0, 1, 3, 2)
+    G, C = DD.sum(axis=0), ED.sum(axis=0)
+    c = float(np.trace(G, axis1=1, axis2=2).mean())
+    if not c > 0:
+        return np.broadcast_to(eye, (F, 3, 3)).copy(), np.zeros(0)
+    lam = ridge * c * eye
+
+    def fit(g, cc):                                       # (C + lam)(G + lam)^-1, G symmetric
+        return np.linalg.solve(g + lam, (cc + lam).transpose(0, 2, 1)).transpose(0, 2, 1)
+
+    A = fit(G, C)
+    if labels is None or len(D) < 2:
+        return A, np.zeros(0)
+    labels = np.asarray(labels, dtype=np.int64)
+    R = int(labels.max()) + 1
+    num, den, dt_err = np.zeros(R), np.zeros(R), np.zeros(R)
+    for m in range(len(D)):
+        delta = (fit(G - DD[m], C - ED[m]) - eye) @ D[m]  # change over DT, A learnt without m
+        resid = D[m] - E[m]                                # DT's error on example m
+        num += np.bincount(labels, (resid * delta).sum(axis=(1, 2)), minlength=R)
+        den += np.bincount(labels, (delta ** 2).sum(axis=(1, 2)), minlength=R)
+        dt_err += np.bincount(labels, (resid ** 2).sum(axis=(1, 2)), minlength=R)
+    # a region where leaving an example out changes (almost) nothing: no check, full trust
+    checked = den > 1e-6 * np.maximum(dt_err, 1e-300)
+    alpha = np.where(checked, np.clip(-num / np.where(checked, den, 1.0), 0.0, 1.0), 1.0)
+    return eye + alpha[labels][:, None, None] * (A - eye), alpha
+
+
+def apply_local(A, gradients):
+    """``I + A (J - I)`` per triangle [shape=(F, 3, 3)]; `A` None leaves `gradients` as they are."""
+    if A is None:
+        return gradients
+    return np.eye(3) + A @ (gradients - np.eye(3))
+
+
+def individuality_mappings(rest, triangles, rough, artist, *, rest_inverse=None, local=None):
     """Individuality mapping of every training example and triangle (eq. 3.5-3.10).
 
     Parameters
@@ -81,11 +181,13 @@ def individuality_mappings(rest, triangles, rough, artist, *, rest_inverse=None)
     Returns
     -------
     f : np.ndarray [shape=(M, F, 3, 3)], ``t_m (s_m)^-1``
-    s : np.ndarray [shape=(M, F, 3, 3)], gradients T0 -> rough (eq. 3.5)
+    s : np.ndarray [shape=(M, F, 3, 3)], gradients T0 -> rough (eq. 3.5), through `local`
+    local : np.ndarray [shape=(F, 3, 3)] or None
+        The local individuality map (:func:`local_mappings`) the rough gradients go through first.
     """
     if rest_inverse is None:
         rest_inverse = np.linalg.inv(triangle_frames(rest, triangles))
-    s = deformation_gradients(rest, rough, triangles, rest_inverse=rest_inverse)
+    s = apply_local(local, deformation_gradients(rest, rough, triangles, rest_inverse=rest_inverse))
     t = deformation_gradients(rest, artist, triangles, rest_inverse=rest_inverse)
     return t @ np.linalg.inv(s), s
 
@@ -170,7 +272,7 @@ def blend_mappings(mappings, weights, *, blend="polar", decomposed=None):
 
 
 def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, *, blend, ridge,
-           confidence, weights):
+           confidence, weights, local):
     """What every blended mapping needs: the learnt mappings (eq. 3.10), their polar parts and
     the region weights (eq. 3.16-3.17), after checking the shapes of the arrays."""
     rest = np.asarray(rest, dtype=np.float64)
@@ -190,7 +292,9 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
         raise InputError(f"regions label {labels.shape[0] if labels.ndim else 0} triangles but the "
                          f"target has {len(tri)}")
     rest_inv = np.linalg.inv(triangle_frames(rest, tri))
-    f, _ = individuality_mappings(rest, tri, rest + rough_ex, rest + artist_offsets, rest_inverse=rest_inv)
+    A = local_mappings(rest, tri, rough_ex, artist_offsets, labels, rest_inverse=rest_inv)[0] if local else None
+    f, _ = individuality_mappings(rest, tri, rest + rough_ex, rest + artist_offsets, rest_inverse=rest_inv,
+                                  local=A)
     dec = decompose(f) if blend == "polar" else None
     members = region_vertices(labels, tri, len(rest))
     R = len(members)
@@ -199,10 +303,22 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
             weights = np.stack([region_weights(rough_offsets[k], rough_ex, members, ridge=ridge,
                                                confidence=confidence) for k in range(K)]) \
                 if K else np.zeros((0, R, M))
-    weights = np.asarray(weights, dtype=np.float64)
+    # a training expression as input: its own example, exactly (the bounded ridge fit gives
+    # 1 - O(ridge)); solve_blended then puts the sculpt itself in the rig
+    example_of = np.full(K, -1, dtype=np.int64)
+    for k in range(K):
+        for m in range(M):
+            if np.array_equal(rough_offsets[k], rough_ex[m]):
+                example_of[k] = m
+                break
+    weights = np.array(weights, dtype=np.float64)
+    for k in np.flatnonzero(example_of >= 0):
+        if weights.shape[1:] == (R, M):
+            weights[k] = 0.0
+            weights[k, :, example_of[k]] = 1.0
     if weights.shape != (K, R, M):
         raise InputError(f"blending weights have shape {weights.shape}, expected {(K, R, M)}")
-    return f, dec, weights, labels
+    return f, dec, weights, labels, A, example_of
 
 
 def _blend_one(f, dec, triangle_weights, blend):
@@ -228,7 +344,8 @@ def _blend_one(f, dec, triangle_weights, blend):
 
 
 def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, *,
-                     blend="polar", ridge=1e-4, confidence="explained", weights=None, on_progress=None):
+                     blend="polar", ridge=1e-4, confidence="explained", weights=None, local=True,
+                     on_progress=None):
     """The individuality of the artist examples, blended per region for every rough blendshape.
 
     Learns ``f_m = t_m s_m^-1`` per example and triangle (eq. 3.10), fits region weights
@@ -254,6 +371,9 @@ def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offs
         See :func:`region_weights`.
     weights : np.ndarray [shape=(K, R, M)] or None
         Blending weights given by hand; None estimates them.
+    local : bool
+        Learn the local individuality map first (:func:`local_mappings`); False is the seed's
+        method alone.
     on_progress : callable or None
 
     Returns
@@ -265,10 +385,13 @@ def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offs
     starts : np.ndarray [shape=(K + 1,), int64]
     info : dict
         ``weights`` [shape=(K, R, M)], ``inverted_mappings`` [shape=(K,)] (blended mappings
-        with det <= 0 per blendshape), ``inverted_examples`` (learnt mappings with det <= 0).
+        with det <= 0 per blendshape), ``inverted_examples`` (learnt mappings with det <= 0),
+        ``local`` [shape=(F, 3, 3)] or None (the local map, which :func:`solve_blended` needs),
+        ``example_of`` [shape=(K,)] (the training example each blendshape is, or -1).
     """
-    f, dec, weights, labels = _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels,
-                                     blend=blend, ridge=ridge, confidence=confidence, weights=weights)
+    f, dec, weights, labels, A, example_of = _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels,
+                                        blend=blend, ridge=ridge, confidence=confidence, weights=weights,
+                                        local=local)
     K = len(weights)
     acts, maps = [], []
     inverted = np.zeros(K, dtype=np.int64)
@@ -284,10 +407,12 @@ def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offs
     active = np.concatenate(acts).astype(np.int64) if K else np.zeros(0, np.int64)
     mappings = np.concatenate(maps) if K else np.zeros((0, 3, 3))
     return active, mappings, starts, {"weights": weights, "inverted_mappings": inverted,
-                                      "inverted_examples": count_inverted(f)}
+                                      "inverted_examples": count_inverted(f), "local": A,
+                                      "example_of": example_of}
 
 
-def solve_blended(solver, rough_offsets, blended, *, on_progress=None):
+def solve_blended(solver, rough_offsets, blended, *, local=None, examples=None, example_of=None,
+                  on_progress=None):
     """The final solve (eq. 3.21-3.23): ``min ||A X - [F_i J_i]||`` per blendshape.
 
     Parameters
@@ -298,6 +423,11 @@ def solve_blended(solver, rough_offsets, blended, *, on_progress=None):
         Every rough blendshape as offsets; ``J_i`` is the gradient rest -> rough.
     blended : iterable of K ``(active [shape=(n_k,)], F [shape=(n_k, 3, 3)])``
         Blended mappings of the triangles that take individuality (the others keep ``J_i``).
+    local : np.ndarray [shape=(F, 3, 3)] or None
+        The local individuality map: ``J_i`` becomes ``I + A_i (J_i - I)`` first.
+    examples : np.ndarray [shape=(M, V, 3)] or None, example_of : np.ndarray [shape=(K,)] or None
+        The artist's examples and the one each blendshape is (-1: none): those blendshapes are
+        the sculpts, exactly (the solve gives them back but for the pinned vertices, held at rest).
     on_progress : callable or None
 
     Returns
@@ -315,12 +445,14 @@ def solve_blended(solver, rough_offsets, blended, *, on_progress=None):
         n = k + 1
         if k >= len(rough_offsets):
             raise InputError(f"more sets of blended mappings than the {len(rough_offsets)} rough blendshapes")
-        J = deformation_gradients(rest, rest + rough_offsets[k], tri, rest_inverse=rest_inv)
+        J = apply_local(local, deformation_gradients(rest, rest + rough_offsets[k], tri, rest_inverse=rest_inv))
         if len(act) == len(tri):
             J = Fa @ J
         elif len(act):
             J[act] = Fa @ J[act]
         out[k] = solver.solve(J) - rest
+        if example_of is not None and example_of[k] >= 0:
+            out[k] = examples[example_of[k]]
         if on_progress is not None:
             on_progress(k + 1)
     if n != len(rough_offsets):
@@ -329,7 +461,7 @@ def solve_blended(solver, rough_offsets, blended, *, on_progress=None):
 
 
 def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, *,
-                       blend="polar", ridge=1e-4, confidence="explained", weights=None,
+                       blend="polar", ridge=1e-4, confidence="explained", weights=None, local=True,
                        on_progress=None):
     """Refine rough blendshapes with the individuality of a few artist examples.
 
@@ -340,7 +472,7 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
     ----------
     solver : GradientSolver
         Factorised on the target's rest mesh (the one Deformation Transfer used).
-    rough_offsets, rough_examples, artist_offsets, labels, blend, ridge, confidence, weights :
+    rough_offsets, rough_examples, artist_offsets, labels, blend, ridge, confidence, weights, local :
         As in :func:`blended_mappings`, shapes (K, V, 3), (M, V, 3), (M, V, 3), (F,) and
         (K, R, M) or None; the rest mesh and triangles are the solver's.
     on_progress : callable or None
@@ -355,9 +487,9 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
     """
     if not isinstance(solver, GradientSolver):
         raise TypeError("solver must be a GradientSolver factorised on the target")
-    f, dec, weights, labels = _learn(solver.rest, solver.triangles, rough_offsets, rough_examples,
-                                     artist_offsets, labels, blend=blend, ridge=ridge, confidence=confidence,
-                                     weights=weights)
+    f, dec, weights, labels, A, example_of = _learn(solver.rest, solver.triangles, rough_offsets, rough_examples,
+                                        artist_offsets, labels, blend=blend, ridge=ridge, confidence=confidence,
+                                        weights=weights, local=local)
     inverted = np.zeros(len(weights), dtype=np.int64)
 
     def each():
@@ -366,5 +498,6 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
             inverted[k] = count_inverted(Fa)
             yield act, Fa
 
-    out = solve_blended(solver, rough_offsets, each(), on_progress=on_progress)
+    out = solve_blended(solver, rough_offsets, each(), local=A, examples=np.asarray(artist_offsets, dtype=np.float64),
+                        example_of=example_of, on_progress=on_progress)
     return out, {"weights": weights, "inverted_mappings": inverted, "inverted_examples": count_inverted(f)}

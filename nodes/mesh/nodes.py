@@ -228,6 +228,9 @@ Blend = Annotated[Literal["polar", "linear"], Param("mapping blending: polar (eq
 Confidence = Annotated[Literal["explained", "none"], Param("scale region weights by the share of motion they "
                                                            "explain, or not (the seed)")]
 Ridge = Annotated[float, Param("ridge weight of the region fits", ge=0)]
+Local = Annotated[bool, Param("learn a per-triangle linear individuality map from all examples first, trusted "
+                              "per region as far as it predicts a left-out example (beyond the seed); false: "
+                              "the seed's method alone")]
 
 
 def _training(training, examples: Rig) -> list:
@@ -292,7 +295,7 @@ def segment(target: Mesh, examples: Rig, *, training: Training = None, depth: De
 
 @node("mesh.blend_map", version=1, output="mappings")
 def blend_map(dt: Rig, examples: Rig, regions: Regions, *, training: Training = None, blend: Blend = "polar",
-              confidence: Confidence = "explained", ridge: Ridge = 1e-4) -> BlendedMappings:
+              confidence: Confidence = "explained", ridge: Ridge = 1e-4, local: Local = True) -> BlendedMappings:
     """The individuality of the artist's examples, blended per region for every rough blendshape.
 
     Learns ``f_m = t_m s_m^-1`` per example and triangle (eq. 3.10), fits each region's weights
@@ -309,12 +312,14 @@ def blend_map(dt: Rig, examples: Rig, regions: Regions, *, training: Training = 
     _check_regions(regions, dt.neutral)
     active, maps, starts, info = blended_mappings(
         dt.neutral.points, dt.neutral.triangles, dt.offsets, dt.offsets[rough_idx], artist, regions.labels,
-        blend=blend, ridge=ridge, confidence=confidence,
+        blend=blend, ridge=ridge, confidence=confidence, local=local,
         on_progress=progress.callback("blending mappings", len(dt.names)))
     return BlendedMappings(names=list(dt.names), n_triangles=len(dt.neutral.triangles), active=active,
                            mappings=maps, starts=starts, weights=info["weights"], training=names, blend=blend,
                            inverted=info["inverted_mappings"], inverted_examples=int(info["inverted_examples"]),
-                           meta={"confidence": confidence, "ridge": ridge, "regions": regions.n_regions})
+                           local=info["local"], examples=artist, example_of=info["example_of"],
+                           meta={"confidence": confidence, "ridge": ridge, "regions": regions.n_regions,
+                                 "local": local})
 
 
 @node("mesh.solve_transfer", version=1, output="rig")
@@ -335,6 +340,7 @@ def solve_transfer(dt: Rig, mappings: BlendedMappings, *,
                             pins=pins if pins is not None else dt.meta.get("pins"))
     t0 = time.perf_counter()
     offsets = solve_blended(solver, dt.offsets, (mappings.of(k) for k in range(len(dt.names))),
+                            local=mappings.local, examples=mappings.examples, example_of=mappings.example_of,
                             on_progress=progress.callback("character transfer solve", len(dt.names)))
     t_ct = time.perf_counter() - t0
     note(f"character transfer solve ({mappings.blend}, {len(mappings.training)} examples): {t_ct:.2f} s for "
@@ -356,7 +362,7 @@ class CharacterTransferResult(NamedTuple):
 def character_transfer(rig: Rig, target: Mesh, examples: Rig, correspondence: Correspondence | None = None,
                        regions: Regions | None = None, *, training: Training = None, blend: Blend = "polar",
                        depth: Depth = 4, level_weights: LevelWeights = None, confidence: Confidence = "explained",
-                       ridge: Ridge = 1e-4,
+                       ridge: Ridge = 1e-4, local: Local = True,
                        pins: Annotated[list[int] | None, Param("target vertices held at rest")] = None
                        ) -> CharacterTransferResult:
     """Character Transfer: refine Deformation-Transferred blendshapes with the individuality of
@@ -383,7 +389,7 @@ def character_transfer(rig: Rig, target: Mesh, examples: Rig, correspondence: Co
     bar = progress.callback("character transfer", len(rig.names))
     t1 = time.perf_counter()
     offsets, info = ct.character_transfer(solver, rough, rough[src_idx], artist, seg.labels, blend=blend,
-                                          ridge=ridge, confidence=confidence, on_progress=bar)
+                                          ridge=ridge, confidence=confidence, local=local, on_progress=bar)
     t_ct = time.perf_counter() - t1
     note(f"character transfer ({blend}, {seg.n_regions} regions, {len(names)} examples): "
          f"DT {t_dt:.2f} s, CT {t_ct:.2f} s for {len(rig.names)} shapes")
@@ -487,7 +493,9 @@ def blending_study(dt: Rig, examples: Rig, regions: Regions, *,
         row = [" + ".join(f"{w:g} {n}" for n, w in combo.items()), ev.rmse(rough, truth)]
         outs = {}
         for blend in ("polar", "linear"):
-            o, info = ct_fn(solver, rough[None], dt.offsets[idx], examples.offsets[ex], regions.labels, blend=blend)
+            # the seed's blending alone, the comparison of fig. 3.5
+            o, info = ct_fn(solver, rough[None], dt.offsets[idx], examples.offsets[ex], regions.labels, blend=blend,
+                            local=False)
             outs[blend] = o[0]
             row += [ev.rmse(o[0], truth), int(ev.flipped_triangles(pts, tri, o[0], truth).sum()),
                     int(ev.collapsed_triangles(pts, tri, o[0], truth).sum()), int(info["inverted_mappings"][0])]

@@ -194,8 +194,41 @@ def test_character_transfer_reproduces_a_training_example_and_zero_weights_give_
     s = solver.GradientSolver(pts, tri, pins=[pin])
     labels = np.zeros(len(tri), dtype=np.int64)
     out, info = character.character_transfer(s, rough, rough[:2], artist, labels)
-    assert np.abs(out[0] - artist[0]).max() < 1e-3 and np.abs(out[1] - artist[1]).max() < 1e-3
-    zero, _ = character.character_transfer(s, rough, rough[:2], artist, labels, weights=np.zeros((3, 1, 2)))
+    assert np.array_equal(out[:2], artist)                      # the sculpts, as sculpted
+    # the seed's method alone: zero weights give DT (but for the training shapes, still the sculpts)
+    zero, _ = character.character_transfer(s, rough, rough[:2], artist, labels, weights=np.zeros((3, 1, 2)),
+                                           local=False)
     dt_again = np.stack([s.solve(gradient.deformation_gradients(pts, pts + r, tri)) - pts for r in rough])
-    assert np.abs(zero - dt_again).max() < 1e-10
+    assert np.abs(zero[2] - dt_again[2]).max() < 1e-10 and np.array_equal(zero[:2], artist)
     assert info["weights"].shape == (3, 1, 2) and (info["weights"] >= 0).all() and (info["weights"] <= 1).all()
+
+
+def _two_bumps():
+    pts, tri = bumpy_sheet()
+    rough = np.zeros((3,) + pts.shape)
+    rough[0, :, 2] = 0.3 * np.exp(-5 * ((pts[:, :2] - 0.1) ** 2).sum(1))
+    rough[1, :, 2] = 0.3 * np.exp(-5 * ((pts[:, :2] + 0.1) ** 2).sum(1))
+    rough[2, :, 2] = 0.3 * np.exp(-5 * (pts[:, :2] ** 2).sum(1))    # held out, between the two
+    return pts, tri, rough
+
+
+def test_the_local_map_learns_an_exaggeration_the_examples_share_and_carries_it_to_a_held_out_shape():
+    pts, tri, rough = _two_bumps()
+    labels = np.zeros(len(tri), dtype=np.int64)
+    A, alpha = character.local_mappings(pts, tri, rough[:2], 1.5 * rough[:2], labels)
+    assert alpha.tolist() == [1.0]
+    pin = int(np.argmin(np.abs(rough).sum(axis=(0, 2))))
+    s = solver.GradientSolver(pts, tri, pins=[pin])
+    J = gradient.deformation_gradients(pts, pts + rough[2], tri)
+    held = s.solve(character.apply_local(A, J)) - pts
+    dt = s.solve(J) - pts
+    truth = 1.5 * rough[2]
+    assert np.abs(held - truth).max() < 0.25 * np.abs(dt - truth).max()
+
+
+def test_the_local_map_falls_back_to_dt_where_the_examples_disagree():
+    pts, tri, rough = _two_bumps()
+    labels = np.zeros(len(tri), dtype=np.int64)
+    artist = np.stack([1.5 * rough[0], 0.6 * rough[1]])      # one exaggerates, the other damps
+    A, alpha = character.local_mappings(pts, tri, rough[:2], artist, labels)
+    assert alpha[0] == 0.0 and np.array_equal(A, np.broadcast_to(np.eye(3), A.shape))

@@ -83,8 +83,10 @@ def test_polar_blending_never_inverts_where_linear_blending_does(run):
         truth = demo.artist_combination(demo.CHARACTER, combo, d["target_points"], d["target_uv"], d["target_part"])
         rough = sum(w * ct.dt.offsets[names.index(n)] for n, w in combo.items())
         for blend in counts:
+            # the seed's blending alone (fig. 3.5): the local map would take most of the
+            # rotation out of the mappings that are blended
             out, info = character_transfer(s, rough[None], ct.dt.offsets[idx], a.artist.offsets[idx],
-                                           ct.regions.labels, blend=blend)
+                                           ct.regions.labels, blend=blend, local=False)
             bad = ev.flipped_triangles(a.target.points, a.target.triangles, out[0], truth) \
                 | ev.collapsed_triangles(a.target.points, a.target.triangles, out[0], truth)
             counts[blend][0] += int(bad.sum())
