@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from kagura.runner.errors import InputError
-from .mixer import MasterClock, Mixer
+from .mixer import MasterClock, Mixer, check_action
 from .skeleton import pose_positions
 
 __all__ = ["LiveMixer", "LiveRecorder"]
@@ -72,6 +72,19 @@ class LiveMixer:
         if not any(a["do"] == "load" for a in start):
             raise InputError("the live mixer needs a clip on a deck at the start (decks: {A: <clip>})")
         self._start = start + [dict(a) for a in (actions or [])]
+        # the start's actions come from the node's parameters: a typo there is the user's
+        # mistake, refused before the show rather than shown as a rejected control
+        from .library import clip_index
+
+        for k, a in enumerate(self._start):
+            where = f"decks param ({a['deck']})" if k < len(start) and a["do"] == "load" else \
+                f"actions param, action {k - len(start) + 1}"
+            try:
+                check_action(a)
+                if a["do"] == "load":
+                    clip_index(library, a["clip"])
+            except InputError as e:
+                raise InputError(f"motion.live_mixer {where}: {e}") from None
         self.frame = -1
         # the mixer's own step, 1 / fps as the loop and render_set compute it, so a recorded
         # show renders offline with the same arithmetic

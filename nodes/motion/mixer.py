@@ -23,7 +23,7 @@ from kagura.nodes.core import quat
 from .analysis import time_to_beat
 from .skeleton import floor_contact_height, foot_joints, frame_at, pose_positions
 
-__all__ = ["MasterClock", "Deck", "Mixer", "ACTIONS"]
+__all__ = ["MasterClock", "Deck", "Mixer", "ACTIONS", "ACTION_ARGS", "check_action"]
 
 _UP = np.array([0.0, 1.0, 0.0])
 #: actions :meth:`Mixer.apply` understands, with their arguments
@@ -39,6 +39,55 @@ ACTIONS = {
     "master_bpm": "value",
     "master_phase": "beat, at (seconds, optional: default now): the master is at that beat then, tempo kept",
 }
+#: per action, the keys it needs and the keys it may carry besides ``do`` (others are typos)
+ACTION_ARGS = {
+    "load": (("deck", "clip"), ("target",)), "play": (("deck",), ()), "pause": (("deck",), ()),
+    "toggle": (("deck",), ()), "speed": (("deck", "value"), ()), "sync": (("deck",), ("value",)),
+    "scrub": (("deck", "value"), ()), "cue": (("deck",), ("target", "value")),
+    "crossfader": (("value",), ("over",)), "weights": (("w1", "w2"), ()), "master_bpm": (("value",), ()),
+    "master_phase": (("beat",), ("at",)),
+}
+
+
+def check_action(action: dict, extra_keys=()) -> None:
+    """Refuse an action that cannot run, before it runs (a set is checked whole at load).
+
+    Parameters
+    ----------
+    action : dict
+        As :meth:`Mixer.apply` takes it.
+    extra_keys : iterable of str
+        Keys the caller itself consumes (a set's ``beat``, ``at``, ``over_beats``).
+
+    Raises
+    ------
+    InputError
+        An unknown action or key (naming the closest known one: ``over_beat`` -> ``over_beats``),
+        a missing argument, a deck other than A and B, or a clip that is neither a name (a
+        string) nor an index (an integer).
+    """
+    import difflib
+
+    act = action.get("do")
+    if act not in ACTIONS:
+        near = difflib.get_close_matches(str(act), ACTIONS, 1)
+        raise InputError(f"unknown mixer action {act!r}{f' (did you mean {near[0]!r}?)' if near else ''}; "
+                         f"actions: {', '.join(ACTIONS)}")
+    needs, may = ACTION_ARGS[act]
+    known = set(needs) | set(may) | set(extra_keys) | {"do"}
+    for key in action:
+        if key not in known:
+            near = difflib.get_close_matches(str(key), sorted(known - {"do"}), 1)
+            raise InputError(f"action {act!r}: unknown key {key!r}{f' (did you mean {near[0]!r}?)' if near else ''}; "
+                             f"{act} takes {ACTIONS[act]}")
+    missing = [k for k in needs if k not in action]
+    if missing:
+        raise InputError(f"action {act!r} needs {', '.join(missing)} ({ACTIONS[act]})")
+    if "deck" in action and action["deck"] not in ("A", "B"):
+        raise InputError(f"action {act!r}: no deck {action['deck']!r}; decks are A and B")
+    clip = action.get("clip")
+    if act == "load" and (isinstance(clip, bool) or not isinstance(clip, (str, int))):
+        raise InputError(f"action 'load': clip must be a clip name (a string) or an index, got {clip!r}")
 
 
 class MasterClock:

@@ -230,12 +230,14 @@ def evaluate(library: MotionLibrary, table: TransitionTable, *,
     for m, v in q["methods"].items():
         rows.append([m, v["pose_jump_mean"], v["pose_jump_std"], v["foot_slide_mean"], v["foot_slide_std"],
                      q_nolock["methods"][m]["foot_slide_mean"]])
-    mean_f = float(np.mean([r["motion_beat_f"] for r in beats])) if beats else float("nan")
     music_f = [r["music_beat_f"] for r in beats if "music_beat_f" in r]
+    # a mean over no clips is no number: say there was no ground truth instead of "nan"
+    beat_note = (f"Motion-beat F-measure (±{1000 * tolerance_s:.0f} ms) mean "
+                 f"{np.mean([r['motion_beat_f'] for r in beats]):.3f} over {len(beats)} clip(s) with true beats"
+                 if beats else "No clip has true beats (meta['music']): beat accuracy not measured")
     notes = (f"{q['n_trials']} transitions per method, crossfade {fade_beats:g} beat(s); source clips' own foot "
              f"sliding {q['source_foot_slide']:.2f} cm/s (contact below {q['contact_height']:.1f} cm). "
-             f"Motion-beat F-measure (±{1000 * tolerance_s:.0f} ms) mean {mean_f:.3f}"
-             + (f"; music beat tracking F mean {np.mean(music_f):.3f}" if music_f else ""))
+             + beat_note + (f"; music beat tracking F mean {np.mean(music_f):.3f}" if music_f else ""))
     tab = Table(title="DanceDJ transition quality (pose jump in cm, foot sliding in cm/s)",
                 columns=["picked by", "pose jump", "± std", "foot slide", "± std", "slide, no foot lock"],
                 rows=rows, notes=notes)

@@ -33,9 +33,9 @@ import numpy as np
 
 from kagura.runner.errors import InputError
 from kagura.runner.yamlines import read_yaml
-from .mixer import ACTIONS, MasterClock, Mixer
+from .mixer import MasterClock, Mixer, check_action
 
-__all__ = ["load_set", "render_set", "render_set_clip", "inline_set"]
+__all__ = ["load_set", "render_set", "render_set_clip", "inline_set", "check_clips", "SET_KEYS"]
 
 
 def load_set(path, read_midi=None) -> dict:
@@ -76,8 +76,9 @@ def load_set(path, read_midi=None) -> dict:
         when = a.get("beat", a.get("at"))
         if not isinstance(when, (int, float)) or isinstance(when, bool) or not np.isfinite(when):
             raise InputError(f"{path}:{line}: action time must be a number, got {when!r}")
-        if a.get("do") not in ACTIONS:
-            raise InputError(f"{path}:{line}: unknown action {a.get('do')!r}; actions: {', '.join(ACTIONS)}")
+        _check(a, f"{path}:{line}")
+        if isinstance(a.get("clip"), int) and not isinstance(a["clip"], bool):
+            _check_clip_index(a["clip"], doc, path, ("actions", k, "clip"))
         out.append({**a, "line": line, "source": str(path)})
     if data.get("midi"):
         m = data["midi"]
@@ -123,6 +124,7 @@ def render_set(set_spec: dict, library, table=None, music: dict | None = None, f
         when empty), ``deck_beats`` [shape=(T, 2)], ``events`` (the applied actions with
         their times), ``music``.
     """
+    check_clips(set_spec, library)
     fps = float(fps or set_spec.get("fps") or library.meta["fps"])
     if music is not None:
         beats = np.asarray(music["beat_times"], dtype=float)
@@ -229,9 +231,66 @@ def render_set_clip(set_spec: dict, library, table=None, music: dict | None = No
 
 
 def inline_set(actions: list) -> dict:
-    """A set from actions given inline (a node parameter): each action's line is its position."""
+    """A set from actions given inline (a node parameter): each action's line is its position.
+
+    Raises
+    ------
+    InputError
+        ``actions param, action k: ...`` for an action :func:`check_action` refuses or one
+        without exactly one time (``beat`` or ``at``).
+    """
+    for k, a in enumerate(actions):
+        where = f"actions param, action {k + 1}"
+        if not isinstance(a, dict):
+            raise InputError(f"{where}: an action must be a mapping, got {a!r}")
+        if ("beat" in a) == ("at" in a):
+            raise InputError(f"{where}: an action needs exactly one time: 'beat' (master beats) or 'at' (seconds)")
+        _check(a, where)
     return {"actions": [dict(a, line=k + 1, source="actions param") for k, a in enumerate(actions)],
             "path": "actions param"}
+
+
+#: keys of a set's action that the set itself consumes (its time and a ramp in beats)
+SET_KEYS = ("beat", "at", "over_beats")
+
+
+def _check(action: dict, where: str) -> None:
+    try:
+        check_action(action, SET_KEYS)
+    except InputError as e:
+        raise InputError(f"{where}: {e}") from None
+
+
+def _check_clip_index(value: int, doc, path, key_path) -> None:
+    """A clip given as a number is an index only when written as one: YAML reads ``005_12`` as
+    the octal 330 and ``1:30`` as 90, which are names the user meant, not indices."""
+    import re
+
+    line = doc.line(*key_path)
+    text = Path(path).read_text(encoding="utf-8", errors="replace").splitlines()[line - 1] if line else ""
+    m = re.search(r"\bclip\s*:\s*([^,}\s#]+)", text)
+    written = m.group(1) if m else str(value)
+    if written != str(value):
+        raise InputError(f"{path}:{line}: clip {written} is read by YAML as the number {value}, not the name "
+                         f"{written!r}: quote clip names ('{written}'); a clip index is written as a plain number")
+
+
+def check_clips(set_spec: dict, library) -> None:
+    """Every ``load`` of a set names a clip of the library (checked before the first frame).
+
+    Raises
+    ------
+    InputError
+        ``file:line: ...`` naming the clip and the library's clips.
+    """
+    from .library import clip_index
+
+    for a in set_spec["actions"]:
+        if a.get("do") == "load":
+            try:
+                clip_index(library, a["clip"])
+            except InputError as e:
+                raise InputError(f"{a.get('source', set_spec.get('path', 'set'))}:{a.get('line', '?')}: {e}") from None
 
 
 def _jsonable(events):

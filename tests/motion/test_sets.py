@@ -51,7 +51,7 @@ def test_yaml_set_renders_the_mix(tmp_path, demo_lib, demo_table):
 
 
 @pytest.mark.parametrize("bad,pattern", [
-    ("  - {beat: 3, do: jump, deck: A}\n", r"set\.yaml:13: unknown action 'jump'"),
+    ("  - {beat: 3, do: jump, deck: A}\n", r"set\.yaml:13: unknown mixer action 'jump'"),
     ("  - {do: play, deck: A}\n", r"set\.yaml:13: an action needs exactly one time"),
     ("  - {beat: x, do: play, deck: A}\n", r"set\.yaml:13: action time must be a number"),
 ])
@@ -121,3 +121,48 @@ def test_bad_mapping(tmp_path):
     m.write_text("controls:\n  - {type: sysex, do: play}\n")
     with pytest.raises(InputError, match=r"map\.yaml:2: type must be control_change, note_on or pitchwheel, got 'sysex'"):
         read_mapping(m)
+
+
+@pytest.mark.parametrize("bad,pattern", [
+    ("  - {beat: 9, do: crossfader, value: 0.5, over_beat: 2}\n",
+     r"set\.yaml:13: action 'crossfader': unknown key 'over_beat' \(did you mean 'over_beats'\?\)"),
+    ("  - {beat: 9, do: crosfader, value: 0.5}\n", r"set\.yaml:13: unknown mixer action 'crosfader' \(did you mean 'crossfader'\?\)"),
+    ("  - {beat: 9, do: play, deck: C}\n", r"set\.yaml:13: action 'play': no deck 'C'"),
+    ("  - {beat: 9, do: load, deck: B}\n", r"set\.yaml:13: action 'load' needs clip"),
+    # YAML 1.1 reads 005_12 as the octal number 330: a name, not an index
+    ("  - {beat: 9, do: load, deck: B, clip: 005_12}\n",
+     r"set\.yaml:13: clip 005_12 is read by YAML as the number 330, not the name '005_12': quote clip names"),
+    ("  - {beat: 9, do: load, deck: B, clip: 1.5}\n", r"set\.yaml:13: action 'load': clip must be a clip name"),
+])
+def test_set_mistakes_are_refused_at_load(tmp_path, bad, pattern):
+    p = tmp_path / "set.yaml"
+    p.write_text(SET + bad)
+    with pytest.raises(InputError, match=pattern):
+        load_set(p)
+
+
+def test_quoted_and_index_clips_load(tmp_path, demo_lib, demo_table):
+    p = tmp_path / "set.yaml"
+    p.write_text(SET + "  - {beat: 12, do: load, deck: A, clip: '005_12'}\n  - {beat: 12, do: load, deck: A, clip: 2}\n")
+    spec = load_set(p)
+    assert [a["clip"] for a in spec["actions"][-2:]] == ["005_12", 2]
+    # a clip the library does not hold is refused before the first frame, naming its line
+    with pytest.raises(InputError, match=r"set\.yaml:13: no clip named '005_12' in the library; clips: bounce"):
+        render_set(spec, demo_lib, demo_table, _music())
+
+
+def test_inline_actions_are_checked():
+    from kagura.nodes.motion.sets import inline_set
+
+    with pytest.raises(InputError, match=r"actions param, action 2: action 'crossfader': unknown key 'over_beat'"):
+        inline_set([{"beat": 0, "do": "load", "deck": "A", "clip": "bounce"},
+                     {"beat": 4, "do": "crossfader", "value": 1, "over_beat": 2}])
+
+
+def test_live_mixer_start_actions_are_checked(demo_lib):
+    from kagura.nodes.motion.live import LiveMixer
+
+    with pytest.raises(InputError, match=r"decks param \(B\): no clip named 'wavy'"):
+        LiveMixer(demo_lib, decks={"A": "bounce", "B": "wavy"})
+    with pytest.raises(InputError, match=r"actions param, action 1: action 'play': unknown key 'dek'"):
+        LiveMixer(demo_lib, actions=[{"do": "play", "dek": "A"}])
