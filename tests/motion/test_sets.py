@@ -54,6 +54,15 @@ def test_yaml_set_renders_the_mix(tmp_path, demo_lib, demo_table):
     ("  - {beat: 3, do: jump, deck: A}\n", r"set\.yaml:13: unknown mixer action 'jump'"),
     ("  - {do: play, deck: A}\n", r"set\.yaml:13: an action needs exactly one time"),
     ("  - {beat: x, do: play, deck: A}\n", r"set\.yaml:13: action time must be a number"),
+    ("  - {beat: 9, do: crossfader, value: 0.5, over_beat: 2}\n",
+     r"set\.yaml:13: action 'crossfader': unknown key 'over_beat' \(did you mean 'over_beats'\?\)"),
+    ("  - {beat: 9, do: crosfader, value: 0.5}\n", r"set\.yaml:13: unknown mixer action 'crosfader' \(did you mean 'crossfader'\?\)"),
+    ("  - {beat: 9, do: play, deck: C}\n", r"set\.yaml:13: action 'play': no deck 'C'"),
+    ("  - {beat: 9, do: load, deck: B}\n", r"set\.yaml:13: action 'load' needs clip"),
+    # YAML 1.1 reads 005_12 as the octal number 330: a name, not an index
+    ("  - {beat: 9, do: load, deck: B, clip: 005_12}\n",
+     r"set\.yaml:13: clip 005_12 is read by YAML as the number 330, not the name '005_12': quote clip names"),
+    ("  - {beat: 9, do: load, deck: B, clip: 1.5}\n", r"set\.yaml:13: action 'load': clip must be a clip name"),
 ])
 def test_bad_set_lines_are_named(tmp_path, bad, pattern):
     p = tmp_path / "set.yaml"
@@ -122,23 +131,6 @@ def test_bad_mapping(tmp_path):
     with pytest.raises(InputError, match=r"map\.yaml:2: type must be control_change, note_on or pitchwheel, got 'sysex'"):
         read_mapping(m)
 
-
-@pytest.mark.parametrize("bad,pattern", [
-    ("  - {beat: 9, do: crossfader, value: 0.5, over_beat: 2}\n",
-     r"set\.yaml:13: action 'crossfader': unknown key 'over_beat' \(did you mean 'over_beats'\?\)"),
-    ("  - {beat: 9, do: crosfader, value: 0.5}\n", r"set\.yaml:13: unknown mixer action 'crosfader' \(did you mean 'crossfader'\?\)"),
-    ("  - {beat: 9, do: play, deck: C}\n", r"set\.yaml:13: action 'play': no deck 'C'"),
-    ("  - {beat: 9, do: load, deck: B}\n", r"set\.yaml:13: action 'load' needs clip"),
-    # YAML 1.1 reads 005_12 as the octal number 330: a name, not an index
-    ("  - {beat: 9, do: load, deck: B, clip: 005_12}\n",
-     r"set\.yaml:13: clip 005_12 is read by YAML as the number 330, not the name '005_12': quote clip names"),
-    ("  - {beat: 9, do: load, deck: B, clip: 1.5}\n", r"set\.yaml:13: action 'load': clip must be a clip name"),
-])
-def test_set_mistakes_are_refused_at_load(tmp_path, bad, pattern):
-    p = tmp_path / "set.yaml"
-    p.write_text(SET + bad)
-    with pytest.raises(InputError, match=pattern):
-        load_set(p)
 
 
 def test_quoted_and_index_clips_load(tmp_path, demo_lib, demo_table):
