@@ -7,7 +7,12 @@ Measures on the demo assets (kagura.nodes.mesh.demo):
   (what the seed's 13 s suggests), measured in the same run;
 - a ~100K-vertex target with 52 blendshapes: correspondence, factorisation, DT of all 52,
   segmentation and CT of all 52, in all (wall clock, and CPU time of this process, which a
-  loaded machine inflates less); peak resident memory.
+  loaded machine inflates less); peak resident memory;
+- the real face (tests/support/real_face.py, ICT FaceKit from ../shared; skipped without it):
+  factorisation, DT and CT per shape, and held-out RMSE ratios CT/DT with 4 and 8 examples and
+  CT over the per-vertex 3x3 linear map baseline (fitted to the examples, ridge toward the
+  identity, applied to the DT offsets), means over the individuality kinds and both target
+  topologies; the worst held-out shape's CT/DT; the training examples' largest error.
 
     python tests/benchmarks/bench_character_transfer.py [--json out.json] [--repeat 3]
 
@@ -34,6 +39,7 @@ from kagura.nodes.mesh.segmentation import hierarchical_segmentation  # noqa: E4
 from kagura.nodes.mesh.solver import GradientSolver  # noqa: E402
 from kagura.nodes.mesh.transfer import (correspondence_matrix, deformation_transfer, pin_scores,  # noqa: E402
                                         transfer_gradients)
+from tests.support import real_face  # noqa: E402
 
 ARKIT = ["eyeBlinkLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft", "eyeSquintLeft",
          "eyeWideLeft", "eyeBlinkRight", "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight", "eyeLookUpRight",
@@ -146,16 +152,86 @@ def bench_100k():
             "ct_per_blendshape_s_100k": stages["ct_all_52_s_100k"] / len(names), "peak_rss_mb": peak_rss_mb()}
 
 
+def vertex_map(rough, rough_examples, artist, *, ridge=1.0):
+    """The per-vertex baseline: ``A_v = argmin sum_m |A d_mv - t_mv|^2 + ridge |A - I|^2`` (offsets,
+    same vertex order), applied to every DT offset [shape=(K, V, 3)]. ``ridge`` in squared mesh
+    units (cm^2 on the ICT face; 1.0 was the best of 1e-3 ... 1 on its 4-example cases)."""
+    D = np.asarray(rough_examples).transpose(1, 0, 2)
+    T = np.asarray(artist).transpose(1, 0, 2)
+    G = np.einsum("vmi,vmj->vij", D, D) + ridge * np.eye(3)
+    C = np.einsum("vmi,vmj->vij", T, D) + ridge * np.eye(3)
+    A = np.linalg.solve(G, C.transpose(0, 2, 1)).transpose(0, 2, 1)
+    return np.einsum("vij,kvj->kvi", A, rough)
+
+
+def _rmse(a, b):
+    return float(np.sqrt(((a - b) ** 2).sum(-1).mean()))
+
+
+def bench_real_face(*, on_case=print):
+    """CT vs DT vs the vertex map on every real-face case; returns the figures and per-case rows."""
+    rows, times = [], {"factorize": [], "dt": [], "ct": []}
+    for case in real_face.cases():
+        sp_, st, so = case["source"]
+        tp, tt = case["target"]
+        names, truth = case["names"], case["truth"]
+        M, matched = correspondence_matrix(case["pairs"], len(tt), len(st))
+        t = time.perf_counter()
+        solver = GradientSolver(tp, tt, pin_scores=pin_scores(tt, len(tp), sp_, so, st, M, matched))
+        times["factorize"].append(time.perf_counter() - t)
+        t = time.perf_counter()
+        rough = deformation_transfer(sp_, so, st, solver, case["pairs"])
+        times["dt"].append((time.perf_counter() - t) / len(so))
+        for n_ex, training in real_face.TRAINING.items():
+            idx = [names.index(n) for n in training]
+            held = [k for k in range(len(names)) if k not in idx]
+            t = time.perf_counter()
+            labels = hierarchical_segmentation(tp, tt, truth[idx])
+            out, _ = character_transfer(solver, rough, rough[idx], truth[idx], labels)
+            times["ct"].append((time.perf_counter() - t) / len(so))
+            vm = vertex_map(rough, rough[idx], truth[idx])
+            dt_e = np.array([_rmse(rough[k], truth[k]) for k in held])
+            ct_e = np.array([_rmse(out[k], truth[k]) for k in held])
+            vm_e = np.array([_rmse(vm[k], truth[k]) for k in held])
+            worst = int(np.argmax(ct_e / dt_e))
+            row = {"kind": case["kind"], "retopologised": case["retopologised"], "examples": n_ex,
+                   "dt": dt_e.mean(), "ct": ct_e.mean(), "vertex_map": vm_e.mean(),
+                   "ct_over_dt": ct_e.mean() / dt_e.mean(), "ct_over_vertex_map": ct_e.mean() / vm_e.mean(),
+                   "worst_ct_over_dt": float(ct_e[worst] / dt_e[worst]), "worst_shape": names[held[worst]],
+                   "shapes_over_1.02_dt": int((ct_e > 1.02 * dt_e).sum()),
+                   "training_error_over_size": float(np.abs(out[idx] - truth[idx]).max() / np.ptp(tp, axis=0).max())}
+            rows.append(row)
+            on_case(row)
+    res = {"real_face_vertices": len(real_face.load()["source"]),
+           "real_face_factorize_s": min(times["factorize"]), "real_face_dt_per_shape_s": min(times["dt"]),
+           "real_face_ct_per_shape_s": min(times["ct"])}
+    for n_ex in real_face.TRAINING:
+        sel = [r for r in rows if r["examples"] == n_ex]
+        res[f"real_face_ct_over_dt_rmse_ratio_{n_ex}ex"] = float(np.mean([r["ct_over_dt"] for r in sel]))
+        res[f"real_face_ct_over_vertex_map_rmse_ratio_{n_ex}ex"] = float(np.mean([r["ct_over_vertex_map"] for r in sel]))
+        res[f"real_face_worst_shape_ct_over_dt_{n_ex}ex"] = max(r["worst_ct_over_dt"] for r in sel)
+    res["real_face_training_error_over_size"] = max(r["training_error_over_size"] for r in rows)
+    return res, rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the figures as one flat JSON object")
     ap.add_argument("--repeat", type=int, default=3, help="repeats of the 5K timings (the best is kept)")
     ap.add_argument("--skip-100k", action="store_true", help="only the 5K-vertex part")
+    ap.add_argument("--only-real-face", action="store_true", help="only the real-face part")
     args = ap.parse_args(argv)
-    res = bench_5k(args.repeat)
-    res["peak_rss_mb_5k"] = peak_rss_mb()
-    if not args.skip_100k:
-        res.update(bench_100k())
+    res = {}
+    if not args.only_real_face:
+        res.update(bench_5k(args.repeat))
+        res["peak_rss_mb_5k"] = peak_rss_mb()
+        if not args.skip_100k:
+            res.update(bench_100k())
+    if real_face.available():
+        res.update(bench_real_face(on_case=lambda r: print("  " + ", ".join(
+            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items())))[0])
+    else:
+        print(f"real face skipped: needs {real_face.DATA} (the project's ../shared real-data folder)")
     width = max(map(len, res))
     print("Character Transfer benchmark (best of %d for the 5K timings)" % args.repeat)
     for k, v in res.items():
