@@ -57,6 +57,10 @@ class _Tokens:
     def expect(self, word):
         tok, line = self.next(repr(word))
         if tok != word:
+            if self.pos == 1:
+                # the first word says whether this is a BVH file at all: one that is not (a link
+                # to another file) is named, never quoted
+                raise self.error(f"not a BVH file: it must start with {word!r}", line)
             raise self.error(f"expected {word!r}, found {tok!r}", line)
         return line
 
