@@ -200,7 +200,11 @@ def read_weights_csv(path, *, time_column: str = "time", fps: float | None = Non
         raise InputError(f"{path}: a header and at least two rows are needed")
     header = [h.strip() for h in rows[0]]
     if time_column not in header:
-        raise InputError(f"{path}: line 1: no time column {time_column!r} (columns: {', '.join(header)})")
+        # the columns help with a misspelt name, but only a file that names a known channel is
+        # evidently a capture: another file's first line (a link to it) is never quoted
+        cols = (f"columns: {', '.join(header)}" if any(canonical_name(h) for h in header)
+                else f"{len(header)} column(s), none a known channel")
+        raise InputError(f"{path}: line 1: no time column {time_column!r} ({cols})")
     tcol = header.index(time_column)
     ccols = [i for i in range(len(header)) if i != tcol and header[i]]
     if not ccols:
