@@ -23,7 +23,7 @@ from kagura.runner.errors import InputError
 
 from .gradient import degenerate_triangles
 
-__all__ = ["triangulate", "check_mesh", "read_mesh_file", "read_rig_folder", "obj_vertex_line"]
+__all__ = ["triangulate", "check_mesh", "check_obj_indices", "read_mesh_file", "read_rig_folder", "obj_vertex_line"]
 
 MESH_SUFFIXES = (".obj", ".ply")
 
@@ -72,6 +72,44 @@ def obj_vertex_line(path, vertex):
     return None
 
 
+def check_obj_indices(path) -> None:
+    """Refuse an OBJ file whose faces use a vertex it does not define.
+
+    OBJ vertex indices are 1-based; a negative one counts back from the latest ``v`` line
+    (-1 is the last vertex so far). 0, or an index past either end, names no vertex: trimesh
+    would fail with an IndexError, or for 0 quietly take the last vertex.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Raises
+    ------
+    InputError
+        ``path:line: a face uses vertex K but the file defines N vertices`` (K as written).
+    """
+    n = 0
+    highest = (0, 0)            # (largest positive index, its line): checked against all v lines
+    with open(path, errors="replace") as f:
+        for i, line in enumerate(f, 1):
+            if line.startswith(("v ", "v\t")):
+                n += 1
+            elif line.startswith(("f ", "f\t")):
+                try:
+                    ks = [int(tok.partition("/")[0]) for tok in line.split()[1:]]
+                except ValueError:
+                    raise InputError(f"{path}:{i}: a face index must be a whole number") from None
+                low, high = min(ks, default=1), max(ks, default=1)
+                if low <= 0 and (0 in ks or -low > n):
+                    k = 0 if 0 in ks else low
+                    raise InputError(f"{path}:{i}: a face uses vertex {k} but the file defines "
+                                     f"{n} vertices before it (indices start at 1, -1 is the latest)")
+                if high > highest[0]:
+                    highest = (high, i)
+    if highest[0] > n:
+        raise InputError(f"{path}:{highest[1]}: a face uses vertex {highest[0]} but the file defines {n} vertices")
+
+
 def _where(path, vertex):
     line = obj_vertex_line(path, vertex) if str(path).lower().endswith(".obj") else None
     return f"{path}:{line}" if line else f"{path}"
@@ -116,6 +154,8 @@ def _load(path):
         raise InputError(f"{path}: no such mesh file")
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"{path}: unsupported mesh format {path.suffix!r} (use .obj or .ply; .usd* with usd.read_mesh)")
+    if path.suffix.lower() == ".obj":
+        check_obj_indices(path)
     try:
         m = trimesh.load(str(path), process=False, maintain_order=True, force="mesh")
     except Exception as e:     # trimesh raises many types on malformed files
