@@ -21,7 +21,7 @@ import numpy as np
 from kagura.runner.errors import InputError
 from kagura.nodes.core import quat
 from .analysis import time_to_beat
-from .skeleton import floor_contact_height, foot_joints, frame_at, pose_positions
+from .skeleton import floor_contact_height, foot_joints, frame_at, pose_positions, translations_at
 
 __all__ = ["MasterClock", "Deck", "Mixer", "ACTIONS", "ACTION_ARGS", "check_action"]
 
@@ -263,6 +263,11 @@ class Deck:
             self._memo = (self.position, self.clip, *frame_at(self.clip, self.position))
         return self._memo[2], self._memo[3]
 
+    def local_translations(self) -> np.ndarray:
+        """Local joint offsets [shape=(J, 3)] at the playhead (the clip's rest offsets when its
+        joints do not translate)."""
+        return translations_at(self.clip, self.position)
+
     def world_pose(self):
         """Root position, root rotation and local rotations through the deck's anchor."""
         root, rot = self.local_pose()
@@ -354,6 +359,9 @@ class Mixer:
         self._lock_foot = None
         self._lock_prev = None
         self._cache = None
+        #: local joint offsets [shape=(J, 3)] of the last pose (the rest offsets unless the
+        #: library's joints translate: BVH position channels, blended like the root)
+        self.translations = self.offsets
         self.clock = clock
         self.library = library
         self.table = table
@@ -511,11 +519,13 @@ class Mixer:
                 self._lock_offset = np.zeros(3)
             self._lock_foot = self._lock_prev = None
             root, rot = solo.world_pose()
+            self.translations = solo.local_translations()
         else:
             ra, qa = self.decks["A"].world_pose()
             rb, qb = self.decks["B"].world_pose()
             root = (1.0 - x) * ra + x * rb + self._lock_offset
             rot = quat.slerp(qa, qb, x)
+            self.translations = (1.0 - x) * self.decks["A"].local_translations() + x * self.decks["B"].local_translations()
             if self.foot_lock:
                 root, pos = self._plant(root, rot)
         self.last_root, self.last_heading = root, float(quat.yaw(rot[0]))
@@ -532,7 +542,7 @@ class Mixer:
         Blending two dances moves the feet even where both dances plant them (their roots
         and legs disagree); the lower foot, while it is below the contact height, is held at
         its previous floor position and the root takes up the difference."""
-        pos = pose_positions(self.parents, self.offsets, root, rot)
+        pos = pose_positions(self.parents, self.translations, root, rot)
         h = pos[self.feet, 1]
         c = int(np.argmin(h))
         foot = self.feet[c]
@@ -553,4 +563,4 @@ class Mixer:
         if self._cache is not None and self._cache[0] is root and self._cache[1] is rotations \
                 and self._cache[2] is not None:
             return self._cache[2]
-        return pose_positions(self.parents, self.offsets, root, rotations)
+        return pose_positions(self.parents, self.translations, root, rotations)

@@ -119,7 +119,8 @@ def render_set(set_spec: dict, library, table=None, music: dict | None = None, f
     Returns
     -------
     result : dict
-        ``root_translation`` [shape=(T, 3)], ``rotations`` [shape=(T, J, 4)], ``fps``,
+        ``root_translation`` [shape=(T, 3)], ``rotations`` [shape=(T, J, 4)], ``translations``
+        [shape=(T, J, 3)] (None unless the library's joints translate), ``fps``,
         ``crossfader`` [shape=(T,)], ``deck_clips`` [shape=(T, 2)] (clip index per deck, -1
         when empty), ``deck_beats`` [shape=(T, 2)], ``events`` (the applied actions with
         their times), ``music``.
@@ -164,6 +165,8 @@ def render_set(set_spec: dict, library, table=None, music: dict | None = None, f
     J = len(library.clips[0].joint_names)
     root = np.empty((T, 3))
     rot = np.empty((T, J, 4))
+    moving = any(getattr(c, "translations", None) is not None for c in library.clips)
+    tr = np.empty((T, J, 3)) if moving else None
     xf = np.empty(T)
     deck_clips = np.full((T, 2), -1, dtype=np.int64)
     deck_beats = np.zeros((T, 2))
@@ -193,6 +196,8 @@ def render_set(set_spec: dict, library, table=None, music: dict | None = None, f
         else:
             r, q = mixer.tick(dt)
         root[f], rot[f] = r, q
+        if tr is not None:
+            tr[f] = mixer.translations
         xf[f] = mixer.crossfader
         for c, name in enumerate("AB"):
             d = mixer.decks[name]
@@ -201,7 +206,7 @@ def render_set(set_spec: dict, library, table=None, music: dict | None = None, f
                 deck_beats[f, c] = d.beat()
         if on_progress and f % 600 == 0:
             on_progress(f)
-    return {"root_translation": root, "rotations": rot, "fps": fps, "crossfader": xf,
+    return {"root_translation": root, "rotations": rot, "translations": tr, "fps": fps, "crossfader": xf,
             "deck_clips": deck_clips, "deck_beats": deck_beats, "events": events,
             "music": music or {"bpm": clock.bpm, "beat_times": [], "downbeat_times": []}}
 
@@ -227,7 +232,7 @@ def render_set_clip(set_spec: dict, library, table=None, music: dict | None = No
         meta["channels"] = skel.meta["channels"]
     return MotionClip(name=name, joint_names=list(skel.joint_names), parents=np.asarray(skel.parents),
                       offsets=np.asarray(skel.offsets), root_translation=r["root_translation"],
-                      rotations=r["rotations"], fps=r["fps"], meta=meta)
+                      rotations=r["rotations"], fps=r["fps"], meta=meta, translations=r["translations"])
 
 
 def inline_set(actions: list) -> dict:

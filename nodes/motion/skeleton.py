@@ -250,10 +250,15 @@ def joint_index(clip, name: str) -> int:
 
 
 def foot_joints(joint_names) -> list[int]:
-    """Ankle joints: names ending in "foot" (case-insensitive), e.g. LeftFoot, CC_Base_L_Foot."""
-    idx = [j for j, n in enumerate(joint_names) if n.lower().endswith("foot")]
+    """Ankle joints: names ending in "foot" once a side marker is set aside (case-insensitive):
+    LeftFoot, CC_Base_L_Foot, Foot_L (Bandai Namco), mixamorig:RightFoot, foot.r."""
+    import re
+
+    side = re.compile(r"[_.\- ]?(l|r|left|right)$")
+    idx = [j for j, n in enumerate(joint_names) if side.sub("", n.lower()).endswith("foot") or n.lower().endswith("foot")]
     if not idx:
-        raise InputError("no foot joints found (no joint name ends in 'Foot'); name them explicitly")
+        raise InputError("no foot joints found (no joint name ends in 'Foot', with or without a side "
+                         "suffix such as _L); name them explicitly")
     return idx
 
 

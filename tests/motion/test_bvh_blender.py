@@ -68,3 +68,27 @@ def test_translations_get_position_channels_when_the_layout_has_none(tmp_path):
     write_bvh(MotionClip(**{**clip.__dict__, "meta": meta}), out)
     back = MotionClip(**read_bvh(out))
     np.testing.assert_allclose(clip_positions(back), clip_positions(clip), atol=1e-4)
+
+
+def test_bandai_set_keeps_translations_and_imports_in_blender(tmp_path):
+    from kagura.nodes.motion.library import build_library
+    from kagura.nodes.motion.sets import inline_set, render_set_clip
+    from kagura.nodes.motion.types import MotionLibrary
+
+    clips = [MotionClip(**read_bvh(shared_bvh(f"bandai/{n}.bvh")))
+             for n in ("dataset-1_walk_musical_001", "dataset-1_kick_normal_001")]
+    # the kick has no periodic motion to take a tempo from: give both clips a 100 BPM grid
+    grid = {"bpm": 100.0, "beat_times": (0.6 * np.arange(12)).tolist()}
+    lib = MotionLibrary(**build_library(clips, [grid, grid], name="bandai"))
+    a, b = (c.name for c in lib.clips)
+    spec = inline_set([{"beat": 0, "do": "load", "deck": "A", "clip": a}, {"beat": 0, "do": "play", "deck": "A"},
+                       {"beat": 3, "do": "load", "deck": "B", "clip": b}, {"beat": 3, "do": "play", "deck": "B"},
+                       {"beat": 4, "do": "crossfader", "value": 1.0, "over_beats": 2}])
+    mix = render_set_clip(spec, lib, None, None, duration=6.0)
+    assert mix.translations is not None
+    hips = mix.joint_names.index("Hips")
+    assert clip_positions(mix)[:, hips, 1].std() > 0.5, "the mix lost the joints' translations"
+    out = tmp_path / "set.bvh"
+    write_bvh(mix, out)
+    err = _compare(out, mix, _frames(mix, 8))
+    assert err < TOL_CM, f"Blender's import of the written set is {err:.2e} cm from kagura's FK"
