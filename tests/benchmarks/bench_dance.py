@@ -33,7 +33,7 @@ from kagura.nodes.motion.library import build_library, candidates, transition_ta
 from kagura.nodes.motion.mixer import MasterClock, Mixer  # noqa: E402
 from kagura.nodes.motion.skeleton import clip_positions, pose_positions  # noqa: E402
 from kagura.nodes.motion.types import MotionLibrary, TransitionTable  # noqa: E402
-from kagura.runner.types import MotionClip  # noqa: E402
+from kagura.nodes.core.types import MotionClip  # noqa: E402
 
 
 def skeleton_100():
@@ -117,6 +117,30 @@ def fk_loop(parents, offsets, root, rot):
         g[j] = quat.mul(g[p], rot[j])
         pos[j] = pos[p] + quat.rotate(g[p], offsets[j])
     return pos
+
+
+def music_beat_figures() -> dict:
+    """Issue 13's music-beat figures on the real excerpts in ../shared/data/audio (none without it):
+    GuitarSet F-measure, and the largest / smallest tempo of one song at 22.05, 44.1, 48 kHz."""
+    import librosa
+    import mir_eval
+
+    from kagura.nodes.audio.beats import track_beats
+
+    audio = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "audio"
+    gs = audio / "beats" / "guitarset" / "00_BN1-129-Eb_comp_mic.wav"
+    song = audio / "Kevin_MacLeod_-_Vibe_Ace.ogg"
+    if not (gs.is_file() and song.is_file()):
+        return {}
+    doc = json.loads(gs.with_name("00_BN1-129-Eb_comp.jams").read_text())
+    truth = np.array([o["time"] for n in doc["annotations"] if n["namespace"] == "beat_position" for o in n["data"]])
+    y, sr = librosa.load(gs, sr=None)
+    f = mir_eval.beat.f_measure(truth, track_beats(y, sr)["beats"])
+    y, sr = librosa.load(song, sr=None)
+    tempi = [track_beats(librosa.resample(y, orig_sr=sr, target_sr=r, res_type="soxr_hq") if r != sr else y, r)["bpm"]
+             for r in (22050, 44100, 48000)]
+    return {"beat_f_measure_guitarset": round(float(f), 3),
+            "tempo_ratio_across_sample_rates_max": round(max(tempi) / min(tempi), 6)}
 
 
 def main(argv=None):
@@ -231,6 +255,7 @@ def main(argv=None):
         "fk_matrix_levels_ms": round(1e3 * fk_ours, 4), "fk_per_joint_loop_ms": round(1e3 * fk_loop_s, 4),
         "fk_speedup_vs_per_joint_loop_ratio": round(fk_loop_s / fk_ours, 1),
         **extra,
+        **music_beat_figures(),
     }
     width = max(map(len, res))
     print("DanceDJ benchmark (machine shared with other jobs: timings are upper bounds)")
