@@ -12,4 +12,5 @@ LAYERS = {
     "usd": 1, "audio": 1,                # stage helpers and the one UsdSkel writer; audio features, songs
     "mesh": 2, "motion": 2,              # Character Transfer; dance analysis and the mixer
     "face": 3, "live": 3, "view": 3,     # singing face; live controller and MIDI; browser view
+    "shot": 4,                           # one performer: body, face and song composed as a USD shot
 }

@@ -13,6 +13,12 @@ a character with everything animated::
                                  skel:blendShapes + skel:blendShapeTargets
             <shape> ...          BlendShape prims (offsets, optional pointIndices)
 
+A shot splits this into layers (:mod:`kagura.nodes.shot.performer`): the rig is this stage
+without an Animation, and :func:`write_animation_layer` writes ``/<Root>/Animation`` alone
+(joint channels, blendshape channels or both) for USD to compose over it. Channels held at
+rest are written once as default values, not sampled per frame. :func:`skinned_points` is
+UsdSkel's own deformation of a bound mesh, the reference a DCC import is checked against.
+
 Conventions: quaternions are numpy (w, x, y, z); USD matrices are row-vector (translation in
 the last row); one time code per frame, timeCodesPerSecond = fps; time code of frame f is
 ``start + f``.
@@ -25,7 +31,8 @@ import numpy as np
 
 from .stage import apply_music, new_stage, save_stage
 
-__all__ = ["Skeleton", "SkinnedMesh", "SkelAnimation", "write_skel_stage", "joint_paths",
+__all__ = ["Skeleton", "SkinnedMesh", "SkelAnimation", "write_skel_stage", "write_animation_layer",
+           "define_animation", "apply_music_dict", "skinned_points", "joint_paths",
            "local_matrices", "world_matrices", "valid_identifier"]
 
 
@@ -193,39 +200,116 @@ def write_skel_stage(path, *, skeleton: Skeleton, meshes=(), animation: SkelAnim
         _write_mesh(stage, root_path, skel, mesh, n_joints, regions)
 
     if animation is not None:
-        anim = UsdSkel.Animation.Define(stage, root_path.AppendChild("Animation"))
+        anim = define_animation(stage, root_path.AppendChild("Animation"), animation, skeleton=skeleton, start=start)
         skel_binding.CreateAnimationSourceRel().SetTargets([anim.GetPath()])
-        anim.CreateJointsAttr(Vt.TokenArray(paths))
-        T = animation.n_frames
-        rest_t = np.asarray(skeleton.rest_translations, dtype=np.float32)
-        rest_q = (np.tile([1.0, 0, 0, 0], (n_joints, 1)) if skeleton.rest_rotations is None
-                  else np.asarray(skeleton.rest_rotations))
-        tr = animation.translations if animation.translations is not None else np.broadcast_to(rest_t, (T, n_joints, 3))
-        rot = animation.rotations if animation.rotations is not None else np.broadcast_to(rest_q, (T, n_joints, 4))
-        sc = animation.scales if animation.scales is not None else np.ones((T, n_joints, 3))
-        _check_shape("animation translations", tr, (T, n_joints, 3))
-        _check_shape("animation rotations", rot, (T, n_joints, 4))
-        _check_shape("animation scales", sc, (T, n_joints, 3))
-        a_t, a_r, a_s = anim.CreateTranslationsAttr(), anim.CreateRotationsAttr(), anim.CreateScalesAttr()
-        rot_xyzw = _xyzw(rot)
-        tr32 = np.ascontiguousarray(tr, dtype=np.float32)
-        sc16 = np.ascontiguousarray(sc, dtype=np.float16)
-        for f in range(T):
-            tc = start + f
-            a_t.Set(Vt.Vec3fArray.FromNumpy(tr32[f]), tc)
-            a_r.Set(Vt.QuatfArray.FromNumpy(rot_xyzw[f]), tc)
-            a_s.Set(Vt.Vec3hArray.FromNumpy(sc16[f]), tc)
-        if animation.blendshape_names:
-            w = np.asarray(animation.blendshape_weights, dtype=np.float32)
-            _check_shape("blendshape weights", w, (T, len(animation.blendshape_names)))
-            anim.CreateBlendShapesAttr(Vt.TokenArray([valid_identifier(n) for n in animation.blendshape_names]))
-            a_w = anim.CreateBlendShapeWeightsAttr()
-            for f in range(T):
-                a_w.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(w[f])), start + f)
     if music:
-        apply_music(root_prim, bpm=music.get("bpm", 0.0), beat_times=music.get("beat_times", ()),
-                    downbeat_times=music.get("downbeat_times", ()), source=music.get("source", ""))
+        apply_music_dict(root_prim, music)
     return save_stage(stage, path, provenance)
+
+
+def write_animation_layer(path, *, animation: SkelAnimation, skeleton: Skeleton | None = None,
+                          joints: bool = True, blendshapes: bool = True, bind: bool = False, fps: float = 30.0,
+                          start: float = 0.0, meters_per_unit: float = 0.01, root: str = "Character",
+                          provenance: dict | None = None, music: dict | None = None):
+    """Write an animation-only layer: ``/<root>/Animation`` and nothing of the rig.
+
+    The layer is meant to be composed over a rig written by :func:`write_skel_stage` (with no
+    animation) under the same root name: referenced together, USD merges the layers' opinions
+    on ``/<root>/Animation``, so joint motion and blendshape weights can live in separate
+    layers that an artist swaps one at a time. With `bind`, the layer also points the rig's
+    Skeleton at this animation (``skel:animationSource``, an ``over``: the Skeleton itself
+    is the rig's). KaguraMusicAPI goes on the animation prim.
+
+    Parameters
+    ----------
+    path : str or Path
+    animation : SkelAnimation
+    skeleton : Skeleton
+        Needed when `joints`.
+    joints, blendshapes, bind : bool
+    fps, start : float
+        timeCodesPerSecond and the time code of frame 0.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from pxr import UsdSkel
+
+    stage, root_prim = new_stage(fps=fps, start=start, end=start + max(animation.n_frames - 1, 0),
+                                 meters_per_unit=meters_per_unit, root=valid_identifier(root), root_type="SkelRoot")
+    anim = define_animation(stage, root_prim.GetPath().AppendChild("Animation"), animation, skeleton=skeleton,
+                            start=start, joints=joints, blendshapes=blendshapes)
+    if bind:
+        over = stage.OverridePrim(root_prim.GetPath().AppendChild("Skeleton"))
+        UsdSkel.BindingAPI(over).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+    if music:
+        apply_music_dict(anim.GetPrim(), music)
+    return save_stage(stage, path, provenance)
+
+
+def apply_music_dict(prim, music: dict) -> None:
+    """KaguraMusicAPI from a music dict (``bpm``, ``beat_times``, ``downbeat_times``, ``source``)."""
+    apply_music(prim, bpm=music.get("bpm", 0.0), beat_times=music.get("beat_times", ()),
+                downbeat_times=music.get("downbeat_times", ()), source=music.get("source", ""))
+
+
+def define_animation(stage, prim_path, animation: SkelAnimation, *, skeleton: Skeleton | None = None,
+                     start: float = 0.0, joints: bool = True, blendshapes: bool = True):
+    """Define a SkelAnimation at `prim_path`: its joint channels, its blendshape channels, or both.
+
+    A channel held constant (None in `animation`: the rest translations or rotations, unit
+    scales) is written once as the attribute's default value, not as one sample per frame:
+    UsdSkel reads it the same at every time and the file stays a fraction of the size.
+
+    Parameters
+    ----------
+    prim_path : Sdf.Path or str
+    animation : SkelAnimation
+    skeleton : Skeleton
+        The joints the animation drives (needed when `joints`).
+    joints, blendshapes : bool
+        Write the joint transforms, the blendshape weights. An animation layer of a shot
+        writes one part each, and USD composes both parts onto one SkelAnimation prim.
+
+    Returns
+    -------
+    UsdSkel.Animation
+    """
+    from pxr import UsdSkel, Vt
+
+    anim = UsdSkel.Animation.Define(stage, prim_path)
+    T = animation.n_frames
+    if joints:
+        if skeleton is None:
+            raise ValueError("define_animation: the joint channels need the skeleton")
+        paths = joint_paths(skeleton.names, skeleton.parents)
+        J = len(paths)
+        anim.CreateJointsAttr(Vt.TokenArray(paths))
+        rest_q = (np.tile([1.0, 0, 0, 0], (J, 1)) if skeleton.rest_rotations is None
+                  else np.asarray(skeleton.rest_rotations))
+        for what, values, rest, width, make in (
+                ("translations", animation.translations, skeleton.rest_translations, 3,
+                 lambda a: Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32))),
+                ("rotations", animation.rotations, rest_q, 4, lambda a: Vt.QuatfArray.FromNumpy(_xyzw(a))),
+                ("scales", animation.scales, np.ones((J, 3)), 3,
+                 lambda a: Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float16)))):
+            attr = getattr(anim, f"Create{what.capitalize()}Attr")()
+            if values is None:
+                attr.Set(make(np.asarray(rest)))
+                continue
+            _check_shape(f"animation {what}", values, (T, J, width))
+            values = np.asarray(values)
+            for f in range(T):
+                attr.Set(make(values[f]), start + f)
+    if blendshapes and animation.blendshape_names:
+        w = np.ascontiguousarray(animation.blendshape_weights, dtype=np.float32)
+        _check_shape("blendshape weights", w, (T, len(animation.blendshape_names)))
+        anim.CreateBlendShapesAttr(Vt.TokenArray([valid_identifier(n) for n in animation.blendshape_names]))
+        a_w = anim.CreateBlendShapeWeightsAttr()
+        for f in range(T):
+            a_w.Set(Vt.FloatArray.FromNumpy(w[f]), start + f)
+    return anim
 
 
 def _check_shape(what, arr, shape):
@@ -304,3 +388,37 @@ def _write_mesh(stage, root_path, skel, mesh: SkinnedMesh, n_joints: int, region
             targets.append(bs.GetPath())
         binding.CreateBlendShapesAttr(Vt.TokenArray(tokens))
         binding.CreateBlendShapeTargetsRel().SetTargets(targets)
+
+
+def skinned_points(stage, mesh_path, time: float) -> np.ndarray:
+    """UsdSkel's own deformation of a bound mesh at a time code: blendshapes, then skinning.
+
+    What a DCC should show, computed by USD itself (UsdSkel.Cache, BlendShapeQuery,
+    SkinningQuery) on the composed stage, in skeleton space (the SkelRoot's frame).
+
+    Returns
+    -------
+    np.ndarray [shape=(V, 3)]
+    """
+    from pxr import Usd, UsdGeom, UsdSkel, Vt
+
+    prim = stage.GetPrimAtPath(str(mesh_path))
+    root = UsdSkel.Root.Find(prim)
+    cache = UsdSkel.Cache()
+    cache.Populate(root, Usd.PrimDefaultPredicate)
+    skinning = cache.GetSkinningQuery(prim)
+    skel_query = cache.GetSkelQuery(UsdSkel.BindingAPI(prim).GetInheritedSkeleton())
+    points = UsdGeom.Mesh(prim).GetPointsAttr().Get(time)
+    if skinning.HasBlendShapes():
+        weights = skel_query.GetAnimQuery().ComputeBlendShapeWeights(time)
+        weights = skinning.GetBlendShapeMapper().Remap(weights)
+        shapes = UsdSkel.BlendShapeQuery(UsdSkel.BindingAPI(prim))
+        sub_w, bs_idx, sub_idx = shapes.ComputeSubShapeWeights(weights)
+        points = Vt.Vec3fArray(points)
+        shapes.ComputeDeformedPoints(sub_w, bs_idx, sub_idx, shapes.ComputeBlendShapePointIndices(),
+                                     shapes.ComputeSubShapePointOffsets(), points)
+    xforms = skel_query.ComputeSkinningTransforms(time)
+    points = Vt.Vec3fArray(points)
+    if not skinning.ComputeSkinnedPoints(xforms, points, time):
+        raise ValueError(f"UsdSkel could not skin {mesh_path} at time {time}")
+    return np.asarray(points, dtype=np.float64)

@@ -9,8 +9,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-__all__ = ["register_schemas", "open_stage", "new_stage", "stamp_provenance", "apply_music", "save_stage",
-           "validate_stage"]
+__all__ = ["register_schemas", "plugin_path", "open_stage", "new_stage", "stamp_provenance", "apply_music",
+           "save_stage", "validate_stage", "reference_layers", "relative_asset", "define_song"]
 
 _registered = False
 
@@ -19,6 +19,12 @@ def _schema_dir() -> Path:
     import kagura.usd_schemas as pkg
 
     return Path(pkg.__file__).resolve().parent
+
+
+def plugin_path() -> str:
+    """The folder to add to ``PXR_PLUGINPATH_NAME`` so that any USD process (usdview, a DCC,
+    a plain ``python -c``) sees kagura's schemas (``kagura env`` prints it)."""
+    return str(_schema_dir())
 
 
 def register_schemas() -> None:
@@ -114,15 +120,17 @@ def apply_music(prim, *, bpm: float, beat_times, downbeat_times=(), source: str 
 def save_stage(stage, path, provenance: dict | None = None) -> Path:
     """Stamp provenance on the default prim and write `stage` to `path` atomically.
 
-    The format follows the extension (.usda text, .usdc binary). Returns the path.
+    `stage` may also be an Sdf layer (written as it is; provenance must then be stamped
+    before). The format follows the extension (.usda text, .usdc binary). Returns the path.
     """
     from kagura.runner import atomic_path
 
     path = Path(path)
     if provenance is not None:
         stamp_provenance(stage.GetDefaultPrim(), provenance)
+    layer = stage.GetRootLayer() if hasattr(stage, "GetRootLayer") else stage
     with atomic_path(path) as tmp:
-        if not stage.GetRootLayer().Export(str(tmp)):
+        if not layer.Export(str(tmp)):
             raise OSError(f"USD could not write {path}")
     return path
 
@@ -149,3 +157,57 @@ def validate_stage(path_or_stage) -> list[str]:
         sites = ", ".join(str(s.GetPrim().GetPath()) for s in e.GetSites() if s.GetPrim()) if e.GetSites() else ""
         out.append(f"{e.GetName()}: {e.GetMessage()}" + (f" ({sites})" if sites else ""))
     return out
+
+
+def reference_layers(layer, prim_path, layers, *, anchor) -> list[str]:
+    """Reference `layers` (files, strongest first) on the prim spec at `prim_path` of the Sdf
+    `layer`, each by its path relative to the folder of `anchor` (the file the layer is saved
+    as), so a shot folder moves as a whole.
+
+    It authors the layer, not a stage: an in-memory stage would try to compose the references
+    against its anonymous layer, where relative paths resolve to nothing (and USD warns). Each
+    layer's default prim is referenced: layers written under one root name (``/Performer``)
+    land on the prim whatever it is called.
+
+    Returns
+    -------
+    list of str
+        The relative asset paths, in the order given.
+    """
+    from pxr import Sdf
+
+    spec = layer.GetPrimAtPath(Sdf.Path(str(prim_path))) or Sdf.CreatePrimInLayer(layer, Sdf.Path(str(prim_path)))
+    rel = [relative_asset(f, anchor) for f in layers]
+    spec.referenceList.prependedItems = [Sdf.Reference(r) for r in rel]
+    return rel
+
+
+def relative_asset(file, anchor) -> str:
+    """`file` as an asset path relative to the folder of `anchor` ("./song.wav", "../rig.usda")."""
+    import os
+
+    rel = Path(os.path.relpath(Path(file).resolve(), Path(anchor).resolve().parent)).as_posix()
+    return rel if rel.startswith(".") else f"./{rel}"
+
+
+def define_song(stage, prim_path, file, *, anchor, start_time: float = 0.0, end_time: float | None = None):
+    """A UsdMedia SpatialAudio prim playing `file` once, non-spatially, from time code `start_time`.
+
+    The file is written as a path relative to `anchor`'s folder (the layer the prim is saved
+    in). `end_time` (time code) is the song's end; None leaves it to the file's length.
+
+    Returns
+    -------
+    UsdMedia.SpatialAudio
+    """
+    from pxr import Sdf, UsdMedia
+
+    audio = UsdMedia.SpatialAudio.Define(stage, prim_path)
+    audio.CreateFilePathAttr(Sdf.AssetPath(relative_asset(file, anchor)))
+    audio.CreateAuralModeAttr(UsdMedia.Tokens.nonSpatial)
+    audio.CreatePlaybackModeAttr(UsdMedia.Tokens.onceFromStartToEnd if end_time is not None
+                                 else UsdMedia.Tokens.onceFromStart)
+    audio.CreateStartTimeAttr(float(start_time))
+    if end_time is not None:
+        audio.CreateEndTimeAttr(float(end_time))
+    return audio

@@ -1,0 +1,1 @@
+"""Shots: a character that sings and dances, composed as USD layers (rig, face, body, song)."""
