@@ -26,6 +26,10 @@ commands:
    cache      Inspect or clean the cache (info, gc, clear)
    farm       Run one graph over a matrix of parameter rows on dask.distributed
    live       Run a graph's live nodes at a fixed frame rate (MIDI in, views, recorders)
+   inspect    Show what a USD file holds (prims, joints, blendshapes, time range, layers, audio)
+   env        Print the environment a USD process needs to see kagura's schemas
+   blender-import  Import a kagura shot into Blender (fps, frame range, song) and save a .blend
+   blender-addon   Write the Blender add-on as a zip (Blender 4.2+)
 
 See 'kagura COMMAND --help' for a command's options.
 """
@@ -126,6 +130,31 @@ def build_parser() -> argparse.ArgumentParser:
                    help="times a task is rescheduled after its worker died (default: 2 on a LocalCluster; "
                         "a given scheduler keeps its own allowed-failures unless this is set)")
     p.add_argument("-q", "--quiet", action="store_true", help="print only failures and the summary")
+
+    p = sub.add_parser("inspect", help="show what a USD file holds",
+                       description="Prims by type, skeleton joints, blendshape count, animation range and fps, "
+                       "the layers composed, audio prims (and whether their file exists), kagura's schemas.")
+    p.add_argument("file", help="USD file (.usda, .usdc, .usd)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+
+    p = sub.add_parser("env", help="print the environment USD needs for kagura's schemas",
+                       description="Shell lines (export NAME=VALUE) that let any USD process (usdview, a DCC, "
+                       "python) see kagura's schemas: eval \"$(kagura env)\".")
+
+    p = sub.add_parser("blender-import", help="import a kagura shot into Blender",
+                       description="Run the kagura_shot add-on in Blender: Blender's USD import, then the scene's "
+                       "fps and frame range from the stage and the song on the sequencer. Prints what it made.")
+    p.add_argument("file", help="the shot (shot.usda) or any kagura stage")
+    p.add_argument("--blender", default=None,
+                   help="a Blender executable or a Python with bpy (default: $KAGURA_BLENDER_PYTHON, "
+                        ".venv-blender, blender on the PATH)")
+    p.add_argument("--save", default=None, metavar="FILE.blend", help="save the scene as this .blend")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+    p = sub.add_parser("blender-addon", help="write the Blender add-on as a zip",
+                       description="The kagura_shot add-on as a zip for Blender 4.2+ (Preferences > Add-ons > "
+                       "Install from Disk); it adds File > Import > kagura shot.")
+    p.add_argument("-o", "--output", default="kagura_shot.zip", help="zip to write (default: kagura_shot.zip)")
     return parser
 
 
@@ -345,6 +374,57 @@ def _cmd_farm(args) -> int:
     return farm_main(args)
 
 
+def _domain_function(module: str, name: str):
+    """A domain's function, imported by name: the engine imports no domain statically."""
+    import importlib
+
+    return getattr(importlib.import_module(module), name)
+
+
+def _cmd_inspect(args) -> int:
+    info = _domain_function("kagura.nodes.usd.inspect", "inspect_stage")(args.file)
+    if args.json:
+        print(json.dumps(info, indent=1, default=str))
+    else:
+        print(_domain_function("kagura.nodes.usd.inspect", "format_inspection")(info))
+    return EXIT_OK
+
+
+def _cmd_env(args) -> int:
+    import shlex
+
+    from kagura.usd_schemas import plugin_path
+
+    print(f"export PXR_PLUGINPATH_NAME={shlex.quote(os.pathsep.join(filter(None, [plugin_path(), os.environ.get('PXR_PLUGINPATH_NAME', '')])))}")
+    return EXIT_OK
+
+
+def _cmd_blender_import(args) -> int:
+    try:
+        info = _domain_function("kagura.nodes.shot.blender", "blender_import")(args.file, blender=args.blender,
+                                                                                 save=args.save)
+    except RuntimeError as e:
+        print(f"kagura blender-import: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    if args.json:
+        print(json.dumps(info, indent=1))
+        return EXIT_OK
+    sc = info["scene"]
+    print(f"imported {args.file}: {len(info['objects'])} objects ({', '.join(info['objects'])})")
+    print(f"  scene {sc['fps']:g} fps, frames {sc['frame_start']}-{sc['frame_end']}")
+    for snd in sc["sounds"]:
+        print(f"  sound strip {snd['name']}: {snd['file']} from frame {snd['frame_start']:g}")
+    if args.save:
+        print(f"  saved {args.save}")
+    return EXIT_OK
+
+
+def _cmd_blender_addon(args) -> int:
+    path = _domain_function("kagura.nodes.shot.blender", "build_addon_zip")(args.output)
+    print(f"wrote {path} (Blender 4.2+: Preferences > Add-ons > Install from Disk)")
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -353,7 +433,8 @@ def main(argv=None) -> int:
         return EXIT_INVALID
     handler = {"run": _cmd_run, "validate": _cmd_validate, "nodes": _cmd_nodes, "describe": _cmd_describe,
                "graph": _cmd_graph, "cache": _cmd_cache, "farm": _cmd_farm,
-               "live": _cmd_live}[args.command]
+               "live": _cmd_live, "inspect": _cmd_inspect, "env": _cmd_env,
+               "blender-import": _cmd_blender_import, "blender-addon": _cmd_blender_addon}[args.command]
     from .errors import KaguraError
 
     try:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-__all__ = ["register_schemas", "plugin_path", "open_stage", "new_stage", "stamp_provenance", "apply_music",
+__all__ = ["register_schemas", "open_stage", "new_stage", "stamp_provenance", "apply_music",
            "save_stage", "validate_stage", "reference_layers", "relative_asset", "define_song"]
 
 _registered = False
@@ -19,12 +19,6 @@ def _schema_dir() -> Path:
     import kagura.usd_schemas as pkg
 
     return Path(pkg.__file__).resolve().parent
-
-
-def plugin_path() -> str:
-    """The folder to add to ``PXR_PLUGINPATH_NAME`` so that any USD process (usdview, a DCC,
-    a plain ``python -c``) sees kagura's schemas (``kagura env`` prints it)."""
-    return str(_schema_dir())
 
 
 def register_schemas() -> None:
