@@ -234,7 +234,7 @@ def write_shot(folder, *, character, face: dict, face_weights: np.ndarray, head_
     Parameters
     ----------
     folder : path
-        Receives rig, face_anim, body_anim and shot (with `ext`, ".usda" or ".usdc").
+        Receives rig, face_anim, body_anim (with `ext`, ".usda" or ".usdc") and shot.usda.
     character : Character
     face : dict
         The face rig (:func:`write_rig_layer`).
@@ -257,7 +257,9 @@ def write_shot(folder, *, character, face: dict, face_weights: np.ndarray, head_
     if len(face_weights) != T or len(root_translation) != T or (head_angles is not None and len(head_angles) != T):
         raise InputError(f"{folder}: the shot's tracks differ in length (dance {T}, face {len(face_weights)}, "
                          f"root {len(root_translation)} frames)")
-    paths = {k: folder / f"{k}{ext}" for k in ("rig", "face_anim", "body_anim", "shot")}
+    paths = {k: folder / f"{k}{ext}" for k in ("rig", "face_anim", "body_anim")}
+    # the assembly stays text whatever the layers' format: a few lines a person reads and edits
+    paths["shot"] = folder / "shot.usda"
     if music is not None:
         from kagura.nodes.usd.stage import relative_asset
 
