@@ -493,18 +493,39 @@ def _load_builtin_and_plugins() -> list[str]:
     if _LOADED:
         return problems
     _LOADED = True
+    loaded = []
     for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
         try:
-            ep.load()
+            loaded.append(ep.load())
         except Exception as e:  # a broken package must not take the whole registry down
             problems.append(f"entry point {ep.name} ({ep.value}): {type(e).__name__}: {e}")
     # KAGURA_PLUGINS=mod1,mod2 loads node modules without packaging them (studio scripts, tests)
     for modname in filter(None, (m.strip() for m in os.environ.get("KAGURA_PLUGINS", "").split(","))):
         try:
-            importlib.import_module(modname)
+            loaded.append(importlib.import_module(modname))
         except Exception as e:
             problems.append(f"KAGURA_PLUGINS module {modname}: {type(e).__name__}: {e}")
+    problems += _preload(loaded)
     _load_builtin_and_plugins.problems = problems
+    return problems
+
+
+def _preload(modules) -> list[str]:
+    """Import every module a node module names in its ``PRELOAD`` tuple, here, on the thread that
+    loads the registry (the main one, before any executor starts its threads).
+
+    Some extension modules must not initialise while another thread imports an extension: USD's
+    ``pxr`` deadlocks a concurrent first import of scipy in about half of the tries (both threads
+    wait in the dynamic loader), which hung a ``-j 2`` run. Nodes import such libraries lazily,
+    on executor threads, so their domains list them here once instead.
+    """
+    problems = []
+    for mod in modules:
+        for name in getattr(mod, "PRELOAD", ()):
+            try:
+                importlib.import_module(name)
+            except Exception as e:
+                problems.append(f"{getattr(mod, '__name__', mod)}: PRELOAD {name}: {type(e).__name__}: {e}")
     return problems
 
 

@@ -11,6 +11,10 @@ from kagura.runner.errors import InputError
 from kagura.runner import Param, node
 from kagura.runner.types import Stage, Table
 
+#: imported by the registry on the main thread: pxr's first import deadlocks a concurrent
+#: extension import on another executor thread (see kagura.runner.nodes._preload)
+PRELOAD = ("pxr.Usd",)
+
 
 @node("usd.validate", version=1, output="report")
 def validate(stage: Stage, *, strict: Annotated[bool, Param("fail the node when UsdValidation finds a problem")] = True) -> Table:
