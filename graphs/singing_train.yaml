@@ -9,7 +9,7 @@ params:
   fps: {default: 30.0, doc: "capture frame rate"}
   singer: {default: aiko, doc: "singer whose model is saved (aiko, bao or chiara)"}
   epochs: {default: 30, doc: "training epochs per model (the seed's 200 take ~40 s per model here; 30 keeps make demo at a few minutes)"}
-  threads: {default: 2, doc: "torch CPU threads"}
+  threads: {default: auto, doc: "torch CPU threads (auto: half the CPUs, 1 to 4)"}
   eval_seeds: {default: [0], doc: "training seeds Table 4.1 averages over (docs/singing_face.md uses [0, 1, 2])"}
 nodes:
   data:    {type: face.demo_singers, params: {seed: "${seed}", fps: "${fps}"}}

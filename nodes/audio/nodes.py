@@ -40,6 +40,21 @@ def read_midi(*, path: Annotated[str, InputFile("MIDI score (.mid)")],
     return _read(path, track)
 
 
+@node("audio.read_notes", version=1, output="song")
+def read_notes(beats: SongInfo | None = None, *,
+               path: Annotated[str, InputFile("notes CSV: onset, then pitch and duration or offset and pitch "
+                                              "(vocadito / MedleyDB style), optional header")],
+               layout: Annotated[Literal["auto", "onset,pitch,duration", "onset,offset,pitch", "onset,duration,pitch"],
+                                 Param("column meaning; auto reads the header or the numbers")] = "auto",
+               beats_per_bar: Annotated[int, Param("meter of the beat grid estimated from the onsets", ge=1)] = 4,
+               ) -> SongInfo:
+    """Song information from a notes CSV (an annotation of the sung notes); the beat grid from
+    `beats` (e.g. audio.song_from_audio of the song) or, without it, tracked through the onsets."""
+    from .song import read_notes_csv
+
+    return read_notes_csv(path, layout=layout, beats=beats, beats_per_bar=beats_per_bar)
+
+
 @node("audio.song_from_audio", version=1, output="song")
 def song_from_audio(audio: Audio, voice: Audio | None = None, *,
                     beats_per_bar: Annotated[int, Param("meter to assume for the downbeats", ge=1)] = 4,

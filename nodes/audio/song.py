@@ -26,7 +26,7 @@ from kagura.runner.errors import InputError
 from .pitch import notes_from_pitch, track_pitch
 
 __all__ = ["SongInfo", "read_midi", "write_midi", "song_from_audio", "song_features",
-           "SONG_FEATURES", "melody_candidates"]
+           "SONG_FEATURES", "melody_candidates", "read_notes_csv", "NOTE_LAYOUTS", "beats_from_onsets"]
 
 SONG_FEATURES = ["melody_midi", "beat_phase", "note_onset"]
 
@@ -260,6 +260,147 @@ def write_midi(song: SongInfo, path, *, ticks_per_beat: int = 480, velocity: int
         last = max(tick, last)
     mid.tracks += [conductor, melody]
     mid.save(str(path))
+
+
+# --------------------------------------------------------------------------- notes CSV
+#: column layouts of a notes CSV: onset first, then ...
+NOTE_LAYOUTS = ("onset,pitch,duration", "onset,offset,pitch", "onset,duration,pitch")
+_HEADER = {"onset": ("onset", "start", "time", "begin"), "offset": ("offset", "end", "stop"),
+           "duration": ("duration", "dur", "length"), "pitch": ("pitch", "midi", "note", "freq", "frequency",
+                                                                 "hz", "f0")}
+
+
+def _layout_from_header(cells):
+    names = []
+    for c in cells:
+        c = c.strip().lower().split("(")[0].strip().replace(" ", "_")
+        hit = next((k for k, alts in _HEADER.items() if any(c.startswith(a) for a in alts)), None)
+        names.append(hit)
+    return ",".join(n or "?" for n in names)
+
+
+def read_notes_csv(path, *, layout: str = "auto", beats: "SongInfo | None" = None,
+                   beats_per_bar: int = 4) -> SongInfo:
+    """Song information from a notes CSV (one sung note a line), the common annotation format.
+
+    Parameters
+    ----------
+    path : str or Path
+        comma-separated numbers; an optional header line names the columns (onset/start,
+        offset/end, duration, pitch/midi/freq/f0).
+    layout : "auto" or one of :data:`NOTE_LAYOUTS`
+        column meaning. ``auto`` reads the header, else decides from the numbers: a third
+        column of short positive values is a duration (vocadito's and MedleyDB's
+        ``onset, f0 in Hz, duration``), a second column after every onset is an offset.
+        A pitch column is MIDI when every value is a whole number up to 127, else Hz
+        (rounded to the nearest semitone: a score pitch).
+    beats : SongInfo or None
+        take the beat grid from this (e.g. :func:`song_from_audio` of the song); default:
+        the grid beat tracking puts through the note onsets (:func:`beats_from_onsets`).
+    beats_per_bar : int
+        meter of the estimated grid (bar lines at the first beat).
+
+    Raises
+    ------
+    InputError
+        an unreadable file, a line that is not three numbers, a note that ends before it
+        starts, onsets that go back in time, no note.
+    """
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8-sig").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read the notes CSV ({type(exc).__name__}: {exc})") from None
+    rows, header, line_no = [], None, []
+    for i, line in enumerate(lines, 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        cells = [c for c in line.replace(";", ",").replace("\t", ",").split(",")]
+        try:
+            vals = [float(c) for c in cells]
+        except ValueError:
+            if header is None and not rows:
+                header = _layout_from_header(cells)
+                continue
+            raise InputError(f"{path}: line {i}: expected numbers, got {line.strip()!r}") from None
+        if len(vals) < 3 or not np.all(np.isfinite(vals[:3])):
+            raise InputError(f"{path}: line {i}: a note needs 3 finite numbers (onset and two of offset, "
+                             f"duration, pitch), got {line.strip()!r}")
+        rows.append(vals[:3])
+        line_no.append(i)
+    if not rows:
+        raise InputError(f"{path}: no note in the file")
+    a = np.array(rows, dtype=np.float64)
+    if layout == "auto":
+        if header is not None and header in NOTE_LAYOUTS:
+            layout = header
+        elif np.all(a[:, 2] > 0) and np.all(a[:, 2] < 30) and np.all(a[:, 1] > 20):
+            layout = "onset,pitch,duration"
+        elif np.all(a[:, 1] > a[:, 0]):
+            layout = "onset,offset,pitch"
+        else:
+            raise InputError(f"{path}: cannot tell the columns apart (header {header or 'none'}); "
+                             f"give layout = one of {list(NOTE_LAYOUTS)}")
+    if layout not in NOTE_LAYOUTS:
+        raise InputError(f"{path}: layout {layout!r}: expected 'auto' or one of {list(NOTE_LAYOUTS)}")
+    cols = layout.split(",")
+    on = a[:, 0]
+    pitch = a[:, cols.index("pitch")]
+    if "duration" in cols:
+        off = on + a[:, cols.index("duration")]
+    else:
+        off = a[:, cols.index("offset")]
+    bad = np.flatnonzero(off <= on)
+    if len(bad):
+        raise InputError(f"{path}: line {line_no[int(bad[0])]}: the note ends at {off[bad[0]]:g} s, not after "
+                         f"its onset {on[bad[0]]:g} s (layout {layout})")
+    back = np.flatnonzero(np.diff(on) < 0)
+    if len(back):
+        raise InputError(f"{path}: line {line_no[int(back[0]) + 1]}: onset {on[back[0] + 1]:g} s is before the "
+                         f"previous note's {on[back[0]]:g} s")
+    if not (np.all(pitch == np.round(pitch)) and np.all((pitch >= 0) & (pitch <= 127))):
+        if np.any(pitch <= 0):
+            raise InputError(f"{path}: line {line_no[int(np.flatnonzero(pitch <= 0)[0])]}: pitch "
+                             f"{pitch[pitch <= 0][0]:g} Hz")
+        pitch = np.round(69.0 + 12.0 * np.log2(pitch / 440.0))
+    off[:-1] = np.minimum(off[:-1], on[1:])       # SongInfo notes do not overlap
+    notes = np.column_stack([on, off, pitch])
+    duration = float(off.max())
+    if beats is None:
+        b = beats_from_onsets(on, duration)
+        in_bar = np.arange(len(b)) % beats_per_bar
+        per = np.full(len(b), beats_per_bar)
+        src = "beats from the note onsets"
+    else:
+        b, in_bar, per = beats.beats, beats.beat_in_bar, beats.beats_per_bar
+        src = f"beats from {beats.source}"
+    tempo = 60.0 / float(np.median(np.diff(b))) if len(b) > 1 else 120.0
+    return SongInfo(notes=notes, beats=np.asarray(b, dtype=np.float64), beat_in_bar=np.asarray(in_bar, np.int64),
+                    beats_per_bar=np.asarray(per, np.int64), tempo_bpm=tempo, duration=duration,
+                    source=f"notes:{path.name} ({layout}; {src})", meta={"layout": layout})
+
+
+def beats_from_onsets(onsets, duration: float, *, rate: float = 100.0) -> np.ndarray:
+    """A beat grid [shape=(B,)] through note onsets: librosa's beat tracker on an onset train.
+
+    With too few onsets to track, a grid at the median inter-onset interval (at least
+    0.3 s) from the first onset.
+    """
+    import librosa
+
+    onsets = np.asarray(onsets, dtype=np.float64)
+    n = int(np.ceil(duration * rate)) + 1
+    env = np.zeros(n)
+    env[np.clip(np.round(onsets * rate).astype(int), 0, n - 1)] = 1.0
+    env = np.convolve(env, np.hanning(7), mode="same")
+    beats = np.zeros(0)
+    if len(onsets) >= 8:
+        _, fr = librosa.beat.beat_track(onset_envelope=env, sr=int(rate), hop_length=1)
+        beats = np.asarray(fr, dtype=np.float64) / rate
+    if len(beats) < 4:
+        step = max(float(np.median(np.diff(onsets))) if len(onsets) > 1 else 0.5, 0.3)
+        beats = onsets[0] + step * np.arange(max(int((duration - onsets[0]) / step) + 1, 4))
+    return beats
 
 
 # --------------------------------------------------------------------------- audio analysis

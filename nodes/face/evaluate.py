@@ -7,6 +7,10 @@ song of the same singer. Rows of Table 4.1:
 - Sing+Song+Mouth without compression
 - Sing+Song (NMF)
 - Sing (NMF)
+- ridge baseline: ridge regression from the full model's own inputs (voice, song, mouth
+  features, normalised) at frames t, t-2, t-4 to the face parameters, its penalty chosen
+  on the held-out end of the training take (:func:`fit_ridge`): what a linear model makes
+  of the same information
 - mean pose: the training take's mean of every parameter (a floor any model must beat)
 - NMF reconstruction: the test capture itself encoded on the K = 7 basis and decoded, about
   the best any NMF row can do (not a model: it sees the answer)
@@ -31,7 +35,12 @@ import numpy as np
 from .arkit import HEAD_CHANNELS
 from .singing import predict_singing, stretch_take, train_singing
 
-__all__ = ["face_mse", "ABLATIONS", "evaluate_singers", "plot_curves", "mean_pose_mse", "nmf_floor_mse", "overall"]
+__all__ = ["face_mse", "ABLATIONS", "evaluate_singers", "plot_curves", "mean_pose_mse", "nmf_floor_mse", "overall",
+           "fit_ridge", "predict_ridge", "ridge_mse", "CHANNEL_GROUPS", "group_mse", "split_take",
+           "evaluate_real_voice"]
+
+#: channel groups of the non-mouth outputs an evaluation reports separately
+CHANNEL_GROUPS = {"eyes": ("eye",), "brows": ("brow",), "cheeks/nose": ("cheek", "nose"), "head": ("head",)}
 
 #: Table 4.1's rows: (label, input groups, NMF components)
 ABLATIONS = [
@@ -88,6 +97,83 @@ def nmf_floor_mse(model, test) -> dict:
     return face_mse(list(targets), rec, test, targets)
 
 
+def group_mse(errors: dict, targets) -> dict:
+    """Mean of :func:`face_mse`'s per-channel errors over each of :data:`CHANNEL_GROUPS`."""
+    per = np.asarray(errors["per_channel"])
+    out = {}
+    for g, prefixes in CHANNEL_GROUPS.items():
+        sel = [i for i, c in enumerate(targets) if c.startswith(prefixes)]
+        if sel:
+            out[g] = float(per[sel].mean())
+    return out
+
+
+def fit_ridge(model, takes, *, offsets=(0, -2, -4), alphas=(0.01, 0.1, 1.0, 10.0, 100.0),
+              held_out: float = 0.2) -> dict:
+    """The ridge baseline: the model's network inputs at frames ``t + offsets`` -> face parameters.
+
+    Parameters
+    ----------
+    model : dict
+        a trained model (:func:`train_singing`): its normalisers, mouth model and song
+        settings make the inputs (:func:`singing_inputs`), so the baseline sees exactly
+        what the network sees.
+    takes : list of SingingTake
+        the training takes.
+    offsets : sequence of int
+        frame offsets stacked side by side (past and present: causal like the network).
+    alphas : sequence of float
+        ridge penalties tried; the one with the lowest error on the last `held_out` part
+        of every take is refitted on all frames.
+
+    Returns
+    -------
+    params : dict
+        ``coef`` [shape=(D_in * len(offsets) + 1, D_out)], ``offsets``, ``alpha``, ``targets``.
+    """
+    from .mouth import fit_mouth, stack_context
+    from .singing import held_out_mask, singing_inputs
+
+    targets = model["config"]["targets"]
+    X, Y = [], []
+    for tk in takes:
+        x, _ = singing_inputs(model, tk.audio, tk.sr, tk.song, n_frames=tk.n_frames)
+        X.append(x.astype(np.float64))
+        Y.append(tk.capture[:len(x), [tk.channels.index(c) for c in targets]].astype(np.float64))
+    masks = [held_out_mask(len(x), held_out) for x in X]
+    best = None
+    for a in alphas:
+        p = fit_mouth([x[~m] for x, m in zip(X, masks)], [y[~m] for y, m in zip(Y, masks)], offsets=offsets, alpha=a)
+        coef = np.asarray(p["coef"], dtype=np.float64)
+        err = np.mean(np.concatenate([(stack_context(x, offsets) @ coef[:-1] + coef[-1] - y)[m] ** 2
+                                      for x, y, m in zip(X, Y, masks)]) * _scale(targets) ** 2)
+        if best is None or err < best[0]:
+            best = (err, a)
+    p = fit_mouth(X, Y, offsets=offsets, alpha=best[1])
+    return {"coef": np.asarray(p["coef"], dtype=np.float64), "offsets": tuple(offsets), "alpha": best[1],
+            "targets": list(targets)}
+
+
+def predict_ridge(model, params: dict, take) -> np.ndarray:
+    """The ridge baseline's face parameters [shape=(T, D_out)] for a take, weights clipped to [0, 1]."""
+    from .arkit import HEAD_CHANNELS as _HEAD
+    from .mouth import stack_context
+    from .singing import singing_inputs
+
+    x, _ = singing_inputs(model, take.audio, take.sr, take.song, n_frames=take.n_frames)
+    coef = params["coef"]
+    y = stack_context(x.astype(np.float64), params["offsets"]) @ coef[:-1] + coef[-1]
+    w = np.array([c not in _HEAD for c in params["targets"]])
+    y[:, w] = np.clip(y[:, w], 0.0, 1.0)
+    return y
+
+
+def ridge_mse(model, train_takes, test) -> dict:
+    """:func:`face_mse` of the ridge baseline fitted on `train_takes`, tested on `test`."""
+    params = fit_ridge(model, list(train_takes))
+    return face_mse(params["targets"], predict_ridge(model, params, test), test, params["targets"])
+
+
 def mean_pose_mse(train, test, targets) -> dict:
     """The error of always predicting the training take's mean pose."""
     mean = train.capture[:, [train.channels.index(c) for c in targets]].mean(axis=0)
@@ -105,7 +191,7 @@ def _mean_errors(errs):
 
 
 def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: str | None = None,
-                     tempo_stretch: float = 1.2, epochs: int = 200, threads: int = 2, seeds=(0,),
+                     tempo_stretch: float = 1.2, epochs: int = 200, threads="auto", seeds=(0,),
                      mouth_from_all: bool = True, lstm: dict | None = None, on_progress=None) -> dict:
     """Run Table 4.1, the individuality check and (optionally) the tempo test on a data set.
 
@@ -151,6 +237,7 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
         return ch, pred, face_mse(ch, pred, tk, m["config"]["targets"])
 
     rows = {label: {} for label, _, _ in ABLATIONS}
+    rows["ridge baseline"] = {}
     rows["mean pose"] = {}
     rows["NMF reconstruction (floor)"] = {}
     indiv, tempo, curves, first_models = {}, {}, None, {}
@@ -176,6 +263,7 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
                                       "fps": test.fps}
                 tick()
             rows[label][s] = _mean_errors(errs)
+        rows["ridge baseline"][s] = ridge_mse(first_models[s], [train], test)
         rows["mean pose"][s] = mean_pose_mse(train, test, first_models[s]["config"]["targets"])
         rows["NMF reconstruction (floor)"][s] = nmf_floor_mse(first_models[s], test)
         indiv[s] = {"same_singer_other_song": float(np.mean(own)),
@@ -229,3 +317,88 @@ def plot_curves(curves: dict, path, channels=("browInnerUp", "eyeBlinkLeft", "ch
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def split_take(take, fraction: float):
+    """(first part, rest) of a take at `fraction` of its frames; the rest's song is shifted so
+    its frame 0 is song time 0 (each part is a take of its own)."""
+    from ..audio.song import SongInfo
+    from .singing import SingingTake
+
+    n = int(round(take.n_frames * fraction))
+    t0 = n / take.fps
+    cut = int(round(t0 * take.sr))
+    s = take.song
+    notes = s.notes.copy()
+    notes[:, :2] -= t0
+    rest_song = SongInfo(notes=notes, beats=s.beats - t0, beat_in_bar=s.beat_in_bar, beats_per_bar=s.beats_per_bar,
+                         tempo_bpm=s.tempo_bpm, duration=s.duration - t0, source=s.source, meta={**s.meta, "shift": t0})
+    part = lambda nm, a, c, song: SingingTake(name=nm, audio=a, sr=take.sr, fps=take.fps,  # noqa: E731
+                                              channels=list(take.channels), capture=c, song=song,
+                                              singer=take.singer, meta=dict(take.meta))
+    return (part(f"{take.name}[:{fraction:g}]", take.audio[:cut], take.capture[:n], s),
+            part(f"{take.name}[{fraction:g}:]", take.audio[cut:], take.capture[n:], rest_song))
+
+
+def evaluate_real_voice(takes_by_style: dict, *, train_fraction: float = 0.6, seeds=(0, 1, 2),
+                        train: dict | None = None, on_progress=None) -> dict:
+    """The real-voice evaluation: per style, one model trained on the first `train_fraction`
+    of every take of that style (several songs of one singer), tested on the rest.
+
+    Parameters
+    ----------
+    takes_by_style : dict of str -> list of SingingTake
+        the takes of each singer (style); song information as the user would have it
+        (from the audio alone in the benchmark).
+    seeds : sequence of int
+        training seeds the full model's errors are averaged over.
+    train : dict or None
+        :func:`train_singing` settings of the full model.
+
+    Returns
+    -------
+    results : dict
+        ``rows`` {"full model", "ridge baseline", "mean pose"} -> {style -> errors},
+        errors being ``all`` and one entry per :data:`CHANNEL_GROUPS` group, frame-weighted
+        over the test parts; ``overall`` {row -> the same, over every style}; ``models``.
+    """
+    train = dict(train or {})
+    rows = {"full model": {}, "ridge baseline": {}, "mean pose": {}}
+    frames = {}
+    models = {}
+    done = 0
+    for style, takes in takes_by_style.items():
+        parts = [split_take(tk, train_fraction) for tk in takes]
+        tr, te = [p[0] for p in parts], [p[1] for p in parts]
+        per_seed = []
+        for sd in seeds:
+            m = train_singing(tr, seed=sd, **train)
+            targets = m["config"]["targets"]
+            per_seed.append([face_mse(*predict_singing(m, tk.audio, tk.sr, tk.song, n_frames=tk.n_frames),
+                                      tk, targets) for tk in te])
+            models.setdefault(style, m)
+            done += 1
+            if on_progress is not None:
+                on_progress(done)
+        m = models[style]
+        targets = m["config"]["targets"]
+        ridge = fit_ridge(m, tr)
+        mean = np.concatenate([tk.capture[:, [tk.channels.index(c) for c in targets]] for tk in tr]).mean(axis=0)
+        frames[style] = [tk.n_frames for tk in te]
+        rows["full model"][style] = _pool([_mean_errors([e[i] for e in per_seed]) for i in range(len(te))], targets)
+        rows["ridge baseline"][style] = _pool([face_mse(targets, predict_ridge(m, ridge, tk), tk, targets)
+                                               for tk in te], targets)
+        rows["mean pose"][style] = _pool([face_mse(targets, np.repeat(mean[None], tk.n_frames, 0), tk, targets)
+                                          for tk in te], targets)
+    overall_rows = {}
+    for label, per in rows.items():
+        tot = sum(sum(frames[s]) for s in per)
+        overall_rows[label] = {k: sum(per[s][k] * sum(frames[s]) for s in per) / tot for k in next(iter(per.values()))}
+    return {"rows": rows, "overall": overall_rows, "models": models, "seeds": list(seeds)}
+
+
+def _pool(errs: list, targets) -> dict:
+    """Frame-weighted ``all`` and group errors of several test parts."""
+    n = np.array([e["frames"] for e in errs], dtype=np.float64)
+    per = np.sum([np.asarray(e["per_channel"]) * k for e, k in zip(errs, n)], axis=0) / n.sum()
+    return {"all": float(per.mean()), **group_mse({"per_channel": per}, targets)}

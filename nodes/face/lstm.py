@@ -18,7 +18,27 @@ import threading
 import numpy as np
 
 __all__ = ["windows", "train_lstm", "predict_lstm", "build_network", "torch_settings",
-           "LSTMRunner"]
+           "LSTMRunner", "resolve_threads"]
+
+
+def resolve_threads(threads) -> int:
+    """A torch thread count from ``"auto"`` or a number.
+
+    ``"auto"`` is half the CPUs this process may use, at least 1 and at most 4: a 3 x 64
+    LSTM on batches of 200 windows gains little past a few threads, and on a machine whose
+    other cores are busy extra threads cost more than they give (measured on a 2-core
+    machine under load: 3.8 s per epoch with 2 threads, 0.3 s with 1). Results are
+    deterministic for a given count; give a number to reproduce a run on another machine.
+    """
+    import os
+
+    if threads == "auto" or threads is None:
+        try:
+            n = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            n = os.cpu_count() or 1
+        return max(1, min(4, n // 2))
+    return max(1, int(threads))
 
 def windows(x: np.ndarray, look_back: int) -> np.ndarray:
     """Look-back windows of a sequence [shape=(T, D)] -> [shape=(T, look_back, D)] (a view).
@@ -46,6 +66,7 @@ def torch_settings(threads: int, deterministic: bool | None = True):
     """
     import torch
 
+    threads = resolve_threads(threads)
     with _TORCH_LOCK:
         old_threads = torch.get_num_threads()
         old_det = torch.are_deterministic_algorithms_enabled()
@@ -87,7 +108,8 @@ def _to_numpy_state(net) -> dict:
 
 def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers: int = 3,
                batch: int = 200, epochs: int = 200, lr: float = 1e-3, weight_decay: float = 0.0,
-               dropout: float = 0.0, seed: int = 0, threads: int = 2, on_progress=None) -> tuple[dict, dict]:
+               dropout: float = 0.0, seed: int = 0, threads="auto", held_out=None, patience: int = 20,
+               on_progress=None) -> tuple[dict, dict]:
     """Train the network on one or more takes.
 
     Parameters
@@ -104,8 +126,14 @@ def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers
         dropout between LSTM layers while training (0: the seed's network).
     seed : int
         seeds initialisation and batch order.
-    threads : int
-        torch CPU threads.
+    threads : int or "auto"
+        torch CPU threads (:func:`resolve_threads`).
+    held_out : list of np.ndarray [shape=(T_i,), bool] or None
+        frames of each take kept out of training for early stopping (their windows may
+        reach back into trained frames: the context is known, the answer is not). With
+        them, training runs at most `epochs` epochs and returns the weights of the epoch
+        with the lowest held-out loss, stopping `patience` epochs after it; without them,
+        exactly `epochs` epochs (the seed's recipe).
     on_progress : callable(done) or None
         called after each epoch.
 
@@ -114,7 +142,8 @@ def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers
     state : dict of np.ndarray
         the network's state dict.
     history : dict
-        ``loss`` per epoch [list], ``seconds``.
+        ``loss`` per epoch [list], ``val_loss`` per epoch [list] (empty without
+        `held_out`), ``best_epoch`` (1-based), ``seconds``.
     """
     import time
 
@@ -122,13 +151,18 @@ def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers
     Y = np.concatenate([np.asarray(y, dtype=np.float32) for y in targets])
     if len(X) != len(Y):
         raise ValueError(f"{len(X)} input frames for {len(Y)} target frames")
+    val = np.zeros(len(X), dtype=bool) if held_out is None else np.concatenate([np.asarray(m, bool) for m in held_out])
+    if val.all():
+        raise ValueError("every frame is held out: nothing to train on")
     with torch_settings(threads) as torch:
         torch.manual_seed(seed)
         gen = torch.Generator().manual_seed(seed)
         net = build_network(X.shape[2], Y.shape[1], hidden, layers, dropout)
         opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
-        Xt, Yt = torch.from_numpy(np.ascontiguousarray(X)), torch.from_numpy(Y)
-        losses = []
+        Xt, Yt = torch.from_numpy(np.ascontiguousarray(X[~val])), torch.from_numpy(Y[~val])
+        Xv, Yv = torch.from_numpy(np.ascontiguousarray(X[val])), torch.from_numpy(Y[val])
+        losses, val_losses = [], []
+        best, best_epoch = None, epochs
         t0 = time.perf_counter()
         for epoch in range(epochs):
             net.train()
@@ -142,9 +176,19 @@ def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers
                 opt.step()
                 total += float(loss.detach()) * len(idx)
             losses.append(total / len(order))
+            if len(Xv):
+                net.eval()
+                with torch.no_grad():
+                    val_losses.append(float(torch.mean((net(Xv) - Yv) ** 2)))
+                if best is None or val_losses[-1] < min(val_losses[:-1]):
+                    best, best_epoch = _to_numpy_state(net), epoch + 1
             if on_progress is not None:
                 on_progress(epoch + 1)
-        return _to_numpy_state(net), {"loss": losses, "seconds": time.perf_counter() - t0}
+            if len(Xv) and epoch + 1 - best_epoch >= patience:
+                break
+        state = best if best is not None else _to_numpy_state(net)
+        return state, {"loss": losses, "val_loss": val_losses, "best_epoch": best_epoch,
+                       "seconds": time.perf_counter() - t0}
 
 
 class LSTMRunner:
@@ -169,7 +213,7 @@ class LSTMRunner:
 
 
 def predict_lstm(state: dict, inputs: np.ndarray, n_out: int, *, look_back: int = 20, hidden: int = 64,
-                 layers: int = 3, threads: int = 2) -> np.ndarray:
+                 layers: int = 3, threads="auto") -> np.ndarray:
     """Outputs [shape=(T, n_out)] for a whole normalised input sequence [shape=(T, D)]."""
     run = LSTMRunner(state, inputs.shape[1], n_out, hidden=hidden, layers=layers, threads=threads)
     return run(windows(np.asarray(inputs, dtype=np.float32), look_back))

@@ -58,6 +58,32 @@ def make_take(audio: Audio, capture: Track, song: SongInfo, *,
     return tk
 
 
+@node("face.read_takes", version=1, output="takes")
+def read_takes(*, paths: Annotated[list[str], Param("voice files or folders of them; each voice's face capture "
+                                                    "(<stem>.csv, <stem>_livelinkface.csv, <stem>.usda) lies "
+                                                    "beside it")],
+               song: Annotated[Literal["auto", "midi", "notes", "audio"],
+                               Param("song information: auto takes <stem>.mid, else <stem>_notes.csv, else the "
+                                     "voice itself")] = "auto",
+               singer: Annotated[str, Param("singer name")] = "",
+               sr: Annotated[int, Param("analysis sample rate (Hz)", gt=0)] = 24000,
+               max_mismatch_s: Annotated[float, Param("largest accepted difference between audio and capture "
+                                                      "lengths (s); the longer one is cut", ge=0)] = 0.5,
+               ) -> list[SingingTake]:
+    """One singer's takes from files, for training on several songs at once (a folder or a list).
+
+    Each take is a voice recording, its face capture of the same stem and song information
+    from a MIDI score, a notes CSV or the audio (kagura.nodes.face.takes); every take is
+    checked as face.make_take checks one.
+    """
+    from .takes import find_takes, load_take
+
+    if not paths:
+        raise InputError("paths: give at least one voice file or folder")
+    return [load_take(e, song=song, sr=sr, singer=singer, max_mismatch_s=max_mismatch_s)
+            for e in progress(find_takes(paths), desc="takes")]
+
+
 @node("face.demo_singers", version=1, output="dataset")
 def demo_singers(*, seed: Annotated[int, Param("seed of every random choice", ge=0)] = 0,
                  fps: Annotated[float, Param("capture frame rate", gt=0)] = 30.0,
@@ -131,16 +157,29 @@ def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | Non
                                     Param("input groups (Table 4.1's ablation); 'mouth' needs 'sing'")] =
                   ["sing", "song", "mouth"],  # noqa: B006 (a parameter default, never mutated)
                   nmf_k: Annotated[int | None, Param("NMF components of the outputs; empty: no compression", ge=1)] = 7,
-                  look_back: Annotated[int, Param("LSTM look-back window (frames)", ge=1)] = 20,
+                  look_back_s: Annotated[float, Param("LSTM look-back window (s; the seed's 20 frames at "
+                                                      "30 fps = 0.667 s), the same at any capture rate", gt=0)]
+                  = 20 / 30,
                   hidden: Annotated[int, Param("LSTM hidden size", ge=1)] = 64,
                   layers: Annotated[int, Param("LSTM layers", ge=1)] = 3,
                   batch: Annotated[int, Param("batch size", ge=1)] = 200,
-                  epochs: Annotated[int, Param("training epochs (seed: 200)", ge=1)] = 200,
+                  epochs: Annotated[int, Param("training epochs: the most run (held_out), or all of them "
+                                               "(seed: 200)", ge=1)] = 200,
+                  recipe: Annotated[Literal["held_out", "seed"],
+                                    Param("held_out: early stopping on the last `held_out` part of each take and "
+                                          "outputs shrunk towards the mean where they do not help; seed: "
+                                          "exactly `epochs` epochs on every frame")] = "held_out",
+                  held_out: Annotated[float, Param("part of each take held out for early stopping", gt=0, lt=1)] = 0.2,
+                  patience: Annotated[int, Param("epochs without a better held-out loss before stopping",
+                                                 ge=1)] = 20,
                   lr: Annotated[float, Param("Adam learning rate", gt=0)] = 1e-3,
                   weight_decay: Annotated[float, Param("Adam L2 weight penalty", ge=0)] = 0.0,
-                  seed: Annotated[int, Param("seed of initialisation and batch order", ge=0)] = 0,
-                  threads: Annotated[int, Param("torch CPU threads", ge=1)] = 2,
-                  min_duration: Annotated[float, Param("shortest take accepted for training (s)", ge=0)] = 20.0,
+                  seed: Annotated[int, Param("seed of initialisation and batch order")] = 0,
+                  threads: Annotated[int | Literal["auto"], Param("torch CPU threads; auto: half the CPUs, "
+                                                                  "1 to 4")] = "auto",
+                  min_duration: Annotated[float, Param("shortest take accepted for training (s)", ge=0)] = 2.0,
+                  want_duration: Annotated[float, Param("training data (s) below which a warning says the "
+                                                        "model wants more", ge=0)] = 60.0,
                   ) -> Model:
     """Train the singing-face model (seed ch. 4): mouth model, normalisers, NMF basis and LSTM.
 
@@ -154,9 +193,10 @@ def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | Non
     from .singing import train_singing as _train
 
     bar = progress.callback("epochs", epochs)
-    m = _train(list(takes), inputs=tuple(inputs), nmf_k=nmf_k, look_back=look_back, hidden=hidden, layers=layers,
-               batch=batch, epochs=epochs, lr=lr, weight_decay=weight_decay, seed=seed, threads=threads,
-               min_duration=min_duration, mouth_takes=list(mouth_takes or []), on_progress=bar)
+    m = _train(list(takes), inputs=tuple(inputs), nmf_k=nmf_k, look_back_s=look_back_s, hidden=hidden,
+               layers=layers, batch=batch, epochs=epochs, recipe=recipe, held_out=held_out, patience=patience,
+               lr=lr, weight_decay=weight_decay, seed=seed, threads=threads, min_duration=min_duration,
+               want_duration=want_duration, mouth_takes=list(mouth_takes or []), on_progress=bar)
     return Model(kind=m["kind"], config=m["config"], arrays=m["arrays"])
 
 
@@ -208,7 +248,7 @@ def singing_features(model: Model, audio: Audio, song: SongInfo) -> SingingFeatu
 
 @node("face.lstm_predict", version=1, output="activations")
 def lstm_predict(model: Model, features: Track, *,
-                 threads: Annotated[int, Param("torch CPU threads", ge=1)] = 2) -> Track:
+                 threads: Annotated[int | Literal["auto"], Param("torch CPU threads; auto: half the CPUs, 1 to 4")] = "auto") -> Track:
     """The LSTM (seed section 4.3) over look-back windows of the features: the NMF activations.
 
     `activations` [T frames, K channels ``nmf:0 .. nmf:K-1``]: ``H`` of ``X ~= H W^T`` on the
@@ -251,7 +291,7 @@ def nmf_decode(model: Model, activations: Track, mouth: Track | None = None) -> 
 
 @node("face.predict_singing", version=1, output="animation")
 def predict_singing(model: Model, audio: Audio, song: SongInfo, *,
-                    threads: Annotated[int, Param("torch CPU threads", ge=1)] = 2) -> Track:
+                    threads: Annotated[int | Literal["auto"], Param("torch CPU threads; auto: half the CPUs, 1 to 4")] = "auto") -> Track:
     """Face animation for a whole song: mouth weights from the mouth model, non-mouth weights and
     head yaw/pitch/roll (degrees) from the LSTM, at the model's frame rate.
 
@@ -340,7 +380,7 @@ def evaluate_singing(dataset: SingerDataset, *,
                      tempo_song: Annotated[str | None, Param("the test song at another tempo; empty skips "
                                                              "the tempo test")] = "song_b_fast",
                      epochs: Annotated[int, Param("training epochs of every model (seed: 200)", ge=1)] = 200,
-                     threads: Annotated[int, Param("torch CPU threads", ge=1)] = 2,
+                     threads: Annotated[int | Literal["auto"], Param("torch CPU threads; auto: half the CPUs, 1 to 4")] = "auto",
                      seeds: Annotated[list[int], Param("training seeds; the tables average over them")] = [0],  # noqa: B006
                      mouth_from_all: Annotated[bool, Param("fit the mouth model on every singer's training "
                                                            "song (never on the test song)")] = True,
@@ -364,7 +404,7 @@ def evaluate_singing(dataset: SingerDataset, *,
     singers = res["singers"]
     cols = ["model"] + singers + ["all", "all: seed min-max", "weights (%^2)", "head (deg^2)"]
     rows = []
-    for label in [a[0] for a in ABLATIONS] + ["mean pose", "NMF reconstruction (floor)"]:
+    for label in [a[0] for a in ABLATIONS] + ["ridge baseline", "mean pose", "NMF reconstruction (floor)"]:
         per = res["table"][label]
         fr = sum(v["frames"] for v in per.values())
         spread = "-"

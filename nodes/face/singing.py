@@ -15,6 +15,7 @@ fields): JSON configuration plus named numpy arrays, so it is stored without pic
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,12 +29,22 @@ from .arkit import EYE_CHANNELS, HEAD_CHANNELS, MOUTH_PREFIXES, split_mouth
 from .mouth import fit_mouth, predict_mouth
 from .nmf import nmf_decode, nmf_encode, nmf_fit
 
-__all__ = ["SingingTake", "MODEL_KIND", "INPUT_GROUPS", "check_take", "stretch_take",
+__all__ = ["SingingTake", "MODEL_KIND", "LOOK_BACK_S", "WANT_DURATION_S", "ShortTrainingWarning",
+           "held_out_mask", "calibrate", "INPUT_GROUPS", "check_take", "stretch_take",
            "train_singing", "predict_singing", "singing_inputs", "lstm_activations", "decode_activations",
            "StreamingSingingPredictor", "model_parts", "output_channels", "activation_channels",
            "check_channels"]
 
 MODEL_KIND = "kagura.singing_face"
+#: the seed's look-back, 20 frames at 30 fps, in seconds
+LOOK_BACK_S = 20 / 30
+#: training data below which train_singing warns (s): a few minutes of singing is what the
+#: seed trained on; under a minute a 3 x 64 LSTM sees each face habit only a few times
+WANT_DURATION_S = 60.0
+
+
+class ShortTrainingWarning(UserWarning):
+    """Less training data than the model wants; it trains anyway."""
 #: the seed's input groups (Table 4.1 ablates them): voice, song information, mouth shapes
 INPUT_GROUPS = ("sing", "song", "mouth")
 
@@ -133,11 +144,13 @@ def _raw_inputs(voice_norm, song, n, fps, groups, mouth_params, song_cfg):
     return np.concatenate(parts, axis=1)
 
 
-def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_back: int = 20,
-                  hidden: int = 64, layers: int = 3, batch: int = 200, epochs: int = 200,
-                  lr: float = 1e-3, weight_decay: float = 0.0, dropout: float = 0.0, seed: int = 0, threads: int = 2,
-                  mouth_prefixes=MOUTH_PREFIXES, mouth_offsets=(-4, -2, 0), mouth_alpha: float = 1.0,
-                  onset_tau: float = 0.2, min_duration: float = 20.0, features: dict | None = None,
+def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_back_s: float = LOOK_BACK_S,
+                  look_back: int | None = None, hidden: int = 64, layers: int = 3, batch: int = 200,
+                  epochs: int = 200, lr: float = 1e-3, weight_decay: float = 0.0, dropout: float = 0.0,
+                  seed: int = 0, threads="auto", recipe: str = "held_out", held_out: float = 0.2,
+                  patience: int = 20, mouth_prefixes=MOUTH_PREFIXES, mouth_offsets=(-4, -2, 0),
+                  mouth_alpha: float = 1.0, onset_tau: float = 0.2, min_duration: float = 2.0,
+                  want_duration: float = WANT_DURATION_S, features: dict | None = None,
                   mouth_takes=None, on_progress=None) -> dict:
     """Train the singing-face model on one or more takes (seed section 4.3).
 
@@ -149,8 +162,23 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         input groups (Table 4.1's ablation); "mouth" needs "sing".
     nmf_k : int or None
         NMF components for the outputs; None trains on the normalised parameters directly.
-    look_back, hidden, layers, batch, epochs, lr, weight_decay, dropout, seed, threads :
-        see :func:`kagura.nodes.face.lstm.train_lstm`.
+    look_back_s : float
+        the LSTM's look-back window in seconds, turned into frames at the takes' rate
+        (the seed's 20 frames at 30 fps = 0.667 s), so a 60 fps capture trains like a
+        30 fps one.
+    look_back : int or None
+        the window in frames, overriding `look_back_s`.
+    hidden, layers, batch, epochs, lr, weight_decay, dropout, seed, threads :
+        see :func:`kagura.nodes.face.lstm.train_lstm`; with ``recipe="held_out"``
+        `epochs` is the most that are run.
+    recipe : {"held_out", "seed"}
+        ``"held_out"``: the last `held_out` fraction of every take is kept out of
+        training; training stops `patience` epochs after its lowest held-out loss and
+        keeps that epoch's weights, and each activation (NMF component, or face parameter
+        without NMF) is then shrunk towards its training mean by the factor that fits the
+        held-out frames best (:func:`calibrate`), so none does worse there than holding
+        its mean. ``"seed"``: every frame is trained
+        on for exactly `epochs` epochs (seed section 4.3), no shrinking.
     mouth_prefixes : sequence of str
         names of the mouth set (:func:`kagura.nodes.face.arkit.split_mouth`).
     mouth_offsets, mouth_alpha :
@@ -158,7 +186,10 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     onset_tau : float
         decay of the note-onset song dimension (s).
     min_duration : float
-        shortest take accepted for training (s).
+        shortest take accepted for training (s); below it training is refused.
+    want_duration : float
+        training data (s, all takes together, the held-out part included) below which a
+        :class:`ShortTrainingWarning` says how much the model wants.
     features : dict or None
         :class:`FeatureConfig` overrides (``sr``, ``n_fft`` ...); ``fps`` comes from the takes.
     mouth_takes : list of SingingTake or None
@@ -188,6 +219,17 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     mouth_names, target_names = _channels(takes[0].channels, mouth_prefixes)
     col = {c: i for i, c in enumerate(takes[0].channels)}
     lengths = [check_take(tk, min_duration=min_duration) for tk in takes]
+    if recipe not in ("held_out", "seed"):
+        raise InputError(f"recipe: 'held_out' or 'seed', got {recipe!r}")
+    if look_back is None:
+        look_back = max(1, int(round(look_back_s * fps)))
+    total_s = sum(lengths) / fps
+    notes = []
+    if total_s < want_duration:
+        notes.append(f"{total_s:.1f} s of training data ({', '.join(tk.name for tk in takes)}); the model wants "
+                     f"at least {want_duration:g} s (a few minutes of singing is better): expect a face that "
+                     f"follows the voice loosely")
+        warnings.warn(notes[-1], ShortTrainingWarning, stacklevel=2)
 
     names = {tk.name for tk in takes}
     mouth_takes = [tk for tk in (mouth_takes or []) if tk.name not in names]
@@ -227,9 +269,13 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     else:
         targets = Y_norm
         recon = 0.0
+    masks = None
+    if recipe == "held_out":
+        masks = [held_out_mask(n, held_out, look_back) for n in lengths]
     state, hist = _lstm.train_lstm(X, targets, look_back=look_back, hidden=hidden, layers=layers,
                                    batch=batch, epochs=epochs, lr=lr, weight_decay=weight_decay,
-                                   dropout=dropout, seed=seed, threads=threads, on_progress=on_progress)
+                                   dropout=dropout, seed=seed, threads=threads, held_out=masks,
+                                   patience=patience, on_progress=on_progress)
     arrays.update({f"lstm.{k}": v for k, v in state.items()})
     input_names = ((feature_names(cfg["n_mfcc"]) if "sing" in inputs else []) +
                    (list(SONG_FEATURES) if "song" in inputs else []) +
@@ -238,14 +284,54 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         "fps": fps, "features": dict(cfg), "inputs": list(inputs), "input_names": input_names,
         "song": song_cfg, "mouth_channels": mouth_names, "mouth_offsets": [int(o) for o in mouth_offsets],
         "targets": target_names, "nmf_k": int(nmf_k) if nmf_k else None,
-        "lstm": {"look_back": look_back, "hidden": hidden, "layers": layers, "batch": batch,
-                 "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "dropout": dropout, "seed": seed},
-        "train": {"takes": [tk.name for tk in takes], "frames": int(sum(lengths)),
-                  "mouth_takes": [tk.name for tk in mouth_takes],
+        "lstm": {"look_back": look_back, "look_back_s": look_back / fps, "hidden": hidden, "layers": layers,
+                 "batch": batch, "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "dropout": dropout,
+                 "seed": seed},
+        "train": {"takes": [tk.name for tk in takes], "frames": int(sum(lengths)), "seconds_of_data": total_s,
+                  "mouth_takes": [tk.name for tk in mouth_takes], "recipe": recipe,
+                  "held_out": held_out if recipe == "held_out" else 0.0,
+                  "epochs_run": len(hist["loss"]), "best_epoch": int(hist["best_epoch"]),
                   "final_loss": float(hist["loss"][-1]) if hist["loss"] else None,
-                  "seconds": float(hist["seconds"]), "nmf_recon_mse": float(recon)},
+                  "best_val_loss": float(min(hist["val_loss"])) if hist["val_loss"] else None,
+                  "seconds": float(hist["seconds"]), "nmf_recon_mse": float(recon), "warnings": notes},
     }
-    return {"kind": MODEL_KIND, "config": config, "arrays": arrays}
+    model = {"kind": MODEL_KIND, "config": config, "arrays": arrays}
+    if masks is not None:
+        # the activations the network should have given on the held-out frames, and its own
+        true_h = [t * arrays["h_scale"] if nmf_k else t for t in targets]
+        pred = np.concatenate([_activations(config, arrays, _lstm.predict_lstm(
+            state, x, len(activation_channels(config)), look_back=look_back, hidden=hidden, layers=layers,
+            threads=threads)[m]) for x, m in zip(X, masks)])
+        mean = np.concatenate([h[~m] for h, m in zip(true_h, masks)]).mean(axis=0)
+        gain = calibrate(pred, np.concatenate([h[m] for h, m in zip(true_h, masks)]), mean)
+        arrays["calib_mean"], arrays["calib_gain"] = mean, gain
+    return model
+
+
+def held_out_mask(n: int, fraction: float, look_back: int = 1) -> np.ndarray:
+    """The frames [shape=(n,), bool] of a take kept out of training: its last `fraction`, at
+    least one look-back window and at most half the take (an early-stopping split that
+    leaves the start, which a short take needs most, to training)."""
+    k = int(round(n * float(fraction)))
+    k = min(max(k, look_back, 1), n // 2)
+    m = np.zeros(n, dtype=bool)
+    m[n - k:] = True
+    return m
+
+
+def calibrate(pred: np.ndarray, true: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """Per-channel shrink factors [shape=(D,)] in [0, 1] towards the training mean (of the
+    activations, :func:`train_singing`).
+
+    ``g = argmin_g sum_t (mean + g (pred_t - mean) - true_t)^2``, clipped to [0, 1]: the
+    least-squares slope of the held-out truth on the prediction, both about the mean. A
+    channel the network cannot predict (a head turn nothing in the audio announces) gets
+    ``g`` near 0 and holds the mean; one it predicts well keeps ``g`` near 1. On the frames
+    it is fitted on, the shrunk prediction is never worse than the mean pose.
+    """
+    dp = np.asarray(pred, dtype=np.float64) - mean
+    dt = np.asarray(true, dtype=np.float64) - mean
+    return np.clip(np.sum(dp * dt, axis=0) / np.maximum(np.sum(dp * dp, axis=0), 1e-12), 0.0, 1.0)
 
 
 def _lstm_state(arrays):
@@ -256,11 +342,14 @@ def _activations(config, arrays, y):
     """Network outputs [shape=(T, K)] (tanh, in [-1, 1]) -> the activations the decoder takes.
 
     With NMF, the network predicts ``H`` scaled to [0, 1] by its training maximum; negative
-    outputs have no meaning as activations and are cut to 0.
+    outputs have no meaning as activations and are cut to 0. A model trained on held-out
+    error then shrinks each activation towards its training mean (:func:`calibrate`): the
+    network's stage, so the decoder decodes any activations as they are.
     """
-    if config["nmf_k"]:
-        return np.clip(y, 0.0, None) * arrays["h_scale"]
-    return y
+    h = np.clip(y, 0.0, None) * arrays["h_scale"] if config["nmf_k"] else y
+    if "calib_gain" in arrays:  # held-out shrinking towards the training mean (calibrate)
+        h = arrays["calib_mean"] + arrays["calib_gain"] * (h - arrays["calib_mean"])
+    return h
 
 
 def _denormalise(config, arrays, h):
@@ -345,7 +434,7 @@ def singing_inputs(model, audio: np.ndarray, sr: int, song: SongInfo, *,
     return apply_minmax(raw, arrays["in_lo"], arrays["in_hi"]), mouth
 
 
-def lstm_activations(model, x: np.ndarray, *, threads: int = 2) -> np.ndarray:
+def lstm_activations(model, x: np.ndarray, *, threads="auto") -> np.ndarray:
     """The LSTM's prediction for a whole input sequence (seed section 4.3).
 
     Parameters
@@ -412,7 +501,7 @@ def decode_activations(model, h: np.ndarray, mouth: np.ndarray | None = None) ->
 
 
 def predict_singing(model, audio: np.ndarray, sr: int, song: SongInfo, *, n_frames: int | None = None,
-                    threads: int = 2) -> tuple[list[str], np.ndarray]:
+                    threads="auto") -> tuple[list[str], np.ndarray]:
     """Face animation for a whole song (offline): :func:`singing_inputs`, then
     :func:`lstm_activations`, then :func:`decode_activations`.
 
@@ -420,8 +509,8 @@ def predict_singing(model, audio: np.ndarray, sr: int, song: SongInfo, *, n_fram
     ----------
     model, audio, sr, song, n_frames :
         as :func:`singing_inputs`.
-    threads : int
-        torch CPU threads.
+    threads : int or "auto"
+        torch CPU threads (:func:`kagura.nodes.face.lstm.resolve_threads`).
 
     Returns
     -------

@@ -9,9 +9,18 @@ Measures, in one run on this machine:
   200 epochs, Adam) on that song; the seed took 13 min 21 s on a GTX 1080 Ti;
 - offline inference over the whole song (warm), as a real-time factor;
 - the streaming predictor fed one frame of audio at a time: time per frame (median, 99th
-  percentile) against the frame period, and its latency in frames.
+  percentile) against the frame period, and its latency in frames;
+- with ../shared (real voices): the pitch tracker's raw pitch accuracy on vocadito_1 against
+  its reference f0 (mir_eval, 50 cents) and its time per 3-minute song (warm), and the
+  real-voice evaluation (:func:`kagura.nodes.face.evaluate.evaluate_real_voice`): vocadito_1,
+  _10 and _14 given faces in three styles by kagura.nodes.face.voicefaces (pitch from the
+  reference f0 for vocadito_1, from librosa's pYIN for the others; onsets from the note
+  annotation or pYIN's notes), song information from the audio alone, each style's model
+  trained on the first 60 % of its three takes and tested on the rest, 3 training seeds;
+  rows: full model, ridge baseline, mean pose, per channel group.
 
 Usage: python tests/benchmarks/bench_singing.py [--epochs N] [--threads N] [--json PATH]
+       [--real-voice-only] [--seeds 0 1 2]
 """
 from __future__ import annotations
 
@@ -30,10 +39,114 @@ import numpy as np  # noqa: E402
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--epochs", type=int, default=200, help="training epochs (seed: 200)")
-    ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     ap.add_argument("--bars", type=int, default=68, help="song length in bars (68 bars at 92 BPM = 3 min)")
     ap.add_argument("--json", help="write the figures as one flat JSON object")
+    ap.add_argument("--real-voice-only", action="store_true", help="only the pitch and real-voice figures")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds of the real-voice rows")
     args = ap.parse_args(argv)
+    out = {}
+    if AUDIO.is_dir():
+        out.update(pitch_figures())
+        out.update(real_voice_figures(args.seeds, threads=args.threads))
+    if not args.real_voice_only:
+        out.update(synthetic_figures(args))
+    width = max(map(len, out))
+    for k, v in out.items():
+        print(f"  {k.ljust(width)}  {v}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    return out
+
+
+AUDIO = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "audio"
+
+
+def pitch_figures() -> dict:
+    """Raw pitch accuracy of kagura's tracker on vocadito_1, and its warm time per 3 minutes."""
+    import mir_eval
+
+    from kagura.nodes.audio.io import load_audio
+    from kagura.nodes.audio.pitch import track_pitch
+
+    y, _ = load_audio(AUDIO / "vocadito_1.wav", sr=24000)
+    ref = np.loadtxt(AUDIO / "vocadito_1_f0.csv", delimiter=",")
+    track_pitch(y[:24000], 24000)
+    dt = statistics.median(_time(lambda: track_pitch(y, 24000)) for _ in range(3))
+    tr = track_pitch(y, 24000)
+    est = np.where(tr["voiced"], tr["f0"], -tr["f0"])
+    rv, rc, ev, ec = mir_eval.melody.to_cent_voicing(ref[:, 0], ref[:, 1], tr["times"], est)
+    return {"raw_pitch_accuracy_vocadito_1": round(float(mir_eval.melody.raw_pitch_accuracy(rv, rc, ev, ec)), 4),
+            "voicing_recall_vocadito_1": round(float(mir_eval.melody.voicing_measures(rv, ev)[0]), 4),
+            "pitch_track_warm_s_per_3min": round(dt * 180.0 / (len(y) / 24000), 3)}
+
+
+def real_voices() -> list[dict]:
+    """The shared voices with a pitch track and onsets measured apart from kagura's tracker."""
+    import librosa
+
+    from kagura.nodes.audio.io import load_audio
+    from kagura.nodes.audio.pitch import PitchTrack, notes_from_pitch
+
+    out = []
+    for name in ("vocadito_1", "vocadito_10", "vocadito_14"):
+        y, _ = load_audio(AUDIO / f"{name}.wav", sr=24000)
+        if (AUDIO / f"{name}_f0.csv").is_file():
+            ref = np.loadtxt(AUDIO / f"{name}_f0.csv", delimiter=",")
+            ft, fh = ref[:, 0], ref[:, 1]
+            onsets = np.loadtxt(AUDIO / f"{name}_notesA1.csv", delimiter=",")[:, 0]
+        else:
+            y16 = librosa.resample(y, orig_sr=24000, target_sr=16000)
+            f0, vf, _ = librosa.pyin(y16, fmin=65, fmax=1600, sr=16000, frame_length=1024, hop_length=160,
+                                     resolution=0.2)
+            ft = librosa.times_like(f0, sr=16000, hop_length=160)
+            fh = np.where(vf, np.nan_to_num(f0), 0.0)
+            tr = PitchTrack(times=ft, f0=np.where(np.isfinite(f0), f0, 100.0), voiced=vf, hop_s=0.01)
+            onsets = notes_from_pitch(tr)[:, 0]
+        out.append({"name": name, "audio": y, "f0_times": ft, "f0_hz": fh, "onsets": onsets})
+    return out
+
+
+def real_voice_figures(seeds, threads=1) -> dict:
+    import warnings
+
+    from kagura.nodes.audio.song import song_from_audio
+    from kagura.nodes.face.arkit import ARKIT_52, HEAD_CHANNELS
+    from kagura.nodes.face.evaluate import CHANNEL_GROUPS, evaluate_real_voice
+    from kagura.nodes.face.singing import ShortTrainingWarning, SingingTake
+    from kagura.nodes.face.voicefaces import STYLES, style_capture, voice_control
+
+    voices = real_voices()
+    songs = {v["name"]: song_from_audio(v["audio"], 24000, name=v["name"]) for v in voices}
+    by_style = {}
+    for st in STYLES:
+        by_style[st] = []
+        for v in voices:
+            ctl = voice_control(v["audio"], 24000, v["f0_times"], v["f0_hz"], v["onsets"], fps=30.0)
+            by_style[st].append(SingingTake(name=f"{st}_{v['name']}", audio=v["audio"], sr=24000, fps=30.0,
+                                            channels=list(ARKIT_52) + list(HEAD_CHANNELS),
+                                            capture=style_capture(ctl, st, name=v["name"]),
+                                            song=songs[v["name"]], singer=st))
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ShortTrainingWarning)   # 32 s per style: the warning is expected
+        res = evaluate_real_voice(by_style, seeds=seeds, train={"threads": threads})
+    o = res["overall"]
+    out = {"real_voice_seeds": list(seeds), "real_voice_train_s": round(time.perf_counter() - t0, 1)}
+    for label, r in o.items():
+        for k, v in r.items():
+            out[f"real_voice_{label.replace(' ', '_')}_mse_{k.replace('/', '_')}"] = round(v, 3)
+    for st in STYLES:
+        for label in ("full model", "ridge baseline", "mean pose"):
+            out[f"real_voice_{st}_{label.replace(' ', '_')}_mse_all"] = round(res["rows"][label][st]["all"], 3)
+    out["real_voice_full_over_ridge_mse_ratio"] = round(o["full model"]["all"] / o["ridge baseline"]["all"], 4)
+    ratios = {g: o["full model"][g] / o["mean pose"][g] for g in CHANNEL_GROUPS}
+    out["real_voice_full_over_mean_pose_mse_ratio_max"] = round(max(ratios.values()), 4)
+    out["real_voice_full_over_mean_pose_worst_group"] = max(ratios, key=ratios.get)
+    return out
+
+
+def synthetic_figures(args) -> dict:
 
     t0 = time.perf_counter()
     from kagura.nodes.audio import features as F          # first-call timing includes these imports
@@ -83,7 +196,7 @@ def main(argv=None):
     lib_warm = statistics.median(_time(librosa_baseline) for _ in range(5))
 
     t0 = time.perf_counter()
-    model = train_singing([take], epochs=args.epochs, threads=args.threads)
+    model = train_singing([take], epochs=args.epochs, threads=args.threads, recipe="seed")  # the seed's fixed epochs
     train_s = time.perf_counter() - t0
 
     predict_singing(model, take.audio[: 5 * take.sr], take.sr, take.song, threads=args.threads)  # warm-up
@@ -103,7 +216,7 @@ def main(argv=None):
             emitted += len(frames)
     per_frame = np.array(per_frame[fps.__int__():])  # the first second warms torch up
 
-    out = {
+    return {
         "song_s": round(song_s, 2), "frames": n, "fps": fps, "threads": args.threads, "generate_song_s": round(gen_s, 2),
         "features_first_call_s": round(first, 3), "features_warm_s_3min": round(warm, 4),
         "librosa_mfcc_delta_first_call_s": round(lib_first, 3), "librosa_mfcc_delta_warm_s_3min": round(lib_warm, 4),
@@ -119,13 +232,6 @@ def main(argv=None):
         "stream_frame_period_ms": round(1e3 / fps, 2),
         "stream_latency_frames": stream.latency_frames, "stream_latency_ms": round(1e3 * stream.latency_s, 1),
     }
-    width = max(map(len, out))
-    print(f"singing face benchmark ({song_s:.0f} s song, {n} frames at {fps:g} fps)")
-    for k, v in out.items():
-        print(f"  {k.ljust(width)}  {v}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=1))
-    return out
 
 
 def _time(fn):

@@ -17,12 +17,12 @@ def test_protocol_on_two_singers(tmp_path):
     ds = SingerDataset(takes=takes)
     res = evaluate_singers(ds, train_song="song_a", test_song="song_b", epochs=1, threads=1, seeds=[0, 1],
                            lstm={"hidden": 8, "layers": 1})
-    assert set(res["table"]) == {a[0] for a in ABLATIONS} | {"mean pose", "NMF reconstruction (floor)"}
+    assert set(res["table"]) == {a[0] for a in ABLATIONS} | {"ridge baseline", "mean pose", "NMF reconstruction (floor)"}
     for label, per in res["table"].items():
         assert set(per) == {"aiko", "bao"}
         for v in per.values():
             assert np.isfinite(v["all"]) and v["all"] > 0
-            if label not in ("mean pose", "NMF reconstruction (floor)"):
+            if label not in ("ridge baseline", "mean pose", "NMF reconstruction (floor)"):
                 assert len(v["all_seeds"]) == 2 and np.isclose(v["all"], np.mean(v["all_seeds"]))
     # the mean-pose row is exactly the training mean scored on the test take
     aiko_a, aiko_b = ds.get("aiko", "song_a"), ds.get("aiko", "song_b")

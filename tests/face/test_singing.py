@@ -72,11 +72,68 @@ def test_model_file_round_trip(small_model, aiko_takes, tmp_path):
 
 
 def test_a_five_second_song(small_model, aiko_takes):
+    """A short take trains, with a warning saying how much data the model wants; under
+    `min_duration` it is refused; predicting 5 s is fine."""
+    from kagura.nodes.face.singing import ShortTrainingWarning
+
     tk = _cut(aiko_takes["song_b"], 5.0)
-    with pytest.raises(InputError, match=r"5.0 s is too short to train on \(at least 20 s are needed\)"):
-        train_singing([tk], epochs=1)
+    with pytest.warns(ShortTrainingWarning, match=r"5.0 s of training data \(aiko_song_b\[:5.0s\]\); the model "
+                                                  r"wants at least 60 s"):
+        m = train_singing([tk], epochs=1, hidden=8, layers=1, threads=1)
+    assert m["config"]["train"]["warnings"] and m["config"]["train"]["seconds_of_data"] == 5.0
+    with pytest.raises(InputError, match=r"1.5 s is too short to train on \(at least 2 s are needed\)"):
+        train_singing([_cut(tk, 1.5)], epochs=1)
     ch, v = predict_singing(small_model, tk.audio, tk.sr, tk.song, threads=1)
     assert v.shape == (150, 55) and np.all(np.isfinite(v))  # predicting 5 s is fine: the look-back is 20 frames
+
+
+def test_look_back_is_in_seconds(aiko_takes):
+    """A 60 fps capture gets the 30 fps take's look-back in time: 40 frames, not 20."""
+    from kagura.nodes.face.synthetic import demo_takes
+
+    tk60 = _cut(demo_takes(singers=["aiko"], songs=["song_a"], fps=60.0, tempo_test=False)[0], 4.0)
+    m60 = train_singing([tk60], epochs=1, hidden=4, layers=1, threads=1, want_duration=0)
+    m30 = train_singing([_cut(aiko_takes["song_a"], 4.0)], epochs=1, hidden=4, layers=1, threads=1, want_duration=0)
+    assert m60["config"]["lstm"]["look_back"] == 40 and m30["config"]["lstm"]["look_back"] == 20
+    assert m60["config"]["lstm"]["look_back_s"] == m30["config"]["lstm"]["look_back_s"] == pytest.approx(2 / 3)
+    assert train_singing([tk60], epochs=1, hidden=4, layers=1, threads=1, look_back=7,
+                         want_duration=0)["config"]["lstm"]["look_back"] == 7
+
+
+def test_threads_auto_follows_the_machine():
+    import os
+
+    from kagura.nodes.face.lstm import resolve_threads
+
+    n = len(os.sched_getaffinity(0))
+    assert resolve_threads("auto") == max(1, min(4, n // 2)) and resolve_threads(3) == 3
+
+
+def test_held_out_training_stops_early_and_never_shrinks_past_the_mean(aiko_takes):
+    """The default recipe: early stopping on the end of each take, then per-activation shrinking
+    towards the mean fitted there; without NMF an activation is a face parameter, and on
+    those frames none is worse than its mean."""
+    from kagura.nodes.face.singing import held_out_mask
+
+    tk = _cut(aiko_takes["song_a"], 24.0)
+    m = train_singing([tk], nmf_k=None, epochs=60, patience=5, hidden=16, layers=1, threads=1, want_duration=0)
+    tr, arr = m["config"]["train"], m["arrays"]
+    assert tr["recipe"] == "held_out" and tr["epochs_run"] <= 60 and tr["best_epoch"] <= tr["epochs_run"]
+    if tr["epochs_run"] < 60:
+        assert tr["epochs_run"] - tr["best_epoch"] == 5
+    g = arr["calib_gain"]
+    assert g.shape == (len(m["config"]["targets"]),) and np.all((g >= 0) & (g <= 1)) and g.min() < 1
+    mask = held_out_mask(tk.n_frames, 0.2, 20)
+    ch, pred = predict_singing(m, tk.audio, tk.sr, tk.song, n_frames=tk.n_frames, threads=1)
+    idx = [ch.index(c) for c in m["config"]["targets"]]
+    true = tk.capture[:, [tk.channels.index(c) for c in m["config"]["targets"]]]
+    err = np.mean((pred[mask][:, idx] - true[mask]) ** 2, axis=0)
+    mean = tk.capture[~mask][:, [tk.channels.index(c) for c in m["config"]["targets"]]].mean(axis=0)
+    mean_err = np.mean((mean - true[mask]) ** 2, axis=0)
+    # weights are clipped to [0, 1] after shrinking, which only brings them closer to the truth
+    assert np.all(err <= mean_err * (1 + 1e-4) + 1e-6), (err - mean_err).max()
+    seed = train_singing([tk], epochs=3, recipe="seed", hidden=16, layers=1, threads=1, want_duration=0)
+    assert seed["config"]["train"]["epochs_run"] == 3 and "calib_gain" not in seed["arrays"]
 
 
 def test_audio_and_capture_of_different_lengths(aiko_takes):

@@ -64,3 +64,43 @@ def test_vocadito_raw_pitch_accuracy():
     recall, false_alarm = mir_eval.melody.voicing_measures(rv, ev)
     print(f"vocadito_1: raw pitch accuracy {rpa:.4f}, voicing recall {recall:.3f}, false alarm {false_alarm:.3f}")
     assert rpa >= 0.95 and recall > 0.9 and false_alarm < 0.2
+
+
+def test_notes_csv_layouts_and_mistakes(tmp_path):
+    from kagura.nodes.audio.song import read_notes_csv
+    from kagura.runner.errors import InputError
+
+    hz = tmp_path / "a_notes.csv"     # vocadito's layout: onset, f0 (Hz), duration
+    hz.write_text("0.50,440.0,0.40\n1.00,493.88,0.50\n1.60,523.25,0.30\n")
+    s = read_notes_csv(hz)
+    np.testing.assert_allclose(s.notes, [[0.5, 0.9, 69], [1.0, 1.5, 71], [1.6, 1.9, 72]])
+    assert s.meta["layout"] == "onset,pitch,duration" and len(s.beats) >= 4
+    off = tmp_path / "b.csv"          # onset, offset, MIDI pitch
+    off.write_text("0.5,0.9,69\n1.0,1.5,71\n1.6,1.9,72\n")
+    np.testing.assert_allclose(read_notes_csv(off).notes, s.notes)
+    named = tmp_path / "c.csv"        # a header names the columns
+    named.write_text("start,duration,midi\n0.5,0.4,69\n1.0,0.5,71\n1.6,0.3,72\n")
+    np.testing.assert_allclose(read_notes_csv(named).notes, s.notes)
+    grid = read_notes_csv(hz, beats=read_notes_csv(off))
+    np.testing.assert_array_equal(grid.beats, read_notes_csv(off).beats)
+    bad = tmp_path / "d.csv"
+    bad.write_text("0.5,440,0.4\n# a comment\n\n1.0,x,0.5\n")
+    with pytest.raises(InputError, match=r"d.csv: line 4: expected numbers, got '1.0,x,0.5'"):
+        read_notes_csv(bad)
+    back = tmp_path / "e.csv"
+    back.write_text("0.5,0.9,69\n0.4,0.6,71\n")
+    with pytest.raises(InputError, match=r"e.csv: line 2: the note ends at 0.6 s, not after its onset 0.4 s|"
+                                         r"e.csv: line 2: onset 0.4 s is before"):
+        read_notes_csv(back, layout="onset,offset,pitch")
+
+
+def test_vocadito_notes_csv():
+    if not (SHARED / "vocadito_1_notesA1.csv").is_file():
+        pytest.skip("needs ../shared/data/audio/vocadito_1_notesA1.csv")
+    from kagura.nodes.audio.song import read_notes_csv
+
+    s = read_notes_csv(SHARED / "vocadito_1_notesA1.csv")
+    raw = np.loadtxt(SHARED / "vocadito_1_notesA1.csv", delimiter=",")
+    assert len(s.notes) == len(raw) and s.meta["layout"] == "onset,pitch,duration"
+    np.testing.assert_allclose(s.notes[:, 0], raw[:, 0])
+    assert np.all(np.abs(s.notes[:, 2] - hz_to_midi(raw[:, 1])) <= 0.5)
