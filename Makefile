@@ -16,9 +16,7 @@ APT_PACKAGES := python3-venv libgl1 libx11-6 libxrender1 libxfixes3 libxi6 libxk
 DEMO_GRAPHS ?= graphs/hello.yaml graphs/character_transfer.yaml graphs/singing_train.yaml graphs/singing_predict.yaml graphs/dance_mix.yaml
 # live graphs, rendered --fast from recorded input (a performer runs them without --fast)
 DEMO_LIVE_GRAPHS ?= graphs/singing_live.yaml graphs/dance_live.yaml
-# the performer shot, last: it composes the results of the three systems above. One job: the
-# first import of pxr in a worker thread while another thread imports a C extension (scipy,
-# torch) can deadlock, and this graph starts with such a pair
+# the performer shot, last: it composes the results of the three systems above
 DEMO_SHOT_GRAPHS ?= graphs/performer.yaml
 # the node cache is the CLI's own ($KAGURA_CACHE, else ~/.cache/kagura): a plain `kagura run`
 # after `make demo` finds the demo's results (`kagura cache info` names the one in use)
@@ -54,7 +52,7 @@ demo: $(VENV)/.installed
 	@for g in $(DEMO_LIVE_GRAPHS); do \
 	  echo "== kagura live $$g --fast"; $(KAGURA) live $$g --fast --out out -j 2 || exit 1; done
 	@for g in $(DEMO_SHOT_GRAPHS); do \
-	  echo "== kagura run $$g"; $(KAGURA) run $$g --out out -j 1 || exit 1; done
+	  echo "== kagura run $$g"; $(KAGURA) run $$g --out out -j 2 || exit 1; done
 	@echo "demo results in out/ (the performer shot: out/performer/shot.usda)"
 
 # the DanceDJ show in real time with its browser screen (open the URL it prints); Ctrl-C ends it
