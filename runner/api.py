@@ -23,21 +23,23 @@ Result = RunResult
 def load(path, params: dict | None = None, *, out="out", cwd=None) -> S.Graph:
     """Load and validate a graph file (raises GraphError listing every problem).
 
-    The graph remembers `out` (as ``graph.out_dir``), so :func:`run` can hold its output
-    files inside that folder."""
-    graph = S.load_graph(path, params, out_dir=out, cwd=cwd)
-    graph.out_dir = Path(cwd or os.getcwd()) / out
-    return graph
+    The graph keeps `out` (as ``graph.out_dir``), so :func:`run` holds its output files
+    inside that folder."""
+    return S.load_graph(path, params, out_dir=out, cwd=cwd)
 
 
-def validate(path, params: dict | None = None, *, out="out", cwd=None) -> list:
-    """Every problem of a graph file as a list of Diagnostics (empty when valid)."""
-    from .errors import GraphError
+def validate(path, params: dict | None = None, *, out="out", cwd=None, write_outside=()) -> list:
+    """Every problem of a graph file as a list of Diagnostics (empty when valid): what loading
+    finds, then the output checks a run would make (:func:`~kagura.runner.execute.check_paths`)."""
+    from .errors import Diagnostic, GraphError
 
     try:
-        load(path, params, out=out, cwd=cwd)
+        graph = load(path, params, out=out, cwd=cwd)
+        check_paths(graph, graph.out_dir, write_outside)
     except GraphError as e:
         return e.diagnostics
+    except InputError as e:
+        return [Diagnostic(line) for line in str(e).splitlines()]
     return []
 
 
@@ -64,7 +66,7 @@ def run(graph, params: dict | None = None, *, out="out", cache="default", jobs: 
         Folders outside `out` that output files may be written under. Without them an output
         path that resolves outside `out` (``../x``, an absolute path) is refused, as is one
         onto an input file or the graph file of the same run; checked before anything runs.
-        (A Graph not made by :func:`load` carries no output folder: only overwrites are checked.)
+        (A Graph without ``out_dir``, not made by :func:`load`, is checked only for overwrites.)
 
     Raises
     ------
@@ -74,7 +76,7 @@ def run(graph, params: dict | None = None, *, out="out", cache="default", jobs: 
     """
     if not isinstance(graph, S.Graph):
         graph = load(graph, params, out=out)
-    check_paths(graph, getattr(graph, "out_dir", None), write_outside)
+    check_paths(graph, graph.out_dir, write_outside)
     if run_report or any(ps.kind == "output_file" for inst in graph.nodes.values() for ps in inst.type.params.values()):
         writable_out(out)
     cache = open_cache(cache, reporter)

@@ -93,8 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_write_outside(p)
     p.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
 
-    p = sub.add_parser("validate", help="check a graph without running it")
+    p = sub.add_parser("validate", help="check a graph without running it",
+                       description="Check a graph as `kagura run` would before running anything: every problem "
+                       "of the file (with file:line), then its output paths (inside --out, or under a "
+                       "--write-outside folder, and never onto an input). Exit code 0 when valid, 2 when not.")
     _add_graph_args(p)
+    _add_write_outside(p)
 
     sub.add_parser("nodes", help="list node types")
 
@@ -129,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--retries", type=int, default=None,
                    help="times a task is rescheduled after its worker died (default: 2 on a LocalCluster; "
                         "a given scheduler keeps its own allowed-failures unless this is set)")
+    _add_write_outside(p)
     p.add_argument("-q", "--quiet", action="store_true", help="print only failures and the summary")
 
     p = sub.add_parser("inspect", help="show what a USD file holds",
@@ -272,14 +277,12 @@ def _short(value) -> str:
 
 
 def _cmd_validate(args) -> int:
-    from .errors import GraphError
-    from .spec import load_graph, parse_overrides
+    from .execute import check_paths
 
-    try:
-        g = load_graph(args.graph, parse_overrides(args.sets), out_dir=args.out)
-    except GraphError as e:
-        _print_errors(e)
+    g = _load_graph(args)
+    if g is None:
         return EXIT_INVALID
+    check_paths(g, g.out_dir, args.write_outside)      # an InputError: main prints it, exit 2
     print(f"{args.graph}: valid ({len(g.nodes)} nodes)")
     return EXIT_OK
 

@@ -32,6 +32,7 @@ from pathlib import Path
 from . import types as T
 from .cache import Cache
 from .errors import InputError
+from .io import regular_file
 from .progress import Reporter, current_node, current_run_info
 from .spec import Graph, NodeInstance, Ref
 
@@ -39,26 +40,6 @@ __all__ = ["compute_keys", "NodeRecord", "RunResult", "run_local", "run_node", "
            "cached_outputs", "file_outputs_intact", "error_text", "RSS_SAMPLER", "check_paths", "regular_file"]
 
 STATUSES = ("ran", "cached", "failed", "skipped")
-
-
-_SPECIAL = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
-            (stat.S_ISBLK, "a block device"))
-
-
-def regular_file(path: str) -> os.stat_result:
-    """``os.stat(path)`` of a regular file or folder; anything else is refused before it is
-    opened (a FIFO blocks the reader forever, ``/dev/zero`` never ends).
-
-    Raises
-    ------
-    InputError
-        `path` is (or links to) a FIFO, socket or device.
-    """
-    st = os.stat(path)
-    for test, kind in _SPECIAL:
-        if test(st.st_mode):
-            raise InputError(f"{path}: {kind}, not a regular file (kagura reads only files and folders)")
-    return st
 
 
 class FileDigests:

@@ -39,11 +39,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .api import open_cache
-from .errors import GraphError, KaguraError
-from .io import atomic_path
+from .errors import GraphError, InputError, KaguraError
+from .execute import check_paths
+from .io import atomic_path, regular_file
 from .progress import Reporter
-from .spec import load_graph, parse_overrides
-from .yamlines import YamlError, read_yaml
+from .spec import load_graph, parse_overrides, parse_value
+from .yamlines import YamlError, read_text, read_yaml
 
 __all__ = ["MatrixError", "MatrixRow", "Instance", "FarmResult", "read_matrix", "farm", "farm_main"]
 
@@ -160,9 +161,11 @@ def _read_yaml_rows(path: Path, shown: str) -> list[MatrixRow]:
 
 
 def _read_csv_rows(path: Path, shown: str) -> list[MatrixRow]:
-    with open(path, newline="") as f:
-        text = f.read()
-    reader = csv.reader(io.StringIO(text))
+    try:
+        text = read_text(path, shown=shown, what="matrix")
+    except YamlError as e:
+        raise MatrixError(str(e)) from None
+    reader = csv.reader(io.StringIO(text, newline=""))
     try:
         header = next(reader)
     except StopIteration:
@@ -181,7 +184,13 @@ def _read_csv_rows(path: Path, shown: str) -> list[MatrixRow]:
     rows = []
     for i, (line, cells) in enumerate(raw):
         explicit = cells.pop("id", None)
-        params = parse_overrides([f"{k}={v}" for k, v in cells.items() if v != ""])
+        params = {}
+        for k, v in cells.items():
+            if v != "":
+                try:
+                    params[k] = parse_value(v, f"{shown}:{line}: column {k!r}")
+                except YamlError as e:
+                    raise MatrixError(f"{e.file}: {e.problem}") from None
         rows.append(MatrixRow(_row_id(explicit, i, len(raw)), params, f"{shown}:{line}"))
     return rows
 
@@ -205,6 +214,20 @@ def _read_glob_rows(spec: str, cwd: Path) -> list[MatrixRow]:
     return rows
 
 
+def _not_a_file(path) -> str | None:
+    """Why `path` cannot be read as a file ("file not found", "a FIFO, not a regular file
+    ..."), found without opening it; None for a regular file."""
+    if Path(path).is_file():
+        return None
+    try:
+        regular_file(path)
+    except InputError as e:
+        return str(e).removeprefix(f"{path}: ")
+    except OSError:
+        pass
+    return "file not found"
+
+
 def read_matrix(spec: str, *, cwd=None) -> list[MatrixRow]:
     """Rows of a farm matrix: a ``.yaml``/``.yml`` or ``.csv`` file, or ``NAME=GLOB``.
 
@@ -215,11 +238,11 @@ def read_matrix(spec: str, *, cwd=None) -> list[MatrixRow]:
     """
     cwd = Path(cwd or os.getcwd()).resolve()
     path = Path(spec) if os.path.isabs(spec) else cwd / spec
-    if not path.is_file() and "=" in spec:
+    if not path.exists() and "=" in spec:
         rows = _read_glob_rows(spec, cwd)
     elif path.suffix.lower() in (".yaml", ".yml", ".csv"):
-        if not path.is_file():
-            raise MatrixError(f"--matrix {spec}: file not found")
+        if (why := _not_a_file(path)) is not None:
+            raise MatrixError(f"--matrix {spec}: {why}")
         rows = (_read_csv_rows if path.suffix.lower() == ".csv" else _read_yaml_rows)(path, spec)
     else:
         raise MatrixError(f"--matrix {spec!r}: expected a .yaml, .yml or .csv file of rows, or NAME=GLOB")
@@ -264,7 +287,7 @@ def _write_manifest(path: Path, doc: dict, instances: list[Instance]):
 # --------------------------------------------------------------------------- farm
 def farm(graph, rows: list[MatrixRow], *, out="out/farm", cache="default", scheduler: str | None = None,
          workers: int | None = None, retries: int | None = None, sets: dict | None = None,
-         reporter: Reporter | None = None, cwd=None, matrix: str = "") -> FarmResult:
+         reporter: Reporter | None = None, cwd=None, matrix: str = "", write_outside=()) -> FarmResult:
     """Run `graph` once per row of `rows` on dask.distributed; returns a FarmResult.
 
     Parameters
@@ -284,6 +307,10 @@ def farm(graph, rows: list[MatrixRow], *, out="out/farm", cache="default", sched
         Reschedules of a task after its worker died (LocalCluster default 2).
     sets : dict, optional
         Overrides applied to every instance before its row's.
+    write_outside : iterable of str or Path
+        Folders outside an instance's folder that its output files may be written under; any
+        other output path outside it, or onto an input, makes the instance ``invalid``
+        (the checks of ``kagura run``, :func:`~kagura.runner.execute.check_paths`).
 
     Ctrl-C cancels the running tasks, writes the manifest (unfinished instances
     ``cancelled``) and re-raises KeyboardInterrupt.
@@ -299,8 +326,10 @@ def farm(graph, rows: list[MatrixRow], *, out="out/farm", cache="default", sched
     instances = [Instance(r, i, out / r.id) for i, r in enumerate(rows)]
     for inst in instances:
         try:
-            inst.graph = load_graph(graph, {**(sets or {}), **inst.row.params}, out_dir=inst.out, cwd=cwd)
-        except GraphError as e:
+            loaded = load_graph(graph, {**(sets or {}), **inst.row.params}, out_dir=inst.out, cwd=cwd)
+            check_paths(loaded, loaded.out_dir, write_outside)
+            inst.graph = loaded
+        except (GraphError, InputError) as e:
             inst.status, inst.error = "invalid", f"row {inst.row.source}: {e}"
     valid = [i for i in instances if i.graph is not None]
     plan = plan_graphs([i.graph for i in valid], cache)
@@ -436,12 +465,13 @@ def farm_main(args) -> int:
     except (MatrixError, GraphError) as e:
         print(f"kagura farm: {e}", file=sys.stderr)
         return 2
-    if not Path(args.graph).is_file():
-        print(f"kagura farm: graph file not found: {args.graph}", file=sys.stderr)
+    if (why := _not_a_file(args.graph)) is not None:
+        print(f"kagura farm: graph {args.graph}: {why}", file=sys.stderr)
         return 2
     try:
         res = farm(args.graph, rows, out=args.out, cache=args.cache or "default", scheduler=args.scheduler,
-                   workers=args.workers, retries=args.retries, sets=sets, reporter=reporter, matrix=args.matrix)
+                   workers=args.workers, retries=args.retries, sets=sets, reporter=reporter, matrix=args.matrix,
+                   write_outside=getattr(args, "write_outside", ()))
     except SchedulerError as e:
         print(f"kagura farm: {e}", file=sys.stderr)
         return 2

@@ -1,12 +1,68 @@
-"""Atomic file output for nodes: a previous output is never left half-overwritten."""
+"""File I/O for nodes and the engine: atomic output (a previous output is never left
+half-overwritten) and input read only from regular files (a FIFO or a device is refused
+before it can block or flood the reader)."""
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import stat
 import uuid
 from pathlib import Path
 
-__all__ = ["atomic_path"]
+from .errors import InputError
+
+__all__ = ["atomic_path", "regular_file", "read_regular"]
+
+_SPECIAL = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
+            (stat.S_ISBLK, "a block device"))
+
+
+def _refuse_special(path, st: os.stat_result) -> None:
+    for test, kind in _SPECIAL:
+        if test(st.st_mode):
+            raise InputError(f"{path}: {kind}, not a regular file (kagura reads only files and folders)")
+
+
+def regular_file(path: str) -> os.stat_result:
+    """``os.stat(path)`` of a regular file or folder; anything else is refused before it is
+    opened (a FIFO blocks the reader forever, ``/dev/zero`` never ends).
+
+    Raises
+    ------
+    InputError
+        `path` is (or links to) a FIFO, socket or device.
+    """
+    st = os.stat(path)
+    _refuse_special(path, st)
+    return st
+
+
+def read_regular(path) -> bytes:
+    """The bytes of the regular file `path`, refused (as :func:`regular_file`) before reading.
+
+    The file is opened non-blocking and checked again on the open descriptor, so a FIFO put
+    in its place after the first check is refused too instead of waiting for a writer.
+
+    Raises
+    ------
+    InputError
+        `path` is (or links to) a FIFO, socket or device.
+    OSError
+        It cannot be read (missing, a folder, no permission).
+    """
+    regular_file(path)
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    try:
+        st = os.fstat(fd)
+        _refuse_special(path, st)
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
+    except BaseException:
+        os.close(fd)
+        raise
+    with open(fd, "rb") as f:
+        return f.read()
 
 
 @contextlib.contextmanager

@@ -22,7 +22,13 @@ Format::
       face:   {graph: face_rig.yaml, params: {depth: 3}, inputs: {mesh: target.mesh}}
 
 ``${name}`` substitutes a graph parameter (a whole-string reference keeps the value's type);
-``${name}`` and ``${graph_dir}`` are built in.
+``${name}`` and ``${graph_dir}`` are built in. A parameter may refer to others; one that refers
+to itself, directly or through others, is an error.
+
+Every field is checked for its type (``name`` and ``doc`` are text, ``inputs`` a mapping, a
+node's ``outputs`` a name or a list of names, ...), so a malformed file is a list of
+``file:line`` errors, never a crash. Output paths are normalised (``sub/../x`` is ``x``) and
+resolve under the output folder; input files must exist and be regular files or folders.
 """
 from __future__ import annotations
 
@@ -33,12 +39,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import networkx as nx
-import yaml
 
 from . import nodes as N
 from . import types as T
-from .errors import Diagnostic, GraphError
-from .yamlines import YamlDoc, YamlError, read_yaml
+from .errors import Diagnostic, GraphError, InputError
+from .io import regular_file
+from .yamlines import YamlDoc, YamlError, YamlLimitError, parse_yaml, read_yaml
 
 __all__ = ["Ref", "NodeInstance", "Graph", "load_graph", "parse_overrides", "FORMAT_VERSION"]
 
@@ -47,6 +53,16 @@ _SUBST = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 _NODE_KEYS = {"type", "graph", "params", "inputs", "outputs", "doc"}
 _TOP_KEYS = {"kagura", "name", "description", "params", "inputs", "outputs", "nodes"}
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+#: {key: (accepted types, what it must be)} of the top level and of a node; None is "not given"
+_TOP_FIELDS = {"name": (str, "text"), "description": (str, "text"),
+               "inputs": (dict, "a mapping of input name: port type"),
+               "outputs": (dict, "a mapping of output name: node.port")}
+_NODE_FIELDS = {"type": (str, "a node type name"), "graph": (str, "a graph file name"),
+                "params": ((dict, str), "a mapping of parameter: value"),
+                "inputs": (dict, "a mapping of port: node.port"),
+                "outputs": ((str, list), "an output name or a list of them"), "doc": (str, "text")}
+#: parameters referring to parameters, deepest chain followed
+_MAX_PARAM_DEPTH = 100
 
 
 @dataclass(frozen=True)
@@ -105,26 +121,49 @@ class Graph:
     outputs: dict
     dag: nx.DiGraph
     description: str = ""
+    #: the folder relative output paths resolved under (the run's --out); None for a graph
+    #: not made by :func:`load_graph`, whose outputs are then checked only for overwrites
+    out_dir: Path | None = None
 
     def order(self) -> list[str]:
         return list(nx.lexicographical_topological_sort(self.dag))
 
 
-def _parse_scalar(text: str):
+def parse_value(text: str, where: str = "<value>"):
+    """A ``--set`` value or a farm CSV cell: YAML (``120`` is a number, ``[a, b]`` a list) read
+    by :mod:`kagura.runner.yamlines`' rules, or the text itself when it is not valid YAML.
+
+    Raises
+    ------
+    YamlLimitError
+        ``where: ...``: an integer too long, nesting too deep, aliases copying too much (refused,
+        not read as text).
+    """
     try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError:
+        return parse_yaml(text, where).data
+    except YamlLimitError:
+        raise
+    except YamlError:
         return text
 
 
 def parse_overrides(items: list[str]) -> dict:
-    """``["a=1", "b=x.usda"]`` -> ``{"a": 1, "b": "x.usda"}`` (values parsed as YAML scalars)."""
+    """``["a=1", "b=x.usda"]`` -> ``{"a": 1, "b": "x.usda"}`` (values as :func:`parse_value`).
+
+    Raises
+    ------
+    GraphError
+        An item without ``=``, or a value past a limit of :func:`parse_value`.
+    """
     out = {}
     for item in items:
         if "=" not in item:
             raise GraphError([Diagnostic(f"--set {item!r}: expected name=value")])
         k, v = item.split("=", 1)
-        out[k.strip()] = _parse_scalar(v)
+        try:
+            out[k.strip()] = parse_value(v, f"--set {k.strip()}")
+        except YamlLimitError as e:
+            raise GraphError([Diagnostic(e.problem, file=e.file)]) from None
     return out
 
 
@@ -141,6 +180,7 @@ class _Scope:
     bindings: dict          # graph input -> (Ref, type) bound by the including graph
     gparams: dict
     input_types: dict = field(default_factory=dict)
+    specs: dict = field(default_factory=dict)     # local node name -> its mapping, fields of a wrong type left out
     kinds: dict = field(default_factory=dict)     # local node name -> ("type", NodeType) | ("graph", plan)
     offers: dict = field(default_factory=dict)    # local node name -> {port: (Ref, type)}; None: not yet loaded
     flat: dict = field(default_factory=dict)      # flattened name -> NodeInstance
@@ -152,6 +192,8 @@ class _Loader:
         self.cwd = cwd
         self.errors: list[Diagnostic] = []
         self.stack: list[str] = []
+        #: (file, key path) of values whose ${...} could not be substituted: not checked further
+        self.unsubstituted: set[tuple] = set()
 
     def err(self, msg, doc: YamlDoc | None, path=(), node=None, port=None, via=()):
         self.errors.append(Diagnostic(msg, file=doc.file if doc else None,
@@ -177,17 +219,30 @@ class _Loader:
             what = "node" if path[:1] == ("nodes",) and len(path) == 2 else "key"
             self.errors.append(Diagnostic(f"duplicate {what} name {path[-1]!r} (first defined on line {first})",
                                           file=shown, line=second, node=path[-1] if what == "node" else None, via=via))
-        if data.get("kagura") != FORMAT_VERSION:
+        version = data.get("kagura")
+        if version != FORMAT_VERSION or isinstance(version, bool):
             self.err(f"missing or unsupported format version: expected `kagura: {FORMAT_VERSION}`, "
-                     f"got {data.get('kagura')!r}", doc, ("kagura",), via=via)
+                     f"got {_brief(version)}", doc, ("kagura",), via=via)
         for k in data:
             if k not in _TOP_KEYS:
                 self.err(f"unknown top-level key {k!r} (expected one of {sorted(_TOP_KEYS)})", doc, (k,), via=via)
+        data = self._typed_fields(data, _TOP_FIELDS, doc, (), via=via)
         self.stack.append(str(file.resolve()))
         try:
             return self._load_body(file, doc, data, overrides, via, prefix, bindings or {})
         finally:
             self.stack.pop()
+
+    def _typed_fields(self, mapping: dict, fields: dict, doc, path, node=None, via=()) -> dict:
+        """`mapping` without the keys of `fields` whose value is not of its type, an error
+        recorded for each (so later stages see only what they can use)."""
+        out = dict(mapping)
+        for key, (kinds, what) in fields.items():
+            value = mapping.get(key)
+            if value is not None and not isinstance(value, kinds):
+                self.err(f"`{key}` must be {what}, got {_brief(value)}", doc, path + (key,), node=node, via=via)
+                del out[key]
+        return out
 
     def _graph_params(self, file, doc, data, overrides, via):
         decl = data.get("params") or {}
@@ -206,23 +261,37 @@ class _Loader:
         values.setdefault("graph_dir", str(file.resolve().parent))
         return values
 
-    def _subst(self, value, gparams, doc, path, node, via):
+    def _subst(self, value, gparams, doc, path, node, via, seen=()):
+        """`value` with its ``${name}`` references replaced, recursively (a whole-string reference
+        keeps the parameter's type); `seen` holds the parameters being expanded, so a cycle is
+        an error naming it rather than an endless recursion."""
         if isinstance(value, str):
-            m = _SUBST.fullmatch(value)
-            if m:
-                if m.group(1) in gparams:
-                    return self._subst(gparams[m.group(1)], gparams, doc, path, node, via)
-            missing = [n for n in _SUBST.findall(value) if n not in gparams]
+            names = _SUBST.findall(value)
+            port = path[-1] if path else None
+            for n in names:
+                if n in seen or len(seen) >= _MAX_PARAM_DEPTH:
+                    chain = " -> ".join(f"${{{p}}}" for p in seen + (n,))
+                    problem = (f"graph parameter {seen[0]!r} refers to itself ({chain})" if n in seen else
+                               f"graph parameters refer to each other more than {_MAX_PARAM_DEPTH} deep")
+                    self.err(problem, doc, path, node=node, port=port, via=via)
+                    self.unsubstituted.add((doc.file, path))
+                    return value
+            missing = [n for n in names if n not in gparams]
             for n in missing:
                 self.err(f"unresolved ${{{n}}}: no graph parameter {n!r} (declare it under `params:` or pass --set {n}=...)",
-                         doc, path, node=node, port=path[-1] if path else None, via=via)
+                         doc, path, node=node, port=port, via=via)
             if missing:
+                self.unsubstituted.add((doc.file, path))
                 return value
-            return _SUBST.sub(lambda mm: str(gparams[mm.group(1)]), value)
+            m = _SUBST.fullmatch(value)
+            if m:
+                return self._subst(gparams[m.group(1)], gparams, doc, path, node, via, seen + (m.group(1),))
+            return _SUBST.sub(lambda mm: str(self._subst(gparams[mm.group(1)], gparams, doc, path, node, via,
+                                                         seen + (mm.group(1),))), value)
         if isinstance(value, list):
-            return [self._subst(v, gparams, doc, path + (i,), node, via) for i, v in enumerate(value)]
+            return [self._subst(v, gparams, doc, path + (i,), node, via, seen) for i, v in enumerate(value)]
         if isinstance(value, dict):
-            return {k: self._subst(v, gparams, doc, path + (k,), node, via) for k, v in value.items()}
+            return {k: self._subst(v, gparams, doc, path + (k,), node, via, seen) for k, v in value.items()}
         return value
 
     def _load_body(self, file, doc, data, overrides, via, prefix, bindings):
@@ -243,13 +312,13 @@ class _Loader:
             self._load_subgraph(g, name)
         for name, (kind, nt) in g.kinds.items():
             if kind == "type":
-                g.flat[prefix + name] = self._typed_node(g, name, nt, raw_nodes[name])
+                g.flat[prefix + name] = self._typed_node(g, name, nt, g.specs[name])
         outputs = {}
         for oname, text in (data.get("outputs") or {}).items():
             r = self._resolve(g, text, ("outputs", oname), None, oname)
             if r is not None:
                 outputs[oname] = r
-        self.last_meta = {"name": g.gparams["name"], "description": data.get("description", ""), "params": g.gparams}
+        self.last_meta = {"name": g.gparams["name"], "description": data.get("description") or "", "params": g.gparams}
         return g.flat, outputs, g.input_types
 
     def _declare_inputs(self, g: _Scope) -> None:
@@ -274,6 +343,10 @@ class _Loader:
         for k in spec:
             if k not in _NODE_KEYS:
                 self.err(f"unknown key {k!r} (expected {', '.join(sorted(_NODE_KEYS))})", doc, path + (k,), node=name, via=via)
+        given = spec
+        spec = g.specs[name] = self._typed_fields(spec, _NODE_FIELDS, doc, path, node=name, via=via)
+        if any(k in given and k not in spec for k in ("type", "graph")):
+            return      # said above: its kind is not known
         if "graph" in spec:
             g.kinds[name] = ("graph", spec)
         elif "type" in spec:
@@ -292,10 +365,20 @@ class _Loader:
         """A subgraph node's file, parameters and input bindings (resolved when it is loaded)."""
         spec = g.kinds[name][1]
         path = ("nodes", name)
-        sub_file = Path(self._subst(spec["graph"], g.gparams, g.doc, path + ("graph",), name, g.via))
+        sub_file = self._subst(spec["graph"], g.gparams, g.doc, path + ("graph",), name, g.via)
+        if not isinstance(sub_file, str):
+            self.err(f"`graph` must be a graph file name, got {_brief(sub_file)}", g.doc, path + ("graph",),
+                     node=name, via=g.via)
+            g.kinds[name] = ("graph", None)     # not loaded; references to it are not checked
+            g.offers[name] = None
+            return
+        sub_file = Path(sub_file)
         if not sub_file.is_absolute():
             sub_file = g.file.parent / sub_file
         sub_params = self._subst(spec.get("params") or {}, g.gparams, g.doc, path + ("params",), name, g.via)
+        if not isinstance(sub_params, dict):
+            self.err("`params` must be a mapping", g.doc, path + ("params",), node=name, via=g.via)
+            sub_params = {}
         sub_via = g.via + ((g.doc.file, g.doc.line(*path), name),)
         sub_bind = {port: (ref, path + ("inputs", port)) for port, ref in (spec.get("inputs") or {}).items()}
         g.kinds[name] = ("graph", (spec, sub_file, sub_params, sub_via, sub_bind))
@@ -303,6 +386,8 @@ class _Loader:
 
     def _load_subgraph(self, g: _Scope, name) -> None:
         """Load a subgraph with its inputs bound to our references; its nodes join `g.flat`."""
+        if g.kinds[name][1] is None:
+            return
         spec, sub_file, sub_params, sub_via, sub_bind = g.kinds[name][1]
         doc, via = g.doc, g.via
         bound = {}
@@ -339,7 +424,9 @@ class _Loader:
                 return None
             return [r for r, _ in items], list[items[0][1]] if items else None
         if not isinstance(text, str) or "." not in text:
-            self.err(f"input must reference an output as node.port, got {text!r}", doc, rpath, node=node, port=port, via=via)
+            what = "an output" if node is None else "an input"
+            self.err(f"{what} must reference a node's output as node.port, got {_brief(text)}", doc, rpath,
+                     node=node, port=port, via=via)
             return None
         src, sport = text.rsplit(".", 1)
         if src == "input":
@@ -375,8 +462,8 @@ class _Loader:
         if isinstance(publish, str):
             publish = [publish]
         for p in publish:
-            if p not in nt.outputs:
-                self.err(f"unknown output {p!r} (outputs: {', '.join(nt.outputs)})", g.doc, path + ("outputs",), node=name, via=g.via)
+            if not isinstance(p, str) or p not in nt.outputs:
+                self.err(f"unknown output {_brief(p)} (outputs: {', '.join(nt.outputs)})", g.doc, path + ("outputs",), node=name, via=g.via)
         return NodeInstance(g.prefix + name, nt, params, inputs, list(publish), Loc(g.doc.file, g.doc.line(*path), g.via))
 
     def _node_params(self, g: _Scope, name, nt: N.NodeType, spec: dict) -> dict:
@@ -395,8 +482,11 @@ class _Loader:
                 hint = f" (did you mean {' or '.join(near)}?)" if near else f" (parameters: {', '.join(nt.params) or 'none'})"
                 self.err(f"unknown parameter{hint}", doc, ppath, node=name, port=pname, via=via)
                 continue
+            if any(f == doc.file and p[:len(ppath)] == ppath for f, p in self.unsubstituted):
+                continue    # its ${...} is the error, said already
             if (why := ps.check(pval)) is not None:
-                self.err(f"bad value: {why}", doc, ppath, node=name, port=pname, via=via)
+                self.err(f"bad value: {why if len(why) <= 160 else why[:157] + '...'}", doc, ppath,
+                         node=name, port=pname, via=via)
                 continue
             params[pname] = self._resolve_path(ps, pval, doc, ppath, name, via)
         for pname, ps in nt.params.items():
@@ -433,19 +523,33 @@ class _Loader:
         return inputs
 
     def _resolve_path(self, ps: N.ParamSpec, value, doc, path, node, via):
+        """A file parameter as its node uses it: an input against the working directory, checked
+        to exist and to be a regular file or folder (a FIFO would block the cache key); an output
+        under the output folder, normalised (``sub/../x`` is ``x``), so the output checks judge
+        the very path the node writes."""
         if value is None or ps.kind == "value":
             return value
+        if "\0" in str(value):
+            self.err("a path cannot contain a NUL character", doc, path, node=node, port=ps.name, via=via)
+            return str(value)
         p = Path(os.path.expanduser(str(value)))
         if ps.kind == "input_file":
             p = p if p.is_absolute() else self.cwd / p
-            if not p.exists():
-                hint = ""
-                if Path(os.path.abspath(p)).is_relative_to(Path(os.path.abspath(self.out_dir))):
-                    # the usual cause on a fresh checkout: a graph that reads another's results
-                    hint = " (under the output folder: run the graph that writes it first)"
-                self.err(f"file not found: {value}{hint}", doc, path, node=node, port=ps.name, via=via)
+            try:
+                if not p.exists():
+                    hint = ""
+                    if Path(os.path.abspath(p)).is_relative_to(Path(os.path.abspath(self.out_dir))):
+                        # the usual cause on a fresh checkout: a graph that reads another's results
+                        hint = " (under the output folder: run the graph that writes it first)"
+                    self.err(f"file not found: {value}{hint}", doc, path, node=node, port=ps.name, via=via)
+                else:
+                    regular_file(str(p))
+            except InputError as e:
+                self.err(str(e), doc, path, node=node, port=ps.name, via=via)
+            except OSError as e:     # a name too long, a folder we may not enter
+                self.err(f"cannot use {_brief(str(value))}: {e.strerror}", doc, path, node=node, port=ps.name, via=via)
             return str(p)
-        return str(p if p.is_absolute() else self.out_dir / p)
+        return os.path.normpath(p if p.is_absolute() else self.out_dir / p)
 
 
 def _display_path(file: Path, cwd: Path) -> str:
@@ -454,6 +558,13 @@ def _display_path(file: Path, cwd: Path) -> str:
         return str(file.resolve().relative_to(cwd))
     except ValueError:
         return str(file)
+
+
+def _brief(value, width: int = 60) -> str:
+    """`value` as Python prints it, cut to `width` characters: a message quotes what it found
+    without pasting a whole document (or a 5,000-digit number) into it."""
+    text = repr(value)
+    return text if len(text) <= width else text[:width - 3] + "..."
 
 
 def _refs_text(ref) -> str:
@@ -498,7 +609,8 @@ def load_graph(path, params: dict | None = None, *, out_dir="out", cwd=None) -> 
     params : dict, optional
         Graph parameter overrides (what ``--set name=value`` gives).
     out_dir : str or Path
-        Folder that relative output paths resolve under.
+        Folder that relative output paths resolve under (kept as ``Graph.out_dir``, where the
+        output checks of a run, a farm and ``kagura validate`` hold outputs).
     cwd : str or Path, optional
         Folder that relative input paths resolve against (default: the working directory).
     """
@@ -533,4 +645,5 @@ def load_graph(path, params: dict | None = None, *, out_dir="out", cwd=None) -> 
         raise GraphError(loader.errors)
     meta = loader.last_meta
     return Graph(name=meta["name"], file=str(path), params=meta["params"], nodes=flat,
-                 outputs={k: r for k, (r, _) in outputs.items()}, dag=dag, description=meta["description"])
+                 outputs={k: r for k, (r, _) in outputs.items()}, dag=dag, description=meta["description"],
+                 out_dir=out_dir)

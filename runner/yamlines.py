@@ -25,6 +25,10 @@ Safety (what a YAML file cannot do, whoever wrote it):
 - anchors and aliases expand to independent copies (changing one value leaves the others), an
   alias inside the collection it names is an error, and at most :data:`MAX_ALIAS_COPIES` values
   may be copied through aliases (a "billion laughs" file fails at once instead of filling memory);
+- a value Python cannot hold as its type is an error naming its line, not a crash: an integer
+  longer than Python's digit limit (4300 digits), a date that does not exist;
+- the file must be a regular file: a FIFO or a device is refused before it is read (it would
+  block the reader, or never end);
 - mapping keys are strings (a key written ``1`` or ``[a, b]`` is its text as Python prints it),
   and a key given twice is an error at the second one, or with ``allow_duplicates=True``
   recorded in :attr:`YamlDoc.duplicates` (the last value wins) for a caller that reports every
@@ -32,17 +36,21 @@ Safety (what a YAML file cannot do, whoever wrote it):
 
 Every failure is a :class:`YamlError`: an :class:`~kagura.runner.errors.InputError` whose
 message is ``file:line: what is wrong`` and whose ``file``, ``line`` and ``problem`` are there
-for a caller that formats its own diagnostics.
+for a caller that formats its own diagnostics. A document past one of the limits (integer
+digits, nesting depth, alias copies) raises the subclass :class:`YamlLimitError`, so a caller
+that reads unparseable text as plain text (``--set name=value``) still refuses those.
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import yaml
 
 from .errors import InputError
+from .io import read_regular
 
-__all__ = ["YamlDoc", "YamlError", "read_yaml", "parse_yaml", "MAX_ALIAS_COPIES"]
+__all__ = ["YamlDoc", "YamlError", "YamlLimitError", "read_yaml", "read_text", "parse_yaml", "MAX_ALIAS_COPIES"]
 
 #: values an alias may copy, all aliases of a document together
 MAX_ALIAS_COPIES = 100_000
@@ -58,6 +66,11 @@ class YamlError(InputError):
     def __init__(self, file: str, line: int | None, problem: str):
         self.file, self.line, self.problem = file, line, problem
         super().__init__(f"{file}:{line}: {problem}" if line else f"{file}: {problem}")
+
+
+class YamlLimitError(YamlError):
+    """A YAML document past one of the reader's limits: an integer too long, nesting too deep,
+    aliases copying too many values."""
 
 
 class YamlDoc:
@@ -119,8 +132,7 @@ class _Builder:
         if not self.copying:
             self.doc.lines.setdefault(path, node.start_mark.line + 1)
         if isinstance(node, yaml.ScalarNode):
-            # SafeConstructor knows only YAML's plain scalar types: any other tag raises
-            return self.scalars.construct_object(node, deep=True)
+            return self._scalar(node)
         if node.tag not in _PLAIN_COLLECTIONS:
             raise yaml.constructor.ConstructorError(None, None, f"tag {node.tag!r} is not allowed", node.start_mark)
         self.open.add(key)
@@ -131,6 +143,18 @@ class _Builder:
         finally:
             self.open.discard(key)
 
+    def _scalar(self, node):
+        try:
+            # SafeConstructor knows only YAML's plain scalar types: any other tag raises
+            return self.scalars.construct_object(node, deep=True)
+        except ValueError as e:
+            line = node.start_mark.line + 1
+            if node.tag.endswith(":int"):
+                digits = sum(c.isdigit() for c in node.value)
+                raise YamlLimitError(self.doc.file, line, f"an integer of {digits} digits is too long "
+                                     f"(at most {sys.get_int_max_str_digits()})") from None
+            raise YamlError(self.doc.file, line, f"not a valid {node.tag.rsplit(':', 1)[-1]}: {e}") from None
+
     def _copy(self, node, path):
         """An alias: a fresh copy of the value built before, its lines those of the alias's place
         (the composer keeps no mark of an alias, so the enclosing key or list names it)."""
@@ -139,8 +163,8 @@ class _Builder:
                             "not valid YAML: an alias refers to a collection that contains it")
         self.copies += 1
         if self.copies > MAX_ALIAS_COPIES:
-            raise YamlError(self.doc.file, self.doc.line(*path),
-                            f"not valid YAML: aliases copy more than {MAX_ALIAS_COPIES} values")
+            raise YamlLimitError(self.doc.file, self.doc.line(*path),
+                                 f"not valid YAML: aliases copy more than {MAX_ALIAS_COPIES} values")
         self.built.discard(id(node))
         self.copying += 1
         try:
@@ -189,9 +213,12 @@ def parse_yaml(text: str, file: str = "<string>", *, allow_duplicates: bool = Fa
             doc.data = _Builder(doc, allow_duplicates).build(tree)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
-        raise YamlError(file, mark.line + 1 if mark else None, f"not valid YAML: {getattr(e, 'problem', e)}") from None
+        problem = str(getattr(e, "problem", e))
+        # libyaml stops at its own nesting limit (1,000 levels) before Python's recursion does
+        error = YamlLimitError if "nesting depth" in problem else YamlError
+        raise error(file, mark.line + 1 if mark else None, f"not valid YAML: {problem}") from None
     except RecursionError:
-        raise YamlError(file, None, "not valid YAML: nested too deeply") from None
+        raise YamlLimitError(file, None, "not valid YAML: nested too deeply") from None
     return doc
 
 
@@ -211,13 +238,32 @@ def read_yaml(path, *, shown: str | None = None, what: str = "file", allow_dupli
     Raises
     ------
     YamlError
-        ``file: cannot read <what> (reason)``, or as :func:`parse_yaml`.
+        ``file: cannot read <what> (reason)`` (missing, unreadable, a FIFO or device),
+        ``file:line: ... not UTF-8 text``, or as :func:`parse_yaml`.
+    """
+    shown = str(path) if shown is None else shown
+    return parse_yaml(read_text(path, shown=shown, what=what), shown, allow_duplicates=allow_duplicates)
+
+
+def read_text(path, *, shown: str | None = None, what: str = "file") -> str:
+    """The text of a UTF-8 file that must be a regular file (a FIFO or device is refused
+    before it is opened for reading: see :func:`kagura.runner.io.read_regular`).
+
+    Raises
+    ------
+    YamlError
+        ``file: cannot read <what> (reason)``, or ``file:line: cannot read <what> (not UTF-8
+        text: ...)`` naming the line of the first byte that is not UTF-8.
     """
     shown = str(path) if shown is None else shown
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        data = read_regular(Path(path))
     except OSError as e:
         raise YamlError(shown, None, f"cannot read {what} ({e.strerror})") from None
+    except InputError as e:
+        raise YamlError(shown, None, f"cannot read {what}: {str(e).removeprefix(f'{path}: ')}") from None
+    try:
+        return data.decode("utf-8")
     except UnicodeDecodeError as e:
-        raise YamlError(shown, None, f"cannot read {what} (not UTF-8 text: {e.reason} at byte {e.start})") from None
-    return parse_yaml(text, shown, allow_duplicates=allow_duplicates)
+        raise YamlError(shown, data.count(b"\n", 0, e.start) + 1,
+                        f"cannot read {what} (not UTF-8 text: {e.reason} at byte {e.start})") from None

@@ -2,10 +2,13 @@
 
 A file is decoded, mixed down to mono and resampled once (soxr, high quality) to the
 analysis rate, and then checked: an empty or silent signal is an error, clipping is
-measured and reported (see :func:`check_audio`).
+measured and reported (see :func:`check_audio`). A WAV file whose header claims more
+samples than it holds (a copy cut short) is refused (see :func:`check_wav_length`):
+libsndfile would quietly read what is there.
 """
 from __future__ import annotations
 
+import struct
 import warnings
 from pathlib import Path
 
@@ -13,7 +16,7 @@ import numpy as np
 
 from kagura.runner.errors import InputError
 
-__all__ = ["load_audio", "check_audio", "resample", "ClippingWarning",
+__all__ = ["load_audio", "check_audio", "check_wav_length", "resample", "ClippingWarning",
            "SILENCE_DBFS", "CLIP_LEVEL"]
 
 #: a signal whose peak is below this level (dB full scale) is silent
@@ -89,6 +92,44 @@ def check_audio(y: np.ndarray, sr: int, *, name: str = "audio", min_duration: fl
     return info
 
 
+def check_wav_length(path) -> None:
+    """Refuse a RIFF/WAVE file whose ``data`` chunk is shorter than its header says.
+
+    Files of other formats, and WAV files whose data size is unknown (0 or 0xFFFFFFFF, as
+    writers that could not seek back leave it; RF64), pass unchecked.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Raises
+    ------
+    InputError
+        ``path: truncated WAV file: the header declares N frames (S s), the file holds M``.
+    """
+    with open(path, "rb") as f:
+        head = f.read(12)
+        if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"WAVE":
+            return
+        size = f.seek(0, 2)
+        pos, rate, align = 12, None, None
+        while pos + 8 <= size:
+            f.seek(pos)
+            cid, n = struct.unpack("<4sI", f.read(8))
+            if cid == b"fmt " and n >= 16:
+                _, _, rate, _, align = struct.unpack("<HHIIH", f.read(14))
+            elif cid == b"data":
+                if n in (0, 0xFFFFFFFF) or not rate or not align:
+                    return
+                held = size - pos - 8
+                if n > held:
+                    raise InputError(f"{path}: truncated WAV file: the header declares {n // align} frames "
+                                     f"({n / align / rate:.3f} s), the file holds {held // align} "
+                                     f"({held / align / rate:.3f} s)")
+                return
+            pos += 8 + n + (n & 1)     # chunks are padded to an even length
+
+
 def load_audio(path, sr: int = 24000, *, min_duration: float = 0.0,
                on_clipping: str = "warn") -> tuple[np.ndarray, dict]:
     """Decode an audio file to mono float32 at `sr` Hz, checked.
@@ -108,12 +149,19 @@ def load_audio(path, sr: int = 24000, *, min_duration: float = 0.0,
     y : np.ndarray [shape=(n,), float32]
     info : dict
         :func:`check_audio`'s measurements plus ``path``, ``sr``, ``source_sr``, ``channels``.
+
+    Raises
+    ------
+    InputError
+        No such file, a truncated WAV (:func:`check_wav_length`), audio libsndfile cannot
+        decode, or a signal :func:`check_audio` refuses.
     """
     import soundfile as sf
 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such audio file")
+    check_wav_length(path)
     try:
         data, source_sr = sf.read(str(path), dtype="float32", always_2d=True)
     except Exception as exc:  # soundfile raises LibsndfileError/RuntimeError with C messages

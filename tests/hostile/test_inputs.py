@@ -60,21 +60,21 @@ def test_a_special_file_inside_an_input_folder_is_left_out_of_its_digest(tmp_pat
 SECRET = "root-password-hash:$6$do-not-leak"
 
 
-@pytest.mark.xfail(strict=True, reason="the BVH reader quotes the first token it found (nodes/motion/bvh.py:56 "
-                   "`expected {word!r}, found {tok!r}`) and face.read_capture the header (nodes/face/capture.py:203); "
-                   "those readers are another helper's: they should name the line, not echo a linked file's content")
-def test_a_symlink_to_another_file_does_not_put_its_content_in_errors_or_run_json(tmp_path):
+@pytest.mark.parametrize("node_type, name, says", [("motion.read_bvh", "dance.bvh", "not a BVH file"),
+                                                   ("face.read_capture", "take.csv", "no time column")])
+def test_a_symlink_to_another_file_does_not_put_its_content_in_errors_or_run_json(tmp_path, node_type, name, says):
     secret = tmp_path / "private" / "shadow"
     secret.parent.mkdir()
-    secret.write_text(SECRET + "\nsecond line\n")
-    (tmp_path / "dance.bvh").symlink_to(secret)
+    secret.write_text(SECRET + "\nsecond line\nthird line\n")
+    (tmp_path / name).symlink_to(secret)
     g = write_graph(tmp_path / "g.yaml", f"""\
         kagura: 1
         nodes:
-          b: {{type: motion.read_bvh, params: {{path: {tmp_path / "dance.bvh"}}}}}
+          b: {{type: {node_type}, params: {{path: {tmp_path / name}}}}}
         """)
     r = kagura("run", g, "--no-cache", "--out", tmp_path / "o")
-    assert r.returncode == 1 and "dance.bvh" in r.stderr, r.stderr
+    assert r.returncode == 1 and name in r.stderr and says in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr, r.stderr
     assert SECRET not in r.stderr and SECRET not in (tmp_path / "o" / "run.json").read_text()
 
 

@@ -21,8 +21,9 @@ def _outside(tmp_path):
     return {k: v for k, v in tree(tmp_path).items() if not (k == "o" or k.startswith("o/"))}
 
 
+# (a name that is not text, `name: {x: 1}`, is a load error: tests/hostile/test_loader.py)
 @pytest.mark.parametrize("name, stem", [("../../x", "_.._x"), ("/tmp/kagura-abs-name", "_tmp_kagura-abs-name"),
-                                        ("{x: 1}", "_x_1_"), ("'.hidden'", "hidden")])
+                                        ("'.hidden'", "hidden")])
 def test_a_hostile_graph_name_writes_its_report_inside_out(tmp_path, name, stem):
     g = write_graph(tmp_path / "g.yaml", WRITER.format(name=name, path="v.txt"))
     (tmp_path / "o").mkdir()

@@ -49,7 +49,7 @@ def test_a_bad_file_is_named_with_its_line(tmp_path):
     with pytest.raises(YamlError, match=r"^gone\.yaml: cannot read marker file \(No such file"):
         read_yaml(tmp_path / "gone.yaml", shown="gone.yaml", what="marker file")
     p.write_bytes(b"a: \xff\n")
-    with pytest.raises(YamlError, match=r"^m\.yaml: cannot read file \(not UTF-8"):
+    with pytest.raises(YamlError, match=r"^m\.yaml:1: cannot read file \(not UTF-8"):
         read_yaml(p, shown="m.yaml")
 
 
