@@ -337,15 +337,20 @@ def synth_capture(perf: np.ndarray, vowels, cons, score: SongInfo, singer: str, 
         blinks += np.exp(-0.5 * ((t - b) / 0.05) ** 2)
     for side in ("Left", "Right"):
         W[:, col[f"eyeBlink{side}"]] = np.maximum(W[:, col[f"eyeBlink{side}"]], blinks)
-    gaze = _smooth(rng.standard_normal((T, 2)), fps, 0.8) * 1.0
+    add_gaze(W, col, rng, fps)
+    W += _smooth(rng.standard_normal(W.shape), fps, 0.05) * 0.01
+    head = _smooth(head, fps, 0.08) + _smooth(rng.standard_normal(head.shape), fps, 0.3) * 0.4
+    return np.concatenate([np.clip(W, 0, 1), head], axis=1).astype(np.float32)
+
+
+def add_gaze(W: np.ndarray, col: dict, rng: np.random.Generator, fps: float) -> None:
+    """Random gaze drift (0.8 s smoothing) onto the eyeLook weights of `W` [shape=(T, 52)], in place."""
+    gaze = _smooth(rng.standard_normal((len(W), 2)), fps, 0.8)
     for side, sign in (("Left", 1), ("Right", -1)):
         W[:, col[f"eyeLookUp{side}"]] = np.clip(gaze[:, 0], 0, None) * 0.3
         W[:, col[f"eyeLookDown{side}"]] = np.clip(-gaze[:, 0], 0, None) * 0.3
         W[:, col[f"eyeLookIn{side}"]] = np.clip(sign * gaze[:, 1], 0, None) * 0.3
         W[:, col[f"eyeLookOut{side}"]] = np.clip(-sign * gaze[:, 1], 0, None) * 0.3
-    W += _smooth(rng.standard_normal(W.shape), fps, 0.05) * 0.01
-    head = _smooth(head, fps, 0.08) + _smooth(rng.standard_normal(head.shape), fps, 0.3) * 0.4
-    return np.concatenate([np.clip(W, 0, 1), head], axis=1).astype(np.float32)
 
 
 def make_accompaniment(score: SongInfo, *, sr: int = 24000, seed: int = 0) -> np.ndarray:

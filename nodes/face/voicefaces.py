@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from .arkit import ARKIT_52
-from .synthetic import _rng, _smooth
+from .synthetic import _rng, _smooth, add_gaze
 
 __all__ = ["STYLES", "VoiceControl", "voice_control", "style_capture"]
 
@@ -170,12 +170,7 @@ def style_capture(ctl: VoiceControl, style: str, *, seed: int = 0, name: str = "
     blinks = 0.85 * np.clip(sum((np.exp(-0.5 * ((t - b) / 0.045) ** 2) for b in blink_t), np.zeros(T)), 0, 1)
     for side in ("Left", "Right"):
         W[:, col[f"eyeBlink{side}"]] = np.maximum(W[:, col[f"eyeBlink{side}"]], blinks)
-    gaze = _smooth(rng.standard_normal((T, 2)), fps, 0.8)
-    for side, sign in (("Left", 1), ("Right", -1)):
-        W[:, col[f"eyeLookUp{side}"]] = np.clip(gaze[:, 0], 0, None) * 0.3
-        W[:, col[f"eyeLookDown{side}"]] = np.clip(-gaze[:, 0], 0, None) * 0.3
-        W[:, col[f"eyeLookIn{side}"]] = np.clip(sign * gaze[:, 1], 0, None) * 0.3
-        W[:, col[f"eyeLookOut{side}"]] = np.clip(-sign * gaze[:, 1], 0, None) * 0.3
+    add_gaze(W, col, rng, fps)
     W += _smooth(rng.standard_normal(W.shape), fps, 0.05) * 0.01
     head = _smooth(head, fps, 0.08) + _smooth(rng.standard_normal(head.shape), fps, 0.5) * 0.6
     return np.concatenate([np.clip(W, 0, 1), head], axis=1).astype(np.float32)
