@@ -174,7 +174,7 @@ def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | Non
                                                  ge=1)] = 20,
                   lr: Annotated[float, Param("Adam learning rate", gt=0)] = 1e-3,
                   weight_decay: Annotated[float, Param("Adam L2 weight penalty", ge=0)] = 0.0,
-                  seed: Annotated[int, Param("seed of initialisation and batch order")] = 0,
+                  seed: Annotated[int, Param("seed of initialisation and batch order", ge=0)] = 0,
                   threads: Annotated[int | Literal["auto"], Param("torch CPU threads; auto: half the CPUs, "
                                                                   "1 to 4")] = "auto",
                   min_duration: Annotated[float, Param("shortest take accepted for training (s)", ge=0)] = 2.0,
