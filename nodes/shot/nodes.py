@@ -44,6 +44,29 @@ def demo_body(dance: MotionClip, *,
                      meta={"generator": "kagura demo body"}, **b)
 
 
+class GltfCharacter(NamedTuple):
+    character: Character
+    clip: MotionClip
+
+
+@node("shot.read_gltf", version=1)
+def read_gltf(*, path: Annotated[str, InputFile("a skinned glTF 2.0 character (.glb or .gltf)")],
+              head: Annotated[str, Param("the joint the face rides on; empty: the first named like 'head', "
+                                         "else the last named like 'neck'")] = "",
+              animation: Annotated[str, Param("the animation to read, by name or index; empty: none "
+                                              "(a one-frame clip of the bind pose)")] = "0",
+              fps: Annotated[float, Param("the clip's frame rate; 0: its keys' spacing", ge=0)] = 0.0,
+              ) -> GltfCharacter:
+    """A skinned glTF character: its body (mesh, 4 skin weights a vertex), skeleton at the bind
+    pose (from the inverse bind matrices), turned Y up and in centimetres, and one of its
+    animations as a MotionClip on that skeleton (see kagura.nodes.shot.gltf)."""
+    from .gltf import read_gltf as _read
+
+    anim = None if animation == "" else (int(animation) if animation.isdigit() else animation)
+    character, clip = _read(path, animation=anim, head=head or None, fps=fps or None)
+    return GltfCharacter(character=character, clip=clip)
+
+
 class Shot(NamedTuple):
     stage: Stage
     rig: Stage

@@ -40,7 +40,9 @@ def demo_face():
             "names": r["names"], "offsets": r["offsets"], "pivot": r["neck"]}
 
 
-def build_shot(folder, style="wave", fps=30.0, duration=6.0, head_weight=0.8, song_sr=22050):
+def build_shot(folder, style="wave", fps=30.0, duration=6.0, head_weight=0.8, song_sr=22050, character=None,
+               clip=None):
+    """A shot of `character` dancing `clip` (default: the demo body dancing the demo `style`)."""
     import soundfile as sf
 
     from kagura.nodes.motion.demo import demo_dance
@@ -48,11 +50,12 @@ def build_shot(folder, style="wave", fps=30.0, duration=6.0, head_weight=0.8, so
     from kagura.nodes.core.types import MotionClip
 
     folder.mkdir(parents=True, exist_ok=True)
-    dance = demo_dance(style, fps=60.0)
-    character = demo_character(dance)
+    if clip is None:
+        dance = demo_dance(style, fps=60.0)
+        clip, character = MotionClip(**dance), demo_character(dance)
     face = demo_face()
     n = shot_frames(duration, fps)
-    root, rot, _ = dance_tracks(MotionClip(**dance), character, fps=fps, n_frames=n)
+    root, rot, tr = dance_tracks(clip, character, fps=fps, n_frames=n)
     t = np.arange(n) / fps
     S = len(face["names"])
     weights = 0.5 + 0.5 * np.sin(2 * np.pi * (0.3 + 0.05 * np.arange(S))[None] * t[:, None] + np.arange(S)[None])
@@ -61,9 +64,64 @@ def build_shot(folder, style="wave", fps=30.0, duration=6.0, head_weight=0.8, so
     sf.write(song, 0.1 * np.sin(2 * np.pi * 440 * np.arange(int(duration * song_sr)) / song_sr), song_sr)
     music = {"bpm": 120.0, "beat_times": list(np.arange(0.5, duration, 0.5)), "downbeat_times": list(np.arange(0.5, duration, 2.0))}
     paths = write_shot(folder, character=character, face=face, face_weights=weights, head_angles=head,
-                       root_translation=root, rotations=rot, fps=fps, song_file=song, music=music,
+                       root_translation=root, rotations=rot, translations=tr, fps=fps, song_file=song, music=music,
                        head_weight=head_weight, provenance={"graph": "test", "node": "shot"})
     return Built(folder, paths, character, face, weights, head, root, rot, fps, duration, head_weight)
+
+
+def blender_vs_usdskel(shot_file, frames, height, blend, meters_per_unit=0.01):
+    """Import `shot_file` with the add-on in real Blender, save it as `blend`, and compare its
+    evaluated meshes at `frames` with UsdSkel's own deformation.
+
+    Returns
+    -------
+    info : dict, the add-on's import report (`kagura blender-import --json`)
+    got : dict, Blender's bones, the Face's shape keys
+    worst : {mesh name: the largest vertex deviation over the frames, as a fraction of `height`}
+    """
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from kagura.nodes.usd.skel import skinned_points
+    from kagura.nodes.usd.stage import open_stage
+    from tests.support.blender import BLENDER_PYTHON, run_blender
+
+    if not BLENDER_PYTHON.exists():
+        pytest.fail(f"Blender's venv is missing ({BLENDER_PYTHON}): run `make test`")
+    proc = subprocess.run([sys.executable, "-m", "kagura.runner.cli", "blender-import", str(shot_file), "--blender",
+                           str(BLENDER_PYTHON), "--save", str(blend), "--json"], capture_output=True, text=True,
+                          timeout=300, env=dict(os.environ))
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(proc.stdout)
+    got = run_blender('''
+        import bpy
+        bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+        frames = [int(f) for f in sys.argv[2].split(",")]
+        arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+        meshes = {o.name: o for o in bpy.data.objects if o.type == "MESH"}
+        out = {"bones": [b.name for b in arm.data.bones],
+               "keys": [k.name for k in meshes["Face"].data.shape_keys.key_blocks], "frames": {}}
+        for f in frames:
+            bpy.context.scene.frame_set(f)
+            dg = bpy.context.evaluated_depsgraph_get()
+            out["frames"][str(f)] = {}
+            for name, ob in meshes.items():
+                ev = ob.evaluated_get(dg)
+                out["frames"][str(f)][name] = [list(ev.matrix_world @ v.co) for v in ev.data.vertices]
+        print(json.dumps(out))
+    ''', blend, ",".join(map(str, frames)))
+    stage = open_stage(shot_file)
+    worst = {}
+    for f in frames:
+        for name in ("Body", "Face"):
+            usd = skinned_points(stage, f"/Shot/Performer/{name}", float(f))
+            # Blender converts the stage's units to metres and Y up to Z up at import
+            expected = np.c_[usd[:, 0], -usd[:, 2], usd[:, 1]] * meters_per_unit
+            err = np.abs(np.array(got["frames"][str(f)][name]) - expected).max() / (height * meters_per_unit)
+            worst[name] = max(worst.get(name, 0.0), float(err))
+    return info, got, worst
 
 
 @pytest.fixture(scope="session")

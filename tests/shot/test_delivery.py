@@ -6,11 +6,8 @@ import sys
 import zipfile
 
 import numpy as np
-import pytest
 
-from kagura.nodes.usd.skel import skinned_points
-from kagura.nodes.usd.stage import open_stage
-from tests.support.blender import BLENDER_PYTHON, run_blender
+from .conftest import blender_vs_usdskel
 
 KAGURA = [sys.executable, "-m", "kagura.runner.cli"]
 
@@ -77,48 +74,16 @@ def test_the_addon_reads_a_usda_shot_without_pxr(shot):
 
 
 def test_blender_import_sets_fps_range_song_and_deforms_like_usdskel(shot, tmp_path):
-    if not BLENDER_PYTHON.exists():
-        pytest.fail(f"Blender's venv is missing ({BLENDER_PYTHON}): run `make test`")
     n = len(shot.rotations)
     frames = [0, n // 3, 2 * n // 3, n - 1]
-    blend = tmp_path / "shot.blend"
-    proc = _kagura("blender-import", shot.paths["shot"], "--blender", BLENDER_PYTHON, "--save", blend, "--json")
-    assert proc.returncode == 0, proc.stderr
-    info = json.loads(proc.stdout)
+    info, got, worst = blender_vs_usdskel(shot.paths["shot"], frames, shot.character.height, tmp_path / "shot.blend")
     sc = info["scene"]
     assert sc["fps"] == shot.fps and (sc["frame_start"], sc["frame_end"]) == (0, n - 1)
     # the range is the song's length at the shot's fps
     assert sc["frame_end"] - sc["frame_start"] == int(np.floor(shot.duration * shot.fps + 1e-6))
     assert [s["file"] for s in sc["sounds"]] == [str(shot.folder / "song.wav")]
     assert sc["sounds"][0]["frame_start"] == 0 and sc["sounds"][0]["frame_final_end"] == round(shot.duration * shot.fps)
-    got = run_blender('''
-        import bpy
-        bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
-        frames = [int(f) for f in sys.argv[2].split(",")]
-        arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-        meshes = {o.name: o for o in bpy.data.objects if o.type == "MESH"}
-        out = {"bones": [b.name for b in arm.data.bones],
-               "keys": [k.name for k in meshes["Face"].data.shape_keys.key_blocks], "frames": {}}
-        for f in frames:
-            bpy.context.scene.frame_set(f)
-            dg = bpy.context.evaluated_depsgraph_get()
-            out["frames"][str(f)] = {}
-            for name, ob in meshes.items():
-                ev = ob.evaluated_get(dg)
-                out["frames"][str(f)][name] = [list(ev.matrix_world @ v.co) for v in ev.data.vertices]
-        print(json.dumps(out))
-    ''', blend, ",".join(map(str, frames)))
     assert sorted(got["bones"]) == sorted(shot.character.joint_names)
     assert got["keys"] == ["Basis"] + shot.face["names"]
-    stage = open_stage(shot.paths["shot"])
-    height = shot.character.height
-    worst = 0.0
-    for f in frames:
-        for name in ("Body", "Face"):
-            usd = skinned_points(stage, f"/Shot/Performer/{name}", float(f))
-            # Blender converts the stage's centimetres to metres and Y up to Z up at import
-            expected = np.c_[usd[:, 0], -usd[:, 2], usd[:, 1]] * 0.01
-            err = np.abs(np.array(got["frames"][str(f)][name]) - expected).max() / (height * 0.01)
-            worst = max(worst, err)
-            assert err < 1e-4, (name, f, err)
-    print(f"worst Blender vs UsdSkel deviation: {worst:.2e} of the character's height")
+    assert max(worst.values()) < 1e-4, worst
+    print(f"worst Blender vs UsdSkel deviation: {max(worst.values()):.2e} of the character's height")
