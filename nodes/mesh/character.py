@@ -27,7 +27,10 @@ Decisions where the seed is silent
   moves a triangle, ``A_i = I``: plain DT. Per region the map is trusted only as far as it
   predicts a held-out example (leave-one-out over the examples), so a region whose examples
   carry expression-specific individuality (a smile that only one expression has) falls back
-  to DT. The seed's per-region blending then adds, on top, what each
+  to DT. The map is fitted again for every input, each example weighed by how much its local
+  motion is like the input's (direction and size, :func:`likeness`; ``guard=True``): the guard against
+  carrying what a big jaw opening teaches to a small frown of the same lips. The seed's
+  per-region blending then adds, on top, what each
   example does beyond that map (``f_m = t_m (I + A (s_m - I))^-1``), so a training expression
   given as input is still reproduced exactly.
 - A blendshape that *is* a training example (its rough offsets equal the example's) gets the
@@ -65,6 +68,7 @@ LOCAL_RIDGE = 0.03
 
 __all__ = [
     "local_mappings",
+    "likeness",
     "apply_local",
     "individuality_mappings",
     "region_weights",
@@ -89,18 +93,20 @@ def training_indices(names, training_names, *, where="rig"):
 
 
 def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None, *, ridge=LOCAL_RIDGE,
-                   rest_inverse=None):
+                   rest_inverse=None, guard=False):
     """Per-triangle linear individuality map learnt from every example (beyond the seed).
 
     Per triangle ``i``, ridge regression toward the identity,
 
-        A_i = argmin sum_m ||A D_mi - E_mi||^2 + lam ||A - I||^2 = (C_i + lam I)(G_i + lam I)^-1
+        A_i = argmin sum_m k_mi ||A D_mi - E_mi||^2 + lam ||A - I||^2
+            = I + (sum_m k_mi (E_mi - D_mi) D_mi^T)(sum_m k_mi D_mi D_mi^T + lam I)^-1
 
     with ``D_mi = s_mi - I`` the rough displacement gradient (eq. 3.5), ``E_mi = t_mi - I`` the
-    artist's, ``G_i = sum_m D_mi D_mi^T``, ``C_i = sum_m E_mi D_mi^T`` and ``lam = ridge * c``,
-    ``c`` the mean over triangles of ``trace G_i``. Then, per region, the map is trusted as far
-    as it predicts an example it was not learnt from: ``A_i <- I + alpha_r (A_i - I)``, with
-    ``alpha_r`` in [0, 1] the least-squares scale of the leave-one-out change over DT,
+    artist's and ``lam = ridge * c``, ``c`` the mean over triangles of ``sum_m |D_mi|^2``. The
+    weights ``k_mi`` are 1 here (the map of the examples themselves); :func:`apply_local` sets
+    them per input (the guard). Then, per region, the map is trusted as far as it predicts an
+    example it was not learnt from: ``A_i <- I + alpha_r (A_i - I)``, with ``alpha_r`` in [0, 1]
+    the least-squares scale of the leave-one-out change over DT,
     ``alpha_r = -sum_m <s_m - t_m, (A^(-m) - I) D_m> / sum_m |(A^(-m) - I) D_m|^2`` over the
     region's triangles. A region that only one example moves cannot be checked that way; it
     keeps ``alpha = 1`` (its one example is all the artist said there).
@@ -113,10 +119,17 @@ def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None,
     labels : np.ndarray [shape=(F,), int] or None
         Regions of the leave-one-out trust; None: trust everywhere.
     ridge : float
+    guard : bool
+        Fit the map again for every input (:func:`likeness`); False: one map for all inputs.
 
     Returns
     -------
-    A : np.ndarray [shape=(F, 3, 3)], the identity where no example moves
+    local : dict
+        What :func:`apply_local` needs: ``G`` and ``C`` [shape=(M, F, 3, 3)] (``D D^T`` and
+        ``(E - D) D^T`` per example), ``norms`` [shape=(M, F)] (``|D_mi|``), ``motion``
+        [shape=(M, F, 3)] (the rough example's mean offset over the triangle's corners),
+        ``trust`` [shape=(F,)] (``alpha`` of the triangle's region), ``lam`` (float), ``triangles``,
+        ``guard`` (bool), ``change`` [shape=(F, 3, 3)] (the unguarded ``alpha (A - I)``).
     alpha : np.ndarray [shape=(R,)], the trust of every region (empty without `labels`)
     """
     rest = np.asarray(rest, dtype=np.float64)
@@ -125,29 +138,35 @@ def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None,
     eye = np.eye(3)
     if rest_inverse is None:
         rest_inverse = np.linalg.inv(triangle_frames(rest, tri))
+    rough_examples = np.asarray(rough_examples, dtype=np.float64)
     D = np.stack([deformation_gradients(rest, rest + r, tri, rest_inverse=rest_inverse)
-                  for r in np.asarray(rough_examples, dtype=np.float64)]) - eye
+                  for r in rough_examples]) - eye
     E = np.stack([deformation_gradients(rest, rest + a, tri, rest_inverse=rest_inverse)
                   for a in np.asarray(artist_offsets, dtype=np.float64)]) - eye
     DD = D @ D.transpose(0, 1, 3, 2)                      # (M, F, 3, 3)
-    ED = E @ D.transpose(0, 1, 3, 2)
-    G, C = DD.sum(axis=0), ED.sum(axis=0)
+    RD = (E - D) @ D.transpose(0, 1, 3, 2)
+    G, C = DD.sum(axis=0), RD.sum(axis=0)
     c = float(np.trace(G, axis1=1, axis2=2).mean())
+    local = {"G": DD, "C": RD, "norms": np.sqrt((D ** 2).sum(axis=(2, 3))),
+             "motion": rough_examples[:, tri].mean(axis=2), "trust": np.zeros(F), "lam": 0.0,
+             "triangles": tri, "guard": bool(guard), "change": np.zeros((F, 3, 3))}
     if not c > 0:
-        return np.broadcast_to(eye, (F, 3, 3)).copy(), np.zeros(0)
+        return local, np.zeros(0)
     lam = ridge * c * eye
+    local["lam"] = ridge * c
+    local["trust"][:] = 1.0
 
-    def fit(g, cc):                                       # (C + lam)(G + lam)^-1, G symmetric
-        return np.linalg.solve(g + lam, (cc + lam).transpose(0, 2, 1)).transpose(0, 2, 1)
+    def change(g, cc):                                    # A - I = C (G + lam)^-1, G symmetric
+        return np.linalg.solve(g + lam, cc.transpose(0, 2, 1)).transpose(0, 2, 1)
 
-    A = fit(G, C)
+    local["change"] = change(G, C)
     if labels is None or len(D) < 2:
-        return A, np.zeros(0)
+        return local, np.zeros(0)
     labels = np.asarray(labels, dtype=np.int64)
     R = int(labels.max()) + 1
     num, den, dt_err = np.zeros(R), np.zeros(R), np.zeros(R)
     for m in range(len(D)):
-        delta = (fit(G - DD[m], C - ED[m]) - eye) @ D[m]  # change over DT, A learnt without m
+        delta = change(G - DD[m], C - RD[m]) @ D[m]       # change over DT, A learnt without m
         resid = D[m] - E[m]                                # DT's error on example m
         num += np.bincount(labels, (resid * delta).sum(axis=(1, 2)), minlength=R)
         den += np.bincount(labels, (delta ** 2).sum(axis=(1, 2)), minlength=R)
@@ -155,14 +174,61 @@ def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None,
     # a region where leaving an example out changes (almost) nothing: no check, full trust
     checked = den > 1e-6 * np.maximum(dt_err, 1e-300)
     alpha = np.where(checked, np.clip(-num / np.where(checked, den, 1.0), 0.0, 1.0), 1.0)
-    return eye + alpha[labels][:, None, None] * (A - eye), alpha
+    local["trust"] = alpha[labels]
+    local["change"] *= local["trust"][:, None, None]
+    return local, alpha
 
 
-def apply_local(A, gradients):
-    """``I + A (J - I)`` per triangle [shape=(F, 3, 3)]; `A` None leaves `gradients` as they are."""
-    if A is None:
+def likeness(local, gradients, offsets):
+    """How much each example's local motion is like an input's, per triangle: the guard.
+
+    ``k_mi = |cos(x_i, d_mi)| * min(rho, 1 / rho)``, ``rho = |J_i - I| / |D_mi|``: the mean
+    offsets of the triangle's corners point the same way (or the opposite way: a linear map
+    treats both alike), and the displacement gradients are of the same size. A map learnt from
+    a 3 cm jaw opening says little about a 2 mm frown of the same lips (a lip that responds
+    nonlinearly to the size of its motion) or about a sideways motion no example shows, so
+    there the fit weighs that example less and shrinks toward the identity (plain DT).
+
+    Parameters
+    ----------
+    local : dict from :func:`local_mappings`
+    gradients : np.ndarray [shape=(F, 3, 3)], the input's rough gradients ``J``
+    offsets : np.ndarray [shape=(V, 3)], the input's rough offsets
+
+    Returns
+    -------
+    k : np.ndarray [shape=(M, F)] in [0, 1]
+    """
+    n = np.sqrt(((gradients - np.eye(3)) ** 2).sum(axis=(1, 2)))
+    x = np.asarray(offsets, dtype=np.float64)[local["triangles"]].mean(axis=1)
+    d = local["motion"]
+    cos = np.abs((d * x).sum(axis=-1)) / np.maximum(np.linalg.norm(d, axis=-1) * np.linalg.norm(x, axis=-1),
+                                                    1e-300)
+    big = np.maximum(n, local["norms"])
+    return np.minimum(cos, 1.0) * np.divide(np.minimum(n, local["norms"]), big, out=np.zeros_like(big),
+                                             where=big > 0)
+
+
+def apply_local(local, gradients, offsets=None):
+    """``I + A (J - I)`` per triangle [shape=(F, 3, 3)]; `local` None leaves `gradients` as they are.
+
+    Parameters
+    ----------
+    local : dict from :func:`local_mappings`, or None
+    gradients : np.ndarray [shape=(F, 3, 3)]
+    offsets : np.ndarray [shape=(V, 3)] or None
+        The input's offsets: with ``local["guard"]`` the map is fitted for this input
+        (:func:`likeness`); None or no guard: the map of the examples themselves (every weight 1).
+    """
+    if local is None:
         return gradients
-    return np.eye(3) + A @ (gradients - np.eye(3))
+    X = gradients - np.eye(3)
+    if offsets is None or not local.get("guard"):
+        return gradients + local["change"] @ X
+    k = likeness(local, gradients, offsets)
+    G, C = np.einsum("mf,mfij->fij", k, local["G"]), np.einsum("mf,mfij->fij", k, local["C"])
+    Y = np.linalg.solve(G + local["lam"] * np.eye(3), X)
+    return gradients + local["trust"][:, None, None] * (C @ Y)
 
 
 def individuality_mappings(rest, triangles, rough, artist, *, rest_inverse=None, local=None):
@@ -272,7 +338,7 @@ def blend_mappings(mappings, weights, *, blend="polar", decomposed=None):
 
 
 def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, *, blend, ridge,
-           confidence, weights, local):
+           confidence, weights, local, guard=False):
     """What every blended mapping needs: the learnt mappings (eq. 3.10), their polar parts and
     the region weights (eq. 3.16-3.17), after checking the shapes of the arrays."""
     rest = np.asarray(rest, dtype=np.float64)
@@ -292,7 +358,8 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
         raise InputError(f"regions label {labels.shape[0] if labels.ndim else 0} triangles but the "
                          f"target has {len(tri)}")
     rest_inv = np.linalg.inv(triangle_frames(rest, tri))
-    A = local_mappings(rest, tri, rough_ex, artist_offsets, labels, rest_inverse=rest_inv)[0] if local else None
+    A = local_mappings(rest, tri, rough_ex, artist_offsets, labels, rest_inverse=rest_inv,
+                       guard=guard)[0] if local else None
     f, _ = individuality_mappings(rest, tri, rest + rough_ex, rest + artist_offsets, rest_inverse=rest_inv,
                                   local=A)
     dec = decompose(f) if blend == "polar" else None
@@ -345,7 +412,7 @@ def _blend_one(f, dec, triangle_weights, blend):
 
 def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, *,
                      blend="polar", ridge=1e-4, confidence="explained", weights=None, local=True,
-                     on_progress=None):
+                     guard=False, on_progress=None):
     """The individuality of the artist examples, blended per region for every rough blendshape.
 
     Learns ``f_m = t_m s_m^-1`` per example and triangle (eq. 3.10), fits region weights
@@ -374,6 +441,9 @@ def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offs
     local : bool
         Learn the local individuality map first (:func:`local_mappings`); False is the seed's
         method alone.
+    guard : bool
+        Fit the local map for every input by how much the examples' motion is like it
+        (:func:`likeness`).
     on_progress : callable or None
 
     Returns
@@ -391,7 +461,7 @@ def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offs
     """
     f, dec, weights, labels, A, example_of = _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels,
                                         blend=blend, ridge=ridge, confidence=confidence, weights=weights,
-                                        local=local)
+                                        local=local, guard=guard)
     K = len(weights)
     acts, maps = [], []
     inverted = np.zeros(K, dtype=np.int64)
@@ -445,7 +515,8 @@ def solve_blended(solver, rough_offsets, blended, *, local=None, examples=None, 
         n = k + 1
         if k >= len(rough_offsets):
             raise InputError(f"more sets of blended mappings than the {len(rough_offsets)} rough blendshapes")
-        J = apply_local(local, deformation_gradients(rest, rest + rough_offsets[k], tri, rest_inverse=rest_inv))
+        J = deformation_gradients(rest, rest + rough_offsets[k], tri, rest_inverse=rest_inv)
+        J = apply_local(local, J, rough_offsets[k])
         if len(act) == len(tri):
             J = Fa @ J
         elif len(act):
@@ -462,7 +533,7 @@ def solve_blended(solver, rough_offsets, blended, *, local=None, examples=None, 
 
 def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, *,
                        blend="polar", ridge=1e-4, confidence="explained", weights=None, local=True,
-                       on_progress=None):
+                       guard=False, on_progress=None):
     """Refine rough blendshapes with the individuality of a few artist examples.
 
     :func:`blended_mappings` then :func:`solve_blended`, one blendshape at a time (the mappings
@@ -489,7 +560,7 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
         raise TypeError("solver must be a GradientSolver factorised on the target")
     f, dec, weights, labels, A, example_of = _learn(solver.rest, solver.triangles, rough_offsets, rough_examples,
                                         artist_offsets, labels, blend=blend, ridge=ridge, confidence=confidence,
-                                        weights=weights, local=local)
+                                        weights=weights, local=local, guard=guard)
     inverted = np.zeros(len(weights), dtype=np.int64)
 
     def each():

@@ -74,8 +74,9 @@ class BlendedMappings:
     blend : ``"polar"`` (eq. 3.18-3.20) or ``"linear"`` (the fig. 3.5 baseline)
     inverted : np.ndarray [shape=(K,), int64], blended mappings with det <= 0 per blendshape
     inverted_examples : learnt (unblended) mappings with det <= 0, over all examples
-    local : np.ndarray [shape=(F, 3, 3)] or None, the local individuality map the rough
-        gradients go through first (``I + A_i (J_i - I)``); None: the seed's method alone
+    local : dict or None, the local individuality map the rough gradients go through first
+        (``I + A_i (J_i - I)``, fitted per input: :func:`kagura.nodes.mesh.character.local_mappings`);
+        None: the seed's method alone
     examples : np.ndarray [shape=(M, V, 3)] or None, the artist's examples (offsets), and
     example_of : np.ndarray [shape=(K,), int64] or None, the example each blendshape is (-1:
         none): those come out as sculpted
@@ -91,7 +92,7 @@ class BlendedMappings:
     blend: str = "polar"
     inverted: np.ndarray | None = None
     inverted_examples: int = 0
-    local: np.ndarray | None = None
+    local: dict | None = None
     examples: np.ndarray | None = None
     example_of: np.ndarray | None = None
     meta: dict = field(default_factory=dict)

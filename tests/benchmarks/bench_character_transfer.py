@@ -168,7 +168,7 @@ def _rmse(a, b):
     return float(np.sqrt(((a - b) ** 2).sum(-1).mean()))
 
 
-def bench_real_face(*, on_case=print):
+def bench_real_face(*, on_case=print, guard=False):
     """CT vs DT vs the vertex map on every real-face case; returns the figures and per-case rows."""
     rows, times = [], {"factorize": [], "dt": [], "ct": []}
     for case in real_face.cases():
@@ -187,7 +187,7 @@ def bench_real_face(*, on_case=print):
             held = [k for k in range(len(names)) if k not in idx]
             t = time.perf_counter()
             labels = hierarchical_segmentation(tp, tt, truth[idx])
-            out, _ = character_transfer(solver, rough, rough[idx], truth[idx], labels)
+            out, _ = character_transfer(solver, rough, rough[idx], truth[idx], labels, guard=guard)
             times["ct"].append((time.perf_counter() - t) / len(so))
             vm = vertex_map(rough, rough[idx], truth[idx])
             dt_e = np.array([_rmse(rough[k], truth[k]) for k in held])
@@ -220,6 +220,7 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3, help="repeats of the 5K timings (the best is kept)")
     ap.add_argument("--skip-100k", action="store_true", help="only the 5K-vertex part")
     ap.add_argument("--only-real-face", action="store_true", help="only the real-face part")
+    ap.add_argument("--guard", action="store_true", help="real face: fit the local map per input (likeness guard)")
     args = ap.parse_args(argv)
     res = {}
     if not args.only_real_face:
@@ -229,7 +230,7 @@ def main(argv=None):
             res.update(bench_100k())
     if real_face.available():
         res.update(bench_real_face(on_case=lambda r: print("  " + ", ".join(
-            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items())))[0])
+            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items())), guard=args.guard)[0])
     else:
         print(f"real face skipped: needs {real_face.DATA} (the project's ../shared real-data folder)")
     width = max(map(len, res))

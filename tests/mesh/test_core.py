@@ -220,7 +220,7 @@ def test_the_local_map_learns_an_exaggeration_the_examples_share_and_carries_it_
     pin = int(np.argmin(np.abs(rough).sum(axis=(0, 2))))
     s = solver.GradientSolver(pts, tri, pins=[pin])
     J = gradient.deformation_gradients(pts, pts + rough[2], tri)
-    held = s.solve(character.apply_local(A, J)) - pts
+    held = s.solve(character.apply_local(A, J, rough[2])) - pts
     dt = s.solve(J) - pts
     truth = 1.5 * rough[2]
     assert np.abs(held - truth).max() < 0.25 * np.abs(dt - truth).max()
@@ -231,4 +231,20 @@ def test_the_local_map_falls_back_to_dt_where_the_examples_disagree():
     labels = np.zeros(len(tri), dtype=np.int64)
     artist = np.stack([1.5 * rough[0], 0.6 * rough[1]])      # one exaggerates, the other damps
     A, alpha = character.local_mappings(pts, tri, rough[:2], artist, labels)
-    assert alpha[0] == 0.0 and np.array_equal(A, np.broadcast_to(np.eye(3), A.shape))
+    J = gradient.deformation_gradients(pts, pts + rough[2], tri)
+    assert alpha[0] == 0.0 and np.array_equal(character.apply_local(A, J, rough[2]), J)
+
+
+def test_the_guard_leaves_a_motion_no_example_is_like_to_dt():
+    # the examples lift two bumps; the held-out shape slides the middle one sideways: no
+    # example moves that way, so its gradients stay exactly DT's (the unguarded map would not)
+    pts, tri, rough = _two_bumps()
+    labels = np.zeros(len(tri), dtype=np.int64)
+    A, _ = character.local_mappings(pts, tri, rough[:2], 1.5 * rough[:2], labels, guard=True)
+    side = np.zeros_like(rough[2])
+    side[:, 0] = rough[2][:, 2]
+    J = gradient.deformation_gradients(pts, pts + side, tri)
+    assert np.array_equal(character.apply_local(A, J, side), J)
+    assert np.abs(character.apply_local(A, J) - J).max() > 1e-3
+    A["guard"] = False
+    assert np.abs(character.apply_local(A, J, side) - J).max() > 1e-3
