@@ -35,6 +35,7 @@ __all__ = [
     "e_beat",
     "pose_windows",
     "pose_distance",
+    "floor_alignment",
     "e_pose_scale",
     "e_trans",
     "rank_candidates",
@@ -339,6 +340,37 @@ def pose_distance(xz_a, y_a, xz_b, y_b, total_weight: float, block: int = 2048,
             # complex factor is e^{-i arg C}, so phi = arg C.
             yaw[s:s + block] = np.angle(C)
     return (out, yaw) if return_yaw else out
+
+
+def floor_alignment(target: np.ndarray, moving: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """The rotation about the vertical and the floor translation that best put one pose on another.
+
+    Parameters
+    ----------
+    target, moving : np.ndarray [shape=(J, 3)]
+        World joint positions (Y up) of two poses of one skeleton.
+
+    Returns
+    -------
+    yaw : float
+        Radians about +Y.
+    c_moving, c_target : np.ndarray [shape=(3,)]
+        Floor centroids (y = 0): ``R(yaw) (p - c_moving) + c_target`` maps ``moving`` onto
+        ``target`` with the least squared distance.
+
+    Notes
+    -----
+    Kovar, Gleicher & Pighin 2002 (section 3.1), the closed form of :func:`pose_distance` for
+    one frame: the crossfader places a deck with the alignment E_pose scored, not by its root
+    alone (a root's heading says little about where a dancer's arms and legs are).
+    """
+    a = np.asarray(target, dtype=float)
+    b = np.asarray(moving, dtype=float)
+    ca = a.mean(axis=0) * [1.0, 0.0, 1.0]
+    cb = b.mean(axis=0) * [1.0, 0.0, 1.0]
+    za = (a[:, 0] - ca[0]) + 1j * (a[:, 2] - ca[2])
+    zb = (b[:, 0] - cb[0]) + 1j * (b[:, 2] - cb[2])
+    return float(np.angle(np.sum(np.conj(za) * zb))), cb, ca
 
 
 def e_pose_scale(distances: np.ndarray, percentile: float = 95.0) -> float:

@@ -18,7 +18,7 @@ from kagura.runner.errors import InputError
 from . import analysis
 from .library import clip_index, e_trans_block
 from .mixer import MasterClock, Mixer
-from .skeleton import clip_positions, floor_contact_height, foot_joints
+from .skeleton import clip_positions, floor_contact_height, foot_joints, pose_positions
 
 __all__ = ["beat_accuracy", "transition_quality", "foot_sliding",
            "plot_weight_effort", "plot_beat_curve", "plot_pose_matrix", "plot_transition_matrix"]
@@ -109,7 +109,8 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
     -------
     result : dict
         ``methods``: {name: {"pose_jump_mean", "pose_jump_std", "foot_slide_mean",
-        "foot_slide_std"}}; ``source_foot_slide`` (the same measure on the untouched clips,
+        "foot_slide_std", "stance_jump_mean", "stance_jump_std", "fade_speed_ratio_max",
+        "fade_speed_ratio_p99"}} (see :func:`_render_transition`); ``source_foot_slide`` (the same measure on the untouched clips,
         the floor the transitions are compared with); ``n_trials``, ``fade_beats``,
         ``contact_height``; ``trials`` (per trial numbers).
     """
@@ -127,7 +128,8 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
         i = int(rng.integers(1, max(nbeats[a] - min_tail_beats - int(np.ceil(fade_beats)) - 1, 2)))
         triples.append((int(a), int(b), i, int(rng.integers(0, 1 << 30))))
     methods = {"e_trans": (w1, w2), "e_pose": (0.0, 1.0), "random": None}
-    out = {m: {"pose_jump": [], "foot_slide": []} for m in methods}
+    keys = ("pose_jump", "foot_slide", "stance_jump", "fade_speed_ratio")
+    out = {m: {k: [] for k in keys} for m in methods}
     trials = []
     for a, b, i, r in triples:
         nb = nbeats[b]
@@ -139,20 +141,28 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
                 e = e_trans_block(table, a, b, w[0], w[1], rows=[i])[0]
                 e[max(nb - min_tail_beats, 1):] = np.inf
                 j = int(np.argmin(e))
-            jump, slide = _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fps, foot_lock)
-            out[m]["pose_jump"].append(jump)
-            out[m]["foot_slide"].append(slide)
-            row[m] = {"j": j, "pose_jump": jump, "foot_slide": slide}
+            got = _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fps, foot_lock)
+            for k in keys:
+                out[m][k].append(got[k])
+            row[m] = {"j": j, **got}
         trials.append(row)
     src = [foot_sliding(clip_positions(c), fps, feet, contact) for c in library.clips]
-    return {"methods": {m: {"pose_jump_mean": float(np.mean(v["pose_jump"])), "pose_jump_std": float(np.std(v["pose_jump"])),
-                            "foot_slide_mean": float(np.mean(v["foot_slide"])), "foot_slide_std": float(np.std(v["foot_slide"]))}
+    return {"methods": {m: {**{f"{k}_{s}": float(f(v[k])) for k in keys[:3] for s, f in (("mean", np.mean), ("std", np.std))},
+                            "fade_speed_ratio_max": float(np.max(v["fade_speed_ratio"])),
+                            "fade_speed_ratio_p99": float(np.percentile(v["fade_speed_ratio"], 99))}
                         for m, v in out.items()},
             "source_foot_slide": float(np.mean(src)), "n_trials": n_trials, "fade_beats": fade_beats,
             "contact_height": contact, "trials": trials}
 
 
-def _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fps, foot_lock):
+def _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fps, foot_lock) -> dict:
+    """One crossfade from beat ``i`` of clip ``a`` into beat ``j`` of clip ``b``, rendered by the mixer.
+
+    Returns ``pose_jump`` (RMS joint distance of the two decks' placed poses when B comes in),
+    ``stance_jump`` (how far the foot A stands on is from the same foot of B then),
+    ``foot_slide`` (:func:`foot_sliding` over the fade) and ``fade_speed_ratio`` (the largest,
+    over the fade's frames, of the mix's fastest joint speed over the faster deck's fastest
+    joint speed at that frame: above 1 the blend itself moves the body)."""
     clock = MasterClock(library.bpm[a])
     mixer = Mixer(library.clips[a], clock, library, table, foot_lock=foot_lock, feet=feet, contact_height=contact)
     mixer.load("A", a, i)
@@ -165,19 +175,30 @@ def _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fp
     mixer.apply({"do": "play", "deck": "B"})
     mixer.apply({"do": "sync", "deck": "B"})
     r0, q0 = mixer.pose()
-    ra, qa = da.world_pose()
-    rb, qb = mixer.deck("B").world_pose()
-    pa = mixer.positions(ra, qa)
-    pb = mixer.positions(rb, qb)
+    decks = [mixer.deck("A"), mixer.deck("B")]
+
+    def deck_positions():
+        return [pose_positions(mixer.parents, d.local_translations(), *d.world_pose()) for d in decks]
+
+    pa, pb = deck_positions()
     jump = float(np.sqrt(np.mean(np.sum((pa - pb) ** 2, axis=-1))))
+    stance = feet[int(np.argmin(pa[feet, 1]))]
+    stance_jump = float(np.linalg.norm((pa[stance] - pb[stance])[[0, 2]]))
     over = fade_beats * 60.0 / clock.bpm
     mixer.apply({"do": "crossfader", "value": 1.0, "over": over})
     n = int(np.ceil(over * fps)) + 1
-    pos = [mixer.positions(r0, q0)]
+    pos, dpos = [mixer.positions(r0, q0)], [(pa, pb)]
     for _ in range(n):
         r, q = mixer.tick(1.0 / fps)
         pos.append(mixer.positions(r, q))
-    return jump, foot_sliding(np.asarray(pos), fps, feet, contact)
+        dpos.append(deck_positions())
+    pos = np.asarray(pos)
+    dpos = np.asarray(dpos)  # (n + 1, 2, J, 3)
+    v_mix = np.linalg.norm(np.diff(pos, axis=0), axis=-1).max(axis=-1)
+    v_deck = np.linalg.norm(np.diff(dpos, axis=0), axis=-1).max(axis=(1, 2))
+    ratio = float(np.max(v_mix / np.maximum(v_deck, 1e-9)))
+    return {"pose_jump": jump, "stance_jump": stance_jump, "foot_slide": foot_sliding(pos, fps, feet, contact),
+            "fade_speed_ratio": ratio}
 
 
 # --------------------------------------------------------------------------- figures

@@ -8,8 +8,10 @@ actions (:meth:`Mixer.apply`), so a recorded set renders exactly what a live one
 
 Root alignment. Each deck maps its clip's root into the world through an *anchor* (a yaw
 about the vertical and a floor translation). While a deck is silent (crossfader weight 0)
-its anchor is refitted every tick so its root coincides, in floor position and heading,
-with the mix's root; when the fader brings it in, nothing jumps or slides. A deck also
+its anchor is refitted every tick so its whole pose best covers the mix's (Kovar's floor
+alignment of the joints); when the fader brings it in, nothing jumps or slides. The blend
+keeps each joint on the arc it started on (no shortest-arc flips inside a fade), and a deck
+does not wrap its loop while a fade is under way. A deck also
 re-anchors itself when its playhead jumps (CUE, loop wrap), so its own root continues.
 During a crossfade the stance foot is held on the floor (``foot_lock``): blended legs on a
 blended root would otherwise skate.
@@ -172,6 +174,12 @@ class Deck:
         self._anchor_t = np.zeros(3)
         self._memo = None
         self._jumped = False
+        #: counts the playhead's jumps (load, CUE, loop wrap): the mixer restarts a blend's
+        #: quaternion hemispheres for a deck whose playhead jumped
+        self.epoch = 0
+        #: set by the mixer while a crossfade is under way: the loop does not wrap then (a wrap
+        #: is a pose jump, heard through the blend), the deck plays on past its loop end
+        self.hold_loop = False
         if clip is not None:
             self.load(clip, beat_times)
 
@@ -192,6 +200,7 @@ class Deck:
         if self.beats is not None:
             self.cue(beat)
         self._jumped = True
+        self.epoch += 1
 
     def set_loop(self, end_beat: int, start_beat: int) -> None:
         """Loop from music beat ``end_beat`` back to ``start_beat`` (whole beats keep the phase)."""
@@ -242,6 +251,7 @@ class Deck:
                              f"(beats 0..{len(self.beats) - 1})")
         self.position = float(min(self.beats[int(beat)], self.duration))
         self._jumped = True
+        self.epoch += 1
 
     # ---------------------------------------------------------------- state
     def beat(self) -> float:
@@ -291,6 +301,22 @@ class Deck:
         self.anchor_to(root_xz_target, heading)
         self._jumped = False
 
+    def settle_onto(self, positions: np.ndarray) -> None:
+        """Place the deck so its pose best covers ``positions`` [shape=(J, 3)] (world joint
+        positions of the mix, on the clip's skeleton), by :func:`analysis.floor_alignment`: a
+        yaw and a floor shift composed onto the anchor. The jump is absorbed (:attr:`jumped`
+        clears)."""
+        from .analysis import floor_alignment
+
+        mine = pose_positions(self.clip.parents, self.local_translations(), *self.world_pose())
+        yaw, c_from, c_to = floor_alignment(positions, mine)
+        r = quat.from_axis_angle(_UP, yaw)
+        self._anchor_yaw = quat.mul(r, self._anchor_yaw)
+        t = quat.rotate(r, self._anchor_t - c_from) + c_to
+        t[1] = 0.0
+        self._anchor_t = t
+        self._jumped = False
+
     def shift_anchor(self, offset: np.ndarray) -> None:
         """Move the anchor by ``offset`` [shape=(3,)] in world space (the mixer's foot-lock
         correction, kept when a crossfade ends)."""
@@ -318,11 +344,14 @@ class Deck:
         self.rate = rate
         pos = self.position + rate * dt
         end, start = self.loop_points
-        if pos > self.duration or (self.loop and pos > end):
+        if pos > self.duration or (self.loop and pos > end and not self.hold_loop):
             if self.loop:
                 before_root, before_rot = self.world_pose()
+                # past the loop end while held: wrap from where the deck is (the clip ran out)
+                end = min(max(end, self.position), self.duration)
                 pos = start + (pos - end) % max(end - start, 1e-6)
                 self.position = pos
+                self.epoch += 1
                 # continue the root from where the deck was, in place and heading
                 self.anchor_to(before_root, float(quat.yaw(before_rot[0])))
                 return
@@ -358,6 +387,8 @@ class Mixer:
         self._lock_offset = np.zeros(3)
         self._lock_foot = None
         self._lock_prev = None
+        # the blend's quaternions of the last frame, per deck, with the deck's epoch
+        self._hemi = {"A": None, "B": None}
         self._cache = None
         #: local joint offsets [shape=(J, 3)] of the last pose (the rest offsets unless the
         #: library's joints translate: BVH position channels, blended like the root)
@@ -372,6 +403,8 @@ class Mixer:
         self.w1, self.w2 = 0.5, 0.5
         self.last_root = None
         self.last_heading = 0.0
+        #: world joint positions [shape=(J, 3)] of the last pose, when they were computed
+        self.last_positions = None
         self.log = []
 
     # ---------------------------------------------------------------- control events
@@ -486,7 +519,9 @@ class Mixer:
         """
         # decks advance from the step's start: SYNC compares the playhead with the master
         # beat at the same instant, then both move by dt
+        fading = self._ramp is not None or 0.0 < self.crossfader < 1.0
         for d in self.decks.values():
+            d.hold_loop = fading
             d.advance(dt, self.t, self.clock)
         self.t += dt
         if self._ramp is not None:
@@ -508,7 +543,10 @@ class Mixer:
         for d in live:
             if d.jumped and self.weight(d.name) > 0.0:
                 # an audible deck that jumped (CUE) continues from where the mix was
-                d.settle_at(self.last_root, self.last_heading)
+                if self.last_positions is not None:
+                    d.settle_onto(self.last_positions)
+                else:
+                    d.settle_at(self.last_root, self.last_heading)
         x = self.weight("B")
         pos = None
         if x <= 0.0 or x >= 1.0:
@@ -518,23 +556,46 @@ class Mixer:
                 solo.shift_anchor(self._lock_offset)
                 self._lock_offset = np.zeros(3)
             self._lock_foot = self._lock_prev = None
+            self._hemi = {"A": None, "B": None}
             root, rot = solo.world_pose()
             self.translations = solo.local_translations()
         else:
             ra, qa = self.decks["A"].world_pose()
             rb, qb = self.decks["B"].world_pose()
             root = (1.0 - x) * ra + x * rb + self._lock_offset
-            rot = quat.slerp(qa, qb, x)
+            qa, qb = self._hemispheres(qa, qb)
+            rot = slerp_along(qa, qb, x)
             self.translations = (1.0 - x) * self.decks["A"].local_translations() + x * self.decks["B"].local_translations()
             if self.foot_lock:
                 root, pos = self._plant(root, rot)
         self.last_root, self.last_heading = root, float(quat.yaw(rot[0]))
-        for d in live:
-            if self.weight(d.name) <= 0.0:
-                # silent decks follow the mix, so they come in exactly where it is
-                d.settle_at(root, self.last_heading)
+        silent = [d for d in live if self.weight(d.name) <= 0.0]
+        if silent and pos is None:
+            pos = pose_positions(self.parents, self.translations, root, rot)
+        for d in silent:
+            # silent decks follow the mix, placed where their whole pose best covers it
+            # (heading and floor position), so they come in where the body is
+            d.settle_onto(pos)
+        self.last_positions = pos
         self._cache = (root, rot, pos)
         return root, rot
+
+    def _hemispheres(self, qa, qb):
+        """Signs of both decks' quaternions continuous over the fade (no flips inside a fade).
+
+        Shortest-arc SLERP of each frame on its own flips a joint by a full turn of its blend
+        when the decks' rotations of it pass 180 degrees apart (15 of 18 speed spikes on real
+        mocap). Here the arc is chosen once, the shorter one when the fade starts (or when a
+        deck's playhead jumps), and each deck's quaternions then keep the sign closest to its
+        previous frame's, so the blend moves continuously, the long way round if it must."""
+        prev = {k: (v[1] if v is not None and v[0] == self.decks[k].epoch else None) for k, v in self._hemi.items()}
+        if prev["A"] is not None:
+            qa = _same_side(qa, prev["A"])
+        qb = _same_side(qb, qa if prev["B"] is None else prev["B"])
+        if prev["A"] is None and prev["B"] is not None:
+            qa = _same_side(qa, qb)
+        self._hemi = {"A": (self.decks["A"].epoch, qa), "B": (self.decks["B"].epoch, qb)}
+        return qa, qb
 
     def _plant(self, root, rot):
         """Keep the stance foot still during a crossfade by shifting the root on the floor.
@@ -564,3 +625,27 @@ class Mixer:
                 and self._cache[2] is not None:
             return self._cache[2]
         return pose_positions(self.parents, self.translations, root, rotations)
+
+
+def _same_side(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """``q`` [shape=(J, 4)] with each row's sign flipped where it lies opposite ``ref``'s."""
+    return np.where(np.sum(q * ref, axis=-1, keepdims=True) < 0.0, -q, q)
+
+
+def slerp_along(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
+    """SLERP along the arc from ``a`` to ``b`` as signed [shape=(J, 4)], the longer one if
+    their dot product is negative (:func:`quat.slerp` always takes the shorter: a blend kept
+    continuous over time needs the arc it started on). Where the two are opposite (the same
+    rotation, a full turn apart) there is no arc to follow and the shorter one is used."""
+    d = np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)
+    theta = np.arccos(d)
+    s = np.sin(theta)
+    ok = s > 1e-6
+    safe = np.where(ok, s, 1.0)
+    wa = np.where(ok, np.sin((1.0 - t) * theta) / safe, 1.0 - t)
+    wb = np.where(ok, np.sin(t * theta) / safe, t)
+    q = wa[..., None] * a + wb[..., None] * b
+    bad = ~ok & (d < 0.0)
+    if bad.any():
+        q[bad] = quat.slerp(a[bad], b[bad], t)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)

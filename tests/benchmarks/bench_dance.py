@@ -143,6 +143,56 @@ def music_beat_figures() -> dict:
             "tempo_ratio_across_sample_rates_max": round(max(tempi) / min(tempi), 6)}
 
 
+SHARED_BVH = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "bvh"
+REAL_LIBRARIES = {"cmu": ["cmu_005_02", "cmu_005_05", "cmu_005_09"],
+                  "bandai": ["bandai/dataset-1_walk_musical_001", "bandai/dataset-1_kick_normal_001",
+                             "bandai/dataset-2_walk_normal_001"]}
+
+
+def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
+    """Issue 13's crossfade figures on the real clips of ../shared/data/bvh (none without it).
+
+    Per library (CMU subject 5, Bandai Namco: three clips each, their motion's own beats or free
+    play), ``n_trials`` transitions rendered by the mixer (1-beat fades, foot lock on) from the
+    same random (source clip, beat) for ranked (E_trans) and random cues: pose jump, stance-foot
+    jump, foot slide in the fade against the source clips', and the fastest joint of each fade
+    frame over the faster deck's fastest joint then. The headline keys are the CMU library's."""
+    from kagura.nodes.motion.bvh import read_bvh
+    from kagura.nodes.motion.evaluate import transition_quality
+
+    out = {}
+    for lib_name, files in REAL_LIBRARIES.items():
+        paths = [SHARED_BVH / f"{f}.bvh" for f in files]
+        if not all(p.is_file() for p in paths):
+            continue
+        t0 = time.perf_counter()
+        clips = [MotionClip(**read_bvh(p)) for p in paths]
+        lib = MotionLibrary(**build_library(clips, smooth_s=0.04, name=lib_name))
+        tab = TransitionTable(**transition_table(lib))
+        q = transition_quality(lib, tab, n_trials=n_trials, seed=seed)
+        m = q["methods"]
+        k = f"real_{lib_name}_"
+        out.update({
+            k + "transitions": n_trials,
+            k + "ranked_pose_jump_cm": round(m["e_trans"]["pose_jump_mean"], 2),
+            k + "random_pose_jump_cm": round(m["random"]["pose_jump_mean"], 2),
+            k + "ranked_over_random_pose_jump_ratio": round(m["e_trans"]["pose_jump_mean"] / m["random"]["pose_jump_mean"], 3),
+            k + "ranked_stance_jump_cm": round(m["e_trans"]["stance_jump_mean"], 2),
+            k + "random_stance_jump_cm": round(m["random"]["stance_jump_mean"], 2),
+            k + "fade_max_speed_over_deck_ratio": round(m["e_trans"]["fade_speed_ratio_max"], 3),
+            k + "fade_p99_speed_over_deck_ratio": round(m["e_trans"]["fade_speed_ratio_p99"], 3),
+            k + "random_fade_max_speed_over_deck_ratio": round(m["random"]["fade_speed_ratio_max"], 3),
+            k + "fade_foot_slide_cm_s": round(m["e_trans"]["foot_slide_mean"], 2),
+            k + "source_foot_slide_cm_s": round(q["source_foot_slide"], 2),
+            k + "beat_source": ",".join(lib.meta["beat_source"]),
+            k + "s": round(time.perf_counter() - t0, 1),
+        })
+    if "real_cmu_transitions" in out:
+        out["real_ranked_over_random_pose_jump_ratio"] = out["real_cmu_ranked_over_random_pose_jump_ratio"]
+        out["real_fade_max_speed_over_deck_ratio"] = out["real_cmu_fade_max_speed_over_deck_ratio"]
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--clips", type=int, default=16)
@@ -154,6 +204,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--traced-memory", action="store_true", help="also trace numpy allocations (a second, untimed pass)")
     ap.add_argument("--json", type=Path, default=None, help="write the figures as one flat JSON object")
+    ap.add_argument("--real-transitions", type=int, default=200, help="crossfades rendered per real library (0: none)")
     a = ap.parse_args(argv)
     rng = np.random.default_rng(a.seed)
     seconds = a.minutes * 60.0
@@ -256,6 +307,7 @@ def main(argv=None):
         "fk_speedup_vs_per_joint_loop_ratio": round(fk_loop_s / fk_ours, 1),
         **extra,
         **music_beat_figures(),
+        **(real_crossfade_figures(a.real_transitions, a.seed) if a.real_transitions > 0 else {}),
     }
     width = max(map(len, res))
     print("DanceDJ benchmark (machine shared with other jobs: timings are upper bounds)")

@@ -4,8 +4,10 @@ import pytest
 
 from kagura.runner.errors import InputError
 from kagura.nodes.core import quat
+from kagura.nodes.motion.analysis import floor_alignment
 from kagura.nodes.motion.evaluate import transition_quality
 from kagura.nodes.motion.mixer import MasterClock, Mixer
+from kagura.nodes.motion.skeleton import pose_positions
 
 DT = 1.0 / 60.0
 
@@ -80,9 +82,12 @@ def _run_transition(lib, table, foot_lock):
             m.apply({"do": "crossfader", "value": 1.0, "over": 1.0})
         r, q = m.tick(DT)
         if f == 119:
-            rb, qb = m.deck("B").world_pose()
-            assert np.abs((rb - r)[[0, 2]]).max() < 1e-9, "B is aligned to the mix on the floor"
-            assert abs(np.angle(np.exp(1j * (quat.yaw(qb[0]) - quat.yaw(q[0]))))) < 1e-9, "... and in heading"
+            # B is placed where its whole pose best covers the mix's (Kovar's alignment): no
+            # further yaw or floor shift brings it closer
+            d = m.deck("B")
+            pb = pose_positions(d.clip.parents, d.local_translations(), *d.world_pose())
+            yaw, c_from, c_to = floor_alignment(m.positions(r, q), pb)
+            assert abs(yaw) < 1e-9 and np.abs(c_from - c_to).max() < 1e-9, "B is placed on the mix"
         roots.append(r)
         poses.append(q)
     return np.asarray(roots), np.asarray(poses), m
@@ -129,3 +134,56 @@ def test_e_trans_transitions_beat_random_ones(demo_lib, demo_table):
     m = q["methods"]
     assert m["e_trans"]["pose_jump_mean"] < m["random"]["pose_jump_mean"]
     assert m["e_trans"]["foot_slide_mean"] < m["random"]["foot_slide_mean"]
+
+
+def _spin_clips(demo_clips, joint, end_deg):
+    """Two still clips but for one joint: A holds it at rest, B turns it about X from 170
+    degrees to ``end_deg`` over two seconds (through 180: the decks' shortest arc flips there)."""
+    import dataclasses
+
+    base = demo_clips[0]
+    T = 121
+    rot = np.repeat(base.rotations[:1], T, axis=0)
+    rot[:, joint] = quat.identity()
+    a = dataclasses.replace(base, name="still", rotations=rot.copy(), root_translation=np.repeat(base.root_translation[:1], T, 0), meta={})
+    ang = np.radians(np.linspace(170.0, end_deg, T))
+    rb = rot.copy()
+    rb[:, joint] = quat.make_continuous(quat.from_axis_angle(np.array([1.0, 0.0, 0.0]), ang))
+    return a, dataclasses.replace(a, name="spin", rotations=rb)
+
+
+def test_a_fade_never_flips_a_joint_when_the_decks_pass_180_degrees_apart(demo_clips):
+    joint = demo_clips[0].joint_names.index("LeftForeArm") if "LeftForeArm" in demo_clips[0].joint_names else 5
+    a, b = _spin_clips(demo_clips, joint, 190.0)
+    m = Mixer(a, MasterClock(120.0), foot_lock=False)
+    m.decks["A"].load(a)
+    m.decks["B"].load(b)
+    for d in "AB":
+        m.apply({"do": "play", "deck": d})
+    m.apply({"do": "crossfader", "value": 0.5})
+    qs = np.asarray([m.tick(DT)[1][joint] for _ in range(110)])
+    step = np.degrees(quat.angle_between(qs[1:], qs[:-1]))
+    # B turns 20 degrees in 2 s (0.17 degree a frame); half of it is in the blend. A per-frame
+    # shortest arc would jump by 180 degrees where the decks are 180 apart.
+    assert step.max() < 0.5, f"the blended joint jumped {step.max():.1f} degrees in one frame"
+    # and at x = 0.5 the blend sits halfway along the arc it started on: 85 -> 94 degrees
+    half = np.degrees(quat.angle_between(qs[-1], quat.identity()))
+    assert 93.0 < half < 95.0
+
+
+def test_a_deck_does_not_wrap_its_loop_inside_a_fade(demo_lib, demo_table):
+    m = _mixer(demo_lib, demo_table, foot_lock=False)
+    for act in ({"do": "load", "deck": "A", "clip": "bounce"}, {"do": "load", "deck": "B", "clip": "march"},
+                {"do": "play", "deck": "A"}, {"do": "play", "deck": "B"}):
+        m.apply(act)
+    a = m.deck("A")
+    end, start = a.loop_points
+    a.position = end - 0.1  # a tenth of a second before A's loop point
+    m.apply({"do": "crossfader", "value": 1.0, "over": 0.5})
+    epoch = a.epoch
+    for _ in range(24):  # 0.4 s, inside the fade
+        m.tick(DT)
+    assert a.epoch == epoch and a.position > end, "A played on past its loop end while heard in the fade"
+    for _ in range(30):  # the fade is over: A is silent and wraps
+        m.tick(DT)
+    assert a.epoch == epoch + 1 and a.position < end
