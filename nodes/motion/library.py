@@ -173,7 +173,10 @@ def build_library(clips, music=None, fps: float | None = None, joint_map: dict |
             db = np.asarray(m.get("downbeat_times", beats[::4]), dtype=float)
             sources.append(str(m.get("source") or "audio") if given else "metadata")
         else:
-            tempo, beats = analysis.beats_from_motion(we, fps)
+            try:
+                tempo, beats = analysis.beats_from_motion(we, fps)
+            except InputError as e:
+                raise InputError(f"{name}: clip {c.name!r}: {e}") from None
             db = beats[::4]
             sources.append("motion")
         period = np.diff(beats)

@@ -159,6 +159,7 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
     frame over the faster deck's fastest joint then. The headline keys are the CMU library's."""
     from kagura.nodes.motion.bvh import read_bvh
     from kagura.nodes.motion.evaluate import transition_quality
+    from kagura.runner.errors import InputError
 
     out = {}
     for lib_name, files in REAL_LIBRARIES.items():
@@ -167,7 +168,13 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
             continue
         t0 = time.perf_counter()
         clips = [MotionClip(**read_bvh(p)) for p in paths]
-        lib = MotionLibrary(**build_library(clips, smooth_s=0.04, name=lib_name))
+        try:
+            lib = MotionLibrary(**build_library(clips, smooth_s=0.04, name=lib_name))
+        except InputError as e:
+            # a clip without a steady beat of its own (the Bandai kick) has no grid to cue on
+            # until the free-play fallback exists; say so in the figures rather than stop
+            out[f"real_{lib_name}_skipped"] = str(e)
+            continue
         tab = TransitionTable(**transition_table(lib))
         q = transition_quality(lib, tab, n_trials=n_trials, seed=seed)
         m = q["methods"]
