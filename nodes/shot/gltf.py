@@ -21,6 +21,7 @@ scaled by 0.01) is folded into the units; other scales are refused by name.
 """
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -47,8 +48,9 @@ def accessor(gltf, index: int, where: str = "") -> np.ndarray:
     if a.bufferView is None:
         return np.zeros((a.count, width), dtype=np.float64)
     view = gltf.bufferViews[a.bufferView]
-    data = gltf.get_data_from_buffer_uri(gltf.buffers[view.buffer].uri) if gltf.buffers[view.buffer].uri \
-        else gltf.binary_blob()
+    data = gltf.binary_blob()
+    if data is None:
+        raise InputError(f"{where}: accessor {index}: its buffer could not be read")
     start = (view.byteOffset or 0) + (a.byteOffset or 0)
     stride = view.byteStride or width * dtype.itemsize
     end = start + stride * (a.count - 1) + width * dtype.itemsize
@@ -209,6 +211,19 @@ def read_gltf(path, *, skin: int = 0, animation: int | str | None = 0, head: str
         raise InputError(f"{where}: not a readable glTF 2.0 file ({type(e).__name__}: {e})") from None
     if gltf is None:
         raise InputError(f"{where}: not a readable glTF 2.0 file")
+    uris = [b.uri for b in gltf.buffers or [] if b.uri]
+    if uris:
+        # .gltf with .bin files or data: URIs: pygltflib joins them into one blob, views re-based
+        try:
+            with warnings.catch_warnings():
+                # "will leave x.bin orphaned": about saving the file back, which kagura never does
+                warnings.simplefilter("ignore", UserWarning)
+                gltf.convert_buffers(pygltflib.BufferFormat.BINARYBLOB)
+        except (OSError, ValueError) as e:
+            raise InputError(f"{where}: a buffer could not be read ({e})") from None
+        if gltf.binary_blob() is None:
+            names = [u if not u.startswith("data:") else "a data: URI" for u in uris]
+            raise InputError(f"{where}: its buffers {names} could not be read (is the .bin beside the .gltf?)")
     if not gltf.skins or not 0 <= skin < len(gltf.skins):
         raise InputError(f"{where}: no skin {skin} (the file has {len(gltf.skins or [])}): kagura needs a skinned character")
     nodes = gltf.nodes

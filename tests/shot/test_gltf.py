@@ -182,3 +182,31 @@ def test_a_file_that_is_not_gltf_is_refused_by_name(tmp_path):
     bad.write_bytes(b"not a glb at all")
     with pytest.raises(InputError, match="walk.glb"):
         read_gltf(bad)
+
+
+def test_a_gltf_with_its_buffer_in_a_bin_file_or_a_data_uri_reads_the_same(cesium, tmp_path):
+    import base64
+    import json
+
+    import pygltflib
+
+    from kagura.nodes.shot.gltf import read_gltf
+
+    g = pygltflib.GLTF2().load(str(CESIUM))
+    g.convert_buffers(pygltflib.BufferFormat.DATAURI)
+    g.save(str(tmp_path / "embedded.gltf"))
+    doc = json.loads((tmp_path / "embedded.gltf").read_text())
+    (tmp_path / "man.bin").write_bytes(base64.b64decode(doc["buffers"][0]["uri"].split(",", 1)[1]))
+    doc["buffers"][0]["uri"] = "man.bin"
+    (tmp_path / "man.gltf").write_text(json.dumps(doc))
+    character, clip = cesium
+    for f in ("embedded.gltf", "man.gltf"):
+        c, m = read_gltf(tmp_path / f)
+        np.testing.assert_array_equal(c.points, character.points)
+        np.testing.assert_array_equal(c.joint_weights, character.joint_weights)
+        np.testing.assert_array_equal(m.rotations, clip.rotations)
+    from kagura.runner.errors import InputError
+
+    (tmp_path / "man.bin").unlink()
+    with pytest.raises(InputError, match=r"man.gltf: its buffers \['man.bin'\] could not be read"):
+        read_gltf(tmp_path / "man.gltf")
