@@ -155,10 +155,10 @@ def _local(rot: np.ndarray, pos: np.ndarray, parents: np.ndarray):
     return quat.from_matrix(lr), lt
 
 
-def _pick_head(names, head):
+def _pick_head(names, head, where):
     if head:
         if head not in names:
-            raise InputError(f"no joint {head!r} for the face (joints: {list(names)})")
+            raise InputError(f"{where}: no joint {head!r} for the face (joints: {list(names)})")
         return head
     for n in names:
         if "head" in n.lower():
@@ -166,7 +166,8 @@ def _pick_head(names, head):
     necks = [n for n in names if "neck" in n.lower()]
     if necks:
         return necks[-1]
-    raise InputError(f"no joint named like a head or neck among {list(names)}: name the face's joint (head=...)")
+    raise InputError(f"{where}: no joint named like a head or neck among {list(names)}: "
+                     f"name the face's joint (head=...)")
 
 
 def read_gltf(path, *, skin: int = 0, animation: int | str | None = 0, head: str | None = None,
@@ -294,7 +295,7 @@ def read_gltf(path, *, skin: int = 0, animation: int | str | None = 0, head: str
     character = Character(
         name=name or path.stem, joint_names=names, parents=parents, rest_translations=rest_t,
         rest_rotations=rest_q, points=points, face_counts=counts, face_indices=indices, joint_indices=ji,
-        joint_weights=jw, head=_pick_head(names, head), meters_per_unit=1.0 / unit,
+        joint_weights=jw, head=_pick_head(names, head, where), meters_per_unit=1.0 / unit,
         meta={"source": path.name, "format": "glTF 2.0", "skin": skin, "joint_nodes": nodes_in_order})
 
     anim, times, clip_fps, label, ignored = _animation_locals(gltf, animation, nodes_in_order, rest_local, fps, where)
