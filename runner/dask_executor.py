@@ -37,7 +37,7 @@ from pathlib import Path
 from . import types as T
 from .cache import Cache
 from .errors import KaguraError
-from .execute import (RSS_SAMPLER, NodeRecord, RunResult, cached_outputs, compute_keys, error_text,
+from .execute import (RSS_SAMPLER, NodeRecord, RunResult, cached_outputs, compute_keys, error_text, forced_nodes,
                       file_outputs_intact, new_records, run_node)
 from .progress import Reporter, current_node, current_run_info
 from .spec import Graph, Loc, NodeInstance
@@ -170,12 +170,9 @@ def plan_graphs(graphs: list[Graph], cache: Cache, *, force=()) -> Plan:
     tasks: dict[str, Task] = {}
     task_of: dict[tuple, str] = {}        # (graph index, node) -> key of the task that runs it
     results = []
-    force = set(force)
     for gi, graph in enumerate(graphs):
         order = graph.order()
-        unknown = force - set(order)
-        if unknown:
-            raise KeyError(f"--force: no node named {', '.join(sorted(unknown))}")
+        forced = forced_nodes(graph, force)      # the named nodes and their dependants
         keys = compute_keys(graph)
         records = new_records(graph, keys)
         result = RunResult(graph, records, keys, cache)
@@ -183,7 +180,7 @@ def plan_graphs(graphs: list[Graph], cache: Cache, *, force=()) -> Plan:
         for n in order:
             inst = graph.nodes[n]
             key = keys[n]
-            if n not in force and key not in tasks:
+            if n not in forced and key not in tasks:
                 hit, got = cached_outputs(inst, key, cache)
                 if hit:
                     if got is not None:
@@ -191,13 +188,13 @@ def plan_graphs(graphs: list[Graph], cache: Cache, *, force=()) -> Plan:
                     records[n].status = "cached"
                     continue
             # a forced node gets a task of its own: dask would hand back a result it still holds
-            task_key = key if n not in force else f"{key}-force-{uuid.uuid4().hex[:8]}"
+            task_key = key if n not in forced else f"{key}-force-{uuid.uuid4().hex[:8]}"
             task_of[(gi, n)] = task_key
             if task_key in tasks:
                 tasks[task_key].users.append((gi, n))
                 continue
             deps = list(dict.fromkeys(task_of[(gi, u)] for u in inst.upstream() if (gi, u) in task_of))
-            tasks[task_key] = Task(task_key, _node_desc(graph, inst, keys, n in force), deps, [(gi, n)])
+            tasks[task_key] = Task(task_key, _node_desc(graph, inst, keys, n in forced), deps, [(gi, n)])
     return Plan(tasks, results)
 
 

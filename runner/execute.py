@@ -36,7 +36,7 @@ from .io import regular_file
 from .progress import Reporter, current_node, current_run_info
 from .spec import Graph, NodeInstance, Ref
 
-__all__ = ["compute_keys", "NodeRecord", "RunResult", "run_local", "run_node", "FileDigests", "new_records",
+__all__ = ["compute_keys", "forced_nodes", "NodeRecord", "RunResult", "run_local", "run_node", "FileDigests", "new_records",
            "cached_outputs", "file_outputs_intact", "error_text", "RSS_SAMPLER", "check_paths", "regular_file"]
 
 STATUSES = ("ran", "cached", "failed", "skipped")
@@ -169,6 +169,15 @@ class RunResult:
             return self.outputs_of(r.node)[r.port]
         node, port = ref.rsplit(".", 1)
         return self.outputs_of(node)[port]
+
+    def __contains__(self, ref) -> bool:
+        """``"node.port" in result`` or a graph output name (not only a KeyError on lookup)."""
+        if not isinstance(ref, str):
+            return False
+        if ref in self.graph.outputs:
+            return True
+        node, _, port = ref.rpartition(".")
+        return node in self.graph.nodes and port in self.graph.nodes[node].type.outputs
 
     def failed(self) -> list[NodeRecord]:
         return [r for r in self.records.values() if r.status == "failed"]
@@ -322,6 +331,21 @@ def error_text(e: BaseException) -> tuple[str, str | None]:
     return f"{type(e).__name__}: {e}", traceback.format_exc()
 
 
+def forced_nodes(graph: Graph, force) -> set[str]:
+    """The nodes `force` names and everything downstream of them: a forced node's new outputs
+    would not change its dependants' keys (keys hash the inputs' keys, not their values), so
+    they are forced too, or they would serve results made from the old outputs."""
+    force = set(force)
+    order = graph.order()
+    unknown = force - set(order)
+    if unknown:
+        raise KeyError(f"--force: no node named {', '.join(sorted(unknown))}")
+    for n in order:             # topological: a node's upstream is decided before it
+        if any(u in force for u in graph.nodes[n].upstream()):
+            force.add(n)
+    return force
+
+
 def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: Reporter | None = None,
               keys: dict | None = None) -> RunResult:
     """Run `graph` on this machine; returns a RunResult with one record per node."""
@@ -330,10 +354,7 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
     order = graph.order()
     records = new_records(graph, keys)
     result = RunResult(graph, records, keys, cache)
-    force = set(force)
-    unknown = force - set(order)
-    if unknown:
-        raise KeyError(f"--force: no node named {', '.join(sorted(unknown))}")
+    force = forced_nodes(graph, force)
     # which nodes must run: not stored, forced, uncached type, or a written file gone/changed
     to_run = []
     live = set()

@@ -51,11 +51,13 @@ def test_second_run_executes_zero_nodes_and_one_param_reruns_its_descendants(tmp
     assert all({"status", "seconds", "key"} <= set(r) for r in report["nodes"])
 
 
-def test_force_reruns_one_node(tmp_path, cache_dir):
+def test_force_reruns_the_node_and_everything_downstream(tmp_path, cache_dir):
     p = graph(tmp_path, CHAIN)
     kagura.run(p, out=tmp_path / "o", cache=cache_dir)
     r = kagura.run(p, out=tmp_path / "o", cache=cache_dir, force=["ab"])
-    assert {n for n, s in statuses(r).items() if s == "ran"} == {"ab"}
+    # keys hash inputs' keys, not values: a dependant left cached would serve the old result
+    assert {n for n, s in statuses(r).items() if s == "ran"} == {"ab", "abc"}
+    assert "abc.value" in r and "ab.value" in r and "nope.value" not in r and "ab.nope" not in r and 0 not in r
 
 
 def test_failure_skips_dependants_and_finishes_the_rest(tmp_path, cache_dir):
