@@ -78,8 +78,11 @@ def _canonical_params(inst: NodeInstance, digests) -> dict:
         spec = inst.type.params[name]
         if spec.kind == "input_file" and value is not None:
             # content, not name: a moved or touched file does not rerun, an edited one does
+            def digest(v):
+                return {"file_digest": digests(v) if os.path.exists(v) else f"missing:{v}"}
+
             try:
-                out[name] = {"file_digest": digests(value) if os.path.exists(value) else f"missing:{value}"}
+                out[name] = [digest(v) for v in value] if isinstance(value, list) else digest(value)
             except InputError as e:
                 raise InputError(f"{inst.loc.file}:{inst.loc.line}: node {inst.name!r}, {name}: {e}") from None
         else:
@@ -291,8 +294,10 @@ def check_paths(graph: Graph, out_dir=None, write_outside=()) -> None:
     def files(kind):
         for inst in graph.nodes.values():
             for pname, ps in inst.type.params.items():
-                if ps.kind == kind and isinstance(inst.params.get(pname), str):
-                    yield inst, pname, inst.params[pname]
+                value = inst.params.get(pname)
+                for v in value if isinstance(value, list) else [value]:
+                    if ps.kind == kind and isinstance(v, str):
+                        yield inst, pname, v
 
     inputs = {os.path.realpath(graph.file): f"the graph file {graph.file}"} if graph.file else {}
     for inst, pname, value in files("input_file"):

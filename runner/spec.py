@@ -529,6 +529,8 @@ class _Loader:
         the very path the node writes."""
         if value is None or ps.kind == "value":
             return value
+        if isinstance(value, (list, tuple)):     # a list of files (list[str] with InputFile)
+            return [self._resolve_path(ps, v, doc, path, node, via) for v in value]
         if "\0" in str(value):
             self.err("a path cannot contain a NUL character", doc, path, node=node, port=ps.name, via=via)
             return str(value)

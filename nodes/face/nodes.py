@@ -59,7 +59,7 @@ def make_take(audio: Audio, capture: Track, song: SongInfo, *,
 
 
 @node("face.read_takes", version=1, output="takes")
-def read_takes(*, paths: Annotated[list[str], Param("voice files or folders of them; each voice's face capture "
+def read_takes(*, paths: Annotated[list[str], InputFile("voice files or folders of them; each voice's face capture "
                                                     "(<stem>.csv, <stem>_livelinkface.csv, <stem>.usda) lies "
                                                     "beside it")],
                song: Annotated[Literal["auto", "midi", "notes", "audio"],

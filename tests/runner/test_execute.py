@@ -263,3 +263,29 @@ def test_cache_key_covers_the_domain_modules_a_node_imports_without_importing_th
     assert nt.code_digest != before
     for name in [m for m in sys.modules if m.startswith("studio_pkg")]:
         del sys.modules[name]
+
+
+def test_a_list_of_input_files_is_keyed_by_every_files_content(tmp_path, cache_dir):
+    """face.read_takes-style parameters: list[str] with InputFile; each file is checked at load
+    and its content goes into the key."""
+    from kagura.runner import InputFile, node
+    from kagura.runner.spec import load_graph
+    from kagura.runner.execute import compute_keys
+    from typing import Annotated
+
+    @node("test.read_many", version=1, output="value")
+    def read_many(*, paths: Annotated[list[str], InputFile("files")]) -> float:
+        return float(sum(len(open(p).read()) for p in paths))
+
+    a, b = tmp_path / "a.txt", tmp_path / "b.txt"
+    a.write_text("one")
+    b.write_text("two")
+    g = tmp_path / "g.yaml"
+    g.write_text(f"kagura: 1\nnodes:\n  r: {{type: test.read_many, params: {{paths: [{a}, {b}]}}}}\n")
+    k1 = compute_keys(load_graph(g, {}, out_dir=tmp_path / "o"))["r"]
+    b.write_text("three")
+    k2 = compute_keys(load_graph(g, {}, out_dir=tmp_path / "o"))["r"]
+    assert k1 != k2
+    g.write_text(f"kagura: 1\nnodes:\n  r: {{type: test.read_many, params: {{paths: [{a}, {tmp_path / 'gone.txt'}]}}}}\n")
+    with pytest.raises(kagura.GraphError, match=r"g\.yaml:3: node 'r', 'paths': file not found: .*gone\.txt"):
+        load_graph(g, {}, out_dir=tmp_path / "o")
