@@ -30,6 +30,8 @@ __all__ = [
     "weight_effort",
     "motion_beats",
     "beats_from_motion",
+    "beat_interval_deviation",
+    "motion_periodicity",
     "time_to_beat",
     "beat_curve",
     "e_beat",
@@ -173,6 +175,99 @@ def beats_from_motion(we: np.ndarray, fps: float, bpm_range=(60.0, 180.0)) -> tu
     phase = float(phases[int(np.argmin(cost))])
     times = phase + period * np.arange(int(np.floor((t[-1] - phase) / period)) + 1)
     return 60.0 / period, times
+
+
+def beat_interval_deviation(motion_beat_frames: np.ndarray, fps: float, period_s: float) -> float:
+    """How far motion beats are from a steady pulse: the median of ``|interval - P| / P``.
+
+    Parameters
+    ----------
+    motion_beat_frames : np.ndarray [shape=(M,)]
+        From :func:`motion_beats`.
+    fps : float
+    period_s : float
+        The beat period ``P`` the motion beats were found with.
+
+    Returns
+    -------
+    dev : float
+        0 for motion beats on every period; 1 when fewer than 3 motion beats give no interval
+        to judge (no evidence of a pulse counts as none).
+    """
+    d = np.diff(np.asarray(motion_beat_frames, dtype=float)) / fps
+    if len(d) < 2:
+        return 1.0
+    return float(np.median(np.abs(d - period_s)) / period_s)
+
+
+def motion_periodicity(rotations: np.ndarray, fps: float, smooth_s: float = 0.0, period_s: float | None = None,
+                       check_smooth_s: float = 0.04, max_tempo_change: float = 0.02,
+                       bpm_range=(60.0, 180.0)) -> dict:
+    """Confidence that a motion has a steady beat of its own, and its tempo.
+
+    Parameters
+    ----------
+    rotations : np.ndarray [shape=(T, J, 4)]
+    fps : float
+    smooth_s : float
+        The library's Weight Effort smoothing; the motion is judged both raw and smoothed
+        (by ``check_smooth_s`` when ``smooth_s`` is 0), since mocap jitter and the smoothing
+        that removes it can each make or move a pulse.
+    period_s : float or None
+        The paired music's beat period (its median): the motion beats are judged against it.
+        None: against the motion's own tempo (:func:`beats_from_motion`) of each version.
+    check_smooth_s : float
+    max_tempo_change : float
+        Own tempi of the raw and smoothed motion further apart than this (relative) are an
+        octave or phase flip: confidence 0.
+    bpm_range : (float, float)
+
+    Returns
+    -------
+    result : dict
+        ``confidence`` in [0, 1]: ``1 - 2 max(dev_raw, dev_smoothed)`` clipped (dev from
+        :func:`beat_interval_deviation`), 0 on a tempo flip or no periodic movement;
+        ``bpm`` (the smoothed motion's own tempo, None without music when there is none),
+        ``bpm_raw``, ``bpm_smoothed``, ``dev_raw``, ``dev_smoothed``, ``reason`` (what the
+        confidence rests on, in words for a message).
+
+    Notes
+    -----
+    Not in the seed (its dances all had music and steady beats). Measured on the real clips
+    in ../shared (docs/dance_dj.md): CMU modern dances 0-0.2 (005_09's own tempo is 109 BPM
+    raw and 63 smoothed), Bandai walks 0.86-0.94, the Bandai kick 0 (no periodic movement),
+    the demo dances against their music 0.9-1.0; the library's threshold is 0.6.
+    """
+    s = smooth_s if smooth_s > 0 else check_smooth_s
+    out = {"bpm": None, "reason": ""}
+    devs = []
+    for key, sm in (("raw", 0.0), ("smoothed", s)):
+        we = weight_effort(rotations, fps, sm)
+        if period_s is None:
+            try:
+                bpm, _ = beats_from_motion(we, fps, bpm_range)
+            except InputError as e:
+                out.update({f"bpm_{key}": None, f"dev_{key}": 1.0, "confidence": 0.0, "reason": str(e)})
+                return out
+            p = 60.0 / bpm
+        else:
+            bpm, p = None, float(period_s)
+        bpm = None if bpm is None else float(bpm)
+        out[f"bpm_{key}"] = bpm
+        out[f"dev_{key}"] = beat_interval_deviation(motion_beats(we, fps, p), fps, p)
+        devs.append(out[f"dev_{key}"])
+    conf = float(np.clip(1.0 - 2.0 * max(devs), 0.0, 1.0))
+    if period_s is None:
+        a, b = out["bpm_raw"], out["bpm_smoothed"]
+        out["bpm"] = out["bpm_smoothed"] if smooth_s > 0 else a
+        if abs(a - b) > max_tempo_change * min(a, b):
+            conf = 0.0
+            out["reason"] = (f"its tempo is {a:.1f} BPM raw and {b:.1f} BPM smoothed ({s:g} s): "
+                             f"no steady beat of its own")
+    if not out["reason"]:
+        out["reason"] = f"its motion-beat intervals are {100 * max(devs):.0f} % off the period (median)"
+    out["confidence"] = conf
+    return out
 
 
 def time_to_beat(t: np.ndarray, beat_times: np.ndarray) -> np.ndarray:

@@ -20,7 +20,7 @@ from .library import clip_index, e_trans_block
 from .mixer import MasterClock, Mixer
 from .skeleton import clip_positions, floor_contact_height, foot_joints, pose_positions
 
-__all__ = ["beat_accuracy", "transition_quality", "foot_sliding",
+__all__ = ["beat_accuracy", "beat_sources", "transition_quality", "foot_sliding",
            "plot_weight_effort", "plot_beat_curve", "plot_pose_matrix", "plot_transition_matrix"]
 
 
@@ -38,7 +38,8 @@ def beat_accuracy(library, tolerance_s: float = 0.07) -> list[dict]:
     -------
     rows : list of dict
         ``clip, bpm_true, bpm_estimated, motion_beat_f, music_beat_f`` (the latter only when
-        the library's beats came from audio), ``n_motion_beats``.
+        the library's beats came from audio), ``n_motion_beats``, ``beat_source``,
+        ``beat_confidence`` and ``beat_fallback`` ("none", "music" or "free").
     """
     import mir_eval
 
@@ -53,12 +54,33 @@ def beat_accuracy(library, tolerance_s: float = 0.07) -> list[dict]:
                "bpm_estimated": float(library.bpm[c]),
                "motion_beat_f": float(mir_eval.beat.f_measure(truth, mb, tolerance_s)),
                "n_motion_beats": int(len(mb))}
-        src = library.meta.get("beat_source", ["?"] * len(library.clips))[c]
-        row["beat_source"] = src
+        used = beat_sources(library)[c]
+        src = used["beat_source"]
+        # which beats E_beat used: the motion's own, or the music's where those were weak
+        row.update({k: used[k] for k in ("beat_source", "beat_confidence", "beat_fallback")})
         if src not in ("metadata", "motion"):
             row["music_beat_f"] = float(mir_eval.beat.f_measure(truth, np.asarray(library.beat_times[c]), tolerance_s))
         rows.append(row)
     return rows
+
+
+def beat_sources(library) -> list[dict]:
+    """Per clip, which beats the library used and why (every clip, ground truth or not).
+
+    Returns
+    -------
+    rows : list of dict
+        ``clip``, ``beat_source`` (the music's source, "metadata", "motion" or "free"),
+        ``beat_confidence`` (of the motion's own beats), ``beat_fallback`` ("none", "music":
+        the motion beats are the music's, "free": cue points, no tempo), ``reason``.
+    """
+    meta = library.meta
+    n = len(library.clips)
+    return [{"clip": clip.name, "beat_source": (meta.get("beat_source") or ["?"] * n)[c],
+             "beat_confidence": (meta.get("beat_confidence") or [None] * n)[c],
+             "beat_fallback": (meta.get("beat_fallback") or [None] * n)[c] or "none",
+             "reason": (meta.get("beat_confidence_reason") or [""] * n)[c]}
+            for c, clip in enumerate(library.clips)]
 
 
 def foot_sliding(positions: np.ndarray, fps: float, feet, contact_height: float) -> float:

@@ -113,7 +113,8 @@ def track_music(y: np.ndarray, sr: int, name: str = "music", beats_per_bar: int 
 
 
 def build_library(clips, music=None, fps: float | None = None, joint_map: dict | None = None,
-                  smooth_s: float = 0.0, name: str = "library") -> dict:
+                  smooth_s: float = 0.0, name: str = "library", min_confidence: float = 0.6,
+                  free_cue_s: float = 0.5) -> dict:
     """Put clips on one skeleton and frame rate and analyse them (seed 5.4.1).
 
     Parameters
@@ -131,12 +132,29 @@ def build_library(clips, music=None, fps: float | None = None, joint_map: dict |
     smooth_s : float
         Weight Effort smoothing (seconds); 0.03-0.05 helps on noisy mocap.
     name : str
+    min_confidence : float
+        A clip's motion beats count when :func:`analysis.motion_periodicity` is at least this
+        confident of them. Below it the clip falls back: with music, its motion beats are the
+        music's beats (E_beat neutral, ``g = 1``); without, it plays free.
+    free_cue_s : float
+        A free clip's cue points (every this many seconds): rows of the transition table and
+        CUE targets, not a tempo (a free deck is never time-stretched by SYNC).
 
     Returns
     -------
     fields : dict
         ``MotionLibrary`` fields. ``beat_goodness[c][k]`` is the E_beat curve ``g`` of clip
-        ``c`` at its music beat ``k``.
+        ``c`` at its music beat ``k``. ``meta`` says per clip where its beats came from
+        (``beat_source``: the music's source, "metadata", "motion" or "free"), how sure the
+        motion's own beats are (``beat_confidence``, ``beat_confidence_reason``), what was
+        used where they are not (``beat_fallback``: None, "music" or "free") and how many
+        seconds of music beyond the motion's end were cut off (``music_trimmed_s``).
+
+    Notes
+    -----
+    A clip's music must not outlast its motion (the decks would hold a frozen last pose):
+    music beats after the clip's last frame are dropped, and a clip left with fewer than 2
+    beats of its music is refused.
 
     Raises
     ------
@@ -159,32 +177,61 @@ def build_library(clips, music=None, fps: float | None = None, joint_map: dict |
     ref = clips[0]
     fps = float(fps or ref.fps)
     out_clips, bpm, beat_times, downbeats, wes, mbs, goods, sources = [], [], [], [], [], [], [], []
+    confs, reasons, fallbacks, trimmed = [], [], [], []
     for c, m in zip(clips, music):
         c = c if c is ref else map_to_skeleton(c, ref, joint_map if joint_map else None)
         c = resample(c, fps)
         we = analysis.weight_effort(c.rotations, fps, smooth_s)
         given = m is not None
         m = m or clip_music(c)
+        duration = (len(c.rotations) - 1) / fps
+        fallback, cut = None, 0.0
         if m is not None:
             beats = np.asarray(m["beat_times"], dtype=float)
+            end = max(float(m.get("duration") or 0.0), float(beats[-1]) if len(beats) else 0.0)
+            cut = max(end - duration, 0.0)
+            beats = beats[beats <= duration + 1e-9]
             if len(beats) < 2:
-                raise InputError(f"{name}: clip {c.name!r}: its music has {len(beats)} beats; at least 2 are needed")
+                raise InputError(f"{name}: clip {c.name!r}: its music has {len(beats)} beats within the motion's "
+                                 f"{duration:.2f} s; at least 2 are needed")
             tempo = float(m.get("bpm") or regular_bpm(beats))
             db = np.asarray(m.get("downbeat_times", beats[::4]), dtype=float)
+            db = db[db <= duration + 1e-9]
             sources.append(str(m.get("source") or "audio") if given else "metadata")
+            own = analysis.motion_periodicity(c.rotations, fps, smooth_s, period_s=float(np.median(np.diff(beats))))
+            if own["confidence"] < min_confidence:
+                fallback = "music"
         else:
-            try:
+            own = analysis.motion_periodicity(c.rotations, fps, smooth_s)
+            if own["confidence"] >= min_confidence:
                 tempo, beats = analysis.beats_from_motion(we, fps)
-            except InputError as e:
-                raise InputError(f"{name}: clip {c.name!r}: {e}") from None
+                tempo = float(tempo)
+                sources.append("motion")
+            else:
+                # no guessed tempo: cue points only, and SYNC leaves the deck at its own speed
+                fallback = "free"
+                beats = np.arange(0.0, duration + 1e-9, free_cue_s)
+                if len(beats) < 2:
+                    raise InputError(f"{name}: clip {c.name!r} ({duration:.2f} s) is shorter than two cue points")
+                tempo = 60.0 / free_cue_s
+                sources.append("free")
             db = beats[::4]
-            sources.append("motion")
         period = np.diff(beats)
         # per-frame beat period, for music whose tempo drifts
         t = np.arange(len(we)) / fps
         per = np.interp(t, 0.5 * (beats[1:] + beats[:-1]), period) if len(period) > 1 else np.full(len(t), period[0])
-        mb = analysis.motion_beats(we, fps, per)
-        g = analysis.beat_curve(beats, mb / fps, beats)
+        if fallback is None:
+            mb = analysis.motion_beats(we, fps, per)
+            g = analysis.beat_curve(beats, mb / fps, beats)
+        else:
+            # the motion's own beats are not to be trusted: its beats are the music's (or none
+            # at all), and E_beat does not favour or penalise any of its cue points
+            mb = np.round(beats * fps).astype(np.int64) if fallback == "music" else np.zeros(0, np.int64)
+            g = np.ones(len(beats))
+        confs.append(round(float(own["confidence"]), 4))
+        reasons.append(own["reason"])
+        fallbacks.append(fallback)
+        trimmed.append(round(cut, 4))
         out_clips.append(c)
         bpm.append(tempo)
         beat_times.append(beats)
@@ -196,7 +243,9 @@ def build_library(clips, music=None, fps: float | None = None, joint_map: dict |
             "downbeat_times": downbeats, "weight_effort": wes, "motion_beats": mbs,
             "beat_goodness": goods,
             "meta": {"fps": fps, "height": skeleton_height(ref), "smooth_s": smooth_s,
-                     "beat_source": sources, "sigma_beats": 0.1}}
+                     "beat_source": sources, "beat_confidence": confs, "beat_confidence_reason": reasons,
+                     "beat_fallback": fallbacks, "min_confidence": min_confidence, "music_trimmed_s": trimmed,
+                     "sigma_beats": 0.1}}
 
 
 def clip_index(library, clip) -> int:

@@ -169,6 +169,7 @@ class Deck:
         self.playing = False
         self.speed = 1.0
         self.synced = False
+        self.free = False
         self.rate = 0.0
         self._anchor_yaw = quat.identity()
         self._anchor_t = np.zeros(3)
@@ -184,9 +185,13 @@ class Deck:
             self.load(clip, beat_times)
 
     # ---------------------------------------------------------------- controls
-    def load(self, clip, beat_times=None, beat: int = 0, clip_index=None) -> None:
-        """Put a clip on the deck, paused, at beat ``beat``."""
+    def load(self, clip, beat_times=None, beat: int = 0, clip_index=None, free: bool = False) -> None:
+        """Put a clip on the deck, paused, at beat ``beat``.
+
+        ``free``: the clip has no beat of its own or of music (a library's ``beat_fallback``
+        "free"); its beat times are cue points, and SYNC leaves it at its own speed."""
         self.clip = clip
+        self.free = bool(free)
         self.clip_index = clip_index
         bt = beat_times if beat_times is not None else ((clip.meta or {}).get("music") or {}).get("beat_times")
         self.beats = None if bt is None else np.asarray(bt, dtype=float)
@@ -231,6 +236,7 @@ class Deck:
         self.speed = float(value)
 
     def sync(self, on: bool = True) -> None:
+        """Phase-lock to the master clock; a free clip (no beat to lock) keeps its own speed."""
         self._need()
         if on and self.beats is None:
             raise InputError(f"deck {self.name}: clip {self.clip.name!r} has no beat grid to sync")
@@ -334,7 +340,7 @@ class Deck:
             self.rate = 0.0
             return
         rate = self.speed
-        if self.synced and clock is not None and self.beats is not None:
+        if self.synced and clock is not None and self.beats is not None and not self.free:
             b = self.beat()
             k = int(np.clip(np.floor(b), 0, len(self.beats) - 2))
             clip_bps = 1.0 / (self.beats[k + 1] - self.beats[k])
@@ -420,7 +426,8 @@ class Mixer:
 
         c = clip_index(self.library, clip)
         d = self.deck(deck)
-        d.load(self.library.clips[c], self.library.beat_times[c], beat, clip_index=c)
+        free = (self.library.meta.get("beat_fallback") or [None] * (c + 1))[c] == "free"
+        d.load(self.library.clips[c], self.library.beat_times[c], beat, clip_index=c, free=free)
         if self.table is not None:
             d.set_loop(*self.best_loop(c))
 

@@ -134,22 +134,27 @@ def beat_track(audio: list[Audio], *,
     return [track_music(a.samples, a.sr, name=a.name, beats_per_bar=beats_per_bar) for a in audio]
 
 
-@node("motion.library", version=1, output="library")
+@node("motion.library", version=2, output="library")
 def library(clips: list[MotionClip], songs: list[SongInfo] | None = None, *,
             fps: Annotated[float | None, Param("common frame rate (default: the first clip's)", gt=0)] = None,
             joint_map: Annotated[dict | None, Param("{clip joint: library joint} for clips on another skeleton")] = None,
             smooth_s: Annotated[float, Param("Weight Effort smoothing (s); 0.03-0.05 for noisy mocap", ge=0)] = 0.0,
             name: Annotated[str, Param("library name")] = "library",
+            min_confidence: Annotated[float, Param("motion beats below this confidence fall back to the music's "
+                                                   "beats, or to free play without music", ge=0, le=1)] = 0.6,
             ) -> MotionLibrary:
     """Put dances on one skeleton and frame rate; Weight Effort, motion beats and the E_beat curve of each.
 
     Each clip's music beats come from `songs` (same order as `clips`), else from the clip's
-    metadata, else from its own motion (a tempo from Weight Effort's autocorrelation).
+    metadata, else from its own motion (a tempo from Weight Effort's autocorrelation) when that
+    is steady enough (`min_confidence`), else the clip plays free (cue points, no tempo). Music
+    beats after a clip's last frame are dropped. `meta` says which was used.
     """
     from .library import build_library
 
     music = None if songs is None else [song_music(s) for s in songs]
-    return MotionLibrary(**build_library(clips, music, fps=fps, joint_map=joint_map, smooth_s=smooth_s, name=name))
+    return MotionLibrary(**build_library(clips, music, fps=fps, joint_map=joint_map, smooth_s=smooth_s, name=name,
+                                       min_confidence=min_confidence))
 
 
 @node("motion.transition_table", version=1, output="table")
@@ -194,7 +199,7 @@ class Evaluation(NamedTuple):
     report: File
 
 
-@node("motion.evaluate", version=1)
+@node("motion.evaluate", version=2)
 def evaluate(library: MotionLibrary, table: TransitionTable, *,
              n_trials: Annotated[int, Param("random transitions per method", ge=1)] = 200,
              fade_beats: Annotated[float, Param("crossfade length in beats", gt=0)] = 1.0,
@@ -235,13 +240,17 @@ def evaluate(library: MotionLibrary, table: TransitionTable, *,
     beat_note = (f"Motion-beat F-measure (±{1000 * tolerance_s:.0f} ms) mean "
                  f"{np.mean([r['motion_beat_f'] for r in beats]):.3f} over {len(beats)} clip(s) with true beats"
                  if beats else "No clip has true beats (meta['music']): beat accuracy not measured")
+    used = ev.beat_sources(library)
+    used_note = "Beats used: " + ", ".join(
+        f"{u['clip']} {u['beat_source']}" + (" (motion beats: the music's)" if u["beat_fallback"] == "music" else "")
+        + (f" (confidence {u['beat_confidence']:.2f})" if u["beat_confidence"] is not None else "") for u in used)
     notes = (f"{q['n_trials']} transitions per method, crossfade {fade_beats:g} beat(s); source clips' own foot "
              f"sliding {q['source_foot_slide']:.2f} cm/s (contact below {q['contact_height']:.1f} cm). "
-             + beat_note + (f"; music beat tracking F mean {np.mean(music_f):.3f}" if music_f else ""))
+             + beat_note + (f"; music beat tracking F mean {np.mean(music_f):.3f}" if music_f else "") + ". " + used_note)
     tab = Table(title="DanceDJ transition quality (pose jump in cm, foot sliding in cm/s)",
                 columns=["picked by", "pose jump", "± std", "foot slide", "± std", "slide, no foot lock"],
                 rows=rows, notes=notes)
-    doc = {"beat_accuracy": beats, "transition_quality": {k: v for k, v in q.items() if k != "trials"},
+    doc = {"beat_accuracy": beats, "beats_used": used, "transition_quality": {k: v for k, v in q.items() if k != "trials"},
            "transition_quality_no_foot_lock": {k: v for k, v in q_nolock.items() if k != "trials"},
            "figures": sorted(str(p) for p in fig.glob("*.png"))}
     with atomic_path(report) as tmp:

@@ -152,8 +152,8 @@ REAL_LIBRARIES = {"cmu": ["cmu_005_02", "cmu_005_05", "cmu_005_09"],
 def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
     """Issue 13's crossfade figures on the real clips of ../shared/data/bvh (none without it).
 
-    Per library (CMU subject 5, Bandai Namco: three clips each, their motion's own beats or free
-    play), ``n_trials`` transitions rendered by the mixer (1-beat fades, foot lock on) from the
+    Per library (CMU subject 5, Bandai Namco: three clips each, their motion's own beats where
+    :func:`analysis.motion_periodicity` trusts them, else free play: cue points every 0.5 s), ``n_trials`` transitions rendered by the mixer (1-beat fades, foot lock on) from the
     same random (source clip, beat) for ranked (E_trans) and random cues: pose jump, stance-foot
     jump, foot slide in the fade against the source clips', and the fastest joint of each fade
     frame over the faster deck's fastest joint then. The headline keys are the CMU library's."""
@@ -171,8 +171,8 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
         try:
             lib = MotionLibrary(**build_library(clips, smooth_s=0.04, name=lib_name))
         except InputError as e:
-            # a clip without a steady beat of its own (the Bandai kick) has no grid to cue on
-            # until the free-play fallback exists; say so in the figures rather than stop
+            # a library that still cannot be built is reported, not a crash (clips without a
+            # steady beat of their own play free since issue 13's third round: the Bandai kick)
             out[f"real_{lib_name}_skipped"] = str(e)
             continue
         tab = TransitionTable(**transition_table(lib))
@@ -192,6 +192,7 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
             k + "fade_foot_slide_cm_s": round(m["e_trans"]["foot_slide_mean"], 2),
             k + "source_foot_slide_cm_s": round(q["source_foot_slide"], 2),
             k + "beat_source": ",".join(lib.meta["beat_source"]),
+            k + "beat_confidence": lib.meta["beat_confidence"],
             k + "s": round(time.perf_counter() - t0, 1),
         })
     if "real_cmu_transitions" in out:

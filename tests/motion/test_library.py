@@ -124,9 +124,11 @@ def test_transition_table_and_candidates(demo_lib, demo_table):
 def test_cmu_dances_analyse(tmp_path):
     clips = [MotionClip(**read_bvh(shared_bvh(n))) for n in ("cmu_005_02.bvh", "cmu_005_05.bvh", "cmu_005_09.bvh")]
     lib = MotionLibrary(**build_library(clips, smooth_s=0.04, name="cmu"))
-    assert lib.meta["beat_source"] == ["motion"] * 3      # no music: tempo from the motion
+    # no music, and modern dance without a steady pulse of its own: free play, not a guessed tempo
+    assert lib.meta["beat_source"] == ["free"] * 3 and lib.meta["beat_fallback"] == ["free"] * 3
+    assert all(c < lib.meta["min_confidence"] for c in lib.meta["beat_confidence"])
     for c in range(3):
-        assert 60 <= lib.bpm[c] <= 180 and len(lib.motion_beats[c]) >= 3
+        assert np.allclose(np.diff(lib.beat_times[c]), 0.5) and len(lib.motion_beats[c]) == 0
     tab = TransitionTable(**transition_table(lib))
     assert np.isfinite(tab.pose_distance).all() and tab.pose_scale > 0
     assert candidates(tab, 0, 2, 1, k=3)
