@@ -122,7 +122,7 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
     w1, w2 : float
         E_trans weights for the "e_trans" method ("e_pose" uses 0, 1).
     feet : list of int or None
-        Foot joints (:func:`skeleton.foot_joints` by default).
+        Foot joints (default: the library's ``meta["feet"]``, else :func:`skeleton.foot_joints`).
     foot_lock : bool
         The mixer's stance-foot lock during crossfades (on in the product; off measures
         what the transition choice alone does).
@@ -140,7 +140,7 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
     C = len(library.clips)
     if C < 2:
         raise InputError("transition quality needs at least two clips")
-    feet = foot_joints(library.clips[0].joint_names) if feet is None else list(feet)
+    feet = foot_joints(library.clips[0].joint_names, library.meta.get("feet")) if feet is None else list(feet)
     contact = floor_contact_height(library.clips, feet)
     fps = library.meta["fps"]
     nbeats = [len(b) for b in library.beat_times]

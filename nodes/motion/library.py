@@ -16,8 +16,11 @@ from __future__ import annotations
 import numpy as np
 
 from kagura.runner.errors import InputError
-from . import analysis
-from .skeleton import check_clip, clip_positions, map_to_skeleton, resample, skeleton_height
+from pathlib import Path
+
+from . import analysis, retarget
+from .skeleton import (check_clip, clip_positions, foot_joints, map_to_skeleton, resample, skeleton_difference,
+                       skeleton_height)
 
 __all__ = ["song_music", "clip_music", "regular_bpm", "track_music", "build_library", "transition_table", "e_trans_block", "candidates",
            "timeline", "clip_index"]
@@ -114,7 +117,7 @@ def track_music(y: np.ndarray, sr: int, name: str = "music", beats_per_bar: int 
 
 def build_library(clips, music=None, fps: float | None = None, joint_map: dict | None = None,
                   smooth_s: float = 0.0, name: str = "library", min_confidence: float = 0.6,
-                  free_cue_s: float = 0.5) -> dict:
+                  free_cue_s: float = 0.5, profile=None, feet=None) -> dict:
     """Put clips on one skeleton and frame rate and analyse them (seed 5.4.1).
 
     Parameters
@@ -128,7 +131,15 @@ def build_library(clips, music=None, fps: float | None = None, joint_map: dict |
     fps : float or None
         Common frame rate (the first clip's when None); other clips are resampled.
     joint_map : dict or None
-        ``{clip joint: library joint}`` applied to clips whose skeleton differs.
+        ``{clip joint: library joint}`` applied to clips whose skeleton differs (renaming only:
+        rest orientations must agree). Without it, a clip on another skeleton is retargeted
+        (:func:`retarget.retarget`, bone directions, leg-length scale, the library's floor)
+        when skeleton profiles fit both, else refused listing the differing joints.
+    profile : dict, str or None
+        The library skeleton's profile (:mod:`retarget`; None: detected from the joint names).
+    feet : list of str or None
+        Foot joints (default: the profile's, else names ending in "foot"), kept in
+        ``meta["feet"]`` for the mixer's foot lock and the evaluation.
     smooth_s : float
         Weight Effort smoothing (seconds); 0.03-0.05 helps on noisy mocap.
     name : str
@@ -178,7 +189,18 @@ def build_library(clips, music=None, fps: float | None = None, joint_map: dict |
     fps = float(fps or ref.fps)
     out_clips, bpm, beat_times, downbeats, wes, mbs, goods, sources = [], [], [], [], [], [], [], []
     confs, reasons, fallbacks, trimmed = [], [], [], []
+    if isinstance(profile, (str, Path)):
+        profile = retarget.load_profile(profile)
+    ref_profile = profile or retarget.detect_profile(ref.joint_names)
+    if feet is None:
+        feet = ref_profile["feet"] if ref_profile else [ref.joint_names[j] for j in foot_joints(ref.joint_names)]
+    foot_joints(ref.joint_names, list(feet))   # names that are not in the skeleton are an error now
+    retargeted = []
     for c, m in zip(clips, music):
+        if c is not ref and not joint_map and skeleton_difference(c, ref) and ref_profile is not None \
+                and retarget.detect_profile(c.joint_names) is not None:
+            c = retarget.retarget(c, ref, target_profile=ref_profile)
+            retargeted.append(c.name)
         c = c if c is ref else map_to_skeleton(c, ref, joint_map if joint_map else None)
         c = resample(c, fps)
         we = analysis.weight_effort(c.rotations, fps, smooth_s)
@@ -245,6 +267,8 @@ def build_library(clips, music=None, fps: float | None = None, joint_map: dict |
             "meta": {"fps": fps, "height": skeleton_height(ref), "smooth_s": smooth_s,
                      "beat_source": sources, "beat_confidence": confs, "beat_confidence_reason": reasons,
                      "beat_fallback": fallbacks, "min_confidence": min_confidence, "music_trimmed_s": trimmed,
+                     "profile": ref_profile["name"] if ref_profile else None, "feet": list(feet),
+                     "retargeted": retargeted,
                      "sigma_beats": 0.1}}
 
 

@@ -386,7 +386,8 @@ class Mixer:
         self.offsets = np.asarray(skeleton.offsets, dtype=float)
         self.foot_lock = bool(foot_lock)
         if self.foot_lock:
-            self.feet = list(feet) if feet is not None else foot_joints(skeleton.joint_names)
+            self.feet = list(feet) if feet is not None else foot_joints(
+                skeleton.joint_names, (library.meta.get("feet") if library is not None else None))
             if contact_height is None:
                 contact_height = floor_contact_height(library.clips if library is not None else [skeleton], self.feet)
             self.contact_height = float(contact_height)

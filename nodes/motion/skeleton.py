@@ -249,10 +249,18 @@ def joint_index(clip, name: str) -> int:
                          f"{', '.join(clip.joint_names[:12])}{' ...' if len(clip.joint_names) > 12 else ''}") from None
 
 
-def foot_joints(joint_names) -> list[int]:
-    """Ankle joints: names ending in "foot" once a side marker is set aside (case-insensitive):
-    LeftFoot, CC_Base_L_Foot, Foot_L (Bandai Namco), mixamorig:RightFoot, foot.r."""
+def foot_joints(joint_names, names=None) -> list[int]:
+    """Ankle joints: ``names`` when given (a skeleton profile's or the user's), else names ending
+    in "foot" once a side marker is set aside (case-insensitive): LeftFoot, CC_Base_L_Foot,
+    Foot_L (Bandai Namco), mixamorig:RightFoot, foot.r."""
     import re
+
+    if names:
+        joint_names = list(joint_names)
+        missing = [n for n in names if n not in joint_names]
+        if missing:
+            raise InputError(f"foot joints {missing} are not in the skeleton; joints: {', '.join(joint_names[:12])} ...")
+        return [joint_names.index(n) for n in names]
 
     side = re.compile(r"[_.\- ]?(l|r|left|right)$")
     idx = [j for j, n in enumerate(joint_names) if side.sub("", n.lower()).endswith("foot") or n.lower().endswith("foot")]
