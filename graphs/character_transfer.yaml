@@ -54,6 +54,8 @@ nodes:
             params: {path: character_transfer/character_rig.usda, preview: true}}
   write_dt: {type: usd.write_rig, inputs: {rig: dt.rig, regions: segment.regions},
             params: {path: character_transfer/character_rig_dt.usda, preview: false}}
+  # the CT rig for sculpting tools: one OBJ per shape
+  write_obj: {type: mesh.write_obj, inputs: {rig: ct.rig}, params: {folder: character_transfer/character_rig_obj}}
   validate: {type: usd.validate, inputs: {stage: write.stage}}
 outputs:
   rig: write.stage

@@ -27,6 +27,7 @@ class Mesh:
         quads/n-gons, so per-polygon data (and the original topology) can be written back.
     face_counts, face_indices : np.ndarray or None
         the original polygon topology (USD's faceVertexCounts / faceVertexIndices).
+    meta : dict, e.g. ``meters_per_unit`` (the length unit of `points`) and ``source`` (the file)
     """
 
     points: np.ndarray
@@ -35,6 +36,7 @@ class Mesh:
     tri_to_face: np.ndarray | None = None
     face_counts: np.ndarray | None = None
     face_indices: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
 
     @property
     def n_vertices(self) -> int:

@@ -21,28 +21,46 @@ Repair = Annotated[Literal["error", "drop_degenerate"],
 
 
 # --------------------------------------------------------------------------- readers
-@node("mesh.read_mesh", version=1, output="mesh")
-def read_mesh(*, path: Annotated[str, InputFile("an .obj or .ply mesh")], repair: Repair = "error") -> Mesh:
-    """Read a triangle mesh from OBJ/PLY (quads and n-gons fan-triangulated)."""
-    from .meshio import read_mesh_file
-
-    pts, tri, _ = read_mesh_file(path, repair=repair)
-    return Mesh(points=pts, triangles=tri, name=str(path).rsplit("/", 1)[-1])
+UnitName = Literal["m", "cm", "mm", "in", "ft"]
+Units = Annotated[UnitName, Param("length unit of the file's coordinates (OBJ and PLY carry none)")]
 
 
-@node("mesh.read_rig", version=1, output="rig")
-def read_rig(*, folder: Annotated[str, InputDir("folder with one .obj/.ply per shape (hashed by names and "
-                                                "content: an edited sculpt reruns the reader)")],
+def _units_of(obj) -> str:
+    """The unit name of a Mesh or Rig ("cm" when none is recorded)."""
+    from .meshio import meters_per_unit_of, unit_name
+
+    return unit_name(meters_per_unit_of(obj))
+
+
+@node("mesh.read_mesh", version=2, output="mesh")
+def read_mesh(*, path: Annotated[str, InputFile("an .obj or .ply mesh")], repair: Repair = "error",
+              units: Units = "cm") -> Mesh:
+    """Read a mesh from OBJ/PLY (quads and n-gons fan-triangulated; an OBJ's polygons kept)."""
+    from .meshio import UNITS, load_mesh
+
+    return load_mesh(path, repair=repair, meters_per_unit=UNITS[units])
+
+
+@node("mesh.read_rig", version=2, output="rig")
+def read_rig(target: Mesh | None = None, *,
+             folder: Annotated[str, InputDir("folder with one .obj/.ply per shape (hashed by names and "
+                                             "content: an edited sculpt reruns the reader)")],
              neutral: Annotated[str, Param("file stem of the neutral mesh")] = "neutral",
              names: Annotated[list[str] | None, Param("blendshapes to read, in order; None: every other "
                                                       "file")] = None,
-             repair: Repair = "error") -> Rig:
-    """Read a blendshape rig from a folder of OBJ/PLY files (one per shape, same topology)."""
-    from .meshio import read_rig_folder
+             repair: Repair = "error",
+             units: Annotated[UnitName | None,
+                              Param("length unit of the files; None: the target's, else cm")] = None) -> Rig:
+    """Read a blendshape rig from a folder of OBJ/PLY files (one per shape, same topology).
 
-    pts, tri, shape_names, offsets = read_rig_folder(folder, neutral=neutral, names=names, repair=repair)
-    return Rig(neutral=Mesh(points=pts, triangles=tri, name=neutral), names=shape_names, offsets=offsets,
-               meta={"source": str(folder)})
+    With `target` (the mesh the shapes were sculpted on: artist examples) the folder need
+    not hold a neutral, the target's is used; a neutral it holds that is not the target's is
+    an error naming both files and how far they differ.
+    """
+    from .meshio import UNITS, read_rig as read_folder
+
+    return read_folder(folder, neutral=neutral, names=names, repair=repair, base=target,
+                       meters_per_unit=None if units is None else UNITS[units])
 
 
 @node("mesh.read_regions", version=1, output="regions")
@@ -57,7 +75,7 @@ def read_regions(*, path: Annotated[str, InputFile("JSON/YAML: {region name: [tr
 
 # --------------------------------------------------------------------------- USD readers and writer
 # named usd.* since they read and write USD; declared here because they are mesh I/O (see usdrig.py)
-@node("usd.read_mesh", version=1, output="mesh")
+@node("usd.read_mesh", version=2, output="mesh")
 def usd_read_mesh(*, path: Annotated[str, InputFile("a .usd/.usda/.usdc file")],
               prim: Annotated[str, Param("path of the Mesh prim; empty: the first Mesh")] = "",
               repair: Repair = "error") -> Mesh:
@@ -67,7 +85,7 @@ def usd_read_mesh(*, path: Annotated[str, InputFile("a .usd/.usda/.usdc file")],
     return read_usd_mesh(path, prim=prim, repair=repair)
 
 
-@node("usd.read_rig", version=1, output="rig")
+@node("usd.read_rig", version=2, output="rig")
 def usd_read_rig(*, path: Annotated[str, InputFile("a .usd/.usda/.usdc file with UsdSkel BlendShapes")],
              prim: Annotated[str, Param("path of the Mesh prim; empty: the first with blendshapes")] = "",
              repair: Repair = "error") -> Rig:
@@ -77,23 +95,45 @@ def usd_read_rig(*, path: Annotated[str, InputFile("a .usd/.usda/.usdc file with
     return read_usd_rig(path, prim=prim, repair=repair)
 
 
-@node("usd.write_rig", version=1, output="stage")
+@node("usd.write_rig", version=2, output="stage")
 def usd_write_rig(rig: Rig, regions: Regions | None = None, *,
               path: Annotated[str, OutputFile("the .usda/.usdc to write")] = "rig.usda",
               preview: Annotated[bool, Param("add an animation that plays every blendshape in turn")] = True,
               fps: Annotated[float, Param("frames per second of the preview", gt=0)] = 24.0,
-              meters_per_unit: Annotated[float, Param("stage metersPerUnit (0.01: cm)", gt=0)] = 0.01,
-              sparse: Annotated[bool, Param("write only the moving points of each blendshape")] = False) -> Stage:
-    """Write a rig as a UsdSkel stage: neutral, every blendshape, regions as a face primvar."""
+              meters_per_unit: Annotated[float | None, Param("stage metersPerUnit; None: the rig's unit (cm when "
+                                                             "it has none)", gt=0)] = None,
+              sparse: Annotated[bool | None, Param("write only the moving points of each blendshape "
+                                                   "(pointIndices); None: where that is smaller")] = None
+              ) -> Stage:
+    """Write a rig as a UsdSkel stage: neutral (its polygons kept), every blendshape, regions as
+    a face primvar."""
     from .usdrig import write_rig_stage
 
     labels = names = None
     depth = 0
     if regions is not None:
         labels, names, depth = regions.labels, regions.names, regions.depth
+    rep = {}
     write_rig_stage(path, rig, regions=labels, region_names=names, region_depth=depth, preview=preview, fps=fps,
-                    meters_per_unit=meters_per_unit, sparse=sparse, prov=provenance())
+                    meters_per_unit=meters_per_unit, sparse=sparse, prov=provenance(), report=rep)
+    note(f"{path}: {len(rig.names)} blendshapes, {rep['polygons']} faces ({rep['triangles']} triangles), "
+         + (f"sparse: {rep['stored_offsets']} of {rep['dense_offsets']} offsets stored "
+            f"({100 * rep['stored_offsets'] / max(rep['dense_offsets'], 1):.1f}%), " if rep["sparse"] else "dense, ")
+         + f"{rep['bytes'] / 1e6:.2f} MB")
     return Stage(str(path))
+
+
+@node("mesh.write_obj", version=1, output="neutral")
+def write_obj(rig: Rig, *,
+              folder: Annotated[str, OutputFile("folder to write one .obj per shape into")] = "rig_obj",
+              neutral: Annotated[str, Param("name the neutral is written under")] = "neutral") -> File:
+    """Write a rig as OBJ files for sculpting tools: the neutral and one file per blendshape,
+    polygons kept (mesh.read_rig reads the folder back). Returns the neutral's file."""
+    from .meshio import write_obj_rig
+
+    paths = write_obj_rig(folder, rig, neutral=neutral)
+    note(f"{folder}: {len(paths)} OBJ files ({paths[0].stat().st_size * len(paths) / 1e6:.1f} MB)")
+    return File(str(paths[0]))
 
 
 # --------------------------------------------------------------------------- demo assets
@@ -105,7 +145,7 @@ class DemoAssets(NamedTuple):
     hand_regions: Regions
 
 
-@node("mesh.demo_assets", version=1)
+@node("mesh.demo_assets", version=2)
 def demo_assets(*, seed: Annotated[int, Param("seed of the target's triangulation jitter", ge=0)] = 0,
                 target_spacing: Annotated[float | None, Param("target triangulation spacing in (u, v) "
                                                               "units; smaller = more vertices", gt=0)] = None
@@ -119,9 +159,10 @@ def demo_assets(*, seed: Annotated[int, Param("seed of the target's triangulatio
     from . import demo
 
     d = demo.make_demo(seed=seed, target_spacing=target_spacing)
-    source = Rig(neutral=Mesh(points=d["source_points"], triangles=d["source_triangles"], name="human"),
+    cm = {"meters_per_unit": 0.01}
+    source = Rig(neutral=Mesh(points=d["source_points"], triangles=d["source_triangles"], name="human", meta=cm),
                  names=d["names"], offsets=d["source_offsets"], meta={"source": "demo human"})
-    target = Mesh(points=d["target_points"], triangles=d["target_triangles"], name="character")
+    target = Mesh(points=d["target_points"], triangles=d["target_triangles"], name="character", meta=dict(cm))
     artist = Rig(neutral=target, names=d["names"], offsets=d["artist_offsets"],
                  meta={"source": "demo artist", "relatives": demo.RELATIVES,
                        "default_training": list(demo.DEFAULT_TRAINING)})
@@ -130,57 +171,103 @@ def demo_assets(*, seed: Annotated[int, Param("seed of the target's triangulatio
 
 
 # --------------------------------------------------------------------------- correspondence, DT
-@node("mesh.correspondence", version=1, output="correspondence")
+@node("mesh.correspondence", version=2, output="correspondence")
 def correspondence(source: Rig, target: Mesh, markers: list | None = None, *,
-                   markers_file: Annotated[str | None, InputFile("YAML/JSON marker pairs [[source_vertex, "
-                                                                 "target_vertex], ...]")] = None,
+                   markers_file: Annotated[str | None, InputFile("marker pairs: lines source:target, or YAML/JSON "
+                                                                 "[[source_vertex, target_vertex], ...]")] = None,
                    method: Annotated[Literal["auto", "identity", "markers"],
-                                     Param("auto: identity when the topologies match, else markers")] = "auto",
+                                     Param("auto: identity when the vertices match (whatever the triangulation), "
+                                           "else markers")] = "auto",
+                   align: Annotated[Literal["auto", "similarity", "rigid", "none"],
+                                    Param("carry the source into the target's frame and scale from the markers (or "
+                                          "the shared vertices) first; auto: where that at least halves their "
+                                          "distance")] = "auto",
+                   fill: Annotated[bool, Param("give every unmatched target triangle its closest valid source "
+                                               "triangle")] = True,
                    iterations: Annotated[int, Param("deformation solves (the first without closest points)",
                                                     ge=1)] = 5,
                    max_distance: Annotated[float | None, Param("largest centroid distance of a pair; "
                                                                "None: 2.5 mean edge lengths", gt=0)] = None
                    ) -> Correspondence:
-    """Triangle correspondence source -> target (Sumner & Popovic 2004, sec. 5)."""
+    """Triangle correspondence source -> target (Sumner & Popovic 2004, sec. 5), after a
+    rigid or similarity alignment when the meshes are not in one frame and scale."""
     from . import correspondence as corr
     from .transfer import identity_pairs
 
+    sp_, tp = np.asarray(source.neutral.points), np.asarray(target.points)
     src_t, tgt_t = source.neutral.triangles, target.triangles
-    same = src_t.shape == tgt_t.shape and np.array_equal(src_t, tgt_t) \
-        and len(source.neutral.points) == len(target.points)
-    if method == "identity" or (method == "auto" and same):
-        if not same:
-            raise InputError(f"identity correspondence needs the same topology: the source has "
-                             f"{len(src_t)} triangles, the target {len(tgt_t)}")
-        return Correspondence(pairs=identity_pairs(len(tgt_t)), n_target=len(tgt_t), n_source=len(src_t),
-                              unmatched=0.0, method="identity")
-    lines, where = None, "markers"
-    if markers_file is not None:
-        m, lines = corr.read_markers(markers_file)
-        where = str(markers_file)
-    elif markers is not None:
-        m = np.asarray(markers, dtype=np.int64).reshape(-1, 2) if len(markers) else np.zeros((0, 2), np.int64)
+    Vs, Vt = len(sp_), len(tp)
+    exact = src_t.shape == tgt_t.shape and np.array_equal(src_t, tgt_t) and Vs == Vt
+    share = 1.0 if exact else (corr.shared_edge_share(src_t, tgt_t, Vt) if Vs == Vt else 0.0)
+    if method == "identity" and Vs != Vt:
+        raise InputError(f"identity correspondence needs the same vertices: the source has {Vs} vertices, "
+                         f"the target {Vt}")
+    # same vertex order: half the edges shared at least (other diagonals of the same polygons)
+    by_vertices = method == "identity" or (method == "auto" and share >= 0.5)
+    units = _units_of(target)
+    if by_vertices:
+        anchors, where, m = (sp_, tp), "the shared vertices", None
     else:
-        raise InputError("the topologies differ: give marker pairs (the markers input or markers_file)")
-    m = corr.check_markers(m, len(source.neutral.points), len(target.points), where=where, lines=lines)
-    pairs, unmatched, deformed = corr.marker_correspondence(
-        source.neutral.points, src_t, target.points, tgt_t, m, iterations=iterations, max_distance=max_distance)
-    note(f"correspondence: {len(pairs)} pairs, {100 * unmatched:.2f}% of target triangles unmatched")
+        lines, where = None, "markers"
+        if markers_file is not None:
+            m, lines = corr.read_markers(markers_file)
+            where = str(markers_file)
+        elif markers is not None:
+            m = np.asarray(markers, dtype=np.int64).reshape(-1, 2) if len(markers) else np.zeros((0, 2), np.int64)
+        else:
+            raise InputError(f"the meshes differ (source {Vs} vertices / {len(src_t)} triangles, target {Vt} / "
+                             f"{len(tgt_t)}, {100 * share:.0f}% of the edges shared): give marker pairs (the "
+                             "markers input or markers_file)")
+        m = corr.check_markers(m, Vs, Vt, where=where, lines=lines)
+        anchors = (sp_[m[:, 0]], tp[m[:, 1]])
+    alignment, (before, after) = corr.choose_alignment(*anchors, align, where=where)
+    meta = {"residual_before": before, "residual_after": after, "units": units, "shared_edges": share}
+    if alignment is not None:
+        note(f"alignment ({align}) from {where}: {corr.describe_alignment(alignment)}; RMS distance "
+             f"{before:.4g} -> {after:.4g} {units}")
+    if by_vertices:
+        if exact:
+            return Correspondence(pairs=identity_pairs(len(tgt_t)), n_target=len(tgt_t), n_source=len(src_t),
+                                  unmatched=0.0, method="identity", alignment=alignment,
+                                  meta={**meta, "unmatched_before_fill": 0.0})
+        pairs, deformed, kind = corr.vertex_identity_pairs(tp, src_t, tgt_t), tp, "vertices"
+    else:
+        src_aligned = sp_ if alignment is None else corr.apply_alignment(alignment, sp_)[0]
+        pairs, _, deformed = corr.marker_correspondence(src_aligned, src_t, tp, tgt_t, m, iterations=iterations,
+                                                        max_distance=max_distance, fill=False)
+        kind = "markers"
+        meta["markers"] = int(len(m))
+    before_fill = corr.unmatched_share(pairs, len(tgt_t))
+    if fill:
+        pairs, _ = corr.fill_unmatched(pairs, deformed, src_t, tp, tgt_t)
+    unmatched = corr.unmatched_share(pairs, len(tgt_t))
+    note(f"correspondence ({kind}): {len(pairs)} pairs, {100 * before_fill:.2f}% of target triangles unmatched"
+         + (f", {100 * unmatched:.2f}% after filling" if fill else ""))
     return Correspondence(pairs=pairs, n_target=len(tgt_t), n_source=len(src_t), unmatched=unmatched,
-                          method="markers", deformed_source=deformed, meta={"markers": int(len(m))})
+                          method=kind, deformed_source=None if kind == "vertices" else deformed,
+                          alignment=alignment, meta={**meta, "unmatched_before_fill": before_fill})
 
 
 def _check_corr(c: Correspondence | None, source: Rig, target: Mesh):
+    """The pairs of `c` and the source rig in the target's frame (its alignment applied)."""
+    from .correspondence import apply_alignment
     from .transfer import identity_pairs
 
     if c is None:
-        if len(source.neutral.triangles) != len(target.triangles):
-            raise InputError("no correspondence given and the topologies differ: add a mesh.correspondence node")
-        return identity_pairs(len(target.triangles))
+        if len(source.neutral.points) != len(target.points) or \
+                not np.array_equal(source.neutral.triangles, target.triangles):
+            raise InputError("no correspondence given and the meshes differ: add a mesh.correspondence node")
+        return identity_pairs(len(target.triangles)), source
     if c.n_target != len(target.triangles) or c.n_source != len(source.neutral.triangles):
         raise InputError(f"the correspondence pairs {c.n_target} target / {c.n_source} source triangles, but the "
                          f"meshes have {len(target.triangles)} / {len(source.neutral.triangles)}")
-    return c.pairs
+    if c.alignment is None:
+        return c.pairs, source
+    pts, offs = apply_alignment(c.alignment, source.neutral.points, source.offsets)
+    neutral = Mesh(points=pts, triangles=source.neutral.triangles, name=source.neutral.name,
+                   tri_to_face=source.neutral.tri_to_face, face_counts=source.neutral.face_counts,
+                   face_indices=source.neutral.face_indices)
+    return c.pairs, Rig(neutral=neutral, names=list(source.names), offsets=offs, meta=dict(source.meta))
 
 
 def _dt(source: Rig, target: Mesh, pairs, pins, on_progress=None):
@@ -197,7 +284,7 @@ def _dt(source: Rig, target: Mesh, pairs, pins, on_progress=None):
                                         solver, pairs, on_progress=on_progress)
 
 
-@node("mesh.deformation_transfer", version=1, output="rig")
+@node("mesh.deformation_transfer", version=2, output="rig")
 def deformation_transfer(rig: Rig, target: Mesh, correspondence: Correspondence | None = None, *,
                          pins: Annotated[list[int] | None, Param("target vertices held at rest; None: one per "
                                                                  "component where the source moves least")] = None
@@ -206,7 +293,7 @@ def deformation_transfer(rig: Rig, target: Mesh, correspondence: Correspondence 
     from .meshio import check_mesh
 
     check_mesh(target.points, target.triangles, where=f"target mesh {target.name!r}")
-    pairs = _check_corr(correspondence, rig, target)
+    pairs, rig = _check_corr(correspondence, rig, target)
     bar = progress.callback("deformation transfer", len(rig.names))
     t0 = time.perf_counter()
     solver, offsets = _dt(rig, target, pairs, pins, on_progress=bar)
@@ -243,14 +330,27 @@ def _training(training, examples: Rig) -> list:
 def _artist(examples: Rig, names: list, target: Mesh):
     """The artist's sculpts of the training expressions [shape=(M, V, 3)], checked against the target."""
     from .character import training_indices
+    from .meshio import same_points
     from .transfer import check_shapes
 
     ex_idx = training_indices(examples.names, names, where="artist examples")
     if examples.offsets.shape[1] != len(target.points):
         raise InputError(f"the artist examples have {examples.offsets.shape[1]} vertices but the target has "
                          f"{len(target.points)}; sculpt them on the target mesh")
+    if examples.neutral is not target:
+        # offsets from another neutral (the source's, a copy of an older target) would carry
+        # the difference of the two faces into every example
+        same_points(examples.neutral.points, target.points, units=_units_of(target),
+                    where_a=f"the artist examples' neutral {_where_mesh(examples.neutral, examples)}",
+                    where_b=f"the target mesh {_where_mesh(target)}")
     check_shapes(target.points, examples.offsets, examples.names, what="artist examples")
     return examples.offsets[ex_idx]
+
+
+def _where_mesh(mesh: Mesh, rig: Rig | None = None) -> str:
+    """How messages name a mesh: its file, else its rig's, else its name."""
+    src = mesh.meta.get("source") or (rig.meta.get("source") if rig is not None else None)
+    return f"({src})" if src else repr(mesh.name)
 
 
 def _segment(target: Mesh, artist, depth, level_weights) -> Regions:
@@ -358,7 +458,7 @@ class CharacterTransferResult(NamedTuple):
     regions: Regions
 
 
-@node("mesh.character_transfer", version=1)
+@node("mesh.character_transfer", version=2)
 def character_transfer(rig: Rig, target: Mesh, examples: Rig, correspondence: Correspondence | None = None,
                        regions: Regions | None = None, *, training: Training = None, blend: Blend = "polar",
                        depth: Depth = 4, level_weights: LevelWeights = None, confidence: Confidence = "explained",
@@ -381,7 +481,7 @@ def character_transfer(rig: Rig, target: Mesh, examples: Rig, correspondence: Co
     names = _training(training, examples)
     src_idx = ct.training_indices(rig.names, names, where="source rig")
     artist = _artist(examples, names, target)
-    pairs = _check_corr(correspondence, rig, target)
+    pairs, rig = _check_corr(correspondence, rig, target)
     t0 = time.perf_counter()
     solver, rough = _dt(rig, target, pairs, pins)
     t_dt = time.perf_counter() - t0
@@ -406,7 +506,7 @@ class Evaluation(NamedTuple):
     inversions: Table
 
 
-@node("mesh.evaluate", version=1)
+@node("mesh.evaluate", version=2)
 def evaluate(truth: Rig, dt: Rig, ct: Rig, ct_hand: Rig | None = None, ct_linear: Rig | None = None, *,
              frames: Annotated[int, Param("frames of the random animation (Table 3.2)", ge=1)] = 270,
              seed: Annotated[int, Param("seed of the random animation", ge=0)] = 0) -> Evaluation:
@@ -437,14 +537,16 @@ def evaluate(truth: Rig, dt: Rig, ct: Rig, ct_hand: Rig | None = None, ct_linear
             if sel:
                 _, mm = ev.heldout_table(names, sel, truth.offsets, offs)
                 body.append([label] + [mm[m] for m in offs] + [""])
-    t31 = Table(title="Table 3.1: RMSE (cm) over all vertices, held-out expressions vs. the artist",
+    units = _units_of(truth)
+    t31 = Table(title=f"Table 3.1: RMSE ({units}) over all vertices, held-out expressions vs. the artist",
                 columns=["expression", *offs, "relative of a training example"], rows=body,
-                notes=f"training examples: {', '.join(training)}; seed: DT 3.629, regions by hand 0.764, CT 0.611")
+                notes=f"training examples: {', '.join(training)}; seed (cm, its own characters): DT 3.629, regions by "
+                      "hand 0.764, CT 0.611")
     W = ev.random_animation(len(names), n_frames=frames, seed=seed)
-    t32 = Table(title=f"Table 3.2: RMSE (cm) over all vertices of a {frames}-frame random animation of "
+    t32 = Table(title=f"Table 3.2: RMSE ({units}) over all vertices of a {frames}-frame random animation of "
                       f"{len(names)} blendshapes", columns=list(offs),
                 rows=[[ev.animation_rmse(o, truth.offsets, W) for o in offs.values()]],
-                notes="seed: DT 1.032, CT 0.726")
+                notes="seed (cm): DT 1.032, CT 0.726")
     inv_rows = []
     for label, r in methods.items():
         fl = sum(int(ev.flipped_triangles(truth.neutral.points, truth.neutral.triangles, r.offsets[names.index(n)],
@@ -513,7 +615,8 @@ def blending_study(dt: Rig, examples: Rig, regions: Regions, *,
                                              "polar blending": outs["polar"]},
                               {"linear blending": flips["linear blending"], "polar blending": flips["polar blending"]},
                               title=f"{label}: flipped or collapsed triangles in red")
-    table = Table(title="Linear vs polar blending on mixes of two training examples (RMSE cm, triangle counts)",
+    table = Table(title=f"Linear vs polar blending on mixes of two training examples (RMSE {_units_of(dt)}, "
+                        "triangle counts)",
                   columns=["mix", "DT RMSE", "polar RMSE", "polar flipped", "polar collapsed", "polar det<=0",
                            "linear RMSE", "linear flipped", "linear collapsed", "linear det<=0"], rows=rows)
     return BlendingStudy(table, File(str(figure)))
@@ -598,14 +701,14 @@ def suggest_next(dt: Rig, regions: Regions, truth: Rig | None = None, *,
         curves = {"suggested order": (x, sug, None, None),
                   f"random orders (n={n_random})": (x, rnd.mean(0), rnd.min(0), rnd.max(0))}
         with atomic_path(figure) as tmp:
-            figures.plot_suggestion_curve(tmp, curves, ylabel="mean RMSE over all expressions (cm)",
+            figures.plot_suggestion_curve(tmp, curves, ylabel=f"mean RMSE over all expressions ({_units_of(dt)})",
                                           title="Character Transfer error as examples are added")
     else:
         curves = {"greedy ranking": (np.arange(1, len(shares) + 1), np.asarray(shares), None, None)}
         with atomic_path(figure) as tmp:
             figures.plot_suggestion_curve(tmp, curves, ylabel="share of unexplained motion explained",
                                           title="what to sculpt next")
-    check = Table(title="Mean RMSE (cm) over all expressions after adding examples",
+    check = Table(title=f"Mean RMSE ({_units_of(dt)}) over all expressions after adding examples",
                   columns=["examples added", "suggested order", "random mean", "random min", "random max"],
                   rows=rows, notes="" if rows else "no ground truth given: ranking not checked")
     return Suggestion(ranking, check, File(str(figure)))

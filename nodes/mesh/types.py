@@ -19,8 +19,13 @@ class Correspondence:
     pairs : np.ndarray [shape=(P, 2), int64], ``(target_triangle, source_triangle)``
     n_target, n_source : triangle counts of the two meshes
     unmatched : share of target triangles with no source triangle, in [0, 1]
-    method : ``"identity"`` or ``"markers"``
+    method : ``"identity"`` (the same triangles), ``"vertices"`` (the same vertices, another
+        triangulation: triangles mapped through their shared edges) or ``"markers"``
     deformed_source : np.ndarray [shape=(Vs, 3)] or None, the source fitted onto the target
+    alignment : np.ndarray [shape=(4, 4)] or None, the similarity ``[[s R, t], [0, 1]]`` that
+        carries the source into the target's frame and scale (estimated from the markers or
+        the shared vertices); Deformation Transfer applies it to the source rig first. None:
+        the meshes are aligned already
     """
 
     pairs: np.ndarray
@@ -30,6 +35,7 @@ class Correspondence:
     method: str = "identity"
     deformed_source: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
+    alignment: np.ndarray | None = None
 
 
 @port_type

@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from kagura.nodes.mesh import demo  # noqa: E402
 from kagura.nodes.mesh.character import character_transfer  # noqa: E402
-from kagura.nodes.mesh.correspondence import marker_correspondence  # noqa: E402
+from kagura.nodes.mesh.correspondence import fill_unmatched, marker_correspondence, unmatched_share  # noqa: E402
 from kagura.nodes.mesh.gradient import deformation_gradients, triangle_frames  # noqa: E402
 from kagura.nodes.mesh.segmentation import hierarchical_segmentation  # noqa: E402
 from kagura.nodes.mesh.solver import GradientSolver  # noqa: E402
@@ -69,8 +69,11 @@ def rig_of_52(d, seed=0):
 
 
 def setup(d):
-    pairs, unmatched, _ = marker_correspondence(d["source_points"], d["source_triangles"], d["target_points"],
-                                                d["target_triangles"], d["markers"])
+    """The demo's correspondence; `unmatched` is the share of target triangles the pairing left
+    without a partner, before they are filled with their closest valid source triangle."""
+    pairs, unmatched, deformed = marker_correspondence(d["source_points"], d["source_triangles"], d["target_points"],
+                                                       d["target_triangles"], d["markers"], fill=False)
+    pairs, _ = fill_unmatched(pairs, deformed, d["source_triangles"], d["target_points"], d["target_triangles"])
     M, matched = correspondence_matrix(pairs, len(d["target_triangles"]), len(d["source_triangles"]))
     scores = pin_scores(d["target_triangles"], len(d["target_points"]), d["source_points"], d["source_offsets"],
                         d["source_triangles"], M, matched)
@@ -110,7 +113,7 @@ def bench_5k(repeat):
         GradientSolver(tp, tt, pins=solver.pins).solve(transfer_gradients(J, M, matched))
     refac = (time.perf_counter() - t) / K
     return {
-        "vertices_5k": V, "triangles_5k": len(tt), "blendshapes_5k": K, "unmatched_share_5k": unmatched,
+        "vertices_5k": V, "triangles_5k": len(tt), "blendshapes_5k": K, "unmatched_share_5k": unmatched, "unmatched_share_5k_filled": unmatched_share(pairs, len(tt)),
         "backend_5k": solver.backend,
         "factorize_s_5k": min(fact), "dt_per_blendshape_s_5k": min(dt_t), "ct_per_blendshape_s_5k": min(ct_t),
         "refactorize_per_blendshape_s_5k": refac, "refactorize_over_factorized_dt_ratio_5k": refac / min(dt_t),
