@@ -191,6 +191,11 @@ def _parse_control(c, where: str, line: int, problems: list) -> Control | None:
                    relative=relative, step=float(step), toggle=toggle, invert=bool(c.get("invert", False)))
 
 
+def _delta(relative: str, raw: int) -> int:
+    """An endless encoder's move: offset64 (64 = none) or two's complement (1 = +1, 127 = -1)."""
+    return raw - 64 if relative == "offset64" else (raw - 128 if raw >= 64 else raw)
+
+
 def _unit(kind: str, raw: int) -> float:
     """A fader's raw value on [0, 1], with the centre detent (cc 64, pitchwheel 0) at exactly 0.5,
     so a tempo fader at its centre gives speed 1 and a centred crossfader an even mix."""
@@ -231,6 +236,23 @@ class Mapping:
         self._last_cc: dict = {}
         self._sync_on: dict = {}
 
+    def _match(self, msg):
+        """(control, raw value) a message moves, or None: read_mapping allows one control per
+        binding and channel, so there is at most one."""
+        t = msg.type
+        if t == "control_change":
+            key, raw = ("cc", msg.control), msg.value
+        elif t == "note_on" and msg.velocity > 0:
+            key, raw = ("note", msg.note), None
+        elif t == "pitchwheel":
+            key, raw = ("pitchwheel", None), msg.pitch
+        else:
+            return None
+        for c in self._index.get(key, ()):
+            if c.channel is None or c.channel == msg.channel:
+                return c, raw
+        return None
+
     def actions(self, msg) -> list[dict]:
         """Mixer actions for one mido message (empty when no control matches).
 
@@ -240,30 +262,86 @@ class Mapping:
             Each as ``Mixer.apply`` takes it (``{"do": "crossfader", "value": 0.5}``), plus
             ``"source": "FILE:LINE"``, the mapping entry that made it.
         """
-        t = msg.type
-        if t == "control_change":
-            key, raw = ("cc", msg.control), msg.value
-        elif t == "note_on" and msg.velocity > 0:
-            key, raw = ("note", msg.note), None
-        elif t == "pitchwheel":
-            key, raw = ("pitchwheel", None), msg.pitch
-        else:
-            return []
-        out = []
-        for c in self._index.get(key, ()):
-            if c.channel is not None and c.channel != msg.channel:
-                continue
-            a = self._action(c, raw, msg.channel)
-            if a is not None:
-                out.append(a)
-        if t == "control_change":
+        hit = self._match(msg)
+        a = None if hit is None else self._action(hit[0], hit[1], msg.channel)
+        if msg.type == "control_change":
             self._last_cc[(msg.channel, msg.control)] = msg.value
-        return out
+        return [] if a is None else [a]
 
-    def _action(self, c: Control, raw, channel) -> dict | None:
+    def frame_actions(self, messages, max_buttons: int = 8) -> tuple[list[dict], int]:
+        """Mixer actions for one frame's messages, with bounded work: continuous controls
+        coalesced, buttons kept in order.
+
+        A fader, knob or pitchwheel (a value action with a range) gives one action per
+        frame, for the last value it sent; a jog wheel (relative) one action for the sum of
+        its moves. A button (a note, or a cc bound to a button action) gives each press, in
+        order, at most ``max_buttons`` per frame. Each coalesced control's action takes the
+        place of its last message among the buttons. The mixer ends the frame in the state
+        that applying every message one by one would leave (a fader's intermediate values
+        within one frame are never seen; a scrub that hits the clip's end is clipped once).
+
+        Parameters
+        ----------
+        messages : iterable of mido.Message
+            One frame's messages, in arrival order; other objects than MIDI messages and
+            messages no control is bound to cost one look-up each.
+        max_buttons : int
+            Button presses kept per frame: a flood of presses cannot make the mixer and the
+            recorder do unbounded work (a performer presses far fewer than 8 in 16.7 ms).
+
+        Returns
+        -------
+        actions : list of dict
+            As :meth:`actions` gives them.
+        dropped : int
+            Button presses beyond ``max_buttons``.
+        """
+        slots: dict = {}   # (control id, channel) -> [seq, control, raw or summed delta, channel]
+        buttons = []       # (seq, action)
+        dropped = 0
+        for seq, msg in enumerate(messages):
+            if getattr(msg, "type", None) is None:
+                continue
+            hit = self._match(msg)
+            if hit is None:
+                continue
+            c, raw = hit
+            if c.kind != "note" and (c.range is not None or c.relative is not None):
+                key = (id(c), msg.channel)
+                slot = slots.get(key)
+                if c.relative is not None:
+                    d = _delta(c.relative, raw)
+                    if slot is None:
+                        slots[key] = [seq, c, d, msg.channel]
+                    else:
+                        slot[0], slot[2] = seq, slot[2] + d
+                elif slot is None:
+                    slots[key] = [seq, c, raw, msg.channel]
+                else:
+                    slot[0], slot[2] = seq, raw
+                if c.kind == "cc":
+                    self._last_cc[(msg.channel, msg.control)] = raw
+                continue
+            for a in self.actions(msg):
+                if len(buttons) >= max_buttons:
+                    dropped += 1
+                else:
+                    buttons.append((seq, a))
+        if not slots:
+            return [a for _, a in buttons], dropped
+        faders = []
+        for seq, c, v, ch in slots.values():
+            a = self._action(c, v, ch, summed=c.relative is not None)
+            if a is not None:
+                faders.append((seq, a))
+        return [a for _, a in sorted(buttons + faders, key=lambda x: x[0])], dropped
+
+    def _action(self, c: Control, raw, channel, summed: bool = False) -> dict | None:
+        """The action of control `c` for a raw value (for a jog wheel with ``summed``: a
+        delta already decoded and summed over a frame)."""
         a = {"do": c.action, **c.args}
         if c.kind == "cc" and c.relative is not None:
-            d = raw - 64 if c.relative == "offset64" else (raw - 128 if raw >= 64 else raw)
+            d = raw if summed else _delta(c.relative, raw)
             if d == 0:
                 return None
             a["value"] = float(d * c.step)

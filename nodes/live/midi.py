@@ -27,12 +27,13 @@ controller's clock is not the loop's.
 """
 from __future__ import annotations
 
+import re
 import socket
 from pathlib import Path
 
 from kagura.runner.errors import InputError
 
-__all__ = ["open_source", "SocketSource", "FileSource", "PortSource", "input_port_names", "SPEC_HELP"]
+__all__ = ["open_source", "MidiStream", "SocketSource", "FileSource", "PortSource", "input_port_names", "SPEC_HELP"]
 
 #: how a source is named, for error messages
 SPEC_HELP = "use socket:HOST:PORT (a controller bridge connects), file:PATH.mid (a recording) or port:NAME"
@@ -83,8 +84,194 @@ def open_source(spec: str, base_dir=None):
     raise InputError(f"bad MIDI source {spec!r}: unknown kind {kind!r}; {SPEC_HELP}")
 
 
+#: bytes of a MIDI message after its status byte, by status (0x80..0xEF: by the high nibble)
+_DATA_LEN = {0x8: 2, 0x9: 2, 0xA: 2, 0xB: 2, 0xC: 1, 0xD: 1, 0xE: 2, 0xF1: 1, 0xF2: 2, 0xF3: 1, 0xF6: 0}
+_CHANNEL_TYPES = {0x8: ("note_off", "note", "velocity"), 0x9: ("note_on", "note", "velocity"),
+                  0xA: ("polytouch", "note", "value"), 0xB: ("control_change", "control", "value"),
+                  0xC: ("program_change", "program", None), 0xD: ("aftertouch", "value", None)}
+_STATUS = re.compile(rb"[\x80-\xff]")
+_REALTIME = {0xF8: "clock", 0xFA: "start", 0xFB: "continue", 0xFC: "stop", 0xFE: "active_sensing", 0xFF: "reset"}
+
+
+class MidiStream:
+    """A MIDI byte stream -> mido messages, with the work per call and the memory bounded.
+
+    Parameters
+    ----------
+    max_sysex : int
+        Longest system-exclusive message kept (bytes, F0 and F7 included); a longer one
+        is skipped to its end and counted in ``sysex_dropped``: an unterminated sysex costs
+        no memory.
+    max_backlog : int
+        Unparsed bytes kept; when more arrive the oldest are dropped (``bytes_dropped``)
+        and parsing picks up at the next status byte. Under a flood the newest moves win:
+        a fader's stale positions are worth nothing to a show.
+
+    Notes
+    -----
+    Follows MIDI 1.0: running status, real-time bytes (clock, start, stop ...) anywhere,
+    even inside another message, stray data bytes dropped (``stray``). mido's own Parser
+    does not read running status, resets on a clock byte inside a message and costs
+    about 5 us a message (15 us on a loaded machine), which is why this parser exists; it
+    shares mido's immutable ``Message`` objects for repeated messages (a fader sends the same
+    few hundred over and over), so a message costs a dictionary look-up.
+    """
+
+    _cache: dict = {}
+    _CACHE_MAX = 8192
+
+    def __init__(self, max_sysex: int = 4096, max_backlog: int = 16384):
+        self.max_sysex, self.max_backlog = int(max_sysex), int(max_backlog)
+        self._buf = bytearray()
+        self._status = 0        # running status (a channel message's status byte), 0: none
+        self._data: list = []   # data bytes of the message in progress
+        self._need = 0          # data bytes that message takes
+        self._sysex = None      # bytearray of the sysex in progress, or False while one is skipped
+        self.stray = self.sysex_dropped = self.bytes_dropped = 0
+
+    @property
+    def backlog(self) -> int:
+        """Bytes received and not yet parsed."""
+        return len(self._buf)
+
+    def feed(self, data) -> None:
+        """Queue received bytes (parsed by :meth:`parse`); drops the oldest beyond ``max_backlog``."""
+        buf = self._buf
+        buf += data
+        over = len(buf) - self.max_backlog
+        if over > 0:
+            del buf[:over]
+            self.bytes_dropped += over
+            # the message in progress lost its bytes: wait for the next status byte
+            self._status, self._data, self._need = 0, [], 0
+            if self._sysex:  # a sysex in progress lost its middle
+                self.sysex_dropped += 1
+            self._sysex = None
+
+    def parse(self, max_messages: int, max_bytes: int) -> list:
+        """Up to ``max_messages`` messages from at most ``max_bytes`` queued bytes (the rest waits).
+
+        Returns
+        -------
+        messages : list of mido.Message
+        """
+        buf = self._buf
+        n = min(len(buf), int(max_bytes))
+        out = []
+        i = 0
+        status, data, need, sysex = self._status, self._data, self._need, self._sysex
+        while i < n and len(out) < max_messages:
+            b = buf[i]
+            i += 1
+            if b >= 0xF8:  # real time: anywhere, even inside another message
+                if b in _REALTIME:
+                    out.append(self._message((b,)))
+                continue
+            if sysex is not None:
+                if b == 0xF7:
+                    if sysex is not False:
+                        sysex.append(b)
+                        out.append(self._sysex_message(sysex))
+                    sysex = None
+                    continue
+                if b < 0x80:
+                    # the run of data bytes up to the next status byte, found in C: a long
+                    # sysex costs a search, not a Python step per byte
+                    m = _STATUS.search(buf, i, n)
+                    j = m.start() if m else n
+                    if sysex is not False:
+                        if len(sysex) + (j - i + 1) + 1 > self.max_sysex:  # no room for it and F7: skip the rest
+                            sysex = False
+                            self.sysex_dropped += 1
+                        else:
+                            sysex += buf[i - 1:j]
+                    i = j
+                    continue
+                if sysex is not False:  # a status byte ends an unterminated sysex: it is lost
+                    self.sysex_dropped += 1
+                sysex = None
+            if b >= 0x80:
+                if b == 0xF0:
+                    sysex, status, data = bytearray((b,)), 0, []
+                    continue
+                if b == 0xF7:
+                    self.stray += 1
+                    continue
+                key = b >> 4 if b < 0xF0 else b
+                need = _DATA_LEN.get(key)
+                if need is None:  # undefined (F4, F5, F9, FD): ignored, as mido does
+                    status, data = 0, []
+                    continue
+                if need == 0:
+                    out.append(self._message((b,)))
+                    status, data = 0, []
+                    continue
+                status, data = b, []
+                continue
+            if not status:
+                m = _STATUS.search(buf, i, n)
+                j = m.start() if m else n
+                self.stray += j - i + 1
+                i = j
+                continue
+            data.append(b)
+            if len(data) == need:
+                out.append(self._message((status, *data)))
+                # running status: channel messages only; system common messages cancel it
+                data = []
+                if status >= 0xF0:
+                    status = 0
+        del buf[:i]
+        self._status, self._data, self._need, self._sysex = status, data, need, sysex
+        return out
+
+    @classmethod
+    def _message(cls, key: tuple):
+        msg = cls._cache.get(key)
+        if msg is None:
+            if len(cls._cache) >= cls._CACHE_MAX:
+                cls._cache.clear()
+            msg = cls._cache[key] = _decode(key)
+        return msg
+
+    @staticmethod
+    def _sysex_message(data: bytearray):
+        import mido
+
+        return mido.Message.from_bytes(bytes(data))
+
+
+def _decode(key: tuple):
+    """One complete MIDI message (status byte and data bytes) as a mido Message, built the
+    way mido's own from_bytes builds it but without re-checking bytes this parser framed."""
+    global _Message
+    if _Message is None:
+        import mido
+
+        _Message = mido.Message
+    status = key[0]
+    hi = status >> 4
+    if hi in _CHANNEL_TYPES:
+        typ, a, b = _CHANNEL_TYPES[hi]
+        d = {"type": typ, "time": 0, "channel": status & 0x0F, a: key[1]}
+        if b is not None:
+            d[b] = key[2]
+    elif hi == 0xE:
+        d = {"type": "pitchwheel", "time": 0, "channel": status & 0x0F, "pitch": (key[1] | key[2] << 7) - 8192}
+    elif status in _REALTIME:
+        d = {"type": _REALTIME[status], "time": 0}
+    else:  # system common: songpos, song select, quarter frame, tune request
+        return _Message.from_bytes(list(key))
+    msg = object.__new__(_Message)
+    msg.__dict__.update(d)
+    return msg
+
+
+_Message = None  # mido.Message, imported on first use (mido costs 0.1 s to import)
+
+
 class SocketSource:
-    """Listen for MIDI over TCP (mido.sockets' wire format: raw MIDI bytes).
+    """Listen for MIDI over TCP (mido.sockets' wire format: raw MIDI bytes), bounded.
 
     Parameters
     ----------
@@ -93,25 +280,47 @@ class SocketSource:
     port : int
         0 picks a free port (see :attr:`address`).
     max_clients : int
-        Connections beyond this are refused (closed at once).
-    max_bytes : int
-        Bytes read per client per poll: a flooding client cannot stall a frame (the rest
-        is read on the next frames).
+        Connections at once. When all are taken, a newcomer takes the place of the client
+        that has been silent longest if it has been silent ``idle_s`` or more (``evicted``);
+        else the newcomer is refused (``refused``). Idle connections never lock the real
+        controller out.
+    max_messages, max_bytes : int
+        Parse budget per poll, over all clients (each client with bytes waiting gets its
+        share): the work of a frame is bounded whatever the clients send. Bytes beyond the
+        budget wait for the next frames; beyond ``max_backlog`` per client the oldest are
+        dropped (``bytes_dropped``).
+    max_read : int
+        Bytes read from one client per poll (1 MiB: a copy in C, 0.1-0.3 ms). A flood is
+        drained this fast and all but its newest ``max_backlog`` bytes dropped, so what it
+        queues in the kernel reaches the show a fraction of a second late at most; a sender
+        faster than 60 MiB/s is slowed by TCP itself.
+    max_sysex : int
+        Longest sysex kept (longer ones are dropped and counted).
+    idle_s : float
+        How long a client must have been silent before a newcomer may replace it.
+    clock : callable
+        Seconds, for the idle times (default ``time.monotonic``).
 
     Notes
     -----
     mido's ``PortServer.poll()``/``iter_pending()`` never return in mido 1.3.3 and its
     ``SocketPort`` reads one byte per system call, so this class owns a non-blocking
-    listening socket and feeds each connection's bytes to a ``mido.Parser``; clients are
-    plain ``mido.sockets.connect(host, port)`` ports.
+    listening socket and feeds each connection's bytes to a :class:`MidiStream`; clients are
+    plain ``mido.sockets.connect(host, port)`` ports. Counters (``stats()``): ``received``
+    messages, ``connected``, ``disconnected``, ``evicted``, ``refused``, ``bytes_dropped``,
+    ``sysex_dropped``, ``stray`` bytes.
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0, max_clients: int = 8, max_bytes: int = 65536):
-        import mido
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, max_clients: int = 8, max_messages: int = 256,
+                 max_bytes: int = 4096, max_backlog: int = 4096, max_read: int = 1 << 20, max_sysex: int = 4096,
+                 idle_s: float = 2.0, clock=None):
+        import time
 
-        self._mido = mido
         self.max_clients = int(max_clients)
-        self.max_bytes = int(max_bytes)
+        self.max_messages, self.max_bytes = int(max_messages), int(max_bytes)
+        self.max_backlog, self.max_read, self.max_sysex = int(max_backlog), int(max_read), int(max_sysex)
+        self.idle_s = float(idle_s)
+        self._clock = clock or time.monotonic
         self._server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self._server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
@@ -120,12 +329,13 @@ class SocketSource:
             self._server.close()
             raise InputError(f"MIDI source socket:{host}:{port}: cannot listen ({e.strerror}); "
                              f"is another show running? pick another port, or port 0 for a free one") from None
-        self._server.listen(8)
+        self._server.listen(16)
         self._server.setblocking(False)
-        self._clients: list[tuple[socket.socket, object, str]] = []
-        self.connected = 0
-        self.disconnected = 0
+        self._clients: list[_SocketClient] = []
+        self._turn = 0
+        self.connected = self.disconnected = self.evicted = self.refused = 0
         self.received = 0
+        self._gone = {"bytes_dropped": 0, "sysex_dropped": 0, "stray": 0}
 
     @property
     def address(self) -> tuple[str, int]:
@@ -135,9 +345,26 @@ class SocketSource:
     @property
     def clients(self) -> int:
         """Connected clients now."""
-        return len(self._clients)
+        return sum(c.sock is not None for c in self._clients)
 
-    def _accept(self) -> None:
+    def stats(self) -> dict:
+        """The counters (see the class notes), the departed clients' included."""
+        out = {"received": self.received, "clients": self.clients, "connected": self.connected,
+               "disconnected": self.disconnected, "evicted": self.evicted, "refused": self.refused}
+        for k, v in self._gone.items():
+            out[k] = v + sum(getattr(c.stream, k) for c in self._clients)
+        return out
+
+    def _drop(self, c, counter: str | None) -> None:
+        if c.sock is not None:
+            c.sock.close()
+        for k in self._gone:
+            self._gone[k] += getattr(c.stream, k)
+        self._clients.remove(c)
+        if counter:
+            setattr(self, counter, getattr(self, counter) + 1)
+
+    def _accept(self, now_s: float) -> None:
         while True:
             try:
                 conn, (h, p) = self._server.accept()
@@ -146,14 +373,18 @@ class SocketSource:
             except OSError:
                 return
             if len(self._clients) >= self.max_clients:
-                conn.close()
-                continue
+                quiet = min(self._clients, key=lambda c: (c.sock is not None, c.last_rx))
+                if now_s - quiet.last_rx < self.idle_s:
+                    conn.close()
+                    self.refused += 1
+                    continue
+                self._drop(quiet, "evicted")
             conn.setblocking(False)
-            self._clients.append((conn, self._mido.Parser(), f"{h}:{p}"))
+            self._clients.append(_SocketClient(conn, f"{h}:{p}", MidiStream(self.max_sysex, self.max_backlog), now_s))
             self.connected += 1
 
     def poll(self, now: float) -> list:
-        """Messages received since the last poll, each stamped ``now``.
+        """Messages received since the last poll (within the parse budget), each stamped ``now``.
 
         Parameters
         ----------
@@ -166,46 +397,66 @@ class SocketSource:
         """
         if self._server is None:
             return []
-        self._accept()
-        out, keep = [], []
-        for conn, parser, name in self._clients:
-            alive = True
-            got = 0
-            while got < self.max_bytes:
-                try:
-                    data = conn.recv(min(4096, self.max_bytes - got))
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:  # reset by the peer
-                    alive = False
-                    break
-                if not data:  # orderly disconnect
-                    alive = False
-                    break
-                got += len(data)
-                parser.feed(data)
-            for msg in parser:
-                out.append((now, msg))
-            if alive:
-                keep.append((conn, parser, name))
-            else:
-                conn.close()
-                self.disconnected += 1
-        self._clients = keep
+        now_s = self._clock()
+        self._accept(now_s)
+        for c in list(self._clients):
+            if c.sock is None:
+                if not c.stream.backlog:
+                    self._drop(c, "disconnected")
+            elif not self._read(c, now_s):
+                # gone: its socket closes now, what it sent last is still parsed (its final
+                # fader positions) before it leaves the list
+                c.sock.close()
+                c.sock = None
+                if not c.stream.backlog:
+                    self._drop(c, "disconnected")
+        waiting = [c for c in self._clients if c.stream.backlog]
+        out = []
+        if waiting:
+            # the budget in equal shares, starting with a different client each poll
+            k = self._turn = (self._turn + 1) % len(waiting)
+            share_m = max(1, self.max_messages // len(waiting))
+            share_b = max(3, self.max_bytes // len(waiting))
+            for c in waiting[k:] + waiting[:k]:
+                out += [(now, m) for m in c.stream.parse(share_m, share_b)]
         self.received += len(out)
         return out
 
+    def _read(self, c, now_s: float) -> bool:
+        """Read what `c` sent (at most ``max_read`` bytes); False when it went away."""
+        got = 0
+        while got < self.max_read:
+            try:
+                data = c.sock.recv(min(65536, self.max_read - got))
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # reset by the peer
+                return False
+            if not data:  # orderly disconnect
+                return False
+            got += len(data)
+            c.stream.feed(data)
+        if got:
+            c.last_rx = now_s
+        return True
+
     def close(self) -> None:
         """Close every connection and stop listening (idempotent)."""
-        for conn, _, _ in self._clients:
-            conn.close()
-        self._clients = []
+        for c in list(self._clients):
+            self._drop(c, None)
         if self._server is not None:
             self._server.close()
             self._server = None
 
     def __repr__(self):
         return f"SocketSource({self.address if self._server else 'closed'}, {self.clients} clients)"
+
+
+class _SocketClient:
+    __slots__ = ("sock", "name", "stream", "last_rx")
+
+    def __init__(self, sock, name, stream, last_rx):
+        self.sock, self.name, self.stream, self.last_rx = sock, name, stream, last_rx
 
 
 class FileSource:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from kagura.runner import InputFile, OutputFile, Param, StopLive, atomic_path, node
+from kagura.runner import InputFile, OutputFile, Param, StopLive, atomic_path, node, note
 from kagura.runner.types import File
 from kagura.nodes.audio.types import SongInfo
 from kagura.nodes.core.types import MotionClip
@@ -57,8 +57,15 @@ class MidiIn:
         return [m for _, m in got]
 
     def close(self):
-        if self.src is not None:
-            self.src.close()
+        if self.src is None:
+            return
+        stats = getattr(self.src, "stats", None)
+        self.src.close()
+        if stats is not None:
+            s = stats()
+            lost = {k: s[k] for k in ("bytes_dropped", "sysex_dropped", "stray", "evicted", "refused") if s[k]}
+            note(f"{s['received']} MIDI messages; {s['connected']} connection(s), {s['disconnected']} lost"
+                 + ("; " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in lost.items()) if lost else ""))
 
 
 @node("live.controller", version=1, output="actions")
@@ -72,22 +79,29 @@ class Controller:
 
     def __init__(self, *,
                  mapping: Annotated[str, InputFile("controller mapping YAML (graphs/controllers/ddj.yaml)")],
-                 source: Annotated[str, Param("only events from this source node (empty: all)")] = ""):
+                 source: Annotated[str, Param("only events from this source node (empty: all)")] = "",
+                 max_buttons: Annotated[int, Param("button presses kept per frame (the rest are dropped and counted)", ge=1)] = 8):
         from ..live.controller import read_mapping
 
         self.mapping = read_mapping(mapping)
         self.source = source
+        self.max_buttons = int(max_buttons)
+        self.dropped = 0
 
     def tick(self, t: float, events: list) -> list:
-        out = []
-        for e in events:
-            if self.source and e.source != self.source:
-                continue
-            msg = e.message
-            if getattr(msg, "type", None) is None:
-                continue  # not a MIDI message (another kind of source on the bus)
-            out += self.mapping.actions(msg)
+        # faders coalesced to their last value of the frame, buttons in order: the mixer and
+        # the recorder do bounded work whatever a controller sends
+        src = self.source
+        msgs = [e.message for e in events if not src or e.source == src]
+        if not msgs:
+            return []
+        out, dropped = self.mapping.frame_actions(msgs, self.max_buttons)
+        self.dropped += dropped
         return out
+
+    def close(self):
+        if self.dropped:
+            note(f"{self.dropped} button presses dropped (more than {self.max_buttons} in a frame)")
 
 
 @node("live.offline_set", version=1, output="clip")

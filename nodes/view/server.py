@@ -24,6 +24,7 @@ they change; per frame only numbers are sent: positions as integer millimetres.
 """
 from __future__ import annotations
 
+import io
 import ipaddress
 import json
 import socket
@@ -139,15 +140,65 @@ class _HTTPServer(ThreadingHTTPServer):
     # non-daemon handler threads, joined by server_close(): close() leaves no thread behind
     daemon_threads = False
     block_on_close = True
+    request_queue_size = 64  # listen backlog: a burst of connections is accepted, not retried in 1 s
     view = None  # the ViewServer
+
+    def process_request(self, request, client_address):
+        # one thread per connection, so a bound on connections is a bound on threads
+        if not self.view._track(request):
+            self.shutdown_request(request)
+            return
+        super().process_request(request, client_address)
+
+    def shutdown_request(self, request):
+        self.view._untrack(request)
+        super().shutdown_request(request)
+
+
+#: the longest request head (request line and headers) read, in bytes
+MAX_HEAD = 16384
 
 
 class _Handler(BaseHTTPRequestHandler):
     server_version = "kagura-view/1"
-    timeout = 2.0  # bounds reading a request and every send: a stuck peer never hangs a thread
+    timeout = 2.0  # bounds every send: a stuck peer never hangs a thread
 
     def log_message(self, *args):  # one line per request would flood a performance's terminal
         pass
+
+    def handle(self):
+        """One request: its head must arrive whole within ``request_timeout`` (a client that
+        sends a header a byte a second is cut off, not waited for), then the usual parsing."""
+        head = self._read_head(self.server.view.request_timeout)
+        if head is None:
+            self.close_connection = True
+            return
+        self.rfile = io.BytesIO(head)
+        self.handle_one_request()
+
+    def _read_head(self, limit: float) -> bytes | None:
+        sock, buf = self.connection, b""
+        deadline = time.monotonic() + limit
+        while b"\r\n\r\n" not in buf and b"\n\n" not in buf:
+            left = deadline - time.monotonic()
+            if left <= 0 or len(buf) > MAX_HEAD:
+                why = (408, "Request Timeout") if left <= 0 else (431, "Request Header Fields Too Large")
+                try:
+                    sock.settimeout(0.2)
+                    sock.sendall(f"HTTP/1.0 {why[0]} {why[1]}\r\nContent-Length: 0\r\n\r\n".encode())
+                except OSError:
+                    pass
+                return None
+            try:
+                sock.settimeout(left)
+                data = sock.recv(4096)
+            except OSError:  # timed out, reset, or shut down by close()
+                return None
+            if not data:
+                return None
+            buf += data
+        sock.settimeout(self.timeout)
+        return buf
 
     def do_GET(self):
         view = self.server.view
@@ -177,6 +228,13 @@ class _Handler(BaseHTTPRequestHandler):
         self.server.view._cors_headers(self)
         self.end_headers()
         self.wfile.write(body)
+
+
+def _shut(sock) -> None:
+    try:
+        sock.shutdown(socket.SHUT_RDWR)
+    except OSError:
+        pass
 
 
 class _Client:
@@ -218,10 +276,15 @@ class ViewServer:
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, write_timeout: float = 2.0,
-                 keepalive: float = 1.0, cors_origin: str | None = None, allowed_hosts=()):
+                 keepalive: float = 1.0, cors_origin: str | None = None, allowed_hosts=(),
+                 request_timeout: float = 2.0, max_connections: int = 32):
         if not 0 <= int(port) <= 65535:
             raise InputError(f"view: port must be in 0..65535, got {port}")
         self.host, self.port = str(host), int(port)
+        self.request_timeout, self.max_connections = float(request_timeout), int(max_connections)
+        self._conns: set = set()      # every open connection, shut down by close()
+        self._conn_lock = threading.Lock()
+        self.refused = 0
         self.cors_origin = cors_origin
         self.allowed_hosts = {"localhost", self.host.lower(), *(h.lower() for h in allowed_hosts)}
         self.write_timeout, self.keepalive = float(write_timeout), float(keepalive)
@@ -273,20 +336,18 @@ class ViewServer:
         return self.url + "?audience=1"
 
     def close(self) -> None:
-        """Stop serving; ends every browser's stream and joins all threads (at most
-        ``write_timeout`` seconds for a browser stuck mid-send)."""
+        """Stop serving; ends every browser's stream and every request in progress, and joins
+        all threads. Waits on no client: each connection is shut down, which ends a send or a
+        read in progress at once."""
         if self._httpd is None:
             return
         with self._cond:
             self._stop = True
-            clients = list(self._clients.values())
             self._cond.notify_all()
-        for c in clients:
-            # unblocks a send in progress at once instead of waiting for its timeout
-            try:
-                c.sock.shutdown(socket.SHUT_RDWR)
-            except OSError:
-                pass
+        with self._conn_lock:
+            conns = list(self._conns)
+        for c in conns:
+            _shut(c)
         self._httpd.shutdown()
         self._httpd.server_close()  # joins the handler threads
         self._thread.join()
@@ -300,6 +361,21 @@ class ViewServer:
         self.close()
 
     # ------------------------------------------------------------------ requests
+    def _track(self, sock) -> bool:
+        """Count a new connection in; False (refused) beyond ``max_connections``."""
+        with self._conn_lock:
+            if len(self._conns) >= self.max_connections:
+                self.refused += 1
+                return False
+            self._conns.add(sock)
+        if self._stop:  # accepted while close() ran: it may have missed this one
+            _shut(sock)
+        return True
+
+    def _untrack(self, sock) -> None:
+        with self._conn_lock:
+            self._conns.discard(sock)
+
     def _refuse_host(self, header: str | None) -> str | None:
         """Why a request's ``Host:`` header is refused (None when it names this server: an
         IP address, ``localhost``, the bound host or an allowed name, with our port if any)."""
@@ -373,7 +449,8 @@ class ViewServer:
         """Counts so far: ``published``, ``clients`` (connected now), and per connected browser
         ``sent`` and ``dropped`` frames; ``closed`` sums the browsers that went away."""
         with self._cond:
-            return {"published": self._seq, "clients": len(self._clients),
+            return {"published": self._seq, "clients": len(self._clients), "refused": self.refused,
+                    "connections": len(self._conns),
                     "per_client": [{"addr": f"{c.addr[0]}:{c.addr[1]}", "sent": c.sent, "dropped": c.dropped,
                                     "seconds": round(time.time() - c.since, 2)} for c in self._clients.values()],
                     "dropped": self._closed_clients["dropped"] + sum(c.dropped for c in self._clients.values()),

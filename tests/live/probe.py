@@ -1,4 +1,4 @@
-"""Live test support (tests and benchmarks): a probe node, a free port, dance_live with a probe."""
+"""Live test support (tests and benchmarks): a probe node, a free port, dance_live with a probe, messages."""
 from __future__ import annotations
 
 import socket
@@ -22,6 +22,20 @@ class Probe:
         if frame["actions"]:
             PROBE.append((time.perf_counter(), [dict(a) for a in frame["actions"]]))
         return len(PROBE)
+
+
+def cc(control, value, channel=0):
+    """A control change, as a controller sends it."""
+    import mido
+
+    return mido.Message("control_change", control=control, value=value, channel=channel)
+
+
+def press(note, channel=0, velocity=127):
+    """A button press (note on)."""
+    import mido
+
+    return mido.Message("note_on", note=note, channel=channel, velocity=velocity)
 
 
 #: the live DanceDJ graph

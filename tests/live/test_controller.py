@@ -8,18 +8,11 @@ import pytest
 
 from kagura.runner.errors import InputError
 from kagura.nodes.live.controller import learn, read_mapping
+from tests.live.probe import cc as _cc, press as _note
 from kagura.nodes.live.midi import SocketSource
 from kagura.nodes.motion.mixer import ACTIONS
 
 DDJ = Path(__file__).resolve().parents[2] / "graphs" / "controllers" / "ddj.yaml"
-
-
-def _cc(control, value, channel=0):
-    return mido.Message("control_change", control=control, value=value, channel=channel)
-
-
-def _note(note, channel=0, velocity=127):
-    return mido.Message("note_on", note=note, channel=channel, velocity=velocity)
 
 
 def test_ddj_layout_reads_and_covers_table_5_1():
