@@ -7,10 +7,12 @@ the return annotation declares the outputs. See docs/writing_nodes.md.
 from __future__ import annotations
 
 import ast
+import atexit
 import difflib
 import hashlib
 import importlib
 import inspect
+import json
 import os
 import sys
 import types as _pytypes
@@ -255,6 +257,82 @@ class _ParsedModule:
 
 
 _PARSED: dict[tuple, _ParsedModule] = {}           # (path, size, mtime_ns) -> parsed
+
+
+class _ParsedMemo:
+    """Parsed modules remembered across processes, in one small JSON file beside (not inside) the
+    node cache: dumping the ASTs of the 5,000-7,000 lines a domain's key covers costs 0.1-1 s, paid
+    again by every ``kagura`` process otherwise. Keyed by (path, size, mtime_ns) and the Python
+    version (AST dumps differ between versions). ``KAGURA_CODE_MEMO`` names the file; ``off``
+    (or an unwritable place) keeps the memo in the process only."""
+
+    def __init__(self):
+        self.entries: dict[str, list] | None = None
+        self.dirty = False
+
+    @staticmethod
+    def path() -> Path | None:
+        where = os.environ.get("KAGURA_CODE_MEMO", "")
+        if where == "off":
+            return None
+        if where:
+            return Path(where)
+        import platformdirs
+
+        return Path(platformdirs.user_cache_dir("kagura-code")) / f"parsed-py{sys.version_info[0]}{sys.version_info[1]}.json"
+
+    def _load(self) -> dict:
+        if self.entries is None:
+            self.entries = {}
+            p = self.path()
+            try:
+                data = json.loads(p.read_text()) if p is not None and p.is_file() else {}
+                if isinstance(data, dict) and data.get("python") == sys.version:
+                    self.entries = dict(data.get("modules", {}))
+            except (OSError, ValueError):
+                pass
+        return self.entries
+
+    def get(self, sig: tuple) -> _ParsedModule | None:
+        e = self._load().get("\0".join(map(str, sig)))
+        if not (isinstance(e, list) and len(e) == 3):
+            return None
+        digest, imports, is_package = e
+        return _ParsedModule(digest=digest, imports=tuple((lv, m, tuple(ns)) for lv, m, ns in imports),
+                             is_package=bool(is_package))
+
+    def put(self, sig: tuple, parsed: _ParsedModule) -> None:
+        self._load()["\0".join(map(str, sig))] = [parsed.digest, [list(i) for i in parsed.imports], parsed.is_package]
+        if not self.dirty:
+            self.dirty = True
+            atexit.register(self.save)
+
+    def save(self) -> None:
+        p = self.path()
+        if p is None or not self.dirty:
+            return
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            # entries of files that no longer exist (or changed) are dropped
+            live = {k: v for k, v in self.entries.items() if _still_there(k)}
+            tmp = p.with_name(f"{p.name}.{os.getpid()}.tmp")
+            tmp.write_text(json.dumps({"python": sys.version, "modules": live}))
+            os.replace(tmp, p)
+            self.dirty = False
+        except OSError:
+            pass
+
+
+def _still_there(key: str) -> bool:
+    path, size, mtime = key.split("\0")
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    return str(st.st_size) == size and str(st.st_mtime_ns) == mtime
+
+
+_MEMO = _ParsedMemo()
 _CLOSURES: dict[str, str] = {}                    # node module -> digest, for this process's life
 
 
@@ -270,6 +348,10 @@ def _parse_module(path: Path) -> _ParsedModule | None:
         sig = (str(path), st.st_size, st.st_mtime_ns)
         if sig in _PARSED:
             return _PARSED[sig]
+        remembered = _MEMO.get(sig)
+        if remembered is not None:
+            _PARSED[sig] = remembered
+            return remembered
         raw = path.read_bytes()
     except OSError:
         return None
@@ -297,6 +379,7 @@ def _parse_module(path: Path) -> _ParsedModule | None:
         parsed = _ParsedModule(digest=hashlib.blake2b(dump.encode(), digest_size=16).hexdigest(),
                                imports=tuple(imports), is_package=path.name == "__init__.py")
     _PARSED[sig] = parsed
+    _MEMO.put(sig, parsed)
     return parsed
 
 

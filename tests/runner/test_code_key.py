@@ -255,3 +255,38 @@ def test_a_cached_character_transfer_survives_comments_and_reruns_after_a_code_e
     after = run()
     assert {n for n, s in after.items() if s == "ran"} == {"assets", "corr", "ct", "write", "check"}
     assert after["n"] == after["total"] == "cached"
+
+
+def test_parsed_modules_are_remembered_across_processes(tmp_path):
+    """A second process takes the parsed modules from the memo file, gets the same keys, and a
+    module edited in between is parsed again (its size/mtime no longer match)."""
+    import json as _json
+    import subprocess
+    import sys as _sys
+
+    memo = tmp_path / "memo.json"
+    script = ("import json, kagura.runner.nodes as N\n"
+              "print(json.dumps({t.name: t.code_digest for t in N.all_node_types() if t.name.startswith(('mesh.', 'core.'))}))\n")
+    env = {**os.environ, "KAGURA_CODE_MEMO": str(memo)}
+
+    def keys():
+        r = subprocess.run([_sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        return _json.loads(r.stdout.strip().splitlines()[-1])
+
+    first = keys()
+    assert memo.is_file()
+    stored = _json.loads(memo.read_text())["modules"]
+    assert any(k.split("\0")[0].endswith("mesh/character.py") for k in stored)
+    assert keys() == first
+    # a forged entry for an unchanged file is believed (that is the memo's point) ...
+    key = next(k for k in stored if k.split("\0")[0].endswith("core/nodes.py"))
+    doc = _json.loads(memo.read_text())
+    doc["modules"][key][0] = "0" * 32
+    memo.write_text(_json.dumps(doc))
+    assert keys()["core.sum"] != first["core.sum"]
+    # ... and an entry whose file changed since (other size or mtime) is not
+    path, size, mtime = key.split("\0")
+    doc["modules"][f"{path}\0{size}\0{int(mtime) - 1}"] = doc["modules"].pop(key)
+    memo.write_text(_json.dumps(doc))
+    assert keys()["core.sum"] == first["core.sum"]
