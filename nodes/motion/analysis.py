@@ -40,6 +40,8 @@ __all__ = [
     "floor_alignment",
     "e_pose_scale",
     "e_trans",
+    "stance_feet",
+    "e_stance",
     "rank_candidates",
 ]
 
@@ -504,6 +506,51 @@ def e_trans(e_beat_ij: np.ndarray, e_pose_ij: np.ndarray, w1: float = 0.5, w2: f
     if not (0.0 <= w1 <= 1.0 and 0.0 <= w2 <= 1.0):
         raise InputError(f"transition weights must lie in [0, 1], got w1={w1}, w2={w2}")
     return w1 * e_beat_ij + w2 * e_pose_ij
+
+
+def stance_feet(foot_heights: np.ndarray, contact_height: float) -> np.ndarray:
+    """Which foot a pose stands on.
+
+    Parameters
+    ----------
+    foot_heights : np.ndarray [shape=(N, 2)]
+        Heights of the two feet (left, right in the order given) at N poses.
+    contact_height : float
+        A foot lower than this is on the floor (:func:`skeleton.floor_contact_height`).
+
+    Returns
+    -------
+    stance : np.ndarray [shape=(N,), int8]
+        0 or 1 when exactly that foot is on the floor; -1 when both or neither are.
+    """
+    h = np.asarray(foot_heights, dtype=float)
+    low = h < contact_height
+    return np.where(low[:, 0] & ~low[:, 1], 0, np.where(low[:, 1] & ~low[:, 0], 1, -1)).astype(np.int8)
+
+
+def e_stance(s_a: np.ndarray, s_b: np.ndarray) -> np.ndarray:
+    """Stance-foot term of the transition cost: 1 when A stands on one foot and B on the other.
+
+    Not in the seed. The mixer's foot lock holds deck A's stance foot through a crossfade; a
+    target standing on the other foot has that foot in the air, so the held foot and the
+    incoming pose disagree (the issue measured ranked cues no better than random on it).
+    Measured on the real clips, weighing this term in made the stance-foot jump worse, not
+    better (docs/dance_dj.md), so the library's default weight is 0.
+
+    Parameters
+    ----------
+    s_a : np.ndarray [shape=(Na,)]
+    s_b : np.ndarray [shape=(Nb,)]
+        From :func:`stance_feet`.
+
+    Returns
+    -------
+    e : np.ndarray [shape=(Na, Nb)]
+        0 where either pose has no single stance foot.
+    """
+    a = np.asarray(s_a)[:, None]
+    b = np.asarray(s_b)[None, :]
+    return ((a >= 0) & (b >= 0) & (a != b)).astype(float)
 
 
 def rank_candidates(cost_row: np.ndarray, k: int = 5, exclude: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

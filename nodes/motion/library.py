@@ -19,10 +19,16 @@ from kagura.runner.errors import InputError
 from pathlib import Path
 
 from . import analysis, retarget
-from .skeleton import (check_clip, clip_positions, foot_joints, map_to_skeleton, resample, skeleton_difference,
-                       skeleton_height)
+from .skeleton import (check_clip, clip_positions, floor_contact_height, foot_joints, map_to_skeleton, resample,
+                       skeleton_difference, skeleton_height)
 
-__all__ = ["song_music", "clip_music", "regular_bpm", "track_music", "build_library", "transition_table", "e_trans_block", "candidates",
+#: default weight of the stance-foot term added to eq. 5.1 (:func:`analysis.e_stance`). Off: at
+#: 0.25 it made the real crossfades worse (CMU stance-foot jump 27.5 -> 30.9 cm, pose-jump ratio
+#: 0.70 -> 0.85; Bandai 17.5 -> 18.4 cm; docs/dance_dj.md), so the table keeps the stances and a
+#: caller may weigh them, but the ranking does not by default
+STANCE_WEIGHT = 0.0
+
+__all__ = ["STANCE_WEIGHT", "song_music", "clip_music", "regular_bpm", "track_music", "build_library", "transition_table", "e_trans_block", "candidates",
            "timeline", "clip_index"]
 
 
@@ -311,11 +317,14 @@ def transition_table(library, window_s: float = 1.0 / 3.0, samples: int = 5, per
     """
     fps = library.meta["fps"]
     window = max(int(round(window_s * fps)), 1)
-    xz, y, offsets = [], [], [0]
+    xz, y, offsets, stance = [], [], [0], []
     wsum = None
+    feet = foot_joints(library.clips[0].joint_names, library.meta.get("feet"))[:2]
+    contact = floor_contact_height(library.clips, feet)
     for c, (clip, beats) in enumerate(zip(library.clips, library.beat_times)):
         starts = np.round(np.asarray(beats) * fps).astype(int)
         pos = clip_positions(clip)
+        stance.append(analysis.stance_feet(pos[np.clip(starts, 0, len(pos) - 1)][:, feet, 1], contact))
         a, b, wsum = analysis.pose_windows(pos, starts, window, samples, joint_weights)
         xz.append(a)
         y.append(b)
@@ -329,7 +338,9 @@ def transition_table(library, window_s: float = 1.0 / 3.0, samples: int = 5, per
             "pose_distance": dist, "pose_scale": analysis.e_pose_scale(dist, percentile),
             "beat_goodness": np.concatenate([np.asarray(g, dtype=float) for g in library.beat_goodness]),
             "beat_times": np.concatenate([np.asarray(b, dtype=float) for b in library.beat_times]),
-            "meta": {"window_s": window_s, "samples": samples, "percentile": percentile}}
+            "meta": {"window_s": window_s, "samples": samples, "percentile": percentile,
+                     "stance_weight": STANCE_WEIGHT, "contact_height": contact},
+            "stance": np.concatenate(stance)}
 
 
 def _block(table, a: int, b: int):
@@ -337,7 +348,16 @@ def _block(table, a: int, b: int):
     return slice(int(o[a]), int(o[a + 1])), slice(int(o[b]), int(o[b + 1]))
 
 
-def e_trans_block(table, a: int, b: int, w1: float = 0.5, w2: float = 0.5, rows=None) -> np.ndarray:
+def _stance_cost(table, rows, cols, w3: float) -> np.ndarray | float:
+    """w3 * E_stance between table rows and columns (0 for tables without stances)."""
+    st = getattr(table, "stance", None)
+    if st is None or w3 == 0:
+        return 0.0
+    return w3 * analysis.e_stance(np.atleast_1d(st[rows]), np.atleast_1d(st[cols]))
+
+
+def e_trans_block(table, a: int, b: int, w1: float = 0.5, w2: float = 0.5, rows=None,
+                  w3: float = STANCE_WEIGHT) -> np.ndarray:
     """E_trans (eq. 5.1) from the beats of clip ``a`` to the beats of clip ``b``.
 
     Parameters
@@ -349,6 +369,8 @@ def e_trans_block(table, a: int, b: int, w1: float = 0.5, w2: float = 0.5, rows=
         Weights of E_beat and E_pose.
     rows : slice, int array or None
         Beats of ``a`` to evaluate (all when None).
+    w3 : float
+        Weight of the stance-foot term (:func:`analysis.e_stance`), added to eq. 5.1.
 
     Returns
     -------
@@ -361,11 +383,12 @@ def e_trans_block(table, a: int, b: int, w1: float = 0.5, w2: float = 0.5, rows=
     ga = table.beat_goodness[idx]
     gb = table.beat_goodness[rb]
     e_pose = np.minimum(table.pose_distance[idx, rb] / table.pose_scale, 1.0)
-    return analysis.e_trans(analysis.e_beat(np.atleast_1d(ga), gb), np.atleast_2d(e_pose), w1, w2)
+    return analysis.e_trans(analysis.e_beat(np.atleast_1d(ga), gb), np.atleast_2d(e_pose), w1, w2) \
+        + _stance_cost(table, idx, rb, w3)
 
 
 def candidates(table, a: int, i: int, b: int, k: int = 5, w1: float = 0.5, w2: float = 0.5,
-               min_tail_beats: int = 4) -> list[dict]:
+               min_tail_beats: int = 4, w3: float = STANCE_WEIGHT) -> list[dict]:
     """Best transition targets from beat ``i`` of clip ``a`` into clip ``b`` (the CUE query).
 
     Parameters
@@ -397,7 +420,7 @@ def candidates(table, a: int, i: int, b: int, k: int = 5, w1: float = 0.5, w2: f
     gb = table.beat_goodness[rb]
     e_b = 1.0 - table.beat_goodness[row] * gb
     e_p = np.minimum(table.pose_distance[row, rb] / table.pose_scale, 1.0)
-    cost = w1 * e_b + w2 * e_p
+    cost = w1 * e_b + w2 * e_p + np.ravel(_stance_cost(table, row, rb, w3))
     exclude = np.arange(nb) > nb - 1 - min_tail_beats if nb > min_tail_beats else None
     if a == b:
         # jumping to the beat one is on is no transition

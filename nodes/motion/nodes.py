@@ -142,19 +142,22 @@ def library(clips: list[MotionClip], songs: list[SongInfo] | None = None, *,
             name: Annotated[str, Param("library name")] = "library",
             min_confidence: Annotated[float, Param("motion beats below this confidence fall back to the music's "
                                                    "beats, or to free play without music", ge=0, le=1)] = 0.6,
+            feet: Annotated[list[str] | None, Param("foot joints (default: the skeleton profile's, else "
+                                                    "names ending in 'foot')")] = None,
             ) -> MotionLibrary:
     """Put dances on one skeleton and frame rate; Weight Effort, motion beats and the E_beat curve of each.
 
     Each clip's music beats come from `songs` (same order as `clips`), else from the clip's
     metadata, else from its own motion (a tempo from Weight Effort's autocorrelation) when that
     is steady enough (`min_confidence`), else the clip plays free (cue points, no tempo). Music
-    beats after a clip's last frame are dropped. `meta` says which was used.
+    beats after a clip's last frame are dropped. `meta` says which was used. A clip on another
+    skeleton is retargeted when skeleton profiles (nodes/motion/profiles) fit both rigs.
     """
     from .library import build_library
 
     music = None if songs is None else [song_music(s) for s in songs]
     return MotionLibrary(**build_library(clips, music, fps=fps, joint_map=joint_map, smooth_s=smooth_s, name=name,
-                                       min_confidence=min_confidence))
+                                       min_confidence=min_confidence, feet=feet))
 
 
 @node("motion.transition_table", version=1, output="table")

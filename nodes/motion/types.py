@@ -45,7 +45,9 @@ class TransitionTable:
     pose_distance : np.ndarray [shape=(N, N), float32], aligned RMS joint distance (skeleton units)
     pose_scale : float, the distance that maps to E_pose = 1
     beat_goodness, beat_times : np.ndarray [shape=(N,)], concatenated over clips
-    meta : window_s, samples, percentile
+    meta : window_s, samples, percentile, stance_weight, contact_height
+    stance : np.ndarray [shape=(N,), int8] or None, the foot each beat's pose stands on (0/1, -1: none
+        or both; None: tables made before the stance term)
     """
 
     clip_names: list
@@ -55,6 +57,7 @@ class TransitionTable:
     beat_goodness: np.ndarray
     beat_times: np.ndarray
     meta: dict = field(default_factory=dict)
+    stance: np.ndarray | None = None
 
     def block(self, a: int, b: int) -> np.ndarray:
         """E_pose distances [shape=(Na, Nb)] from clip ``a``'s beats to clip ``b``'s."""

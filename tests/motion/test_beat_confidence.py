@@ -105,3 +105,27 @@ def test_music_that_outlasts_the_motion_is_trimmed(demo_clips):
     late = {**m, "beat_times": (duration + 1.0 + period * np.arange(8)).tolist()}
     with pytest.raises(InputError, match=r"clip 'bounce': its music has 0 beats within the motion"):
         build_library([clip], [late], name="late")
+
+
+def test_stance_feet_and_their_term():
+    h = np.array([[1.0, 9.0], [9.0, 1.0], [1.0, 1.0], [9.0, 9.0]])
+    s = analysis.stance_feet(h, contact_height=3.0)
+    assert s.tolist() == [0, 1, -1, -1]
+    e = analysis.e_stance(s, s)
+    assert e[0, 1] == 1.0 and e[1, 0] == 1.0 and e[0, 0] == 0.0 and not e[2:].any() and not e[:, 2:].any()
+
+
+def test_the_table_keeps_each_beats_stance_and_weighs_it_on_request(demo_lib, demo_table):
+    from kagura.nodes.motion.library import candidates, e_trans_block
+
+    assert demo_table.stance.shape == demo_table.beat_times.shape
+    assert set(np.unique(demo_table.stance)) <= {-1, 0, 1} and (demo_table.stance >= 0).any()
+    plain = e_trans_block(demo_table, 0, 1)
+    weighed = e_trans_block(demo_table, 0, 1, w3=1.0)
+    o = demo_table.offsets
+    mismatch = analysis.e_stance(demo_table.stance[o[0]:o[1]], demo_table.stance[o[1]:o[2]])
+    assert np.allclose(weighed - plain, mismatch) and mismatch.any()
+    best = candidates(demo_table, 0, 4, 1, k=1, w3=10.0)[0]
+    s_a = demo_table.stance[o[0] + 4]
+    if s_a >= 0:
+        assert demo_table.stance[o[1] + best["beat"]] in (s_a, -1)
