@@ -36,7 +36,9 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import gc
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -289,6 +291,14 @@ class _Loop:
                            f"{'' if realtime else ' (fast: not paced by the clock)'}"
                            + (f", {limit} frames" if limit is not None else ", Ctrl-C stops"))
         k = 0
+        if realtime:
+            # what the batch part and the nodes' start made is never garbage: frozen, the
+            # collector's full passes skip it (issue 16's breakdown: GC pauses up to 1.9 ms);
+            # and a thread that holds the GIL (a browser's stream) hands it back within 0.5 ms
+            # instead of Python's 5 ms when a frame is due
+            gc.freeze()
+            switch = sys.getswitchinterval()
+            sys.setswitchinterval(0.0005)
         self.start = start = time.perf_counter()
         clock_token = _LOOP_CLOCK.set((lambda: time.perf_counter() - start) if realtime else (lambda: self.frame_t))
         next_status = start + self.status_every_s
@@ -325,6 +335,9 @@ class _Loop:
             result.stop_reason = "error"
         result.seconds = time.perf_counter() - start
         _LOOP_CLOCK.reset(clock_token)
+        if realtime:
+            sys.setswitchinterval(switch)
+            gc.unfreeze()
 
     def _poll(self, t: float):
         """Poll every event source: (the frame's events sorted by time, a source's stop or None)."""

@@ -9,6 +9,8 @@ from kagura.runner import node
 
 #: (time.perf_counter(), [action dicts]) per frame that applied actions
 PROBE: list = []
+#: (t, loop_time(), time.perf_counter()) per frame, at the end of the chain
+FRAMES: list = []
 
 
 @node("testlive.probe", version=1, output="seen")
@@ -17,10 +19,15 @@ class Probe:
 
     def __init__(self):
         PROBE.clear()
+        FRAMES.clear()
 
     def tick(self, t: float, events: list, frame: dict) -> int:
+        from kagura.runner import loop_time
+
+        now = time.perf_counter()
+        FRAMES.append((t, loop_time(), now))
         if frame["actions"]:
-            PROBE.append((time.perf_counter(), [dict(a) for a in frame["actions"]]))
+            PROBE.append((now, [dict(a) for a in frame["actions"]]))
         return len(PROBE)
 
 
