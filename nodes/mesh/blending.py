@@ -43,6 +43,11 @@ __all__ = [
 def polar(f):
     """Polar decomposition ``f = R S`` of a batch of 3x3 matrices.
 
+    From the symmetric eigen-decomposition ``f^T f = V diag(sigma^2) V^T`` (one batched
+    eigh: 4-5x faster than a batched SVD on 3x3 matrices, measured) and
+    ``R = f V diag(d / sigma) V^T``, ``d`` flipping the smallest singular value when
+    ``det f < 0`` so that ``det R = +1`` (the SVD form ``R = U diag(1, 1, d) V^T``).
+
     Parameters
     ----------
     f : np.ndarray [shape=(..., 3, 3)]
@@ -50,17 +55,18 @@ def polar(f):
     Returns
     -------
     R : np.ndarray [shape=(..., 3, 3)], rotations (det +1)
-    U, sigma, Vt : the SVD ``f = U diag(sigma) Vt`` with ``det(U Vt) = +1``; ``sigma`` may
-        carry one negative entry when ``det f < 0``. ``S = Vt^T diag(sigma) Vt``.
+    V : np.ndarray [shape=(..., 3, 3)], right singular vectors as columns
+    sigma : np.ndarray [shape=(..., 3)], singular values, ascending; the first is negative
+        when ``det f < 0``. ``S = V diag(sigma) V^T``.
     """
-    U, s, Vt = np.linalg.svd(np.asarray(f, dtype=np.float64))
-    d = np.sign(np.linalg.det(U @ Vt))
-    d[d == 0] = 1.0
-    U = U.copy()
-    U[..., :, 2] *= d[..., None]
-    s = s.copy()
-    s[..., 2] *= d
-    return U @ Vt, U, s, Vt
+    f = np.asarray(f, dtype=np.float64)
+    lam, V = np.linalg.eigh(np.swapaxes(f, -1, -2) @ f)
+    s = np.sqrt(np.maximum(lam, 0.0))
+    d = np.where(_det3(f) < 0, -1.0, 1.0)
+    s[..., 0] *= d
+    inv_s = np.divide(1.0, s, out=np.zeros_like(s), where=s != 0)
+    R = f @ ((V * inv_s[..., None, :]) @ np.swapaxes(V, -1, -2))
+    return R, V, s
 
 
 def decompose(mappings):
@@ -76,10 +82,10 @@ def decompose(mappings):
     log_sym : np.ndarray [shape=(M, F, 3, 3)], logm(S_m)
     n_inverted : int, mappings with det <= 0 (see the module docstring)
     """
-    R, U, s, Vt = polar(mappings)
-    n_inverted = int((s[..., 2] <= 0).sum())
+    R, V, s = polar(mappings)
+    n_inverted = int((s[..., 0] <= 0).sum())
     logs = np.log(np.maximum(np.abs(s), 1e-12))
-    log_sym = np.einsum("...ji,...j,...jk->...ik", Vt, logs, Vt)
+    log_sym = (V * logs[..., None, :]) @ np.swapaxes(V, -1, -2)
     return quat.from_matrix(R), log_sym, n_inverted
 
 
@@ -96,16 +102,88 @@ def blend_polar(quats, log_sym, weights):
     F : np.ndarray [shape=(F, 3, 3)]
     """
     w = np.asarray(weights, dtype=np.float64)
-    M = quats.shape[0]
-    one = quat.identity(quats.shape[1:2])
-    rot = one
-    for m in range(M):
-        rot = quat.mul(rot, quat.slerp(one, quats[m], w[:, m]))
+    rot = None
+    for m in range(quats.shape[0]):
+        step = _slerp_from_identity(quats[m], w[:, m])
+        rot = step if rot is None else quat.mul(rot, step)
     L = np.einsum("fm,mfij->fij", w, log_sym)
-    L = 0.5 * (L + L.transpose(0, 2, 1))
-    lam, Q = np.linalg.eigh(L)
-    sym = (Q * np.exp(lam)[:, None, :]) @ Q.transpose(0, 2, 1)
+    sym = expm_sym(0.5 * (L + L.transpose(0, 2, 1)))
     return quat.to_matrix(rot) @ sym
+
+
+def _slerp_from_identity(q, t):
+    """``quat.slerp(identity, q, t)`` for ``q`` with ``w >= 0`` [shape=(F, 4)], in closed form:
+    ``(cos(t theta), sin(t theta) / sin(theta) q_xyz)`` with ``cos(theta) = q_w`` (the general
+    SLERP's weights ``sin((1 - t) theta) / sin(theta)`` on the identity reduce to this). Below
+    ``sin(theta) < 1e-6`` it is quat.slerp's normalised LERP, as there."""
+    c = np.minimum(np.abs(q[..., 0]), 1.0)
+    sign = np.where(q[..., 0] < 0.0, -1.0, 1.0)
+    theta = np.arccos(c)
+    s = np.sin(theta)
+    small = s < quat._SLERP_EPS
+    tt = t * theta
+    out = np.empty(q.shape)
+    out[..., 0] = np.cos(tt)
+    out[..., 1:] = (np.sin(tt) / np.where(small, 1.0, s) * sign)[..., None] * q[..., 1:]
+    if small.any():
+        lerp = t[small, None] * sign[small, None] * q[small]
+        lerp[:, 0] += 1.0 - t[small]
+        out[small] = lerp / np.linalg.norm(lerp, axis=-1, keepdims=True)
+    return out
+
+
+#: Taylor coefficients 1/k! of the matrix exponential, to degree 16 (see :func:`expm_sym`)
+_EXP_COEF = [1.0 / np.prod(np.arange(1, k + 1, dtype=np.float64)) for k in range(17)]
+#: a symmetric 3x3 matrix as its 6 entries (xx, yy, zz, xy, xz, yz): _SYM[i, j] is entry (i, j)
+_SYM = np.array([[0, 3, 4], [3, 1, 5], [4, 5, 2]])
+_UPPER = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
+
+
+def _sym_mul(a, b):
+    """``a @ b`` of symmetric 3x3 matrices that commute (powers of one matrix), as their 6
+    entries [shape=(6, F)]: the product is symmetric too, so 6 of its 9 entries are computed."""
+    out = np.empty_like(a)
+    for p, (i, j) in enumerate(_UPPER):
+        r, c = _SYM[i], _SYM[j]
+        out[p] = a[r[0]] * b[c[0]] + a[r[1]] * b[c[1]] + a[r[2]] * b[c[2]]
+    return out
+
+
+def expm_sym(L):
+    """Matrix exponential of a batch of symmetric 3x3 matrices [shape=(F, 3, 3)].
+
+    Scaling and squaring around a degree-16 Taylor polynomial, evaluated Paterson-Stockmeyer
+    style as a polynomial in ``X^4`` (six products), on the 6 distinct entries of each matrix
+    as rows of one array: each matrix is scaled by ``2^-s`` so that its infinity norm is at
+    most 1, where the truncation error is below ``e / 17! < 1e-14`` relative, then squared
+    ``s`` times (most log-stretches of a face need s <= 1). About 4x faster than a batched
+    eigh on 3x3 matrices (whose per-matrix LAPACK call dominates), and equal to
+    ``Q exp(Lambda) Q^T`` to rounding (tests/mesh/test_speed_equivalence.py).
+    """
+    L = np.asarray(L, dtype=np.float64)
+    if not len(L):
+        return L.copy()
+    norm = np.abs(L).sum(axis=-1).max(axis=-1)
+    s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300)))).astype(np.int64)
+    x = np.stack([L[:, i, j] for i, j in _UPPER]) * np.exp2(-s.astype(np.float64))
+    c = _EXP_COEF
+    x2 = _sym_mul(x, x)
+    x3 = _sym_mul(x2, x)
+    x4 = _sym_mul(x2, x2)
+
+    def chunk(j):                                          # sum_{i<4} c[4j+i] X^i
+        out = c[4 * j + 1] * x + c[4 * j + 2] * x2 + c[4 * j + 3] * x3
+        out[:3] += c[4 * j]
+        return out
+
+    e = chunk(3) + c[16] * x4
+    for j in (2, 1, 0):                                    # Horner in X^4
+        e = chunk(j) + _sym_mul(x4, e)
+    idx = np.flatnonzero(s > 0)
+    for i in range(int(s.max())):
+        idx = idx[s[idx] > i]
+        e[:, idx] = _sym_mul(e[:, idx], e[:, idx])
+    return e[_SYM].transpose(2, 0, 1)
 
 
 def blend_linear(mappings, weights):
@@ -126,9 +204,12 @@ def blend_linear(mappings, weights):
 
 def count_inverted(mappings, *, tol=0.0):
     """Number of 3x3 mappings that invert or collapse a triangle (``det <= tol``)."""
-    m = np.asarray(mappings)
+    return int((_det3(np.asarray(mappings)) <= tol).sum())
+
+
+def _det3(m):
+    """Determinants of 3x3 matrices [shape=(..., 3, 3)] -> [shape=(...)]."""
     # the cofactor expansion, vectorised: a batched LU per 3x3 matrix is ~10x slower
-    det = (m[..., 0, 0] * (m[..., 1, 1] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 1])
-           - m[..., 0, 1] * (m[..., 1, 0] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 0])
-           + m[..., 0, 2] * (m[..., 1, 0] * m[..., 2, 1] - m[..., 1, 1] * m[..., 2, 0]))
-    return int((det <= tol).sum())
+    return (m[..., 0, 0] * (m[..., 1, 1] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 1])
+            - m[..., 0, 1] * (m[..., 1, 0] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 0])
+            + m[..., 0, 2] * (m[..., 1, 0] * m[..., 2, 1] - m[..., 1, 1] * m[..., 2, 0]))

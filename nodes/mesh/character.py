@@ -50,6 +50,7 @@ Decisions where the seed is silent
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.optimize import lsq_linear
 
 from kagura.runner.errors import InputError
@@ -264,8 +265,8 @@ def region_weights(input_offsets, example_offsets, members, *, ridge=1e-4, bound
 
     Parameters
     ----------
-    input_offsets : np.ndarray [shape=(V, 3)]
-        The rough input expression as displacements from the rest mesh (``v_r``).
+    input_offsets : np.ndarray [shape=(V, 3)] or [shape=(K, V, 3)]
+        The rough input expression(s) as displacements from the rest mesh (``v_r``).
     example_offsets : np.ndarray [shape=(M, V, 3)]
         The rough training expressions as displacements (``B_r``'s columns).
     members : list of np.ndarray
@@ -283,36 +284,51 @@ def region_weights(input_offsets, example_offsets, members, *, ridge=1e-4, bound
 
     Returns
     -------
-    weights : np.ndarray [shape=(R, M)]
+    weights : np.ndarray [shape=(R, M)] or [shape=(K, R, M)]
     """
     if confidence not in ("explained", "none"):
         raise InputError(f"confidence must be 'explained' or 'none', got {confidence!r}")
     v = np.asarray(input_offsets, dtype=np.float64)
+    one = v.ndim == 2
+    v = v[None] if one else v
     B = np.asarray(example_offsets, dtype=np.float64)
-    M = len(B)
-    out = np.zeros((len(members), M))
-    for r, idx in enumerate(members):
-        Br = B[:, idx].reshape(M, -1).T                   # (3n, M)
-        vr = v[idx].reshape(-1)
-        col = (Br ** 2).sum(axis=0)
-        if col.sum() <= 0 or not np.any(vr):
+    K, M, R = len(v), len(B), len(members)
+    out = np.zeros((K, R, M))
+    if not R or not K:
+        return out[0] if one else out
+    # every region's B_r^T B_r, B_r^T v_r and |v_r|^2 for all K inputs at once, as sums of
+    # per-vertex products over the region's vertices (one sparse product, not K R gathers of
+    # a 3n x M block: a region of a 100K-vertex face has tens of thousands of rows)
+    V = B.shape[1]
+    P = sp.csr_matrix((np.ones(sum(len(m) for m in members)),
+                       np.concatenate([np.asarray(m, dtype=np.int64) for m in members]),
+                       np.r_[0, np.cumsum([len(m) for m in members])]), shape=(R, V))
+    gram = (P @ np.einsum("mvc,nvc->vmn", B, B).reshape(V, M * M)).reshape(R, M, M)
+    cross = np.empty((R, K, M))
+    vv = np.empty((R, K))
+    for k in range(K):                                    # per input: V x M, not V x K x M at once
+        cross[:, k] = P @ np.einsum("mvc,vc->vm", B, v[k])
+        vv[:, k] = P @ (v[k] ** 2).sum(axis=1)
+    for r in range(R):
+        Gr = gram[r]
+        col = np.diag(Gr).copy()
+        if col.sum() <= 0:
             continue                                      # nothing moves here: identity mapping
         # each column's penalty scales with its own size, so a small motion (a blink) is
         # shrunk as little as a big one (the jaw); the floor pins unused columns to 0
         lam = ridge * np.maximum(col, 1e-3 * col.mean())
         # the same bounded fit on the M x M Cholesky factor of the normal matrix: M rows
-        # instead of 3n (a region of a 100K-vertex face has tens of thousands)
-        G = Br.T @ Br + np.diag(lam)
-        c = Br.T @ vr
-        L = np.linalg.cholesky(G)
-        w = lsq_linear(L.T, np.linalg.solve(L, c), bounds=bounds, method="bvls").x
-        w[w < _WEIGHT_EPS] = 0.0
-        if confidence == "explained":
-            vv = float(vr @ vr)
-            resid = vv - 2.0 * float(c @ w) + float(w @ (Br.T @ Br) @ w)
-            w = w * max(0.0, 1.0 - resid / vv)
-        out[r] = w
-    return out
+        # instead of 3n
+        L = np.linalg.cholesky(Gr + np.diag(lam))
+        for k in np.flatnonzero(vv[r] > 0):
+            c = cross[r, k]
+            w = lsq_linear(L.T, np.linalg.solve(L, c), bounds=bounds, method="bvls").x
+            w[w < _WEIGHT_EPS] = 0.0
+            if confidence == "explained":
+                resid = vv[r, k] - 2.0 * float(c @ w) + float(w @ Gr @ w)
+                w = w * max(0.0, 1.0 - resid / vv[r, k])
+            out[k, r] = w
+    return out[0] if one else out
 
 
 def blend_mappings(mappings, weights, *, blend="polar", decomposed=None):
@@ -367,9 +383,7 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
     R = len(members)
     if weights is None:
         with thin_blas():
-            weights = np.stack([region_weights(rough_offsets[k], rough_ex, members, ridge=ridge,
-                                               confidence=confidence) for k in range(K)]) \
-                if K else np.zeros((0, R, M))
+            weights = region_weights(rough_offsets, rough_ex, members, ridge=ridge, confidence=confidence)
     # a training expression as input: its own example, exactly (the bounded ridge fit gives
     # 1 - O(ridge)); solve_blended then puts the sculpt itself in the rig
     example_of = np.full(K, -1, dtype=np.int64)
@@ -385,7 +399,7 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
             weights[k, :, example_of[k]] = 1.0
     if weights.shape != (K, R, M):
         raise InputError(f"blending weights have shape {weights.shape}, expected {(K, R, M)}")
-    return f, dec, weights, labels, A, example_of
+    return f, dec, weights, labels, A, example_of, rest_inv
 
 
 def _blend_one(f, dec, triangle_weights, blend):
@@ -459,7 +473,7 @@ def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offs
         ``local`` [shape=(F, 3, 3)] or None (the local map, which :func:`solve_blended` needs),
         ``example_of`` [shape=(K,)] (the training example each blendshape is, or -1).
     """
-    f, dec, weights, labels, A, example_of = _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels,
+    f, dec, weights, labels, A, example_of, _ = _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels,
                                         blend=blend, ridge=ridge, confidence=confidence, weights=weights,
                                         local=local, guard=guard)
     K = len(weights)
@@ -482,7 +496,7 @@ def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offs
 
 
 def solve_blended(solver, rough_offsets, blended, *, local=None, examples=None, example_of=None,
-                  on_progress=None):
+                  on_progress=None, rest_inverse=None):
     """The final solve (eq. 3.21-3.23): ``min ||A X - [F_i J_i]||`` per blendshape.
 
     Parameters
@@ -499,6 +513,8 @@ def solve_blended(solver, rough_offsets, blended, *, local=None, examples=None, 
         The artist's examples and the one each blendshape is (-1: none): those blendshapes are
         the sculpts, exactly (the solve gives them back but for the pinned vertices, held at rest).
     on_progress : callable or None
+    rest_inverse : np.ndarray [shape=(F, 3, 3)] or None
+        ``inv(triangle_frames(rest))`` when the caller has it.
 
     Returns
     -------
@@ -508,19 +524,22 @@ def solve_blended(solver, rough_offsets, blended, *, local=None, examples=None, 
         raise TypeError("solver must be a GradientSolver factorised on the target")
     rest, tri = solver.rest, solver.triangles
     rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
-    rest_inv = np.linalg.inv(triangle_frames(rest, tri))
+    if rest_inverse is None:
+        rest_inverse = np.linalg.inv(triangle_frames(rest, tri))
     out = np.empty_like(rough_offsets)
     n = 0
     for k, (act, Fa) in enumerate(blended):
         n = k + 1
         if k >= len(rough_offsets):
             raise InputError(f"more sets of blended mappings than the {len(rough_offsets)} rough blendshapes")
-        J = deformation_gradients(rest, rest + rough_offsets[k], tri, rest_inverse=rest_inv)
+        J = deformation_gradients(rest, rest + rough_offsets[k], tri, rest_inverse=rest_inverse)
         J = apply_local(local, J, rough_offsets[k])
         if len(act) == len(tri):
             J = Fa @ J
         elif len(act):
             J[act] = Fa @ J[act]
+        # one solve per shape: SuperLU's solve with 3K right-hand sides is no faster than K
+        # solves with 3 (measured), and K right-hand sides of a 100K-vertex face are 125 MB
         out[k] = solver.solve(J) - rest
         if example_of is not None and example_of[k] >= 0:
             out[k] = examples[example_of[k]]
@@ -558,7 +577,7 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
     """
     if not isinstance(solver, GradientSolver):
         raise TypeError("solver must be a GradientSolver factorised on the target")
-    f, dec, weights, labels, A, example_of = _learn(solver.rest, solver.triangles, rough_offsets, rough_examples,
+    f, dec, weights, labels, A, example_of, rest_inv = _learn(solver.rest, solver.triangles, rough_offsets, rough_examples,
                                         artist_offsets, labels, blend=blend, ridge=ridge, confidence=confidence,
                                         weights=weights, local=local, guard=guard)
     inverted = np.zeros(len(weights), dtype=np.int64)
@@ -570,5 +589,5 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
             yield act, Fa
 
     out = solve_blended(solver, rough_offsets, each(), local=A, examples=np.asarray(artist_offsets, dtype=np.float64),
-                        example_of=example_of, on_progress=on_progress)
+                        example_of=example_of, on_progress=on_progress, rest_inverse=rest_inv)
     return out, {"weights": weights, "inverted_mappings": inverted, "inverted_examples": count_inverted(f)}

@@ -116,11 +116,11 @@ def random_mappings(n, seed=0):
 
 def test_polar_matches_scipy():
     f = random_mappings(20)
-    R, U, s, Vt = blending.polar(f)
+    R, V, s = blending.polar(f)
     for i in range(20):
         r, p = scipy_polar(f[i])
         assert np.abs(R[i] - r).max() < 1e-10
-        assert np.abs(Vt[i].T @ np.diag(s[i]) @ Vt[i] - p).max() < 1e-10
+        assert np.abs(V[i] @ np.diag(s[i]) @ V[i].T - p).max() < 1e-10
 
 
 def test_polar_blending_is_eq_3_18_to_3_20():

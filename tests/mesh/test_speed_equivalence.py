@@ -1,0 +1,130 @@
+"""The fast forms of Character Transfer's pieces (issue 12, speed) against the plain ones they
+replaced: batched SVD polar, eigh-based matrix exponential, the general SLERP and the
+per-region dense fit. Each must agree within 1e-9 relative."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import lsq_linear
+from scipy.spatial.transform import Rotation
+
+from kagura.nodes.core import quat
+from kagura.nodes.mesh import blending
+from kagura.nodes.mesh.character import _WEIGHT_EPS, region_weights
+
+REL = 1e-9
+
+
+def close(a, b):
+    return np.abs(np.asarray(a) - np.asarray(b)).max() <= REL * max(np.abs(b).max(), 1.0)
+
+
+def mappings(n, seed, *, inverted=0):
+    rng = np.random.default_rng(seed)
+    R = Rotation.random(n, random_state=seed).as_matrix()
+    A = rng.normal(size=(n, 3, 3)) * 0.3
+    f = R @ (np.eye(3) + 0.5 * (A @ A.transpose(0, 2, 1)))
+    f[:inverted, :, 0] *= -1.0                    # folded triangles: det < 0
+    return f
+
+
+def svd_decompose(f):
+    """The batched-SVD decomposition the fast one replaced."""
+    U, s, Vt = np.linalg.svd(f)
+    d = np.sign(np.linalg.det(U @ Vt))
+    U[..., :, 2] *= d[..., None]
+    s[..., 2] *= d
+    logs = np.log(np.maximum(np.abs(s), 1e-12))
+    return quat.from_matrix(U @ Vt), np.einsum("...ji,...j,...jk->...ik", Vt, logs, Vt), int((s[..., 2] <= 0).sum())
+
+
+def eigh_expm(L):
+    lam, Q = np.linalg.eigh(L)
+    return (Q * np.exp(lam)[:, None, :]) @ Q.transpose(0, 2, 1)
+
+
+def reference_blend(quats, log_sym, w):
+    one = quat.identity(quats.shape[1:2])
+    rot = one
+    for m in range(len(quats)):
+        rot = quat.mul(rot, quat.slerp(one, quats[m], w[:, m]))
+    L = np.einsum("fm,mfij->fij", w, log_sym)
+    return quat.to_matrix(rot) @ eigh_expm(0.5 * (L + L.transpose(0, 2, 1)))
+
+
+def test_decompose_equals_the_svd_form_with_inverted_mappings():
+    f = np.stack([mappings(300, 1, inverted=7), mappings(300, 2)])
+    q, logs, n_inv = blending.decompose(f)
+    q0, logs0, n_inv0 = svd_decompose(f)
+    assert n_inv == n_inv0 == 7
+    assert close(quat.canonical(q), quat.canonical(q0)) and close(logs, logs0)
+    R, V, s = blending.polar(f)
+    assert np.allclose(np.linalg.det(R), 1.0) and close(R @ (V * s[..., None, :]) @ np.swapaxes(V, -1, -2), f)
+
+
+def test_expm_sym_equals_eigh_exponential_over_scales():
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(600, 3, 3))
+    L = (A + A.transpose(0, 2, 1)) * np.repeat(10.0 ** np.arange(-9, 2), 600 // 11 + 1)[:600, None, None]
+    L[:5] = 0.0
+    E = blending.expm_sym(L)
+    ref = eigh_expm(L)
+    rel = np.abs(E - ref).max(axis=(1, 2)) / np.abs(ref).max(axis=(1, 2))
+    assert rel.max() < REL, rel.max()
+    assert np.array_equal(E[:5], np.broadcast_to(np.eye(3), (5, 3, 3)))
+
+
+def test_slerp_from_identity_equals_general_slerp():
+    rng = np.random.default_rng(5)
+    q = quat.canonical(quat.normalize(rng.normal(size=(400, 4))))
+    q[:50] = quat.canonical(quat.from_rotvec(rng.normal(size=(50, 3)) * 1e-8))   # the LERP branch
+    q[50] = [1.0, 0, 0, 0]
+    t = rng.uniform(0, 1, 400)
+    t[:3] = [0.0, 1.0, 0.5]
+    assert close(blending._slerp_from_identity(q, t), quat.slerp(quat.identity((400,)), q, t))
+
+
+def test_blend_polar_equals_the_reference_blend():
+    f = np.stack([mappings(200, 6, inverted=3), mappings(200, 7), mappings(200, 8), mappings(200, 9)])
+    q, logs, _ = blending.decompose(f)
+    w = np.random.default_rng(10).uniform(0, 1, (200, 4)) * (np.random.default_rng(11).uniform(0, 1, (200, 4)) < 0.6)
+    assert close(blending.blend_polar(q, logs, w), reference_blend(q, logs, w))
+
+
+def dense_region_weights(v, B, members, ridge=1e-4):
+    """The per-region gather-and-fit form the batched one replaced (confidence 'explained')."""
+    M = len(B)
+    out = np.zeros((len(members), M))
+    for r, idx in enumerate(members):
+        Br = B[:, idx].reshape(M, -1).T
+        vr = v[idx].reshape(-1)
+        col = (Br ** 2).sum(axis=0)
+        if col.sum() <= 0 or not np.any(vr):
+            continue
+        G = Br.T @ Br + np.diag(ridge * np.maximum(col, 1e-3 * col.mean()))
+        c = Br.T @ vr
+        L = np.linalg.cholesky(G)
+        w = lsq_linear(L.T, np.linalg.solve(L, c), bounds=(0.0, 1.0), method="bvls").x
+        w[w < _WEIGHT_EPS] = 0.0
+        vv = float(vr @ vr)
+        w = w * max(0.0, 1.0 - (vv - 2.0 * float(c @ w) + float(w @ (Br.T @ Br) @ w)) / vv)
+        out[r] = w
+    return out
+
+
+def test_batched_region_weights_equal_the_dense_fit():
+    rng = np.random.default_rng(12)
+    V, M, K = 400, 4, 6
+    B = rng.normal(size=(M, V, 3)) * (rng.uniform(0, 1, (M, V, 1)) < 0.5)
+    B[2, :200] = 0.0                                       # an example that moves half the mesh
+    mix = rng.uniform(-0.3, 1.2, (K, M))
+    v = np.einsum("km,mvc->kvc", mix, B) + 0.05 * rng.normal(size=(K, V, 3))
+    v[3, :] = 0.0                                          # an input that moves nothing
+    members = [np.arange(0, 150), np.arange(100, 260), np.arange(250, 400), np.arange(0, 200)]
+    w = region_weights(v, B, members)
+    assert w.shape == (K, len(members), M)
+    for k in range(K):
+        ref = dense_region_weights(v[k], B, members)
+        assert close(w[k], ref)
+        assert close(region_weights(v[k], B, members), ref)
+    assert not w[3].any()                                  # nothing moves: identity
+    assert (w[:, :, 2][:, [0]] == 0).all()                 # example 2 does not move region 0
