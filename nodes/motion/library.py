@@ -20,7 +20,7 @@ from pathlib import Path
 
 from . import analysis, retarget
 from .skeleton import (check_clip, clip_positions, floor_contact_height, foot_joints, map_to_skeleton, resample,
-                       skeleton_difference, skeleton_height)
+                       skeleton_difference, skeleton_height, travel_on_root)
 
 #: default weight of the stance-foot term added to eq. 5.1 (:func:`analysis.e_stance`). Off: at
 #: 0.25 it made the real crossfades worse (CMU stance-foot jump 27.5 -> 30.9 cm, pose-jump ratio
@@ -208,7 +208,7 @@ def build_library(clips, music=None, fps: float | None = None, joint_map: dict |
             c = retarget.retarget(c, ref, target_profile=ref_profile)
             retargeted.append(c.name)
         c = c if c is ref else map_to_skeleton(c, ref, joint_map if joint_map else None)
-        c = resample(c, fps)
+        c = travel_on_root(resample(c, fps))
         we = analysis.weight_effort(c.rotations, fps, smooth_s)
         given = m is not None
         m = m or clip_music(c)

@@ -37,6 +37,7 @@ __all__ = [
     "skeleton_height",
     "joint_index",
     "foot_joints",
+    "travel_on_root",
     "floor_contact_height",
     "frame_at",
     "translations_at",
@@ -210,6 +211,46 @@ def with_translations(clip, translations):
     if "translations" in meta:
         meta = {k: v for k, v in meta.items() if k != "translations"}
     return dataclasses.replace(clip, translations=translations, meta=meta)
+
+
+def travel_on_root(clip):
+    """Move a dance's floor travel from a translating child of a still root onto the root.
+
+    Some rigs (Bandai Namco: ``joint_Root`` at the origin, ``Hips`` with position channels)
+    walk by their hips' local translation. The mixer places a dance by its root (a deck's
+    anchor, loop wraps, the foot lock), so travel kept below the root would cross meters inside
+    a crossfade and jump back at every loop wrap.
+
+    Parameters
+    ----------
+    clip : MotionClip-like
+
+    Returns
+    -------
+    clip : MotionClip-like
+        The same world positions of every joint but the root (which follows the travel on the
+        floor); the child keeps only the vertical part of its translation beyond its OFFSET
+        (the hips' bob), the horizontal part is in ``root_translation``. Unchanged when the
+        root moves or not exactly one child of it travels.
+    """
+    tr = local_translations(clip)
+    root = np.asarray(clip.root_translation, dtype=float)
+    if tr is None or np.ptp(root, axis=0).max() > 0:
+        return clip
+    kids = [j for j, p in enumerate(clip.parents) if p == 0]
+    moving = [j for j in kids if np.ptp(tr[:, j, [0, 2]], axis=0).max() > 0]
+    if len(moving) != 1:
+        # no travel, or two translating children: no single body to carry it
+        return clip
+    j = moving[0]
+    off = np.asarray(clip.offsets, dtype=float)[j]
+    keep = tr[:, j].copy()
+    keep[:, [0, 2]] = off[[0, 2]]
+    tr = tr.copy()
+    delta = tr[:, j] - keep
+    tr[:, j] = keep
+    moved = root + quat.rotate(np.asarray(clip.rotations)[:, 0], delta)
+    return dataclasses.replace(with_translations(clip, tr), root_translation=moved)
 
 
 def clip_positions(clip, frames=None) -> np.ndarray:

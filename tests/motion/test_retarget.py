@@ -76,3 +76,15 @@ def test_a_skeleton_without_a_profile_is_refused_by_name():
         rt.retarget(odd, MotionClip(**d))
     with pytest.raises(InputError, match="clip 'odd' is on a different skeleton"):
         build_library([MotionClip(**d), odd], name="lib")
+
+
+def test_bandai_travel_moves_onto_the_root_with_the_same_world_positions():
+    from kagura.nodes.motion.skeleton import travel_on_root
+
+    src = MotionClip(**read_bvh(shared_bvh("bandai/dataset-2_walk_normal_001.bvh")))
+    out = travel_on_root(src)
+    # every joint where it was but the root itself, a dummy at the origin that now follows the walk
+    np.testing.assert_allclose(clip_positions(out)[:, 1:], clip_positions(src)[:, 1:], atol=1e-6)
+    hips = src.joint_names.index("Hips")
+    assert np.ptp(out.root_translation[:, 2]) > 500          # the walk's travel, on the root now
+    assert np.ptp(out.translations[:, hips, [0, 2]], axis=0).max() == 0.0 and out.translations[:, hips, 1].std() > 0.5
