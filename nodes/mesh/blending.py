@@ -35,6 +35,8 @@ __all__ = [
     "polar",
     "decompose",
     "blend_polar",
+    "slerp_arcs",
+    "expm_sym",
     "blend_linear",
     "count_inverted",
 ]
@@ -89,44 +91,60 @@ def decompose(mappings):
     return quat.from_matrix(R), log_sym, n_inverted
 
 
-def blend_polar(quats, log_sym, weights):
+def blend_polar(quats, log_sym, weights, *, arcs=None):
     """Polar blending of mappings (eq. 3.18-3.20).
 
     Parameters
     ----------
     quats, log_sym : from :func:`decompose` [shape=(M, F, 4)], [shape=(M, F, 3, 3)]
     weights : np.ndarray [shape=(F, M)], each triangle's blending weights
+    arcs : from :func:`slerp_arcs` (of `quats`) or None
+        Computed once when the same mappings are blended for many shapes.
 
     Returns
     -------
     F : np.ndarray [shape=(F, 3, 3)]
     """
     w = np.asarray(weights, dtype=np.float64)
+    if arcs is None:
+        arcs = slerp_arcs(quats)
     rot = None
     for m in range(quats.shape[0]):
-        step = _slerp_from_identity(quats[m], w[:, m])
+        if not w[:, m].any():
+            continue                                      # slerp(I, q, 0) = I, exactly
+        step = _slerp_from_identity(quats[m], w[:, m], tuple(a[m] for a in arcs))
         rot = step if rot is None else quat.mul(rot, step)
     L = np.einsum("fm,mfij->fij", w, log_sym)
     sym = expm_sym(0.5 * (L + L.transpose(0, 2, 1)))
-    return quat.to_matrix(rot) @ sym
+    return sym if rot is None else quat.to_matrix(rot) @ sym
 
 
-def _slerp_from_identity(q, t):
-    """``quat.slerp(identity, q, t)`` for ``q`` with ``w >= 0`` [shape=(F, 4)], in closed form:
-    ``(cos(t theta), sin(t theta) / sin(theta) q_xyz)`` with ``cos(theta) = q_w`` (the general
-    SLERP's weights ``sin((1 - t) theta) / sin(theta)`` on the identity reduce to this). Below
-    ``sin(theta) < 1e-6`` it is quat.slerp's normalised LERP, as there."""
-    c = np.minimum(np.abs(q[..., 0]), 1.0)
+def slerp_arcs(quats):
+    """What ``quat.slerp(identity, q, t)`` needs of ``q`` whatever ``t`` [shape=(..., 4)]:
+    the arc ``theta`` [shape=(...)] (``cos(theta) = |q_w|``), the axis scaled for the vector
+    part ``sign(q_w) q_xyz / sin(theta)`` [shape=(..., 3)], and where ``sin(theta) < 1e-6``
+    (quat.slerp's normalised LERP) [shape=(...), bool]."""
+    q = np.asarray(quats, dtype=np.float64)
     sign = np.where(q[..., 0] < 0.0, -1.0, 1.0)
-    theta = np.arccos(c)
+    theta = np.arccos(np.minimum(np.abs(q[..., 0]), 1.0))
     s = np.sin(theta)
     small = s < quat._SLERP_EPS
+    return theta, (sign / np.where(small, 1.0, s))[..., None] * q[..., 1:], small
+
+
+def _slerp_from_identity(q, t, arc):
+    """``quat.slerp(identity, q, t)`` [shape=(F, 4)] in closed form,
+    ``(cos(t theta), sin(t theta) / sin(theta) q_xyz)`` (the general SLERP's weight
+    ``sin((1 - t) theta) / sin(theta)`` on the identity reduces to this), `arc` from
+    :func:`slerp_arcs`; where ``sin(theta) < 1e-6`` quat.slerp's normalised LERP, as there."""
+    theta, axis, small = arc
     tt = t * theta
     out = np.empty(q.shape)
     out[..., 0] = np.cos(tt)
-    out[..., 1:] = (np.sin(tt) / np.where(small, 1.0, s) * sign)[..., None] * q[..., 1:]
+    out[..., 1:] = np.sin(tt)[..., None] * axis
     if small.any():
-        lerp = t[small, None] * sign[small, None] * q[small]
+        sign = np.where(q[small, 0] < 0.0, -1.0, 1.0)
+        lerp = (t[small] * sign)[:, None] * q[small]
         lerp[:, 0] += 1.0 - t[small]
         out[small] = lerp / np.linalg.norm(lerp, axis=-1, keepdims=True)
     return out

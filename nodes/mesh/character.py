@@ -49,13 +49,15 @@ Decisions where the seed is silent
 """
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import lsq_linear
 
 from kagura.runner.errors import InputError
 
-from .blending import blend_linear, blend_polar, count_inverted, decompose
+from .blending import blend_linear, blend_polar, count_inverted, decompose, slerp_arcs
 from .gradient import deformation_gradients, triangle_frames
 from .segmentation import region_vertices
 from .solver import GradientSolver, thin_blas
@@ -309,26 +311,82 @@ def region_weights(input_offsets, example_offsets, members, *, ridge=1e-4, bound
     for k in range(K):                                    # per input: V x M, not V x K x M at once
         cross[:, k] = P @ np.einsum("mvc,vc->vm", B, v[k])
         vv[:, k] = P @ (v[k] ** 2).sum(axis=1)
-    for r in range(R):
-        Gr = gram[r]
-        col = np.diag(Gr).copy()
-        if col.sum() <= 0:
-            continue                                      # nothing moves here: identity mapping
-        # each column's penalty scales with its own size, so a small motion (a blink) is
-        # shrunk as little as a big one (the jaw); the floor pins unused columns to 0
-        lam = ridge * np.maximum(col, 1e-3 * col.mean())
-        # the same bounded fit on the M x M Cholesky factor of the normal matrix: M rows
-        # instead of 3n
-        L = np.linalg.cholesky(Gr + np.diag(lam))
-        for k in np.flatnonzero(vv[r] > 0):
-            c = cross[r, k]
-            w = lsq_linear(L.T, np.linalg.solve(L, c), bounds=bounds, method="bvls").x
-            w[w < _WEIGHT_EPS] = 0.0
-            if confidence == "explained":
-                resid = vv[r, k] - 2.0 * float(c @ w) + float(w @ Gr @ w)
-                w = w * max(0.0, 1.0 - resid / vv[r, k])
-            out[k, r] = w
+    col = np.diagonal(gram, axis1=1, axis2=2)
+    moving = col.sum(axis=1) > 0                          # else nothing moves here: identity mapping
+    # each column's penalty scales with its own size, so a small motion (a blink) is shrunk
+    # as little as a big one (the jaw); the floor pins unused columns to 0
+    lam = ridge * np.maximum(col, 1e-3 * col.mean(axis=1, keepdims=True))
+    normal = gram + lam[:, :, None] * np.eye(M)
+    fit = vv > 0                                          # (R, K)
+    fit[~moving] = False
+    if np.isfinite(bounds).all() and M <= _BOX_ENUM_MAX:
+        W = _box_qp(normal[moving], cross[moving], *bounds)
+        W = np.where(fit[moving][:, :, None], W, 0.0)
+        rows = np.flatnonzero(moving)
+    else:
+        W, rows = np.zeros((int(moving.sum()), K, M)), np.flatnonzero(moving)
+        for i, r in enumerate(rows):
+            # the same bounded fit on the M x M Cholesky factor of the normal matrix: M rows
+            # instead of 3n
+            L = np.linalg.cholesky(normal[r])
+            for k in np.flatnonzero(fit[r]):
+                W[i, k] = lsq_linear(L.T, np.linalg.solve(L, cross[r, k]), bounds=bounds, method="bvls").x
+    W[W < _WEIGHT_EPS] = 0.0
+    if confidence == "explained":
+        c = cross[rows]
+        Gw = np.einsum("rmn,rkn->rkm", gram[rows], W)
+        share = vv[rows]
+        resid = share - 2.0 * (c * W).sum(axis=-1) + (W * Gw).sum(axis=-1)
+        W = W * np.maximum(0.0, 1.0 - resid / np.where(share > 0, share, 1.0))[:, :, None]
+    out[:, rows] = W.transpose(1, 0, 2)
     return out[0] if one else out
+
+
+#: :func:`_box_qp` enumerates 3^M active sets; beyond this many examples, scipy's BVLS per fit
+_BOX_ENUM_MAX = 5
+
+
+def _box_qp(G, c, lo, hi):
+    """``argmin_w 0.5 w^T G w - c^T w`` subject to ``lo <= w <= hi``, for many fits at once.
+
+    The same minimiser as bounded least squares on the Cholesky factor of ``G`` (BVLS, Stark &
+    Parker 1995), found by enumeration: every one of the 3^M patterns (each weight free, at
+    ``lo`` or at ``hi``) gives the stationary point of its free weights, and the optimum is the
+    feasible candidate of least objective (the true active set is one of the patterns; ``G``
+    positive definite makes the minimiser unique). The inverses of the free blocks are per
+    region, shared by every input: 81 small products for M = 4 instead of a BVLS call per
+    region and input (scipy's lsq_linear costs ~0.5 ms a call).
+
+    Parameters
+    ----------
+    G : np.ndarray [shape=(R, M, M)], symmetric positive definite
+    c : np.ndarray [shape=(R, K, M)]
+    lo, hi : float
+
+    Returns
+    -------
+    w : np.ndarray [shape=(R, K, M)]
+    """
+    R, K, M = c.shape
+    best = np.full((R, K), np.inf)
+    out = np.zeros((R, K, M))
+    for pattern in itertools.product((0, 1, 2), repeat=M):   # 0 free, 1 at lo, 2 at hi
+        p = np.array(pattern)
+        free, fixed = np.flatnonzero(p == 0), np.flatnonzero(p != 0)
+        w = np.empty((R, K, M))
+        w[:, :, fixed] = np.where(p[fixed] == 1, lo, hi)
+        if len(free):
+            rhs = c[:, :, free] - np.einsum("rij,rkj->rki", G[:, free][:, :, fixed], w[:, :, fixed])
+            w[:, :, free] = np.einsum("rij,rkj->rki", np.linalg.inv(G[:, free][:, :, free]), rhs)
+            span = max(hi - lo, 1.0)
+            ok = ((w[:, :, free] >= lo - 1e-12 * span) & (w[:, :, free] <= hi + 1e-12 * span)).all(axis=-1)
+        else:
+            ok = np.ones((R, K), dtype=bool)
+        obj = 0.5 * np.einsum("rki,rij,rkj->rk", w, G, w) - (c * w).sum(axis=-1)
+        take = ok & (obj < best)
+        best[take] = obj[take]
+        out[take] = w[take]
+    return np.clip(out, lo, hi)
 
 
 def blend_mappings(mappings, weights, *, blend="polar", decomposed=None):
@@ -339,7 +397,8 @@ def blend_mappings(mappings, weights, *, blend="polar", decomposed=None):
     mappings : np.ndarray [shape=(M, F, 3, 3)]
     weights : np.ndarray [shape=(F, M)]
     blend : {"polar", "linear"}
-    decomposed : (quats, log_sym, n_inverted) from :func:`~kagura.nodes.mesh.blending.decompose`
+    decomposed : (quats, log_sym, n_inverted) from :func:`~kagura.nodes.mesh.blending.decompose`,
+        optionally followed by the quats' :func:`~kagura.nodes.mesh.blending.slerp_arcs`
 
     Returns
     -------
@@ -349,8 +408,8 @@ def blend_mappings(mappings, weights, *, blend="polar", decomposed=None):
         return blend_linear(mappings, weights)
     if blend != "polar":
         raise InputError(f"blend must be 'polar' or 'linear', got {blend!r}")
-    q, logs, _ = decomposed if decomposed is not None else decompose(mappings)
-    return blend_polar(q, logs, weights)
+    dec = decomposed if decomposed is not None else decompose(mappings)
+    return blend_polar(dec[0], dec[1], weights, arcs=dec[3] if len(dec) > 3 else None)
 
 
 def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, *, blend, ridge,
@@ -379,6 +438,8 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
     f, _ = individuality_mappings(rest, tri, rest + rough_ex, rest + artist_offsets, rest_inverse=rest_inv,
                                   local=A)
     dec = decompose(f) if blend == "polar" else None
+    if dec is not None:                                   # the SLERP arcs, once for every shape
+        dec = dec + (slerp_arcs(dec[0]),)
     members = region_vertices(labels, tri, len(rest))
     R = len(members)
     if weights is None:
@@ -419,7 +480,7 @@ def _blend_one(f, dec, triangle_weights, blend):
     act = np.flatnonzero(on)
     if not len(act):
         return act, np.zeros((0, 3, 3))
-    sub = None if dec is None else (dec[0][:, act], dec[1][:, act], 0)
+    sub = None if dec is None else (dec[0][:, act], dec[1][:, act], 0, tuple(a[:, act] for a in dec[3]))
     return act, blend_mappings(None if dec is not None else f[:, act], triangle_weights[act], blend=blend,
                                decomposed=sub)
 

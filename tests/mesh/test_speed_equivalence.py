@@ -4,6 +4,7 @@ per-region dense fit. Each must agree within 1e-9 relative."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.optimize import lsq_linear
 from scipy.spatial.transform import Rotation
 
@@ -80,7 +81,7 @@ def test_slerp_from_identity_equals_general_slerp():
     q[50] = [1.0, 0, 0, 0]
     t = rng.uniform(0, 1, 400)
     t[:3] = [0.0, 1.0, 0.5]
-    assert close(blending._slerp_from_identity(q, t), quat.slerp(quat.identity((400,)), q, t))
+    assert close(blending._slerp_from_identity(q, t, blending.slerp_arcs(q)), quat.slerp(quat.identity((400,)), q, t))
 
 
 def test_blend_polar_equals_the_reference_blend():
@@ -88,6 +89,8 @@ def test_blend_polar_equals_the_reference_blend():
     q, logs, _ = blending.decompose(f)
     w = np.random.default_rng(10).uniform(0, 1, (200, 4)) * (np.random.default_rng(11).uniform(0, 1, (200, 4)) < 0.6)
     assert close(blending.blend_polar(q, logs, w), reference_blend(q, logs, w))
+    w[:, 1] = 0.0                                          # an example no triangle takes
+    assert close(blending.blend_polar(q, logs, w, arcs=blending.slerp_arcs(q)), reference_blend(q, logs, w))
 
 
 def dense_region_weights(v, B, members, ridge=1e-4):
@@ -111,9 +114,10 @@ def dense_region_weights(v, B, members, ridge=1e-4):
     return out
 
 
-def test_batched_region_weights_equal_the_dense_fit():
+@pytest.mark.parametrize("M", [4, 6])                     # enumerated active sets; BVLS beyond 5
+def test_batched_region_weights_equal_the_dense_fit(M):
     rng = np.random.default_rng(12)
-    V, M, K = 400, 4, 6
+    V, K = 400, 6
     B = rng.normal(size=(M, V, 3)) * (rng.uniform(0, 1, (M, V, 1)) < 0.5)
     B[2, :200] = 0.0                                       # an example that moves half the mesh
     mix = rng.uniform(-0.3, 1.2, (K, M))
