@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["stack_context", "fit_mouth", "predict_mouth"]
+__all__ = ["stack_context", "ridge_solve", "fit_mouth", "predict_mouth"]
 
 
 def stack_context(x: np.ndarray, offsets) -> np.ndarray:
@@ -33,6 +33,17 @@ def stack_context(x: np.ndarray, offsets) -> np.ndarray:
     T = len(x)
     idx = np.clip(np.arange(T)[:, None] + np.asarray(offsets)[None, :], 0, T - 1)
     return x[idx].reshape(T, -1)
+
+
+def ridge_solve(A, Y, alpha: float) -> np.ndarray:
+    """Ridge regression ``[A 1] coef ~= Y`` over lists of blocks [shape=(T_i, P)], [shape=(T_i, K)] ->
+    coef [shape=(P + 1, K)] (the bias is not penalised)."""
+    A = np.concatenate([np.asarray(a, dtype=np.float64) for a in A])
+    A = np.hstack([A, np.ones((len(A), 1))])
+    Y = np.concatenate([np.asarray(y, dtype=np.float64) for y in Y])
+    reg = alpha * np.eye(A.shape[1])
+    reg[-1, -1] = 0.0
+    return np.linalg.solve(A.T @ A + reg, A.T @ Y)
 
 
 def fit_mouth(features: np.ndarray, mouth: np.ndarray, *, offsets=(-4, -2, 0),
@@ -57,12 +68,7 @@ def fit_mouth(features: np.ndarray, mouth: np.ndarray, *, offsets=(-4, -2, 0),
     """
     feats = features if isinstance(features, (list, tuple)) else [features]
     mouths = mouth if isinstance(mouth, (list, tuple)) else [mouth]
-    A = np.concatenate([stack_context(np.asarray(f, dtype=np.float64), offsets) for f in feats])
-    Y = np.concatenate([np.asarray(m, dtype=np.float64) for m in mouths])
-    A = np.hstack([A, np.ones((len(A), 1))])
-    reg = alpha * np.eye(A.shape[1])
-    reg[-1, -1] = 0.0
-    coef = np.linalg.solve(A.T @ A + reg, A.T @ Y)
+    coef = ridge_solve([stack_context(np.asarray(f, dtype=np.float64), offsets) for f in feats], mouths, alpha)
     return {"coef": coef.astype(np.float32), "offsets": np.asarray(offsets, dtype=np.int64)}
 
 

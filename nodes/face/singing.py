@@ -26,7 +26,7 @@ from ..audio.song import SONG_FEATURES, SongInfo, song_features
 from kagura.runner.errors import InputError
 from . import lstm as _lstm
 from .arkit import EYE_CHANNELS, HEAD_CHANNELS, MOUTH_PREFIXES, split_mouth
-from .mouth import fit_mouth, predict_mouth
+from .mouth import fit_mouth, predict_mouth, ridge_solve
 from .nmf import nmf_decode, nmf_encode, nmf_fit
 
 __all__ = ["SingingTake", "MODEL_KIND", "LOOK_BACK_S", "WANT_DURATION_S", "ShortTrainingWarning",
@@ -38,6 +38,9 @@ __all__ = ["SingingTake", "MODEL_KIND", "LOOK_BACK_S", "WANT_DURATION_S", "Short
 MODEL_KIND = "kagura.singing_face"
 #: the seed's look-back, 20 frames at 30 fps, in seconds
 LOOK_BACK_S = 20 / 30
+#: the ridge base's frame offsets (past and present: causal like the network) and penalties
+BASE_OFFSETS = (0, -2, -4)
+BASE_ALPHAS = (0.01, 0.1, 1.0, 10.0, 100.0)
 #: training data below which train_singing warns (s): a few minutes of singing is what the
 #: seed trained on; under a minute a 3 x 64 LSTM sees each face habit only a few times
 WANT_DURATION_S = 60.0
@@ -151,7 +154,8 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
                   patience: int = 20, mouth_prefixes=MOUTH_PREFIXES, mouth_offsets=(-4, -2, 0),
                   mouth_alpha: float = 1.0, onset_tau: float = 0.2, min_duration: float = 2.0,
                   want_duration: float = WANT_DURATION_S, features: dict | None = None,
-                  mouth_takes=None, on_progress=None) -> dict:
+                  mouth_takes=None, base: str | None = "ridge", base_offsets=BASE_OFFSETS,
+                  base_alphas=BASE_ALPHAS, on_progress=None) -> dict:
     """Train the singing-face model on one or more takes (seed section 4.3).
 
     Parameters
@@ -192,6 +196,15 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         :class:`ShortTrainingWarning` says how much the model wants.
     features : dict or None
         :class:`FeatureConfig` overrides (``sr``, ``n_fft`` ...); ``fps`` comes from the takes.
+    base : {"ridge", None}
+        ``"ridge"``: the network learns the residual of a ridge regression from the same
+        inputs at frames ``t + base_offsets`` to the activations (penalty from
+        `base_alphas`, chosen on the held-out frames), and its correction is scaled per
+        activation by the least-squares factor in [0, 1] on the held-out frames
+        (:func:`calibrate` about the ridge's prediction), so on those frames the model is
+        never worse than the linear fit; on little data (a minute of singing) the linear
+        part carries what the voice tells linearly and the LSTM only what it adds.
+        None: the network predicts the activations alone (the seed's model).
     mouth_takes : list of SingingTake or None
         more takes (other singers, other songs) for the audio-to-mouth model only, the way
         the seed's VisemeNet was trained on other people's speech: mouth shapes follow
@@ -272,7 +285,20 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     masks = None
     if recipe == "held_out":
         masks = [held_out_mask(n, held_out, look_back) for n in lengths]
-    state, hist = _lstm.train_lstm(X, targets, look_back=look_back, hidden=hidden, layers=layers,
+    if base not in ("ridge", None):
+        raise InputError(f"base: 'ridge' or None, got {base!r}")
+    net_targets, base_cfg = targets, None
+    if base == "ridge":
+        ctx = [base_context(_lstm.windows(x.astype(np.float32), look_back), base_offsets) for x in X]
+        # the penalty is chosen on the held-out end even in the seed recipe, then refitted on
+        # the frames the network trains on (all of them in the seed recipe)
+        sel = masks or [held_out_mask(n, held_out, look_back) for n in lengths]
+        alpha = min(base_alphas, key=lambda a: _ridge_err(ctx, targets, sel, a))
+        fit = [~m for m in masks] if masks is not None else [np.ones(n, bool) for n in lengths]
+        arrays["base_coef"] = ridge_solve([c[f] for c, f in zip(ctx, fit)], [t[f] for t, f in zip(targets, fit)], alpha)
+        net_targets = [t - _ridge_apply(c, arrays["base_coef"]) for t, c in zip(targets, ctx)]
+        base_cfg = {"kind": "ridge", "offsets": [int(o) for o in base_offsets], "alpha": float(alpha)}
+    state, hist = _lstm.train_lstm(X, net_targets, look_back=look_back, hidden=hidden, layers=layers,
                                    batch=batch, epochs=epochs, lr=lr, weight_decay=weight_decay,
                                    dropout=dropout, seed=seed, threads=threads, held_out=masks,
                                    patience=patience, on_progress=on_progress)
@@ -283,7 +309,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     config = {
         "fps": fps, "features": dict(cfg), "inputs": list(inputs), "input_names": input_names,
         "song": song_cfg, "mouth_channels": mouth_names, "mouth_offsets": [int(o) for o in mouth_offsets],
-        "targets": target_names, "nmf_k": int(nmf_k) if nmf_k else None,
+        "targets": target_names, "nmf_k": int(nmf_k) if nmf_k else None, "base": base_cfg,
         "lstm": {"look_back": look_back, "look_back_s": look_back / fps, "hidden": hidden, "layers": layers,
                  "batch": batch, "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "dropout": dropout,
                  "seed": seed},
@@ -299,9 +325,15 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     if masks is not None:
         # the activations the network should have given on the held-out frames, and its own
         true_h = [t * arrays["h_scale"] if nmf_k else t for t in targets]
-        pred = np.concatenate([_activations(config, arrays, _lstm.predict_lstm(
-            state, x, len(activation_channels(config)), look_back=look_back, hidden=hidden, layers=layers,
-            threads=threads)[m]) for x, m in zip(X, masks)])
+        run = _lstm.LSTMRunner(state, X[0].shape[1], len(activation_channels(config)), hidden=hidden,
+                               layers=layers, threads=threads)
+        wins = [_lstm.windows(x.astype(np.float32), look_back)[m] for x, m in zip(X, masks)]
+        if base == "ridge":
+            net = np.concatenate([run(w) for w in wins])
+            lin = np.concatenate([base_context(w, base_offsets) for w in wins])
+            lin = _ridge_apply(lin, arrays["base_coef"])
+            arrays["base_gain"] = calibrate(lin + net, np.concatenate([t[m] for t, m in zip(targets, masks)]), lin)
+        pred = np.concatenate([_activations(config, arrays, network_outputs(config, arrays, run, w)) for w in wins])
         mean = np.concatenate([h[~m] for h, m in zip(true_h, masks)]).mean(axis=0)
         gain = calibrate(pred, np.concatenate([h[m] for h, m in zip(true_h, masks)]), mean)
         arrays["calib_mean"], arrays["calib_gain"] = mean, gain
@@ -332,6 +364,36 @@ def calibrate(pred: np.ndarray, true: np.ndarray, mean: np.ndarray) -> np.ndarra
     dp = np.asarray(pred, dtype=np.float64) - mean
     dt = np.asarray(true, dtype=np.float64) - mean
     return np.clip(np.sum(dp * dt, axis=0) / np.maximum(np.sum(dp * dp, axis=0), 1e-12), 0.0, 1.0)
+
+
+def base_context(win: np.ndarray, offsets) -> np.ndarray:
+    """The ridge base's inputs from look-back windows [shape=(N, L, D)] -> [shape=(N, D * len(offsets))]:
+    frames ``t + o`` of each window (offsets <= 0; one reaching before the window takes its first frame,
+    which repeats frame 0 at a take's start, as :func:`kagura.nodes.face.mouth.stack_context` does)."""
+    L = win.shape[1]
+    idx = np.clip(L - 1 + np.asarray(offsets, dtype=np.int64), 0, L - 1)
+    return win[:, idx, :].reshape(len(win), -1).astype(np.float64)
+
+
+def _ridge_apply(A, coef):
+    return A @ coef[:-1] + coef[-1]
+
+
+def _ridge_err(ctx, targets, masks, alpha):
+    """Held-out MSE of a ridge fit on the other frames."""
+    coef = ridge_solve([c[~m] for c, m in zip(ctx, masks)], [t[~m] for t, m in zip(targets, masks)], alpha)
+    return float(np.mean(np.concatenate([(_ridge_apply(c[m], coef) - t[m]) ** 2 for c, t, m in zip(ctx, targets, masks)])))
+
+
+def network_outputs(config, arrays, run, win: np.ndarray) -> np.ndarray:
+    """The network stage's outputs [shape=(N, K)] for look-back windows [shape=(N, L, D)]: the LSTM's
+    (`run`, an :class:`~kagura.nodes.face.lstm.LSTMRunner`), added to the ridge base's prediction with
+    its held-out gain for a model that has one (:func:`train_singing`'s ``base``)."""
+    y = run(win)
+    if config.get("base"):
+        lin = _ridge_apply(base_context(win, config["base"]["offsets"]), arrays["base_coef"])
+        y = lin + arrays.get("base_gain", 1.0) * y
+    return y
 
 
 def _lstm_state(arrays):
@@ -455,8 +517,9 @@ def lstm_activations(model, x: np.ndarray, *, threads="auto") -> np.ndarray:
     if x.ndim != 2 or x.shape[1] != len(arrays["in_lo"]):
         raise InputError(f"network inputs of shape {x.shape}; the model takes {len(arrays['in_lo'])} per frame")
     L = config["lstm"]
-    y = _lstm.predict_lstm(_lstm_state(arrays), x, len(activation_channels(config)),
-                           look_back=L["look_back"], hidden=L["hidden"], layers=L["layers"], threads=threads)
+    run = _lstm.LSTMRunner(_lstm_state(arrays), x.shape[1], len(activation_channels(config)),
+                           hidden=L["hidden"], layers=L["layers"], threads=threads)
+    y = network_outputs(config, arrays, run, _lstm.windows(np.asarray(x, dtype=np.float32), L["look_back"]))
     return _activations(config, arrays, y)
 
 
@@ -621,7 +684,7 @@ class StreamingSingingPredictor:
         L = self._look_back
         need = np.arange(first, upto)[:, None] + np.arange(-L + 1, 1)[None, :]
         win = self._x[np.clip(need, 0, None) - self._x_start]
-        y = self._net(win)
+        y = network_outputs(self.config, self.arrays, self._net, win)
         values = np.concatenate([mouth, _decode(self.config, self.arrays, y)], axis=1)
         self._n_out = upto
         self._trim()
