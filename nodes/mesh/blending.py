@@ -19,8 +19,12 @@ Decisions
 - An inverted mapping (det <= 0: the artist or DT folded a triangle) has no SPD stretch; it is
   blended through its nearest rotation and its absolute singular values, and counted
   (:func:`decompose`'s ``n_inverted``) so a caller can warn.
-- Everything is closed-form and vectorised over triangles: batched 3x3 SVD and eigh, no
-  per-triangle scipy calls (speed matters at 100K vertices).
+- Everything is closed-form and vectorised over triangles, no per-triangle scipy calls (speed
+  matters at 100K vertices): the polar parts from one batched eigh of ``f^T f`` per CT call,
+  and per blended shape only elementwise work: SLERP from the identity in closed form
+  (:func:`slerp_arcs` once), ``expm`` by scaling and squaring on the 6 entries of the
+  symmetric log-stretch (:func:`expm_sym`; a batched eigh is one LAPACK call per 3x3 matrix).
+  tests/mesh/test_speed_equivalence.py holds them to the SVD/eigh forms within 1e-9.
 
 Quaternions are (w, x, y, z), real part first, from :mod:`kagura.nodes.core.quat` (the one
 SLERP of the project).

@@ -116,6 +116,7 @@ def bench_5k(repeat):
         "vertices_5k": V, "triangles_5k": len(tt), "blendshapes_5k": K, "unmatched_share_5k": unmatched, "unmatched_share_5k_filled": unmatched_share(pairs, len(tt)),
         "backend_5k": solver.backend,
         "factorize_s_5k": min(fact), "dt_per_blendshape_s_5k": min(dt_t), "ct_per_blendshape_s_5k": min(ct_t),
+        "ct_over_dt_per_blendshape_ratio_5k": min(ct_t) / min(dt_t),
         "refactorize_per_blendshape_s_5k": refac, "refactorize_over_factorized_dt_ratio_5k": refac / min(dt_t),
         "seed_per_blendshape_s": 13.0, "seed_over_kagura_ct_ratio_5k": 13.0 / (min(dt_t) + min(ct_t)),
     }
