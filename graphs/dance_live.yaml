@@ -10,13 +10,15 @@ description: >
   a fresh clone); a performer passes --set midi=socket:127.0.0.1:9080 (a controller bridge
   connects) or --set midi=port:NAME, and opens the screen at http://127.0.0.1:8765/
   (the audience view: /?audience=1). If that source sends MIDI clock (the DJ software's
-  tempo and beat), live.midi_clock makes it the mixer's master clock.
+  tempo and beat), live.midi_clock makes it the mixer's master clock. --set
+  osc=127.0.0.1:39539 sends the show over OSC (VMC protocol) to VTuber tools and engines.
 params:
   seed: {default: 0, doc: "seed of the demo dances"}
   bpm: {default: 120.0, doc: "tempo of the set's music (the master clock)"}
   midi: {default: "", doc: "MIDI source: socket:HOST:PORT, port:NAME, file:PATH.mid; empty: the demo performance"}
   mapping: {default: "${graph_dir}/controllers/ddj.yaml", doc: "controller mapping YAML"}
   view_port: {default: 8765, doc: "port of the browser screen on 127.0.0.1 (0: any free port)"}
+  osc: {default: "", doc: "OSC out (VMC protocol, docs/live.md) to HOST:PORT, e.g. 127.0.0.1:39539; empty: off"}
 nodes:
   # ---- batch part (as graphs/dance_mix.yaml): computed once, cached
   dances:  {type: motion.demo_dances, params: {seed: "${seed}"}}
@@ -41,6 +43,8 @@ nodes:
     params: {path: dance_live/live_set.usda, set_path: dance_live/live_set.yaml}
   # the performer's screen and the audience view in a browser (docs/live_view.md)
   view:    {type: view.dance, inputs: {frame: mixer.frame}, params: {port: "${view_port}"}}
+  # pose, decks, beat and bpm to VTuber tools and engines over OSC (off unless --set osc=HOST:PORT)
+  osc:     {type: live.osc_out, inputs: {frame: mixer.frame, clock: clock.clock}, params: {to: "${osc}"}}
   # ---- after the loop
   check:   {type: usd.validate, inputs: {stage: record.stage}}
 outputs:

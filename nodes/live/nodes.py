@@ -245,3 +245,47 @@ class MidiClock:
     def _master_beat(self, t: float) -> float:
         b0, at = self.model
         return b0 + (t - at) * self.sent_bpm / 60.0
+
+
+@node("live.osc_out", version=1, output="sent")
+class OscOut:
+    """OSC out (VMC protocol and kagura's /kagura/ addresses, docs/live.md): one bundle a frame over UDP.
+
+    Sends the mixer frame's pose (`/VMC/Ext/Root/Pos`, `/VMC/Ext/Bone/Pos` name, position xyz,
+    quaternion xyzw, Unity's left-handed frame), deck state, beat and bpm (`/kagura/...`), the
+    MIDI clock's tempo, and the face's ARKit weights (`/VMC/Ext/Blend/Val` name value, then
+    `/VMC/Ext/Blend/Apply`) to VTuber tools and engines. Each input is optional. With `to`
+    empty the node sends nothing (a graph's off switch). The output is the number of frames
+    sent so far.
+    """
+
+    def __init__(self, *,
+                 to: Annotated[str, Param("HOST:PORT to send to (VMC's usual 39539); empty: send nothing")] = "127.0.0.1:39539",
+                 max_shapes: Annotated[int, Param("blendshape weights sent a frame (at most)", ge=0)] = 64,
+                 max_datagram: Annotated[int, Param("bytes per UDP datagram; a larger frame is split into bundles", ge=512, le=65507)] = 8192):
+        from ..live.osc import OscSender, parse_destination
+
+        self.sender = OscSender(*parse_destination(to), max_datagram=max_datagram) if to else None
+        self.max_shapes = int(max_shapes)
+        self._names = None
+
+    def tick(self, t: float, events: list, frame: dict | None = None, face: dict | None = None,
+             clock: dict | None = None) -> int:
+        if self.sender is None:
+            return 0
+        from ..live.osc import UNITY_BONES, frame_messages
+
+        if frame is not None and self._names is None:
+            self._names = [UNITY_BONES.get(j, j) for j in frame["joints"]]
+        msgs = frame_messages(self.sender, frame, face, clock, self._names, self.max_shapes)
+        if msgs:
+            self.sender.send(msgs)
+        return self.sender.sent
+
+    def close(self):
+        if self.sender is None:
+            return
+        s = self.sender
+        note(f"OSC: {s.sent} frames in {s.datagrams} datagrams to {s.addr[0]}:{s.addr[1]}"
+             + (f"; {s.dropped} dropped (send buffer full)" if s.dropped else ""))
+        s.close()
