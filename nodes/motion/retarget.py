@@ -224,7 +224,11 @@ def retarget(clip, target, source_profile=None, target_profile=None, floor_heigh
     hips_world = quat.from_matrix(r_src @ np.swapaxes(r_rest, -1, -2)[None])   # (T, 4)
     world = np.broadcast_to(quat.identity(), (T, J, 4)).copy()
     local = quat.identity((T, J))
-    bone_of = {ti[a]: (si[a], si[b], ti[b]) for a, b in BONES}
+    # the first bone of a joint wins: a rig without clavicles maps its shoulders to the chest,
+    # which follows the chest -> neck line, not an arm
+    bone_of = {}
+    for a, b in BONES:
+        bone_of.setdefault(ti[a], (si[a], si[b], ti[b]))
     for j in range(J):
         p = int(parents[j])
         pw = world[:, p] if p >= 0 else quat.identity((T,))

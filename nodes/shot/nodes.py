@@ -67,6 +67,21 @@ def read_gltf(*, path: Annotated[str, InputFile("a skinned glTF 2.0 character (.
     return GltfCharacter(character=character, clip=clip)
 
 
+@node("shot.retarget", version=1, output="dance")
+def retarget(dance: MotionClip, character: Character, *,
+             source_profile: Annotated[str, Param("the dance's skeleton profile (nodes/motion/profiles); "
+                                                  "empty: detected from its joint names")] = "",
+             target_profile: Annotated[str, Param("the character's skeleton profile; empty: detected")] = "",
+             ) -> MotionClip:
+    """A dance on the character's own skeleton, by bone directions through skeleton profiles
+    (the character's rest joints may be rotated, as a glTF skin's bind pose is; its feet stand
+    flat where the dance's do; see kagura.nodes.shot.performer.retarget_onto)."""
+    from .performer import retarget_onto
+
+    return retarget_onto(dance, character, source_profile=source_profile or None,
+                         target_profile=target_profile or None)
+
+
 class Shot(NamedTuple):
     stage: Stage
     rig: Stage

@@ -39,7 +39,7 @@ from kagura.runner.errors import InputError
 
 __all__ = ["ROOT", "shot_frames", "resample_values", "add_head_motion", "rest_world", "place_face", "head_index",
            "write_rig_layer", "write_face_layer", "write_body_layer", "compose_shot", "write_shot",
-           "fit_frames", "face_tracks", "dance_tracks"]
+           "fit_frames", "face_tracks", "dance_tracks", "rest_clip", "stance_foot_pitch", "retarget_onto"]
 
 #: the performer's prim name in every layer (the shot references each layer's default prim)
 ROOT = "Performer"
@@ -330,3 +330,125 @@ def dance_tracks(clip, character, *, fps: float, n_frames: int):
     tr = local_translations(clip)
     return (fit_frames(clip.root_translation, n_frames), fit_frames(clip.rotations, n_frames),
             None if tr is None else fit_frames(tr, n_frames))
+
+
+def rest_clip(character):
+    """The character's skeleton as a one-frame MotionClip whose rest pose has no joint rotations:
+    offsets are the rest joints' world position differences (what :func:`kagura.nodes.motion.
+    retarget.retarget` takes a target's rest pose from).
+
+    Returns
+    -------
+    clip : MotionClip [1 frame, J joints]; identity rotations, the root at its rest position.
+    """
+    from kagura.nodes.core.types import MotionClip
+
+    parents = np.asarray(character.parents)
+    pos = rest_world(character.rest_translations, character.rest_rotations, parents)[:, 3, :3]
+    offsets = pos - np.where(parents[:, None] >= 0, pos[np.maximum(parents, 0)], 0.0)
+    J = character.n_joints
+    return MotionClip(name=f"{character.name}_rest", joint_names=list(character.joint_names), parents=parents.copy(),
+                      offsets=offsets, root_translation=pos[:1].copy(), rotations=quat.identity((1, J)), fps=30.0)
+
+
+def stance_foot_pitch(clip, profile) -> float:
+    """How far a dance's feet point down while they stand: the median over both feet, over the
+    frames where a foot joint is in the lowest quarter of its heights, of the foot -> toe line's
+    angle below the horizontal, in radians.
+
+    Parameters
+    ----------
+    clip : MotionClip
+    profile : dict
+        Its skeleton profile (:func:`kagura.nodes.motion.retarget.load_profile`).
+    """
+    from kagura.nodes.motion.skeleton import clip_positions
+
+    pos = clip_positions(clip)
+    names = list(clip.joint_names)
+    pitches = []
+    for s in "lr":
+        a, b = (names.index(profile["joints"][f"{s}_{r}"]) for r in ("foot", "toe"))
+        d = pos[:, b] - pos[:, a]
+        low = pos[:, a, 1] <= np.percentile(pos[:, a, 1], 25)
+        pitches.append(np.arcsin(-d[low, 1] / np.linalg.norm(d[low], axis=-1)))
+    return float(np.median(np.concatenate(pitches)))
+
+
+def retarget_onto(clip, character, *, source_profile=None, target_profile=None, floor_height: float | None = None):
+    """A dance retargeted by bone directions onto a character whose rest joints are rotated (a
+    glTF skin's bind pose), as a clip on the character's own joints.
+
+    :func:`kagura.nodes.motion.retarget.retarget` works on the rotation-free rest pose of
+    :func:`rest_clip`; its local rotations ``q_j`` become the character's as
+    ``L_j = R_p^-1 q_j R_j`` (``R`` the rest joints' world rotations, ``R_p`` the parent's,
+    identity above the root), which keeps every joint's world position and turns each joint
+    by the retargeted world rotation from its own rest orientation.
+
+    The feet are the exception to copying directions: where a rig puts its toe joint is its own
+    (CesiumMan's sits 6.5 cm below his ankle, 64 degrees down; the demo rig's 23 degrees), while
+    every rig's rest foot stands flat. So the foot follows the source's foot as if the target's
+    toe pointed as far down as the source's standing feet do (:func:`stance_foot_pitch`): a
+    standing source foot gives a flat target foot, and the root is put back on the floor by the
+    real toe joints.
+
+    Parameters
+    ----------
+    clip : MotionClip
+        The source dance.
+    character : Character
+    source_profile, target_profile : dict, str or None
+        Skeleton profiles (``nodes/motion/profiles``); None detects them from the joint names.
+    floor_height : float or None
+        Height of the lowest foot or toe joint on the floor; None: the character's at rest.
+
+    Returns
+    -------
+    clip : MotionClip
+        On ``character``'s joints (offsets its rest translations), ``meta["retarget"]`` as
+        retarget's plus ``foot_pitch`` (degrees).
+
+    Raises
+    ------
+    InputError
+        No profile fits one of the skeletons, or a given profile's joints are missing.
+    """
+    import dataclasses
+
+    from kagura.nodes.motion import retarget as rt
+    from kagura.nodes.motion.skeleton import clip_positions
+
+    rest = rest_clip(character)
+    profs = []
+    for prof, c, what in ((source_profile, clip, "source"), (target_profile, rest, "target")):
+        if isinstance(prof, (str, Path)):
+            prof = rt.load_profile(prof)
+        elif prof is None and (prof := rt.detect_profile(c.joint_names)) is None:
+            raise InputError(f"clip {c.name!r} ({what}): no skeleton profile fits its joints "
+                             f"({', '.join(list(c.joint_names)[:6])} ...); profiles: {', '.join(rt.profiles())}")
+        profs.append(prof)
+    sp, tp = profs
+    names = list(character.joint_names)
+    feet = [names.index(n) for n in tp["feet"] + tp["toes"]]
+    if floor_height is None:
+        floor_height = rt.lowest_foot_height(clip_positions(rest), feet)
+    pitch = stance_foot_pitch(clip, sp)
+    offsets = rest.offsets.copy()
+    for s in "lr":
+        toe = names.index(tp["joints"][f"{s}_toe"])
+        d = offsets[toe]
+        heading = np.array([d[0], 0.0, d[2]]) / np.hypot(d[0], d[2])
+        offsets[toe] = np.linalg.norm(d) * (np.cos(pitch) * heading - np.array([0.0, np.sin(pitch), 0.0]))
+    out = rt.retarget(clip, dataclasses.replace(rest, offsets=offsets), source_profile=sp, target_profile=tp,
+                      floor_height=floor_height)
+    parents = np.asarray(character.parents)
+    r = quat.from_matrix(np.swapaxes(rest_world(character.rest_translations, character.rest_rotations,
+                                                parents)[:, :3, :3], -1, -2))          # (J, 4) world rest
+    r_parent = np.where(parents[:, None] >= 0, r[np.maximum(parents, 0)], quat.identity((len(parents),)))
+    local = quat.mul(quat.mul(quat.inv(r_parent)[None], out.rotations), r[None])
+    out = dataclasses.replace(out, offsets=np.asarray(character.rest_translations, dtype=np.float64).copy(),
+                              rotations=quat.make_continuous(quat.normalize(local), axis=0))
+    # retarget stood the stand-in toes on the floor: the real ones go there
+    lift = floor_height - rt.lowest_foot_height(clip_positions(out), feet)
+    out.meta["retarget"]["foot_pitch"] = float(np.degrees(pitch))
+    return dataclasses.replace(out, root_translation=out.root_translation + np.array([0.0, lift, 0.0]))

@@ -17,12 +17,12 @@ from .conftest import shared_bvh
 
 
 def test_shipped_profiles_load_and_fit_their_skeletons():
-    assert rt.profiles() == ["bandai", "cmu", "kagura_demo"]
+    assert rt.profiles() == ["bandai", "cesium_man", "cmu", "kagura_demo"]
     for n in rt.profiles():
         p = rt.load_profile(n)
         assert set(p["joints"]) == set(rt.ROLES) and len(p["feet"]) == 2 and len(p["hands"]) == 2
     assert rt.detect_profile(demo_dance("bounce")["joint_names"])["name"] == "kagura_demo"
-    with pytest.raises(InputError, match="no skeleton profile 'mixamo'; profiles: bandai, cmu, kagura_demo"):
+    with pytest.raises(InputError, match="no skeleton profile 'mixamo'; profiles: bandai, cesium_man, cmu, kagura_demo"):
         rt.load_profile("mixamo")
 
 

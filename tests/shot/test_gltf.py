@@ -1,6 +1,7 @@
 """A real glTF 2.0 character (Khronos' CesiumMan: 19-joint skin, 3,273 vertices, a 2 s walk, Z up)
-read into the rig, and a shot of it walking (its own animation: no retargeting yet) that
-validates, deforms as glTF says and imports in Blender."""
+read into the rig, and a shot of it walking (its own animation) that validates, deforms as glTF
+says and imports in Blender; the demo dance and a CMU clip retargeted onto its skeleton, and a
+shot of it dancing the demo dance."""
 from pathlib import Path
 
 import numpy as np
@@ -210,3 +211,133 @@ def test_a_gltf_with_its_buffer_in_a_bin_file_or_a_data_uri_reads_the_same(cesiu
     (tmp_path / "man.bin").unlink()
     with pytest.raises(InputError, match=r"man.gltf: its buffers \['man.bin'\] could not be read"):
         read_gltf(tmp_path / "man.gltf")
+
+
+# -- a retargeted dance (issue 15): the kagura demo dance and a CMU clip on CesiumMan's skeleton --
+
+CMU_CLIP = CESIUM.parents[1] / "bvh" / "cmu_005_02.bvh"
+
+
+def _source(which):
+    from kagura.nodes.core.types import MotionClip
+    from kagura.nodes.motion.bvh import read_bvh
+    from kagura.nodes.motion.demo import demo_dance
+
+    if which == "kagura_demo":
+        return MotionClip(**demo_dance("wave", fps=60.0))
+    if not CMU_CLIP.is_file():
+        pytest.skip(f"needs {CMU_CLIP} (../shared)")
+    return MotionClip(**read_bvh(CMU_CLIP))
+
+
+@pytest.fixture(scope="module")
+def danced(cesium):
+    from kagura.nodes.shot.performer import retarget_onto
+
+    character, _ = cesium
+    src = _source("kagura_demo")
+    return src, retarget_onto(src, character, source_profile="kagura_demo", target_profile="cesium_man")
+
+
+@pytest.fixture(scope="module")
+def dance_shot(cesium, danced, tmp_path_factory):
+    character, _ = cesium
+    return build_shot(tmp_path_factory.mktemp("gltf_dance") / "performer", fps=30.0, duration=8.0, head_weight=0.5,
+                      character=character, clip=danced[1])
+
+
+def _stands(character, clip, source, source_profile):
+    """Root height over the floor (median over frames) as a fraction of the rest pose's, the
+    floor's error (cm), retarget's bone direction errors [shape=(T, bones)], the mean tilt of
+    hips -> head from the vertical (degrees)."""
+    from kagura.nodes.motion import retarget as rt
+    from kagura.nodes.motion.skeleton import clip_positions
+    from kagura.nodes.shot.performer import rest_clip
+
+    prof = rt.load_profile("cesium_man")
+    feet = [character.joint_names.index(n) for n in prof["feet"] + prof["toes"]]
+    rest = clip_positions(rest_clip(character))
+    pos = clip_positions(clip)
+    floor_rest, floor = rt.lowest_foot_height(rest, feet), rt.lowest_foot_height(pos, feet)
+    ratio = np.median(pos[:, 0, 1] - floor) / (rest[0, 0, 1] - floor_rest)
+    err = rt.bone_direction_error(source, clip, source_profile, "cesium_man")
+    head = character.joint_names.index(character.head)
+    up = pos[:, head] - pos[:, 0]
+    tilt = np.degrees(np.arccos(up[:, 1] / np.linalg.norm(up, axis=1)))
+    return ratio, floor - floor_rest, err, tilt.mean()
+
+
+@pytest.mark.parametrize("which", ["kagura_demo", "cmu"])
+def test_a_retargeted_dance_stands_upright_on_cesium_man(cesium, which):
+    from kagura.nodes.shot.performer import retarget_onto
+
+    character, _ = cesium
+    src = _source(which)
+    clip = retarget_onto(src, character, source_profile=which, target_profile="cesium_man")
+    assert clip.joint_names == character.joint_names and clip.meta["retarget"]["target_profile"] == "cesium_man"
+    # both profiles detected from the joint names: the same dance
+    np.testing.assert_array_equal(retarget_onto(src, character).rotations, clip.rotations)
+    ratio, floor_err, err, tilt = _stands(character, clip, src, which)
+    from kagura.nodes.motion.retarget import BONES
+
+    # the feet point as far down as the source's standing feet, not along its foot -> toe line
+    # (CesiumMan's toe joint is 64 degrees below his ankle): their error is that offset, by design
+    kept = [k for k, (a, _) in enumerate(BONES) if not a.endswith("_foot")]
+    print(f"{which}: root height {ratio:.3f} of rest, floor {floor_err:+.1e} cm, bone error mean {err.mean():.2f} "
+          f"(without the feet {err[:, kept].mean():.2f}), per bone {np.round(err.mean(0), 1).tolist()} deg, "
+          f"tilt {tilt:.1f} deg, foot pitch {clip.meta['retarget']['foot_pitch']:.1f} deg")
+    assert abs(floor_err) <= 2.0                              # feet on his floor (cm)
+    assert abs(ratio - 1.0) <= 0.10                           # root height within 10 % of his rest's
+    assert err.mean() < 10.0 and err[:, kept].mean() < 10.0   # bones follow the source
+    assert tilt < 15.0                                        # upright, not lying down
+
+
+def test_a_shot_of_cesium_man_dancing_the_demo_dance_validates_and_stands(cesium, danced, dance_shot):
+    from kagura.nodes.motion.skeleton import forward_kinematics
+
+    for name in ("shot", "rig", "face", "body"):
+        assert validate_stage(dance_shot.paths[name]) == [], name
+    ch = cesium[0]
+    st = open_stage(dance_shot.paths["shot"])
+    n = len(dance_shot.rotations)
+    frames = np.linspace(0, n - 1, 9).round().astype(int)
+    # his body mesh, skinned by UsdSkel from the composed shot, stands on y = 0 where his rest mesh does
+    lows = [skinned_points(st, "/Shot/Performer/Body", float(f))[:, 1].min() for f in frames]
+    assert abs(np.median(lows)) <= 2.0, lows
+    _, pos = forward_kinematics(ch.parents, ch.rest_translations, dance_shot.root, dance_shot.rotations)
+    _, rest = forward_kinematics(ch.parents, ch.rest_translations, ch.rest_translations[:1],
+                                 ch.rest_rotations[None])
+    assert abs(np.median(pos[:, 0, 1]) / rest[0, 0, 1] - 1.0) <= 0.10
+    # he dances: the mesh moves
+    a, b = (skinned_points(st, "/Shot/Performer/Body", float(f)) for f in (frames[0], frames[4]))
+    assert np.abs(a - b).max() > 10.0
+    print(f"CesiumMan dancing: lowest vertex median {np.median(lows):+.2f} cm, root {np.median(pos[:, 0, 1]):.1f} "
+          f"cm (rest {rest[0, 0, 1]:.1f})")
+
+
+def test_the_face_rides_on_cesium_mans_head_while_he_dances(cesium, dance_shot):
+    from kagura.nodes.motion.skeleton import forward_kinematics
+    from kagura.nodes.shot.performer import rest_world
+
+    ch = cesium[0]
+    h = ch.joint_names.index(ch.head)
+    rw = rest_world(ch.rest_translations, ch.rest_rotations, ch.parents)
+    r0 = quat.from_matrix(rw[h, :3, :3].T)                   # the head's rest orientation (column form)
+    st = open_stage(dance_shot.paths["shot"])
+    face = dance_shot.face
+    n = len(dance_shot.rotations)
+    moved, worst = [], 0.0
+    for f in np.linspace(0, n - 1, 7).round().astype(int):
+        rot = np.array(dance_shot.rotations[f:f + 1], dtype=float)
+        sing = yaw_pitch_roll_to_quat(dance_shot.head_weight * dance_shot.head_angles[f:f + 1])[0]
+        rot[:, h] = quat.mul(rot[:, h], quat.mul(quat.inv(r0), quat.mul(sing, r0)))
+        g, pos = forward_kinematics(ch.parents, ch.rest_translations, dance_shot.root[f:f + 1], rot)
+        shaped = face["points"] + np.einsum("s,svc->vc", dance_shot.weights[f], face["offsets"])
+        # rigid on the head: its rest offset from the head joint, in the head's rest frame, turned now
+        expected = quat.rotate(quat.mul(g[0, h], quat.inv(r0)), shaped - face["pivot"]) + pos[0, h]
+        got = skinned_points(st, "/Shot/Performer/Face", float(f))
+        np.testing.assert_allclose(got, expected, atol=1e-4 * ch.height, err_msg=f"frame {f}")
+        worst = max(worst, np.abs(got - expected).max() / ch.height)
+        moved.append(got)
+    assert max(np.abs(m - moved[0]).max() for m in moved) > 5.0       # the face travels with him
+    print(f"face on CesiumMan's head while he dances: worst {worst:.1e} of his height")
