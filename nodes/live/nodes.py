@@ -289,3 +289,67 @@ class OscOut:
         note(f"OSC: {s.sent} frames in {s.datagrams} datagrams to {s.addr[0]}:{s.addr[1]}"
              + (f"; {s.dropped} dropped (send buffer full)" if s.dropped else ""))
         s.close()
+
+
+@node("live.link_clock", version=1)
+class LinkClock:
+    """Ableton Link as the master clock (optional extra `kagura[link]`, aalink), beside live.midi_clock.
+
+    Joins the Link session on the machine's networks (or starts one at `bpm`). Passes the
+    controller's `actions` through first, then appends `master_bpm` when the session's
+    tempo moved by more than `min_change_bpm`, and `master_phase` (the session's beat now)
+    with each new tempo and whenever the mixer's master would be more than `phase_tol`
+    beats off it. A performer's own `master_bpm` action is proposed to the session, so
+    kagura can lead the other peers too. The `clock` output: {"bpm", "beat" (the session's
+    at this frame), "phase", "peers", "running"}. In --fast runs the beat is the session's as
+    if the show ran in real time from its first frame.
+    """
+
+    def __init__(self, *,
+                 bpm: Annotated[float, Param("tempo offered to a new session (a joined session keeps its own)", gt=0)] = 120.0,
+                 quantum: Annotated[float, Param("beats over which Link aligns phase (4: a bar)", gt=0)] = 4.0,
+                 min_change_bpm: Annotated[float, Param("ignore smaller tempo changes (BPM)", ge=0)] = 0.01,
+                 phase_tol: Annotated[float, Param("re-align the beat when it is off by more than this (beats)", gt=0)] = 0.02):
+        from ..live.link import open_link
+
+        self.session = open_link(bpm, quantum)
+        self.min_change = float(min_change_bpm)
+        self.tol = float(phase_tol)
+        self.sent_bpm = None
+        self.model = None       # (beat, at): the master's beat at `at` after this node's last phase
+        self._t0 = None         # (Link's clock, the loop's clock) at the first tick
+
+    def tick(self, t: float, events: list, actions: list) -> MidiClockOut:
+        s = self.session
+        for a in actions:  # the performer's tempo: the whole session follows
+            if a.get("do") == "master_bpm":
+                s.set_tempo(float(a["value"]))
+                self.sent_bpm = float(a["value"])
+                if self.model is not None:
+                    b0, at = self.model
+                    self.model = (b0 + (t - at) * self.sent_bpm / 60.0, t)
+        from kagura.runner import loop_time
+
+        st = s.state()
+        # the session's beat at this frame, not at the moment of reading: Link's clock is
+        # tied to the loop's (the wall clock in real time, t in --fast runs) at the first tick,
+        # so a --fast render sees the session as if the show ran in real time from its start
+        wall = loop_time()
+        lt = t if wall is None else wall
+        if self._t0 is None:
+            self._t0 = (st["time_s"], lt)
+        at = self._t0[0] + (lt - self._t0[1])
+        b = st["beat"] + (at - st["time_s"]) * st["bpm"] / 60.0
+        out = None
+        if self.sent_bpm is None or abs(st["bpm"] - self.sent_bpm) > self.min_change:
+            self.sent_bpm = round(st["bpm"], 4)
+            out = list(actions) + [{"do": "master_bpm", "value": self.sent_bpm}]
+        if out is not None or self.model is None or \
+                abs(b - (self.model[0] + (t - self.model[1]) * self.sent_bpm / 60.0)) > self.tol:
+            out = (out if out is not None else list(actions)) + [{"do": "master_phase", "beat": round(b, 5), "at": t}]
+            self.model = (round(b, 5), t)
+        return {"actions": actions if out is None else out,
+                "clock": {"bpm": st["bpm"], "beat": b, "phase": b % s.link.quantum, "peers": st["peers"], "running": True}}
+
+    def close(self):
+        self.session.close()
