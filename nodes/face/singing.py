@@ -154,7 +154,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
                   patience: int = 20, mouth_prefixes=MOUTH_PREFIXES, mouth_offsets=(-4, -2, 0),
                   mouth_alpha: float = 1.0, onset_tau: float = 0.2, min_duration: float = 2.0,
                   want_duration: float = WANT_DURATION_S, features: dict | None = None,
-                  mouth_takes=None, base: str | None = "ridge", base_offsets=BASE_OFFSETS,
+                  mouth_takes=None, base: str | None = None, base_offsets=BASE_OFFSETS,
                   base_alphas=BASE_ALPHAS, on_progress=None) -> dict:
     """Train the singing-face model on one or more takes (seed section 4.3).
 
@@ -204,7 +204,10 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         (:func:`calibrate` about the ridge's prediction), so on those frames the model is
         never worse than the linear fit; on little data (a minute of singing) the linear
         part carries what the voice tells linearly and the LSTM only what it adds.
-        None: the network predicts the activations alone (the seed's model).
+        None (the default): the network predicts the activations alone (the seed's model).
+        The ridge base is an option, not the default: on the real-voice evaluation it
+        brings full / ridge from 1.086 to 1.022, but on the demo set it erases the gain of
+        the mouth input (Table 4.1, 3 seeds: Sing+Song+Mouth 39.16 vs Sing+Song 38.46).
     mouth_takes : list of SingingTake or None
         more takes (other singers, other songs) for the audio-to-mouth model only, the way
         the seed's VisemeNet was trained on other people's speech: mouth shapes follow

@@ -22,7 +22,7 @@ def _held_out_err(m, tk):
 
 def test_the_correction_never_makes_the_ridge_worse_on_held_out_frames(aiko_takes):
     tk = _cut(aiko_takes["song_a"], 24.0)
-    m = train_singing([tk], nmf_k=None, epochs=30, patience=5, hidden=16, layers=1, threads=1, want_duration=0)
+    m = train_singing([tk], base="ridge", nmf_k=None, epochs=30, patience=5, hidden=16, layers=1, threads=1, want_duration=0)
     cfg, arr = m["config"], m["arrays"]
     assert cfg["base"]["kind"] == "ridge" and cfg["base"]["alpha"] in BASE_ALPHAS
     k = len(cfg["targets"])
@@ -37,7 +37,7 @@ def test_the_correction_never_makes_the_ridge_worse_on_held_out_frames(aiko_take
     assert err.sum() < ridge_err.sum()      # and the LSTM does add something there
 
 
-def test_without_a_base_the_network_predicts_alone(aiko_takes):
+def test_by_default_the_network_predicts_alone(aiko_takes):
     tk = _cut(aiko_takes["song_a"], 24.0)
-    m = train_singing([tk], base=None, epochs=2, hidden=8, layers=1, threads=1, want_duration=0)
+    m = train_singing([tk], epochs=2, hidden=8, layers=1, threads=1, want_duration=0)
     assert m["config"]["base"] is None and "base_coef" not in m["arrays"] and "base_gain" not in m["arrays"]
