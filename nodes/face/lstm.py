@@ -13,6 +13,7 @@ this module as numpy arrays (a state dict), never as a pickle.
 from __future__ import annotations
 
 import contextlib
+import functools
 import threading
 
 import numpy as np
@@ -53,6 +54,22 @@ def windows(x: np.ndarray, look_back: int) -> np.ndarray:
 #: overlap in one process (the runner runs independent nodes in threads) change each other's
 #: floating-point results: torch work in this module runs one block at a time
 _TORCH_LOCK = threading.RLock()
+
+
+def one_training_at_a_time(fn):
+    """Run `fn` under :data:`_TORCH_LOCK` as a whole, not only its torch blocks.
+
+    A training's numpy and scikit-learn steps (NMF, ridge fits, normalisers) call BLAS, whose
+    summation order depends on how many threads are free; two trainings overlapping in one
+    process then start their networks from inputs a few ulps apart, and three epochs make that
+    a different model. Serialised, a training gives the same weights alone or beside another.
+    """
+    @functools.wraps(fn)
+    def serialised(*args, **kwargs):
+        with _TORCH_LOCK:
+            return fn(*args, **kwargs)
+
+    return serialised
 
 
 @contextlib.contextmanager

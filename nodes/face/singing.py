@@ -147,6 +147,7 @@ def _raw_inputs(voice_norm, song, n, fps, groups, mouth_params, song_cfg):
     return np.concatenate(parts, axis=1)
 
 
+@_lstm.one_training_at_a_time
 def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_back_s: float = LOOK_BACK_S,
                   look_back: int | None = None, hidden: int = 64, layers: int = 3, batch: int = 200,
                   epochs: int = 200, lr: float = 1e-3, weight_decay: float = 0.0, dropout: float = 0.0,
