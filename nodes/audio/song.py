@@ -407,7 +407,10 @@ def beats_from_onsets(onsets, duration: float, *, rate: float = 100.0) -> np.nda
 def song_from_audio(y: np.ndarray, sr: int, *, melody: np.ndarray | None = None,
                     beats_per_bar: int = 4, fmin: float = 65.0, fmax: float = 1600.0,
                     min_note_s: float = 0.08, name: str = "audio") -> SongInfo:
-    """Estimate melody notes and a beat grid from audio (librosa) when there is no score.
+    """Estimate melody notes and a beat grid from audio when there is no score.
+
+    Beats come from :func:`kagura.nodes.audio.beats.track_beats` (independent of the file's
+    sample rate), the melody from :func:`kagura.nodes.audio.pitch.track_pitch`.
 
     Parameters
     ----------
@@ -431,20 +434,22 @@ def song_from_audio(y: np.ndarray, sr: int, *, melody: np.ndarray | None = None,
     InputError
         fewer than 4 beats found, or no voiced frame for the melody.
     """
-    import librosa
+    from .beats import ANALYSIS_SR, HOP, downbeat_phase, track_beats
 
-    hop = 512
-    env = librosa.onset.onset_strength(y=y, sr=sr, hop_length=hop)
-    _, beat_frames = librosa.beat.beat_track(onset_envelope=env, sr=sr, hop_length=hop)
-    beats = librosa.frames_to_time(beat_frames, sr=sr, hop_length=hop)
-    if len(beats) < 4:
-        raise InputError(f"{name}: beat tracking found {len(beats)} beats; at least 4 are needed "
-                         "to place the beat grid (give a MIDI score instead)")
-    # bars are marked by the low end (kick drum, bass note on the one): onset strength below 200 Hz
-    low = librosa.onset.onset_strength(y=y, sr=sr, hop_length=hop, fmax=200.0, n_mels=16)
-    strength = low[np.clip(beat_frames, 0, len(low) - 1)]
-    phase = int(np.argmax([strength[p::beats_per_bar].mean() for p in range(beats_per_bar)]))
+    # one beat tracker for every caller (kagura.nodes.audio.beats): the same grid at any sample
+    # rate, the competing tempo octave reported in meta["tempo"]
+    try:
+        tracked = track_beats(y, sr)
+    except InputError as e:
+        raise InputError(f"{name}: {e} to place the beat grid (give a MIDI score instead)") from None
+    beats = tracked["beats"]
+    phase = downbeat_phase(y, sr, beats, beats_per_bar)
     in_bar = (np.arange(len(beats)) - phase) % beats_per_bar
+    env = tracked["envelope"]
+    at_beats = env[np.clip(np.round(beats * ANALYSIS_SR / HOP).astype(int), 0, len(env) - 1)]
+    # how far the onsets at the beats stand above a typical frame: a caller that needs a real
+    # beat (motion.library's music) refuses a grid placed on noise or a steady tone
+    contrast_db = float(at_beats.mean() - np.median(env))
 
     track = track_pitch(y if melody is None else melody, sr, fmin=fmin, fmax=fmax)
     if not track["voiced"].any():
@@ -452,11 +457,11 @@ def song_from_audio(y: np.ndarray, sr: int, *, melody: np.ndarray | None = None,
     notes = notes_from_pitch(track, min_note_s=min_note_s)
     if not len(notes):
         raise InputError(f"{name}: no note longer than {min_note_s} s found for the melody")
-    periods = np.diff(beats)
     return SongInfo(notes=notes, beats=beats, beat_in_bar=in_bar.astype(np.int64),
                     beats_per_bar=np.full(len(beats), beats_per_bar, dtype=np.int64),
-                    tempo_bpm=60.0 / float(np.median(periods)), duration=len(y) / sr,
-                    source=f"audio:{name}", meta={"downbeat_phase": phase})
+                    tempo_bpm=tracked["bpm"], duration=len(y) / sr, source=f"audio:{name}",
+                    meta={"downbeat_phase": phase, "tempo": tracked["tempo"], "beat_tracker": "kagura.audio.beats",
+                          "beat_contrast_db": contrast_db})
 
 
 # --------------------------------------------------------------------------- features

@@ -91,26 +91,13 @@ def track_music(y: np.ndarray, sr: int, name: str = "music", beats_per_bar: int 
     normalised); the salience check is what rejects it. Measured contrasts: demo drums 16-24,
     real songs in ../shared 2.5-7, white noise 0.3, a sine tone 0.04.
     """
-    import dataclasses
-
-    from ..audio.beats import ANALYSIS_SR, HOP, downbeat_phase, track_beats
     from ..audio.song import song_from_audio
 
     y = np.asarray(y, dtype=np.float32)
     song = song_from_audio(y, sr, beats_per_bar=beats_per_bar, name=name)
-    # the beats of audio.beats: the same at any sample rate, the tempo octave reported
-    tracked = track_beats(y, sr)
-    beats = tracked["beats"]
-    phase = downbeat_phase(y, sr, beats, beats_per_bar)
-    song = dataclasses.replace(
-        song, beats=beats, beat_in_bar=((np.arange(len(beats)) - phase) % beats_per_bar).astype(np.int64),
-        beats_per_bar=np.full(len(beats), beats_per_bar, dtype=np.int64), tempo_bpm=tracked["bpm"],
-        meta={**song.meta, "downbeat_phase": phase, "tempo": tracked["tempo"], "beat_tracker": "kagura.audio.beats"})
-    env = tracked["envelope"]
-    frames = np.clip(np.round(beats * ANALYSIS_SR / HOP).astype(int), 0, len(env) - 1)
-    contrast = float(env[frames].mean() - np.median(env))
+    contrast = song.meta["beat_contrast_db"]
     if contrast < min_contrast_db:
-        raise InputError(f"{name}: no detectable beat: onsets at the {len(frames)} tracked beats are only "
+        raise InputError(f"{name}: no detectable beat: onsets at the {len(song.beats)} tracked beats are only "
                          f"{contrast:.2f} dB above a typical frame (at least {min_contrast_db} needed); "
                          f"give the beat times as metadata instead")
     p = np.diff(song.beats)
