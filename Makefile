@@ -16,6 +16,10 @@ APT_PACKAGES := python3-venv libgl1 libx11-6 libxrender1 libxfixes3 libxi6 libxk
 DEMO_GRAPHS ?= graphs/hello.yaml graphs/character_transfer.yaml graphs/singing_train.yaml graphs/singing_predict.yaml graphs/dance_mix.yaml
 # live graphs, rendered --fast from recorded input (a performer runs them without --fast)
 DEMO_LIVE_GRAPHS ?= graphs/singing_live.yaml graphs/dance_live.yaml
+# real motion capture (CMU, Bandai Namco) mixed to a real song: run when the project's shared
+# data is there (CI has it beside the clone; a user's clone does not, and the demo says so)
+SHARED_DATA ?= ../shared/data
+REAL_DANCE_GRAPH := graphs/dance_mix_real.yaml
 # the performer shot, last: it composes the results of the three systems above
 DEMO_SHOT_GRAPHS ?= graphs/performer.yaml
 # the node cache is the CLI's own ($KAGURA_CACHE, else ~/.cache/kagura): a plain `kagura run`
@@ -49,6 +53,10 @@ $(BLENDER_VENV)/.installed: .deps-stamp
 demo: $(VENV)/.installed
 	@for g in $(DEMO_GRAPHS); do \
 	  echo "== kagura run $$g"; $(KAGURA) run $$g --out out -j 2 || exit 1; done
+	@if [ -d "$(SHARED_DATA)/bvh" ] && [ -d "$(SHARED_DATA)/audio" ]; then \
+	  echo "== kagura run $(REAL_DANCE_GRAPH) (real mocap and song from $(SHARED_DATA))"; \
+	  $(KAGURA) run $(REAL_DANCE_GRAPH) --out out -j 2 --set data=$(abspath $(SHARED_DATA)) --set trials=100 || exit 1; \
+	else echo "== skipping $(REAL_DANCE_GRAPH): no real mocap at $(SHARED_DATA) (make demo SHARED_DATA=DIR to point at it)"; fi
 	@for g in $(DEMO_LIVE_GRAPHS); do \
 	  echo "== kagura live $$g --fast"; $(KAGURA) live $$g --fast --out out -j 2 || exit 1; done
 	@for g in $(DEMO_SHOT_GRAPHS); do \
