@@ -183,7 +183,7 @@ def build_library(clips, music=None, fps: float | None = None, joint_map: dict |
     out_clips, bpm, beat_times, downbeats, wes, mbs, goods, sources = [], [], [], [], [], [], [], []
     confs, reasons, fallbacks, trimmed = [], [], [], []
     if isinstance(profile, (str, Path)):
-        profile = retarget.load_profile(profile)
+        profile = retarget.spelled_for(retarget.load_profile(profile), ref.joint_names)
     ref_profile = profile or retarget.detect_profile(ref.joint_names)
     if feet is None:
         feet = ref_profile["feet"] if ref_profile else [ref.joint_names[j] for j in foot_joints(ref.joint_names)]
@@ -196,7 +196,10 @@ def build_library(clips, music=None, fps: float | None = None, joint_map: dict |
             retargeted.append(c.name)
         c = c if c is ref else map_to_skeleton(c, ref, joint_map if joint_map else None)
         c = travel_on_root(resample(c, fps))
-        we = analysis.weight_effort(c.rotations, fps, smooth_s)
+        # one pass over the rotations per clip: the smoothed curve and the periodicity checks
+        # are all smoothings of the raw Weight Effort
+        we_raw = analysis.weight_effort(c.rotations, fps)
+        we = analysis.smooth_weight_effort(we_raw, fps, smooth_s)
         given = m is not None
         m = m or clip_music(c)
         duration = (len(c.rotations) - 1) / fps
@@ -213,11 +216,12 @@ def build_library(clips, music=None, fps: float | None = None, joint_map: dict |
             db = np.asarray(m.get("downbeat_times", beats[::4]), dtype=float)
             db = db[db <= duration + 1e-9]
             sources.append(str(m.get("source") or "audio") if given else "metadata")
-            own = analysis.motion_periodicity(c.rotations, fps, smooth_s, period_s=float(np.median(np.diff(beats))))
+            own = analysis.motion_periodicity(c.rotations, fps, smooth_s, period_s=float(np.median(np.diff(beats))),
+                                              we_raw=we_raw)
             if own["confidence"] < min_confidence:
                 fallback = "music"
         else:
-            own = analysis.motion_periodicity(c.rotations, fps, smooth_s)
+            own = analysis.motion_periodicity(c.rotations, fps, smooth_s, we_raw=we_raw)
             if own["confidence"] >= min_confidence:
                 tempo, beats = analysis.beats_from_motion(we, fps)
                 tempo = float(tempo)
@@ -310,9 +314,14 @@ def transition_table(library, window_s: float = 1.0 / 3.0, samples: int = 5, per
     contact = floor_contact_height(library.clips, feet)
     for c, (clip, beats) in enumerate(zip(library.clips, library.beat_times)):
         starts = np.round(np.asarray(beats) * fps).astype(int)
-        pos = clip_positions(clip)
-        stance.append(analysis.stance_feet(pos[np.clip(starts, 0, len(pos) - 1)][:, feet, 1], contact))
-        a, b, wsum = analysis.pose_windows(pos, starts, window, samples, joint_weights)
+        # the clip streams through: posed only at the frames its windows sample (a few per
+        # beat), and only its point clouds are kept
+        frames = analysis.window_frames(starts, window, samples, len(clip.rotations))
+        pos = clip_positions(clip, frames.ravel()).reshape(frames.shape + (-1, 3))   # (N, S, J, 3)
+        # the window's first frame is the beat's (clamped to the clip as before)
+        stance.append(analysis.stance_feet(pos[:, 0][:, feet, 1], contact))
+        a, b, wsum = analysis.window_clouds(pos, joint_weights)
+        del pos
         xz.append(a)
         y.append(b)
         offsets.append(offsets[-1] + len(starts))

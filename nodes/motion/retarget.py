@@ -1,6 +1,6 @@
 """Retargeting a dance onto another skeleton through skeleton profiles (issue 13).
 
-A *profile* (``profiles/*.yaml``: CMU, Bandai Namco, kagura's demo rig) names a skeleton's
+A *profile* (``profiles/*.yaml``: CMU, Bandai Namco, Mixamo, Cesium Man, kagura's demo rig) names a skeleton's
 joints by role (hips, spine, chest, neck, head, and per side shoulder, upper/lower arm, hand,
 upper/lower leg, foot, toe) and lists its feet, toes and hands. Retargeting copies *bone
 directions*, not local rotations: each mapped target bone is swung, in world space, onto the
@@ -24,7 +24,7 @@ from kagura.runner.errors import InputError
 from kagura.nodes.core import quat
 from .skeleton import clip_positions, forward_kinematics
 
-__all__ = ["PROFILE_DIR", "BONES", "load_profile", "profiles", "detect_profile", "swing", "leg_length",
+__all__ = ["PROFILE_DIR", "BONES", "load_profile", "profiles", "spelled_for", "with_prefix", "detect_profile", "swing", "leg_length",
            "lowest_foot_height", "retarget", "bone_direction_error"]
 
 PROFILE_DIR = Path(__file__).with_name("profiles")
@@ -65,9 +65,21 @@ def load_profile(path_or_name) -> dict:
     missing += [k for k in ("feet", "toes", "hands") if not doc.get(k)]
     if missing:
         raise InputError(f"{p}: skeleton profile lacks {', '.join(missing)}")
+    prefixes = doc.get("prefixes", [""])
+    if not isinstance(prefixes, list) or not all(isinstance(x, str) for x in prefixes) or not prefixes:
+        raise InputError(f"{p}: `prefixes` must be a list of strings (joint-name spellings, e.g. 'mixamorig:')")
     return {"name": str(doc.get("name", p.stem)), "joints": {r: str(doc["joints"][r]) for r in ROLES},
             "feet": [str(n) for n in doc["feet"]], "toes": [str(n) for n in doc["toes"]],
-            "hands": [str(n) for n in doc["hands"]]}
+            "hands": [str(n) for n in doc["hands"]], "prefixes": prefixes}
+
+
+def with_prefix(profile: dict, prefix: str) -> dict:
+    """The profile with every joint name spelled with `prefix` (a skeleton's namespace)."""
+    if not prefix:
+        return profile
+    add = lambda names: [prefix + n for n in names]  # noqa: E731
+    return {**profile, "joints": {r: prefix + n for r, n in profile["joints"].items()}, "feet": add(profile["feet"]),
+            "toes": add(profile["toes"]), "hands": add(profile["hands"]), "prefixes": [prefix]}
 
 
 def profiles() -> list[str]:
@@ -75,11 +87,22 @@ def profiles() -> list[str]:
     return sorted(p.stem for p in PROFILE_DIR.glob("*.yaml"))
 
 
+def spelled_for(profile: dict, joint_names) -> dict:
+    """The profile spelled with whichever of its ``prefixes`` the skeleton's joint names use
+    (unchanged when none fits: the caller's check then names the missing joints)."""
+    names = set(joint_names)
+    for prefix in profile["prefixes"]:
+        spelled = with_prefix(profile, prefix)
+        if set(spelled["joints"].values()) <= names:
+            return spelled
+    return profile
+
+
 def detect_profile(joint_names) -> dict | None:
     """The shipped profile whose joints a skeleton has (None when none fits)."""
     names = set(joint_names)
     for n in profiles():
-        prof = load_profile(n)
+        prof = spelled_for(load_profile(n), names)
         if set(prof["joints"].values()) <= names:
             return prof
     return None
@@ -199,7 +222,7 @@ def retarget(clip, target, source_profile=None, target_profile=None, floor_heigh
                                  f"({', '.join(list(c.joint_names)[:6])} ...); profiles: {', '.join(profiles())}; "
                                  f"give one (nodes/motion/profiles/*.yaml)")
         elif isinstance(prof, (str, Path)):
-            prof = load_profile(prof)
+            prof = spelled_for(load_profile(prof), c.joint_names)
         profs.append(prof)
     sp, tp = profs
     si = _indices(sp, clip.joint_names, f"clip {clip.name!r}")
@@ -271,8 +294,8 @@ def bone_direction_error(source, retargeted, source_profile, target_profile) -> 
     -------
     angles : np.ndarray [shape=(T, len(BONES))]
     """
-    sp = load_profile(source_profile) if isinstance(source_profile, (str, Path)) else source_profile
-    tp = load_profile(target_profile) if isinstance(target_profile, (str, Path)) else target_profile
+    sp, tp = (spelled_for(load_profile(p), c.joint_names) if isinstance(p, (str, Path)) else p
+              for p, c in ((source_profile, source), (target_profile, retargeted)))
     si = _indices(sp, source.joint_names, "source")
     ti = _indices(tp, retargeted.joint_names, "retargeted")
     ps, pt = clip_positions(source), clip_positions(retargeted)

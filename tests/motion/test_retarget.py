@@ -17,13 +17,43 @@ from .conftest import shared_bvh
 
 
 def test_shipped_profiles_load_and_fit_their_skeletons():
-    assert rt.profiles() == ["bandai", "cesium_man", "cmu", "kagura_demo"]
+    assert rt.profiles() == ["bandai", "cesium_man", "cmu", "kagura_demo", "mixamo"]
     for n in rt.profiles():
         p = rt.load_profile(n)
         assert set(p["joints"]) == set(rt.ROLES) and len(p["feet"]) == 2 and len(p["hands"]) == 2
     assert rt.detect_profile(demo_dance("bounce")["joint_names"])["name"] == "kagura_demo"
-    with pytest.raises(InputError, match="no skeleton profile 'mixamo'; profiles: bandai, cesium_man, cmu, kagura_demo"):
-        rt.load_profile("mixamo")
+    with pytest.raises(InputError, match="no skeleton profile 'maya_hik'; profiles: bandai, cesium_man, cmu, kagura_demo, mixamo"):
+        rt.load_profile("maya_hik")
+
+
+def _as_mixamo(clip, prefix):
+    """A Bandai clip with its joints renamed to Mixamo's (spelled with `prefix`): a Mixamo skeleton's
+    names on real motion, since no Mixamo capture ships with the shared data."""
+    bandai, mixamo = rt.load_profile("bandai")["joints"], rt.load_profile("mixamo")["joints"]
+    rename = {bandai[r]: prefix + mixamo[r] for r in rt.ROLES}
+    return dataclasses.replace(clip, name="mixamo_" + clip.name, joint_names=[rename.get(n, n) for n in clip.joint_names])
+
+
+@pytest.mark.parametrize("prefix", ["mixamorig:", "mixamorig_", ""])
+def test_a_mixamo_skeleton_is_detected_in_any_spelling_and_retargeted(prefix):
+    cmu = MotionClip(**read_bvh(shared_bvh("cmu_005_02.bvh")))
+    src = _as_mixamo(MotionClip(**read_bvh(shared_bvh("bandai/dataset-2_walk_normal_001.bvh"))), prefix)
+    prof = rt.detect_profile(src.joint_names)
+    assert prof["name"] == "mixamo" and prof["joints"]["hips"] == prefix + "Hips"
+    assert prof["feet"] == [prefix + "LeftFoot", prefix + "RightFoot"]
+    # a named profile is spelled the skeleton's way too
+    assert rt.spelled_for(rt.load_profile("mixamo"), src.joint_names) == prof
+    lib = build_library([cmu, src], smooth_s=0.04, name="mixed")
+    assert lib["meta"]["retargeted"] == [src.name]
+    err = rt.bone_direction_error(resample(src, cmu.fps), lib["clips"][1], "mixamo", "cmu")
+    assert err.mean() < 10.0
+
+
+def test_a_profile_with_bad_prefixes_is_refused(tmp_path):
+    doc = (rt.PROFILE_DIR / "mixamo.yaml").read_text().replace('prefixes: ["mixamorig:"', 'prefixes: [3, "mixamorig:"')
+    (tmp_path / "bad.yaml").write_text(doc)
+    with pytest.raises(InputError, match=r"bad.yaml: `prefixes` must be a list of strings"):
+        rt.load_profile(tmp_path / "bad.yaml")
 
 
 def test_swing_takes_one_direction_onto_another():
