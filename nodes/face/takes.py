@@ -6,6 +6,11 @@ A take is a voice file (WAV, FLAC, OGG, MP3) with a face capture beside it of th
 ``<stem>_notes.csv`` (a notes annotation, :func:`kagura.nodes.audio.song.read_notes_csv`) or
 the voice itself (:func:`kagura.nodes.audio.song.song_from_audio`), in that order under
 ``song="auto"``. A folder stands for every voice file in it that has a capture.
+
+When the music the singer sang to is beside the voice (``<stem>_accompaniment.<ext>`` or
+``<stem>_backing.<ext>``), the beat and downbeat come from it rather than from the voice: an
+a-cappella voice carries a weak beat, the band's drums and bass a strong one (the melody is
+still the voice's).
 """
 from __future__ import annotations
 
@@ -18,6 +23,7 @@ __all__ = ["find_takes", "load_take", "AUDIO_SUFFIXES"]
 AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
 _CAPTURE = ("{}.csv", "{}_livelinkface.csv", "{}.usda", "{}.usdc", "{}.usd")
 _SONG = {"midi": ("{}.mid", "{}.midi"), "notes": ("{}_notes.csv",)}
+_BACKING = tuple(f"{{}}_{kind}{ext}" for kind in ("accompaniment", "backing") for ext in AUDIO_SUFFIXES)
 
 
 def _beside(voice: Path, patterns) -> Path | None:
@@ -26,7 +32,8 @@ def _beside(voice: Path, patterns) -> Path | None:
 
 
 def find_takes(paths) -> list[dict]:
-    """The takes named by voice files and folders: ``{"voice", "capture", "midi", "notes"}`` paths
+    """The takes named by voice files and folders: ``{"voice", "capture", "midi", "notes",
+    "accompaniment"}`` paths
     (None where absent), in the order given, a folder's sorted by name.
 
     Raises
@@ -55,7 +62,7 @@ def find_takes(paths) -> list[dict]:
                 raise InputError(f"{v}: no face capture beside it (looked for "
                                  f"{', '.join(c.format(v.stem) for c in _CAPTURE)})")
             out.append({"voice": v, "capture": cap, "midi": _beside(v, _SONG["midi"]),
-                        "notes": _beside(v, _SONG["notes"])})
+                        "notes": _beside(v, _SONG["notes"]), "accompaniment": _beside(v, _BACKING)})
     return out
 
 
@@ -79,15 +86,22 @@ def load_take(entry: dict, *, song: str = "auto", sr: int = 24000, singer: str =
     if kind in ("midi", "notes") and entry[kind] is None:
         raise InputError(f"{voice}: song={song} but there is no "
                          f"{' or '.join(p.format(voice.stem) for p in _SONG[kind])} beside it")
+    backing = entry.get("accompaniment")
+    if kind != "midi":
+        # the beat grid from the music when it is there, else from the voice; the melody is the voice's
+        music, music_name = (load_audio(backing, sr)[0], backing.name) if backing else (y, voice.name)
+        heard = song_from_audio(music, sr, melody=y, name=music_name)
     if kind == "midi":
         info_song = read_midi(entry["midi"])
     elif kind == "notes":
-        info_song = read_notes_csv(entry["notes"], beats=song_from_audio(y, sr, name=voice.name))
+        info_song = read_notes_csv(entry["notes"], beats=heard)
     else:
-        info_song = song_from_audio(y, sr, name=voice.name)
+        info_song = heard
     fps, channels, values, meta = read_capture(entry["capture"])
     tk = SingingTake(name=voice.stem, audio=y, sr=sr, fps=fps, channels=list(channels), capture=values,
                      song=info_song, singer=singer, meta={"song": info_song.source, "capture": str(entry["capture"]),
+                                                          "beats_from": str(backing) if backing and kind != "midi"
+                                                          else "midi" if kind == "midi" else str(voice),
                                                           **{k: v for k, v in meta.items() if k != "dropped"}})
     n = check_take(tk, max_mismatch_s=max_mismatch_s)
     tk.capture = tk.capture[:n]
