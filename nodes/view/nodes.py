@@ -1,20 +1,25 @@
-"""View node declarations: the DanceDJ browser screen as a live sink."""
+"""View node declarations: the DanceDJ browser screen as a live sink, the page's microphone as a live source."""
 from __future__ import annotations
 
 from typing import Annotated
 
 from kagura.runner import Param, node, note
+from kagura.nodes.core.types import Rig
 
 
-@node("view.dance", version=1, output="clients")
+@node("view.dance", version=2, output="clients")
 class DanceView:
-    """Show the live DanceDJ mix in browsers: decks A and B, the mix, timelines, beat bars.
+    """Show the live DanceDJ mix in browsers: decks A and B, the mix, the face, timelines, beat bars.
 
     Serves the seed's performer screen (section 5.5, figs. 5.2 and 5.6) on http://HOST:PORT/
     and the audience (projector) view, the mixed character alone, on /?audience=1. The server
     starts on the first tick and prints both URLs on stderr; every frame is pushed to every
-    connected browser as Server-Sent Events. A slow or closed browser skips frames and never
-    delays the loop. Output: the number of browsers connected now. See docs/live_view.md.
+    connected browser over a WebSocket (/ws). A slow or closed browser skips frames and never
+    delays the loop. With `face` (face.live_predict's frame) the pages draw the face next to
+    the dancer: the `rig`'s front projection with the weights applied, or the ARKit weight
+    bars without a rig. With a view.microphone on the same port, the face returns to neutral
+    while the microphone is off. Output: the number of browsers connected now. See
+    docs/live_view.md.
     """
 
     def __init__(self, *, host: Annotated[str, Param("interface to serve on; 0.0.0.0 lets other machines connect")] = "127.0.0.1",
@@ -22,26 +27,89 @@ class DanceView:
                  open_browser: Annotated[bool, Param("open the performer's page in the default browser")] = False):
         self.host, self.port, self.open_browser = host, port, open_browser
         self.server = None
+        self._face_key = None
 
-    def tick(self, t: float, events: list, frame: dict) -> int:
+    def tick(self, t: float, events: list, frame: dict, face: dict | None = None, rig: Rig | None = None) -> int:
         if self.server is None:
-            from .server import ViewServer
+            from .server import shared_server
 
-            self.server = ViewServer(self.host, self.port)
-            url = self.server.start()
+            self.server = shared_server(self.host, self.port)
+            url = self.server.url
             note(f"performer screen {url}  audience {self.server.audience_url}")
             if self.open_browser:
                 import webbrowser
 
                 webbrowser.open(url)
-        self.server.publish(frame)
+        msg = None
+        if face is not None:
+            from .face import face_channels, face_message, rig_message
+
+            channels = face_channels(face)
+            if self._face_key != (channels, id(rig)):
+                self._face_key = (channels, id(rig))
+                self._channels = channels
+                self.server.set_face(channels, rig_message(rig, channels) if rig is not None else None)
+            mic = self.server.mic
+            on = None if mic is None else mic.on
+            page_ms = None if mic is None or face.get("t") is None else mic.page_ms(face["t"])
+            msg = face_message(face, self._channels, mic=on, page_ms=page_ms, neutral=on is False)
+        self.server.publish(frame, face=msg)
         return self.server.clients
 
     def close(self):
         if self.server is None:
             return None
+        from .server import release_server
+
         s = self.server.stats()
-        self.server.close()
-        note(f"{s['published']} frames published, {s['closed']['count']} browser stream(s), "
+        release_server(self.server)
+        self.server = None
+        note(f"{s['published']} frames published, {s['closed']['count']} browser connection(s), "
              f"{s['dropped']} frames skipped by slow browsers")
         return 0
+
+
+@node("view.microphone", version=1, output="block")
+class Microphone:
+    """The singer's microphone at the performer's page, as the live loop's audio input.
+
+    The performer's page (view.dance on the same host and port) captures the microphone when
+    the MIC button is pressed (or with ?mic=1) and sends its samples up the page's WebSocket;
+    each tick outputs the audio block (kagura.nodes.audio.stream) of what arrived, at `sr`
+    Hz, for face.live_predict. While no microphone is on (none yet, the track ended, the page
+    closed) the block is silence up to the loop's time, so the show goes on and the face
+    stream has no gap. Bounded: messages of 64 KiB at most, one page is the microphone,
+    bytes per second beyond `max_rate` times real time and samples beyond `buffer_s` waiting
+    are dropped and counted (printed when the loop ends). Browsers allow the microphone on
+    http://127.0.0.1 or localhost (a secure context), not on a LAN address without HTTPS.
+    """
+
+    def __init__(self, *, host: Annotated[str, Param("interface of the page's server (view.dance's)")] = "127.0.0.1",
+                 port: Annotated[int, Param("TCP port of the page's server (view.dance's)", ge=0, le=65535)] = 8765,
+                 sr: Annotated[int, Param("sample rate of the blocks (Hz): the model's, 24 kHz by default", gt=0)] = 24000,
+                 buffer_s: Annotated[float, Param("seconds of audio kept for the loop at most", gt=0)] = 2.0,
+                 max_rate: Annotated[float, Param("bytes per second accepted, as a multiple of real time", gt=1)] = 2.0):
+        from .mic import MicInput
+        from .server import shared_server
+
+        self.mic = MicInput(sr, max_buffer_s=buffer_s, max_rate=max_rate)
+        self.server = shared_server(host, port)
+        self.server.mic = self.mic
+
+    def tick(self, t: float, events: list) -> dict:
+        from kagura.runner import loop_time
+
+        now = loop_time()
+        return self.mic.take(t if now is None else now)
+
+    def close(self):
+        from .server import release_server
+
+        s = self.mic.stats()
+        self.server.mic = None
+        release_server(self.server)
+        note(f"microphone: {s['blocks']} blocks ({s['bytes'] / 1e6:.2f} MB), {s['starts']} start(s), "
+             f"{s['stops']} stop(s), {s['silence_samples'] / self.mic.sr:.1f} s of silence filled in; dropped: "
+             f"{s['dropped_rate']} over the rate, {s['dropped_buffer'] / self.mic.sr:.2f} s over the buffer, "
+             f"{s['bad']} bad messages")
+        return None

@@ -1,37 +1,42 @@
-"""A stdlib web server that pushes live DanceDJ frames to browsers (seed section 5.5).
+"""The view server: the DanceDJ pages over HTTP, live frames down and the microphone up over WebSocket.
 
 The performer's screen of the seed (figs. 5.2, 5.6) is a web page here: any browser on the
 machine (or, with ``host="0.0.0.0"``, on the projector laptop) opens the URL and draws the
-three characters, the deck information, the E_trans timelines and the beat bars from the
-frames this server pushes.
+three characters, the face, the deck information, the E_trans timelines and the beat bars
+from the frames this server pushes; the performer's page also sends the singer's microphone
+back up the same connection (:mod:`kagura.nodes.view.mic`).
 
-Transport: Server-Sent Events (``GET /events``, ``text/event-stream``). The data only flows
-from the loop to the page, which is what SSE is; it needs no handshake or framing code on
-top of :mod:`http.server`, the browser's ``EventSource`` reconnects by itself when the loop
-restarts, and the stream reads in ``curl``. Its one limit: a browser opens at most six
-connections to one host, so at most six tabs of one browser on one URL (performer screen
-and projector view are two). WebSocket would lift that and carry binary frames; a 100-joint
-frame is 4-6 kB of JSON, which SSE on a loopback or LAN carries at 60 Hz with room to spare.
+Transport: the ``websockets`` package's asyncio server, on one event-loop thread. Plain HTTP
+(``/``, ``/static/...``, ``/state.json``) is answered from its ``process_request`` hook;
+``GET /ws`` becomes the WebSocket. The package brings what a show under abuse needs: the
+request head and the handshake are bounded by one deadline (``open_timeout``: a header sent
+a byte a second is cut off), request lines and headers by size, every incoming message by
+``max_size``, pings find vanished browsers, and no connection costs a thread. Around it this
+module adds the Host check (DNS rebinding), a bound on open connections (a newcomer beyond
+it is closed at once; idle ones reach the deadline and make room, so the performer always
+gets in), and flow control.
 
 Flow control: :meth:`ViewServer.publish` only stores the latest frame (a few microseconds,
-arrays copied) and wakes the client threads. Each browser has its own thread that sends
-the newest frame when the previous send has finished, so a slow browser skips frames (and
-they are counted as dropped for it) and never delays the loop or the other browsers. A
-send that makes no progress for ``write_timeout`` seconds closes that browser's stream.
-Frames are JSON-encoded once, by the first client thread that needs them (no browser, no
-encoding). The skeleton (joint names, parents) and each deck's timeline go out only when
-they change; per frame only numbers are sent: positions as integer millimetres.
+arrays copied) and wakes the event loop. Each browser has its own sender coroutine that
+sends the newest frame when the previous send has drained, so a slow browser skips frames
+(counted as dropped for it) and never delays the loop or the other browsers; a send that
+makes no progress for ``write_timeout`` seconds aborts that browser's connection. Frames are
+JSON-encoded once, by the first sender that needs them. The skeleton, the face's channel
+names and rig, and each deck's timeline go out only when they change; per frame only
+numbers are sent: positions as integer millimetres. One message per frame, a JSON object
+whose keys say what it carries (``skeleton``, ``timelines``, ``log``, ``face_rig``, ``frame``).
+
+:meth:`ViewServer.close` waits on no client: every transport is aborted (nothing is
+flushed to a peer that does not read), then the loop thread is joined.
 """
 from __future__ import annotations
 
-import io
+import asyncio
 import ipaddress
 import json
-import socket
 import threading
 import time
 from collections import deque
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -39,7 +44,8 @@ import numpy as np
 
 from kagura.runner.errors import InputError
 
-__all__ = ["ViewServer", "FRAME_KEYS", "DECK_KEYS", "STATIC_DIR", "check_frame", "encode_frame"]
+__all__ = ["ViewServer", "FRAME_KEYS", "DECK_KEYS", "STATIC_DIR", "check_frame", "encode_frame",
+           "shared_server", "release_server"]
 
 #: the page and its scripts
 STATIC_DIR = Path(__file__).with_name("static")
@@ -48,8 +54,13 @@ FRAME_KEYS = ("t", "joints", "parents", "mix", "decks", "crossfader", "master")
 #: per-deck keys the page shows; missing ones are sent as null
 DECK_KEYS = ("clip", "title", "duration_s", "bpm", "beat", "n_beats", "playing", "synced", "speed", "weight")
 _TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
-          ".css": "text/css; charset=utf-8", ".png": "image/png", ".svg": "image/svg+xml",
-          ".txt": "text/plain; charset=utf-8", ".ico": "image/x-icon"}
+          ".mjs": "text/javascript; charset=utf-8", ".css": "text/css; charset=utf-8", ".png": "image/png",
+          ".svg": "image/svg+xml", ".txt": "text/plain; charset=utf-8", ".ico": "image/x-icon",
+          ".json": "application/json", ".glb": "model/gltf-binary", ".wasm": "application/wasm"}
+#: the longest request line or header line, and the most headers (websockets' own bounds)
+MAX_LINE, MAX_HEADERS = 8192, 128
+#: the largest message a page may send (a microphone block is 2-4 KiB)
+MAX_MESSAGE = 65536
 
 
 def check_frame(frame) -> None:
@@ -109,14 +120,16 @@ def _num(x, nd: int = 3):
 
 
 def encode_frame(frame: dict, seq: int) -> str:
-    """The per-frame message: numbers only (no joint names, no timelines).
+    """The per-frame message: numbers only (no joint names, no timelines, no face channel names).
 
     Returns
     -------
     json : str
         ``{"seq", "t", "fps", "x" (crossfader), "master": {"bpm", "beat"}, "mix": [3J ints, mm],
         "decks": {"A": {"pos": [3J ints] or null, clip, title, duration_s, bpm, beat, n_beats,
-        playing, synced, speed, weight}, "B": ...}, "best": {"A", "B"}, "actions", "errors"}``.
+        playing, synced, speed, weight}, "B": ...}, "best": {"A", "B"}, "actions", "errors",
+        "face": null or {"t", "w": [weights in the face channels' order, 1/1000], "head": [yaw,
+        pitch, roll deg], "mic": bool or null, "lat": audio-to-face latency s}}``.
     """
     decks = {}
     for name, d in frame["decks"].items():
@@ -133,119 +146,56 @@ def encode_frame(frame: dict, seq: int) -> str:
                    "x": _num(frame.get("crossfader")),
                    "master": {"bpm": _num(master.get("bpm"), 2), "beat": _num(master.get("beat"))},
                    "mix": _mm(frame["mix"]), "decks": decks, "best": frame.get("best_cue") or {},
-                   "actions": list(frame.get("actions") or []), "errors": [str(e) for e in frame.get("errors") or []]})
-
-
-class _HTTPServer(ThreadingHTTPServer):
-    # non-daemon handler threads, joined by server_close(): close() leaves no thread behind
-    daemon_threads = False
-    block_on_close = True
-    request_queue_size = 64  # listen backlog: a burst of connections is accepted, not retried in 1 s
-    view = None  # the ViewServer
-
-    def process_request(self, request, client_address):
-        # one thread per connection, so a bound on connections is a bound on threads
-        if not self.view._track(request):
-            self.shutdown_request(request)
-            return
-        super().process_request(request, client_address)
-
-    def shutdown_request(self, request):
-        self.view._untrack(request)
-        super().shutdown_request(request)
-
-
-#: the longest request head (request line and headers) read, in bytes
-MAX_HEAD = 16384
-
-
-class _Handler(BaseHTTPRequestHandler):
-    server_version = "kagura-view/1"
-    timeout = 2.0  # bounds every send: a stuck peer never hangs a thread
-
-    def log_message(self, *args):  # one line per request would flood a performance's terminal
-        pass
-
-    def handle(self):
-        """One request: its head must arrive whole within ``request_timeout`` (a client that
-        sends a header a byte a second is cut off, not waited for), then the usual parsing."""
-        head = self._read_head(self.server.view.request_timeout)
-        if head is None:
-            self.close_connection = True
-            return
-        self.rfile = io.BytesIO(head)
-        self.handle_one_request()
-
-    def _read_head(self, limit: float) -> bytes | None:
-        sock, buf = self.connection, b""
-        deadline = time.monotonic() + limit
-        while b"\r\n\r\n" not in buf and b"\n\n" not in buf:
-            left = deadline - time.monotonic()
-            if left <= 0 or len(buf) > MAX_HEAD:
-                why = (408, "Request Timeout") if left <= 0 else (431, "Request Header Fields Too Large")
-                try:
-                    sock.settimeout(0.2)
-                    sock.sendall(f"HTTP/1.0 {why[0]} {why[1]}\r\nContent-Length: 0\r\n\r\n".encode())
-                except OSError:
-                    pass
-                return None
-            try:
-                sock.settimeout(left)
-                data = sock.recv(4096)
-            except OSError:  # timed out, reset, or shut down by close()
-                return None
-            if not data:
-                return None
-            buf += data
-        sock.settimeout(self.timeout)
-        return buf
-
-    def do_GET(self):
-        view = self.server.view
-        why = view._refuse_host(self.headers.get("Host"))
-        if why:
-            # DNS rebinding: a page from evil.example whose name now points here sends its own
-            # name as Host; only the names this server is reached by are answered
-            return self._send(421, "text/plain; charset=utf-8", f"{why}\n".encode())
-        path = urlsplit(self.path).path
-        if path == "/events":
-            view._stream(self)
-            return
-        if path == "/state.json":
-            body = view.state_json().encode()
-            return self._send(200, "application/json", body)
-        name = "index.html" if path in ("/", "/index.html") else path[len("/static/"):] if path.startswith("/static/") else None
-        body = view._files.get(name) if name else None
-        if body is None:
-            return self._send(404, "text/plain; charset=utf-8", f"not found: {path}\n".encode())
-        self._send(200, _TYPES.get(Path(name).suffix, "application/octet-stream"), body)
-
-    def _send(self, code, ctype, body):
-        self.send_response(code)
-        self.send_header("Content-Type", ctype)
-        self.send_header("Content-Length", str(len(body)))
-        self.send_header("Cache-Control", "no-store")
-        self.server.view._cors_headers(self)
-        self.end_headers()
-        self.wfile.write(body)
-
-
-def _shut(sock) -> None:
-    try:
-        sock.shutdown(socket.SHUT_RDWR)
-    except OSError:
-        pass
+                   "actions": list(frame.get("actions") or []), "errors": [str(e) for e in frame.get("errors") or []],
+                   "face": frame.get("_face")})
 
 
 class _Client:
-    __slots__ = ("addr", "since", "sent", "dropped", "sock")
+    __slots__ = ("addr", "since", "sent", "dropped", "ws", "mic")
 
-    def __init__(self, addr, sock):
-        self.addr, self.sock, self.since, self.sent, self.dropped = addr, sock, time.time(), 0, 0
+    def __init__(self, addr, ws):
+        self.addr, self.ws, self.since, self.sent, self.dropped, self.mic = addr, ws, time.time(), 0, 0, False
+
+
+# --------------------------------------------------------------------------- shared servers
+_SHARED: dict = {}
+_SHARED_LOCK = threading.Lock()
+
+
+def shared_server(host: str, port: int, **options) -> "ViewServer":
+    """The started server on (host, port) that the live nodes of one show share, made by the
+    first caller (the page node, the microphone node); :func:`release_server` once per call.
+
+    Port 0 is a key like any other: the nodes of one graph asking for port 0 share the one
+    server that picked a free port.
+    """
+    key = (str(host), int(port))
+    with _SHARED_LOCK:
+        entry = _SHARED.get(key)
+        if entry is None:
+            server = ViewServer(host, port, **options)
+            server.start()
+            entry = _SHARED[key] = [server, 0]
+        entry[1] += 1
+        return entry[0]
+
+
+def release_server(server: "ViewServer") -> bool:
+    """Give back one :func:`shared_server` reference; the last one closes it (returns True)."""
+    with _SHARED_LOCK:
+        for key, entry in list(_SHARED.items()):
+            if entry[0] is server:
+                entry[1] -= 1
+                if entry[1] > 0:
+                    return False
+                del _SHARED[key]
+                break
+    server.close()
+    return True
 
 
 class ViewServer:
-    """Serve the DanceDJ page and push frames to any number of browsers.
+    """Serve the DanceDJ pages, push frames to any number of browsers, take the microphone.
 
     Parameters
     ----------
@@ -255,17 +205,21 @@ class ViewServer:
     port : int
         TCP port; 0 picks a free one (see :attr:`url` after :meth:`start`).
     write_timeout : float
-        Seconds a send to one browser may make no progress before its stream is closed.
+        Seconds a send to one browser may make no progress before its connection is aborted.
     keepalive : float
-        Seconds between comment lines while no frame comes (detects vanished browsers).
+        Seconds between WebSocket pings (finds vanished browsers).
     cors_origin : str or None
-        An origin (``"http://host:port"``) whose pages may read the stream and the state
-        across origins: it is sent as ``Access-Control-Allow-Origin``. None (the default)
-        sends no CORS header, so only the server's own page reads them.
+        An origin (``"http://host:port"``) whose pages may read ``/state.json`` across
+        origins (sent as ``Access-Control-Allow-Origin``), and whose pages may open the
+        WebSocket. None (the default): only the server's own pages.
     allowed_hosts : iterable of str
         Host names, besides IP addresses, ``localhost`` and the bound host, that requests may
         name in their ``Host:`` header (a LAN name of the projector laptop's peer). Any other
         name is answered 421: that is what a DNS-rebinding page would send.
+    request_timeout : float
+        Seconds a request's head (and a WebSocket's handshake) may take to arrive whole.
+    max_connections : int
+        Open connections at most; one more is closed at once.
 
     Examples
     --------
@@ -282,14 +236,13 @@ class ViewServer:
             raise InputError(f"view: port must be in 0..65535, got {port}")
         self.host, self.port = str(host), int(port)
         self.request_timeout, self.max_connections = float(request_timeout), int(max_connections)
-        self._conns: set = set()      # every open connection, shut down by close()
-        self._conn_lock = threading.Lock()
         self.refused = 0
         self.cors_origin = cors_origin
         self.allowed_hosts = {"localhost", self.host.lower(), *(h.lower() for h in allowed_hosts)}
         self.write_timeout, self.keepalive = float(write_timeout), float(keepalive)
-        self._files = {p.name: p.read_bytes() for p in STATIC_DIR.iterdir() if p.is_file()}
-        self._cond = threading.Condition()
+        self._files = {p.relative_to(STATIC_DIR).as_posix(): p.read_bytes()
+                       for p in sorted(STATIC_DIR.rglob("*")) if p.is_file()}
+        self._lock = threading.Lock()     # the loop's side and the server's side
         self._enc_lock = threading.Lock()
         self._stop = False
         self._seq = 0
@@ -298,31 +251,84 @@ class ViewServer:
         self._tl = {}  # deck -> (version, costs list or None, clip)
         self._tl_memo = {}  # (deck, version) -> json
         self._memo = (0, "")
+        self._face_meta = (0, None, "null")  # version, (channels, rig id), json
         # (seq, json) of recent frames that carried actions or errors: a browser that skips
         # such a frame still gets its log, so no rejected action goes unflashed
         self._log = deque(maxlen=256)
         self._clients: dict[int, _Client] = {}
         self._closed_clients = {"count": 0, "sent": 0, "dropped": 0}
-        self._httpd = None
+        self._conns: set = set()          # every open connection (asyncio protocols)
+        self.mic = None                   # a MicInput (kagura.nodes.view.mic), set by the microphone node
+        self._loop = None
         self._thread = None
+        self._wake_ev = None
+        self._started = threading.Event()
+        self._start_error = None
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> str:
-        """Bind and serve in a background thread; returns the URL."""
-        if self._httpd is not None:
+        """Bind and serve on a background event-loop thread; returns the URL."""
+        if self._thread is not None:
             return self.url
-        try:
-            httpd = _HTTPServer((self.host, self.port), _Handler)
-        except OSError as e:
+        self._thread = threading.Thread(target=self._run, name=f"kagura-view:{self.port}", daemon=True)
+        self._thread.start()
+        self._started.wait()
+        if self._start_error is not None:
+            self._thread.join()
+            self._thread = None
+            e = self._start_error
             hint = " (port 0 picks a free one)" if self.port else ""
             raise InputError(f"view: cannot serve on {self.host}:{self.port}: {e.strerror or e}{hint}") from None
-        httpd.view = self
-        self._httpd = httpd
-        self.port = httpd.server_address[1]
-        self._thread = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.1},
-                                        name=f"kagura-view:{self.port}", daemon=True)
-        self._thread.start()
         return self.url
+
+    def _run(self) -> None:
+        asyncio.run(self._main())
+
+    async def _main(self) -> None:
+        from websockets.asyncio.server import ServerConnection, serve
+
+        view = self
+
+        class _Connection(ServerConnection):
+            # counted from accept to close: the bound on connections is checked before any
+            # byte of a request is read, so a newcomer beyond it costs nothing
+            def connection_made(self, transport):
+                super().connection_made(transport)
+                if len(view._conns) >= view.max_connections or view._stop:
+                    view.refused += not view._stop
+                    transport.abort()
+                    return
+                view._conns.add(self)
+
+            def connection_lost(self, exc):
+                view._conns.discard(self)
+                super().connection_lost(exc)
+
+        self._loop = asyncio.get_running_loop()
+        self._wake_ev = asyncio.Event()
+        self._stop_ev = asyncio.Event()
+        try:
+            server = await serve(self._handler, self.host, self.port, process_request=self._process_request,
+                                 open_timeout=self.request_timeout, ping_interval=self.keepalive,
+                                 ping_timeout=max(self.write_timeout, 2 * self.keepalive), close_timeout=0.2,
+                                 max_size=MAX_MESSAGE, max_queue=64, create_connection=_Connection,
+                                 server_header="kagura-view/2", backlog=64,
+                                 origins=None, compression=None)
+        except OSError as e:
+            self._start_error = e
+            self._started.set()
+            return
+        self._server = server
+        self.port = server.sockets[0].getsockname()[1]
+        self._started.set()
+        await self._stop_ev.wait()
+        server.close(close_connections=False)
+        for c in list(self._conns):
+            c.transport.abort()  # nothing flushed, nothing waited on
+        tasks = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
 
     @property
     def url(self) -> str:
@@ -331,27 +337,35 @@ class ViewServer:
         return f"http://{host}:{self.port}/"
 
     @property
+    def ws_url(self) -> str:
+        """The WebSocket the pages connect to."""
+        return "ws" + self.url[4:] + "ws"
+
+    @property
     def audience_url(self) -> str:
-        """The projector's page: only the mixed character, full screen."""
+        """The projector's page: only the mixed character (and the face), full screen."""
         return self.url + "?audience=1"
 
+    @property
+    def bound_address(self) -> tuple:
+        """(address, port) the listening socket is bound to."""
+        return self._server.sockets[0].getsockname()[:2]
+
     def close(self) -> None:
-        """Stop serving; ends every browser's stream and every request in progress, and joins
-        all threads. Waits on no client: each connection is shut down, which ends a send or a
-        read in progress at once."""
-        if self._httpd is None:
+        """Stop serving; ends every browser's connection and every request in progress, and
+        joins the server's thread. Waits on no client: every transport is aborted."""
+        if self._thread is None:
             return
-        with self._cond:
-            self._stop = True
-            self._cond.notify_all()
-        with self._conn_lock:
-            conns = list(self._conns)
-        for c in conns:
-            _shut(c)
-        self._httpd.shutdown()
-        self._httpd.server_close()  # joins the handler threads
+        self._stop = True
+        if self._loop is not None and not self._loop.is_closed():
+            try:
+                self._loop.call_soon_threadsafe(self._stop_ev.set)
+            except RuntimeError:  # the loop has just ended
+                pass
         self._thread.join()
-        self._httpd = None
+        self._thread = None
+        if self.mic is not None:
+            self.mic.detach_all()
 
     def __enter__(self):
         self.start()
@@ -361,21 +375,6 @@ class ViewServer:
         self.close()
 
     # ------------------------------------------------------------------ requests
-    def _track(self, sock) -> bool:
-        """Count a new connection in; False (refused) beyond ``max_connections``."""
-        with self._conn_lock:
-            if len(self._conns) >= self.max_connections:
-                self.refused += 1
-                return False
-            self._conns.add(sock)
-        if self._stop:  # accepted while close() ran: it may have missed this one
-            _shut(sock)
-        return True
-
-    def _untrack(self, sock) -> None:
-        with self._conn_lock:
-            self._conns.discard(sock)
-
     def _refuse_host(self, header: str | None) -> str | None:
         """Why a request's ``Host:`` header is refused (None when it names this server: an
         IP address, ``localhost``, the bound host or an allowed name, with our port if any)."""
@@ -397,19 +396,66 @@ class ViewServer:
             return None
         return f"Host {header!r} is not a name of this server (use http://127.0.0.1:{self.port}/)"
 
-    def _cors_headers(self, h) -> None:
+    def _refuse_origin(self, origin: str | None) -> str | None:
+        """Why a WebSocket's ``Origin`` is refused: a page from another site (cross-site
+        WebSocket hijacking) may not drive the show or send audio; tools without an Origin may."""
+        if origin is None:
+            return None
+        try:
+            parts = urlsplit(origin)
+        except ValueError:
+            return f"bad Origin {origin!r}"
+        if self.cors_origin and origin == self.cors_origin:
+            return None
+        why = self._refuse_host(parts.netloc)
+        return None if why is None else f"Origin {origin!r} is not this server's page"
+
+    def _response(self, code: int, ctype: str, body: bytes):
+        from websockets.datastructures import Headers
+        from websockets.http11 import Response
+        from http import HTTPStatus
+
+        h = Headers()
+        h["Content-Type"] = ctype
+        h["Content-Length"] = str(len(body))
+        h["Cache-Control"] = "no-store"
+        h["Connection"] = "close"
         if self.cors_origin:
-            h.send_header("Access-Control-Allow-Origin", self.cors_origin)
-            h.send_header("Vary", "Origin")
+            h["Access-Control-Allow-Origin"] = self.cors_origin
+            h["Vary"] = "Origin"
+        return Response(code, HTTPStatus(code).phrase, h, body)
+
+    def _process_request(self, connection, request):
+        why = self._refuse_host(request.headers.get("Host"))
+        if why:
+            # DNS rebinding: a page from evil.example whose name now points here sends its own
+            # name as Host; only the names this server is reached by are answered
+            return self._response(421, "text/plain; charset=utf-8", f"{why}\n".encode())
+        path = urlsplit(request.path).path
+        if path == "/ws":
+            why = self._refuse_origin(request.headers.get("Origin"))
+            if why:
+                return self._response(403, "text/plain; charset=utf-8", f"{why}\n".encode())
+            return None  # the WebSocket handshake
+        if path == "/state.json":
+            return self._response(200, "application/json", self.state_json().encode())
+        name = "index.html" if path in ("/", "/index.html") else path[len("/static/"):] if path.startswith("/static/") else None
+        body = self._files.get(name) if name else None
+        if body is None:
+            return self._response(404, "text/plain; charset=utf-8", f"not found: {path}\n".encode())
+        return self._response(200, _TYPES.get(Path(name).suffix, "application/octet-stream"), body)
 
     # ------------------------------------------------------------------ the loop's side
-    def publish(self, frame: dict) -> int:
+    def publish(self, frame: dict, face: dict | None = None) -> int:
         """Hand one frame to every browser; returns at once (the sending is elsewhere).
 
         Parameters
         ----------
         frame : dict
             The live mixer's frame (keys in :data:`FRAME_KEYS`; see docs/live_view.md).
+        face : dict or None
+            The face as :func:`kagura.nodes.view.face.face_message` encodes it (weights in the
+            order of :meth:`set_face` channels), or None for no face.
 
         Returns
         -------
@@ -423,7 +469,8 @@ class ViewServer:
         """
         check_frame(frame)
         snap = _snapshot(frame)
-        with self._cond:
+        snap["_face"] = face
+        with self._lock:
             joints, parents = frame["joints"], frame["parents"]
             v, j0, p0, _ = self._skel
             if not (joints is j0 or joints == j0) or not (parents is p0 or list(parents) == p0):
@@ -433,7 +480,7 @@ class ViewServer:
                 tl = None if d is None else d.get("timeline")
                 old = self._tl.get(name)
                 if old is None or not (tl is old[1] or tl == old[1]):
-                    # encoded lazily by the first browser thread that sends it (see _timeline_json)
+                    # encoded lazily by the first sender that needs it (see _timeline_json)
                     self._tl[name] = ((old[0] if old else 0) + 1, tl if tl is None else list(tl),
                                       d.get("clip") if d else None)
             self._seq += 1
@@ -442,19 +489,49 @@ class ViewServer:
                 self._log.append((self._seq, _dumps({"seq": self._seq, "t": _num(frame["t"], 4),
                                                      "actions": list(frame.get("actions") or []),
                                                      "errors": [str(e) for e in frame.get("errors") or []]})))
-            self._cond.notify_all()
-            return self._seq
+            seq = self._seq
+        if self._clients:
+            self._wake()
+        return seq
+
+    def set_face(self, channels, rig_json: str | None = None) -> None:
+        """The face's channel names (weights, in the order frames send them) and, optionally, the
+        rig's front projection (:func:`kagura.nodes.view.face.rig_message`); sent to each page
+        once, and again when they change."""
+        key = (tuple(channels), id(rig_json) if rig_json else None)
+        with self._lock:
+            v, old, _ = self._face_meta
+            if old == key:
+                return
+            self._face_meta = (v + 1, key, '{"channels":%s,"rig":%s}' % (_dumps(list(channels)), rig_json or "null"))
+        if self._clients:
+            self._wake()
+
+    def _wake(self):
+        loop = self._loop
+        if loop is None or self._stop:
+            return
+        try:
+            loop.call_soon_threadsafe(self._wake_all)
+        except RuntimeError:  # closed meanwhile
+            pass
+
+    def _wake_all(self):
+        ev, self._wake_ev = self._wake_ev, asyncio.Event()
+        ev.set()
 
     def stats(self) -> dict:
         """Counts so far: ``published``, ``clients`` (connected now), and per connected browser
         ``sent`` and ``dropped`` frames; ``closed`` sums the browsers that went away."""
-        with self._cond:
-            return {"published": self._seq, "clients": len(self._clients), "refused": self.refused,
-                    "connections": len(self._conns),
-                    "per_client": [{"addr": f"{c.addr[0]}:{c.addr[1]}", "sent": c.sent, "dropped": c.dropped,
-                                    "seconds": round(time.time() - c.since, 2)} for c in self._clients.values()],
-                    "dropped": self._closed_clients["dropped"] + sum(c.dropped for c in self._clients.values()),
-                    "closed": dict(self._closed_clients)}
+        with self._lock:
+            clients = list(self._clients.values())
+            closed = dict(self._closed_clients)
+        return {"published": self._seq, "clients": len(clients), "refused": self.refused,
+                "connections": len(self._conns),
+                "per_client": [{"addr": f"{c.addr[0]}:{c.addr[1]}", "sent": c.sent, "dropped": c.dropped,
+                                "mic": c.mic, "seconds": round(time.time() - c.since, 2)} for c in clients],
+                "dropped": closed["dropped"] + sum(c.dropped for c in clients),
+                "closed": closed, "mic": None if self.mic is None else self.mic.stats()}
 
     @property
     def clients(self) -> int:
@@ -463,7 +540,7 @@ class ViewServer:
 
     def state_json(self) -> str:
         """The latest frame (as sent) with the skeleton and timelines: ``GET /state.json``."""
-        with self._cond:
+        with self._lock:
             seq, frame, skel, tl = self._seq, self._frame, self._skel[3], dict(self._tl)
         tl = {k: self._timeline_json(k, *v) for k, v in tl.items()}
         body = self._encoded(seq, frame) if frame is not None else "null"
@@ -488,58 +565,76 @@ class ViewServer:
                 self._tl_memo[key] = _dumps({"deck": deck, "clip": clip, "costs": vals})
             return self._tl_memo[key]
 
-    def _stream(self, h: _Handler) -> None:
-        """Serve one ``/events`` stream until the browser leaves or the server closes."""
-        h.connection.settimeout(self.write_timeout)
-        h.send_response(200)
-        h.send_header("Content-Type", "text/event-stream")
-        h.send_header("Cache-Control", "no-store")
-        h.send_header("X-Accel-Buffering", "no")
-        self._cors_headers(h)
-        h.end_headers()
-        client = _Client(h.client_address, h.connection)
-        with self._cond:
+    async def _handler(self, ws) -> None:
+        """One browser's WebSocket: a sender of the newest frames and a reader of its messages."""
+        client = _Client(ws.remote_address or ("?", 0), ws)
+        with self._lock:
             if self._stop:
                 return
             self._clients[id(client)] = client
-        last, skel_v, tl_v = None, 0, {}
+        mic = self.mic
+        hello = {"hello": {"mic_sr": None if mic is None else mic.sr, "max_message": MAX_MESSAGE,
+                           "max_mic_bytes_per_s": None if mic is None else mic.max_bytes_per_s}}
+        sender = asyncio.ensure_future(self._send_frames(client, _dumps(hello)))
         try:
-            h.wfile.write(b"retry: 1000\n\n")
-            while True:
-                with self._cond:
-                    self._cond.wait_for(lambda: self._stop or self._seq != (last or 0), timeout=self.keepalive)
-                    if self._stop:
-                        break
-                    seq, frame = self._seq, self._frame
-                    skel, tls = self._skel, dict(self._tl)
-                    logs = [js for s, js in self._log if last is not None and last < s < seq] \
-                        if last is not None and seq - last > 1 and self._log else []
-                if frame is None or seq == last:
-                    h.wfile.write(b": keepalive\n\n")
-                    continue
-                parts = []
-                if skel[0] != skel_v:
-                    parts.append(f"event: skeleton\ndata: {skel[3]}\n\n")
-                    skel_v = skel[0]
-                for name, (v, costs, clip) in tls.items():
-                    if tl_v.get(name) != v:
-                        parts.append(f"event: timeline\ndata: {self._timeline_json(name, v, costs, clip)}\n\n")
-                        tl_v[name] = v
-                parts.extend(f"event: log\ndata: {js}\n\n" for js in logs)
-                parts.append(f"event: frame\ndata: {self._encoded(seq, frame)}\n\n")
-                h.wfile.write("".join(parts).encode())
-                # frames published while this browser was still receiving the last one
-                if last is not None and seq - last > 1:
-                    client.dropped += seq - last - 1
-                client.sent += 1
-                last = seq
-        except OSError:  # the browser went away, or a send timed out
+            async for msg in ws:
+                if self.mic is not None:
+                    client.mic = self.mic.receive(id(client), msg)
+        except Exception:  # noqa: BLE001 - a closed, aborted or misbehaving browser: just leave
             pass
         finally:
-            with self._cond:
+            sender.cancel()
+            await asyncio.gather(sender, return_exceptions=True)
+            if self.mic is not None:
+                self.mic.detach(id(client))
+            with self._lock:
                 self._clients.pop(id(client), None)
                 cc = self._closed_clients
                 cc["count"] += 1
                 cc["sent"] += client.sent
                 cc["dropped"] += client.dropped
-            h.close_connection = True
+
+    async def _send_frames(self, client: _Client, hello: str) -> None:
+        ws, last, skel_v, face_v, tl_v = client.ws, None, 0, 0, {}
+        try:
+            await asyncio.wait_for(ws.send(hello), self.write_timeout)
+            while not self._stop:
+                if self._seq == (last or 0) and self._face_meta[0] == face_v:
+                    await self._wake_ev.wait()
+                    continue
+                with self._lock:
+                    seq, frame = self._seq, self._frame
+                    skel, tls, face = self._skel, dict(self._tl), self._face_meta
+                    logs = [js for s, js in self._log if last is not None and last < s < seq] \
+                        if last is not None and seq - last > 1 and self._log else []
+                parts = []
+                if skel[0] != skel_v and skel[3]:
+                    parts.append(f'"skeleton":{skel[3]}')
+                    skel_v = skel[0]
+                if face[0] != face_v:
+                    parts.append(f'"face_meta":{face[2]}')
+                    face_v = face[0]
+                tl_parts = []
+                for name, (v, costs, clip) in tls.items():
+                    if tl_v.get(name) != v:
+                        tl_parts.append(self._timeline_json(name, v, costs, clip))
+                        tl_v[name] = v
+                if tl_parts:
+                    parts.append('"timelines":[%s]' % ",".join(tl_parts))
+                if logs:
+                    parts.append('"log":[%s]' % ",".join(logs))
+                if frame is not None and seq != last:
+                    parts.append(f'"frame":{self._encoded(seq, frame)}')
+                    # frames published while this browser was still receiving the last one
+                    if last is not None and seq - last > 1:
+                        client.dropped += seq - last - 1
+                    client.sent += 1
+                    last = seq
+                if parts:
+                    # waits while the connection's write buffer is full: that is when this
+                    # browser skips frames; no progress for write_timeout drops the browser
+                    await asyncio.wait_for(ws.send("{" + ",".join(parts) + "}"), self.write_timeout)
+        except asyncio.CancelledError:
+            raise
+        except Exception:  # noqa: BLE001 - timed out or closed: end this browser's connection
+            ws.transport.abort()

@@ -1,4 +1,7 @@
-"""The DanceDJ page in a real headless Chromium: it connects, draws what the frames say."""
+"""The DanceDJ page in a real headless Chromium: it connects, draws what the frames say.
+
+These tests check the 2D page (``?stage=2d``: the stick figures stage3d.js falls back to);
+tests/view/test_stage3d.py checks the 3D stage, test_mic.py the microphone and the face."""
 import math
 import statistics
 import threading
@@ -16,6 +19,8 @@ CHROMIUM = Path("/usr/bin/chromium")
 # compositor (what a machine without a GPU uses); SwiftShader's emulated GPU compositing
 # draws this page at a few frames per second on a 2-core machine (docs/live_view.md).
 ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--disable-gpu"]
+#: the 2D stick figures (without it, stage3d.js draws the characters in WebGL where it can)
+TWO_D = "?stage=2d"
 TEAL, AMBER = (0x2E, 0xC4, 0xB6), (0xFF, 0xB0, 0x20)
 
 # the page's colour scale (view.js STOPS), recomputed here to check the page applied the costs
@@ -85,7 +90,7 @@ def test_page_draws_three_characters_and_shows_the_frame(browser, view, frames):
     page = browser.new_page(viewport={"width": 1280, "height": 720})
     errors = []
     page.on("pageerror", lambda e: errors.append(str(e)))
-    page.goto(view.url)
+    page.goto(view.url + TWO_D)
     f = frames[60]
     show(page, view, f)
     sig = {k: page.evaluate(SIGNATURE, f"cv-{k}") for k in ("A", "mix", "B")}
@@ -129,7 +134,7 @@ def test_page_draws_three_characters_and_shows_the_frame(browser, view, frames):
 
 def test_rejected_action_is_flashed(browser, view, frames):
     page = browser.new_page(viewport={"width": 1280, "height": 720})
-    page.goto(view.url)
+    page.goto(view.url + TWO_D)
     show(page, view, frames[99])
     assert "on" not in (page.locator("#flash").get_attribute("class") or "")
     assert frames[100]["errors"] and "no deck 'Q'" in frames[100]["errors"][0]
@@ -144,7 +149,7 @@ def test_rejected_action_is_flashed(browser, view, frames):
 
 def test_audience_mode_shows_only_the_mix_full_screen(browser, view, frames):
     page = browser.new_page(viewport={"width": 1280, "height": 720})
-    page.goto(view.audience_url)
+    page.goto(view.audience_url + "&" + TWO_D[1:])
     show(page, view, frames[60])
     for sel in ("header", "footer", "#col-A", "#col-B", "#tl-A", "#beatbars"):
         assert not page.locator(sel).is_visible(), sel
@@ -158,8 +163,8 @@ def test_audience_mode_shows_only_the_mix_full_screen(browser, view, frames):
 def test_frame_rate_in_the_browser_and_a_closed_tab_does_not_block(browser, view, frames):
     """60 Hz publishing to a performer tab and an audience tab; then one tab closes."""
     pages = [browser.new_page(viewport={"width": 1280, "height": 720}) for _ in range(2)]
-    pages[0].goto(view.url)
-    pages[1].goto(view.audience_url)
+    pages[0].goto(view.url + TWO_D)
+    pages[1].goto(view.audience_url + "&" + TWO_D[1:])
     deadline = time.time() + 10
     while view.clients < 2 and time.time() < deadline:
         time.sleep(0.01)

@@ -1,4 +1,4 @@
-"""The view server without a browser: SSE stream contents, cost of publish, slow clients, shutdown."""
+"""The view server without a browser: WebSocket stream contents, cost of publish, slow clients, shutdown."""
 import json
 import socket
 import statistics
@@ -13,6 +13,7 @@ import pytest
 from kagura.runner.errors import InputError
 from kagura.nodes.view.server import ViewServer, check_frame, encode_frame
 
+from .client import Page, stuck_peer
 from .frames import DemoSet
 
 
@@ -27,49 +28,11 @@ def big_frame(j: int = 100, beats: int = 360, seed: int = 0, t: float = 0.0) -> 
             "master": {"bpm": 120.0, "beat": 12.3}, "best_cue": {"A": 3, "B": 7}, "actions": [], "errors": []}
 
 
-class SSE:
-    """A minimal EventSource over a raw socket (what a browser does, minus the browser)."""
-
-    def __init__(self, url_port, read=True):
-        self.sock = socket.create_connection(("127.0.0.1", url_port), timeout=5)
-        self.sock.sendall(b"GET /events HTTP/1.1\r\nHost: 127.0.0.1\r\nAccept: text/event-stream\r\n\r\n")
-        self.buf = b""
-        self.events = []
-
-    def read_until(self, pred, timeout=5.0):
-        end = time.time() + timeout
-        while time.time() < end:
-            while b"\n\n" in self.buf:
-                block, self.buf = self.buf.split(b"\n\n", 1)
-                ev, data = "message", None
-                for line in block.decode().split("\n"):
-                    if line.startswith("event: "):
-                        ev = line[7:]
-                    elif line.startswith("data: "):
-                        data = json.loads(line[6:])
-                if data is not None:
-                    self.events.append((ev, data))
-            if pred(self.events):
-                return self.events
-            self.sock.settimeout(max(0.01, end - time.time()))
-            try:
-                chunk = self.sock.recv(65536)
-            except socket.timeout:
-                break
-            if not chunk:
-                break
-            self.buf += chunk
-        raise AssertionError(f"stream condition not met; got {[e for e, _ in self.events]}")
-
-    def close(self):
-        self.sock.close()
-
-
 def test_stream_sends_skeleton_once_timelines_on_change_and_numbers_per_frame():
     ds = DemoSet()
     with ViewServer(port=0) as view:
         assert view.url.startswith("http://127.0.0.1:")
-        c = SSE(view.port)
+        c = Page(view.port)
         deadline = time.time() + 5
         while view.clients == 0 and time.time() < deadline:
             time.sleep(0.01)
@@ -79,8 +42,8 @@ def test_stream_sends_skeleton_once_timelines_on_change_and_numbers_per_frame():
             view.publish(frames[-1])
             c.read_until(lambda ev: sum(e == "frame" for e, _ in ev) >= len(frames))
         kinds = [e for e, _ in c.events]
-        assert kinds[0] == "skeleton" and kinds.count("skeleton") == 1
-        skel = c.events[0][1]
+        assert kinds[0] == "hello" and kinds[1] == "skeleton" and kinds.count("skeleton") == 1
+        skel = c.events[1][1]
         assert skel["joints"] == ds.joints and skel["parents"] == ds.parents
         got = [d for e, d in c.events if e == "frame"]
         assert [d["seq"] for d in got] == list(range(1, 41))
@@ -103,8 +66,9 @@ def test_stream_sends_skeleton_once_timelines_on_change_and_numbers_per_frame():
         view.publish(g)
         c.read_until(lambda ev: any(e == "frame" and d["seq"] == 41 for e, d in ev))
         kinds = [e for e, _ in c.events]
-        assert kinds.count("skeleton") == 2 and kinds.index("skeleton", 1) < len(kinds) - 1  # before its frame
-        assert c.events[kinds.index("skeleton", 1)][1]["joints"] == g["joints"]
+        second = kinds.index("skeleton", kinds.index("skeleton") + 1)
+        assert kinds.count("skeleton") == 2 and second < len(kinds) - 1  # before its frame
+        assert c.events[second][1]["joints"] == g["joints"]
         c.close()
         # the debugging endpoint shows the latest frame as sent
         state = json.loads(urllib.request.urlopen(view.url + "state.json", timeout=5).read())
@@ -114,7 +78,7 @@ def test_stream_sends_skeleton_once_timelines_on_change_and_numbers_per_frame():
 def test_publish_is_cheap_for_a_100_joint_frame_with_browsers_connected():
     frames = [big_frame(seed=i, t=i / 60) for i in range(8)]
     with ViewServer(port=0) as view:
-        clients = [SSE(view.port) for _ in range(2)]
+        clients = [Page(view.port) for _ in range(2)]
         while view.clients < 2:
             time.sleep(0.01)
         cost = []
@@ -128,7 +92,7 @@ def test_publish_is_cheap_for_a_100_joint_frame_with_browsers_connected():
             c.close()
     med, p99 = statistics.median(cost) * 1e3, float(np.percentile(cost, 99)) * 1e3
     size = len(encode_frame(frames[0], 1))
-    print(f"\npublish, 100 joints, 2 SSE clients: median {med:.3f} ms, p99 {p99:.3f} ms; frame message {size} bytes")
+    print(f"\npublish, 100 joints, 2 WebSocket clients: median {med:.3f} ms, p99 {p99:.3f} ms; frame message {size} bytes")
     assert med < 0.3, (med, p99)
     assert size < 8000
 
@@ -138,11 +102,8 @@ def test_a_client_that_never_reads_never_blocks_publish_and_shutdown_leaves_no_t
     view = ViewServer(port=0, write_timeout=1.0)
     view.start()
     # a peer that connects and then never reads: its socket buffers fill, its sends stall
-    stuck = socket.socket()
-    stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    stuck.connect(("127.0.0.1", view.port))
-    stuck.sendall(b"GET /events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
-    good = SSE(view.port)
+    stuck = stuck_peer(view.port)
+    good = Page(view.port)
     while view.clients < 2:
         time.sleep(0.01)
     f = big_frame()
@@ -175,7 +136,7 @@ def test_a_client_that_never_reads_never_blocks_publish_and_shutdown_leaves_no_t
 
 def test_binds_loopback_only_by_default():
     with ViewServer(port=0) as view:
-        assert view._httpd.server_address[0] == "127.0.0.1"
+        assert view.bound_address[0] == "127.0.0.1"
         # on any other address of this machine the port is closed
         others = set()
         try:

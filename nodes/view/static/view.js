@@ -1,8 +1,8 @@
 // kagura DanceDJ performer screen (seed section 5.5, figs. 5.2 and 5.6).
-// Frames arrive as Server-Sent Events from kagura.nodes.view.server: "skeleton" (joint names and
-// parents, when they change), "timeline" (a deck's E_trans costs per beat, when they change),
-// "log" (actions and errors of frames this browser skipped) and "frame" (numbers only;
-// positions in integer millimetres). Drawing runs on requestAnimationFrame with the newest
+// Frames arrive over a WebSocket from kagura.nodes.view.server: "skeleton" (joint names and
+// parents, when they change), "timelines" (a deck's E_trans costs per beat, when they change),
+// "log" (actions and errors of frames this browser skipped), "face_meta" (the face's channels
+// and rig, when they change) and "frame" (numbers only; positions in integer millimetres). Drawing runs on requestAnimationFrame with the newest
 // frame, so a slow display never backs up the stream.
 "use strict";
 (() => {
@@ -26,10 +26,14 @@
 
   const S = {
     skel: null, frame: null, dirty: false, timelines: {}, cams: {},
-    stats: { received: 0, drawn: 0, gaps: 0, fps: 0, lastSeq: 0, connected: false, skeletons: 0, timelines: 0 },
-    errorsShown: [], actionsShown: [],
+    stats: { received: 0, drawn: 0, gaps: 0, fps: 0, lastSeq: 0, connected: false, connects: 0, skeletons: 0,
+             timelines: 0, faceMetas: 0 },
+    errorsShown: [], actionsShown: [], onHello: [], hello: null, faceMeta: null,
   };
-  window.kaguraView = { state: S, stats: S.stats, costColor, audience: AUDIENCE };
+  // mic.js sends through kaguraView.send; face.js draws from the frames' "face"
+  const send = (data) => { if (S.ws && S.ws.readyState === 1) { S.ws.send(data); return true; } return false; };
+  window.kaguraView = { state: S, stats: S.stats, costColor, audience: AUDIENCE, send,
+                        socket: () => S.ws, onHello: (cb) => { S.onHello.push(cb); if (S.hello) cb(S.hello); } };
 
   const $ = (sel, root = document) => root.querySelector(sel);
 
@@ -238,6 +242,7 @@
     S.dirty = false;
     const f = S.frame;
     drawFigure($("#cv-mix"), "mix", f.mix, COLOURS.mix, "");
+    if (window.kaguraFace) window.kaguraFace.draw();
     if (!AUDIENCE) {
       for (const k of DECKS) {
         const d = f.decks ? f.decks[k] : null;
@@ -262,24 +267,39 @@
   }
 
   // ------------------------------------------------------------------ stream
-  function connect() {
-    const es = new EventSource("/events");
-    es.addEventListener("skeleton", (e) => { S.skel = prepareSkeleton(JSON.parse(e.data)); S.stats.skeletons++; });
-    es.addEventListener("timeline", (e) => {
-      const d = JSON.parse(e.data); S.timelines[d.deck] = d; S.stats.timelines++;
+  // One WebSocket (/ws): each message is a JSON object whose keys say what it carries, in
+  // this order: skeleton, face_meta, timelines, log, frame. It reconnects by itself (the
+  // loop restarting, a network blip). The microphone (mic.js) sends up the same socket.
+  function onMessage(e) {
+    if (typeof e.data !== "string") return;
+    const m = JSON.parse(e.data), s = S.stats;
+    if (m.hello) { S.hello = m.hello; for (const cb of S.onHello) cb(m.hello); }
+    if (m.skeleton) { S.skel = prepareSkeleton(m.skeleton); s.skeletons++; }
+    if (m.face_meta) { S.faceMeta = m.face_meta; s.faceMetas++; if (window.kaguraFace) window.kaguraFace.setMeta(m.face_meta); }
+    for (const d of m.timelines || []) {
+      S.timelines[d.deck] = d; s.timelines++;
       if (!AUDIENCE) buildTimeline(d.deck);
-    });
-    es.addEventListener("log", (e) => { const d = JSON.parse(e.data); takeLog(d.actions, d.errors); });
-    es.addEventListener("frame", (e) => {
-      const f = JSON.parse(e.data), s = S.stats;
+    }
+    for (const d of m.log || []) takeLog(d.actions, d.errors);
+    const f = m.frame;
+    if (f) {
       if (s.lastSeq && f.seq > s.lastSeq + 1) s.gaps += f.seq - s.lastSeq - 1;
       s.lastSeq = f.seq; s.received++;
       S.frame = f; S.dirty = true;
       if (f.actions.length || f.errors.length) takeLog(f.actions, f.errors);
-    });
-    es.onopen = () => { S.stats.connected = true; setStatus(); };
-    es.onerror = () => { S.stats.connected = false; setStatus(); };
-    S.es = es;
+      if (f.face && window.kaguraFace) window.kaguraFace.onFace(f.face);
+    }
+  }
+
+  function connect() {
+    const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+    ws.onmessage = onMessage;
+    ws.onopen = () => { S.stats.connected = true; S.stats.connects++; setStatus(); };
+    ws.onclose = () => {
+      S.stats.connected = false; setStatus();
+      if (S.ws === ws) setTimeout(connect, 1000);
+    };
+    S.ws = ws;
   }
 
   let lastCount = 0, lastTime = performance.now();
