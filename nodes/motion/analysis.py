@@ -27,6 +27,8 @@ from kagura.runner.errors import InputError
 from kagura.nodes.core import quat
 
 __all__ = [
+    "frame_rotation_angles",
+    "smooth_weight_effort",
     "weight_effort",
     "motion_beats",
     "beats_from_motion",
@@ -35,6 +37,8 @@ __all__ = [
     "time_to_beat",
     "beat_curve",
     "e_beat",
+    "window_frames",
+    "window_clouds",
     "pose_windows",
     "pose_distance",
     "floor_alignment",
@@ -44,6 +48,72 @@ __all__ = [
     "e_stance",
     "rank_candidates",
 ]
+
+
+#: frames per block of :func:`frame_rotation_angles`: its temporaries stay in cache and its
+#: memory stays bounded whatever the clip's length
+_ANGLE_BLOCK = 256
+
+
+def frame_rotation_angles(rotations: np.ndarray) -> np.ndarray:
+    """Angle of each joint's rotation from one frame to the next, summed over joints.
+
+    Parameters
+    ----------
+    rotations : np.ndarray [shape=(T, J, 4)]
+        Parent-local unit quaternions.
+
+    Returns
+    -------
+    angles : np.ndarray [shape=(T - 1,)]
+        Radians: ``sum_j angle(conj(q[t, j]) q[t + 1, j])``, equal to
+        :func:`quat.angle_between` summed over joints to about 1e-15 rad per joint.
+
+    Notes
+    -----
+    For unit quaternions ``a`` and ``b`` on the same hemisphere (``b`` negated when
+    ``a . b < 0``), the rotation from ``a`` to ``b`` turns by ``4 asin(|a - b| / 2)``: the
+    chord subtends half the rotation angle on the 3-sphere. The difference ``a - b`` is
+    taken directly, so small angles keep their precision (``arccos(a . b)`` would lose it),
+    and no product quaternion is formed: one pass over component planes per block of
+    frames instead of the Hamilton product's sixteen strided multiplications.
+    """
+    r = np.asarray(rotations, dtype=float)
+    T = len(r)
+    out = np.empty(max(T - 1, 0))
+    for s in range(0, T - 1, _ANGLE_BLOCK):
+        e = min(s + _ANGLE_BLOCK, T - 1)
+        q = np.moveaxis(r[s:e + 1], -1, 0).copy()              # (4, n + 1, J) component planes
+        a, b = q[:, :-1], q[:, 1:]
+        side = np.copysign(1.0, a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3])
+        d = a - b * side
+        chord = np.sqrt(np.einsum("ktj,ktj->tj", d, d))
+        out[s:e] = np.arcsin(np.minimum(0.5 * chord, 1.0)).sum(axis=1)
+    return 4.0 * out
+
+
+def smooth_weight_effort(we: np.ndarray, fps: float, smooth_s: float) -> np.ndarray:
+    """The Gaussian smoothing of :func:`weight_effort` applied to an unsmoothed curve.
+
+    Parameters
+    ----------
+    we : np.ndarray [shape=(T,)]
+        :func:`weight_effort` with ``smooth_s=0``.
+    fps : float
+    smooth_s : float
+        Standard deviation in seconds (0: ``we`` unchanged).
+
+    Returns
+    -------
+    we_smoothed : np.ndarray [shape=(T,)]
+        Equal to ``weight_effort(rotations, fps, smooth_s)``: one Weight Effort serves both
+        the library's curve and :func:`motion_periodicity`'s raw and smoothed checks.
+    """
+    if smooth_s <= 0:
+        return we
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(we, smooth_s * fps, mode="nearest")
 
 
 def weight_effort(rotations: np.ndarray, fps: float, smooth_s: float = 0.0) -> np.ndarray:
@@ -64,20 +134,15 @@ def weight_effort(rotations: np.ndarray, fps: float, smooth_s: float = 0.0) -> n
         Radians per second, summed over joints. Central differences inside the clip,
         one-sided at its ends.
     """
-    rotations = np.asarray(rotations, dtype=float)
     T = len(rotations)
     if T < 2:
         raise InputError(f"Weight Effort needs at least 2 frames, got {T}")
-    step = quat.angle_between(rotations[:-1], rotations[1:]).sum(axis=1) * fps  # (T-1,)
+    step = frame_rotation_angles(rotations) * fps  # (T-1,)
     we = np.empty(T)
     we[0], we[-1] = step[0], step[-1]
     # Central difference: the mean of the two one-frame speeds around a frame.
     we[1:-1] = 0.5 * (step[:-1] + step[1:])
-    if smooth_s > 0:
-        from scipy.ndimage import gaussian_filter1d
-
-        we = gaussian_filter1d(we, smooth_s * fps, mode="nearest")
-    return we
+    return smooth_weight_effort(we, fps, smooth_s)
 
 
 def motion_beats(we: np.ndarray, fps: float, beat_period_s) -> np.ndarray:
@@ -102,26 +167,23 @@ def motion_beats(we: np.ndarray, fps: float, beat_period_s) -> np.ndarray:
     we = np.asarray(we, dtype=float)
     T = len(we)
     half = np.broadcast_to(np.maximum(np.round(np.asarray(beat_period_s, dtype=float) * fps / 2), 1), (T,)).astype(int)
-    if np.all(half == half[0]):
-        from scipy.ndimage import minimum_filter1d
+    from scipy.ndimage import minimum_filter1d
 
-        lo = minimum_filter1d(we, 2 * half[0] + 1, mode="nearest")
-    else:
-        lo = np.array([we[max(f - h, 0):f + h + 1].min() for f, h in enumerate(half)])
+    # one running minimum per distinct window width (a changing tempo has a few): the
+    # frames inside the clip see the same window as a per-frame slice would
+    lo = np.empty(T)
+    for h in np.unique(half):
+        at = half == h
+        lo[at] = minimum_filter1d(we, 2 * int(h) + 1, mode="nearest")[at]
     f = np.arange(T)
     inside = (f - half >= 0) & (f + half < T)
-    is_min = (we <= lo + 1e-12) & inside
-    # collapse runs of equal minima to their middle frame
-    out = []
-    run = []
-    for k in np.flatnonzero(is_min):
-        if run and k != run[-1] + 1:
-            out.append(run[len(run) // 2])
-            run = []
-        run.append(k)
-    if run:
-        out.append(run[len(run) // 2])
-    return np.asarray(out, dtype=np.int64)
+    k = np.flatnonzero((we <= lo + 1e-12) & inside)
+    if len(k) == 0:
+        return np.zeros(0, dtype=np.int64)
+    # collapse runs of consecutive equal minima to their middle frame
+    first = np.r_[0, np.flatnonzero(np.diff(k) != 1) + 1]
+    length = np.diff(np.r_[first, len(k)])
+    return k[first + length // 2].astype(np.int64)
 
 
 def beats_from_motion(we: np.ndarray, fps: float, bpm_range=(60.0, 180.0)) -> tuple[float, np.ndarray]:
@@ -150,13 +212,14 @@ def beats_from_motion(we: np.ndarray, fps: float, bpm_range=(60.0, 180.0)) -> tu
     x = we - we.mean()
     if len(x) < 4 or not np.any(x):
         raise InputError("cannot estimate a tempo from a motion without movement")
-    ac = np.correlate(x, x, mode="full")[len(x) - 1:]
-    lags = np.arange(len(ac))
     lo = int(np.ceil(60.0 / bpm_range[1] * fps))
-    hi = min(int(np.floor(60.0 / bpm_range[0] * fps)), len(ac) - 1)
+    hi = min(int(np.floor(60.0 / bpm_range[0] * fps)), len(x) - 1)
     if hi <= lo:
         raise InputError(f"the clip ({len(we) / fps:.2f} s) is too short to estimate a tempo")
-    r = ac[lo:hi + 1] / (len(x) - lags[lo:hi + 1])
+    # the autocorrelation at the lags of the tempo range only (a full correlation is
+    # quadratic in the clip's length: 0.1 s for a 3-minute clip, for a few dozen lags)
+    lags = np.arange(lo, hi + 1)
+    r = np.array([np.dot(x[:len(x) - k], x[k:]) for k in lags]) / (len(x) - lags)
     # the highest *peak*: a smooth signal's autocorrelation falls with lag, so the plain
     # maximum would sit at the fastest tempo allowed
     peaks = np.flatnonzero((r[1:-1] > r[:-2]) & (r[1:-1] >= r[2:])) + 1
@@ -173,7 +236,13 @@ def beats_from_motion(we: np.ndarray, fps: float, bpm_range=(60.0, 180.0)) -> tu
     period = (lo + k + frac) / fps
     t = np.arange(len(we)) / fps
     phases = np.arange(0.0, period, 1.0 / fps)
-    cost = [np.interp(p + period * np.arange(int(np.floor((t[-1] - p) / period)) + 1), t, we).mean() for p in phases]
+    # mean WE on the grid of each phase, all phases at once (grids shorter by one beat where
+    # the last beat would fall after the clip's end)
+    count = np.floor((t[-1] - phases) / period).astype(int) + 1
+    grid = phases[:, None] + period * np.arange(count.max())[None, :]
+    valid = np.arange(count.max())[None, :] < count[:, None]
+    on_grid = np.interp(np.where(valid, grid, 0.0), t, we)
+    cost = np.where(count > 0, np.where(valid, on_grid, 0.0).sum(axis=1) / np.maximum(count, 1), np.inf)
     phase = float(phases[int(np.argmin(cost))])
     times = phase + period * np.arange(int(np.floor((t[-1] - phase) / period)) + 1)
     return 60.0 / period, times
@@ -204,7 +273,7 @@ def beat_interval_deviation(motion_beat_frames: np.ndarray, fps: float, period_s
 
 def motion_periodicity(rotations: np.ndarray, fps: float, smooth_s: float = 0.0, period_s: float | None = None,
                        check_smooth_s: float = 0.04, max_tempo_change: float = 0.02,
-                       bpm_range=(60.0, 180.0)) -> dict:
+                       bpm_range=(60.0, 180.0), we_raw: np.ndarray | None = None) -> dict:
     """Confidence that a motion has a steady beat of its own, and its tempo.
 
     Parameters
@@ -223,6 +292,9 @@ def motion_periodicity(rotations: np.ndarray, fps: float, smooth_s: float = 0.0,
         Own tempi of the raw and smoothed motion further apart than this (relative) are an
         octave or phase flip: confidence 0.
     bpm_range : (float, float)
+    we_raw : np.ndarray [shape=(T,)] or None
+        ``weight_effort(rotations, fps)`` when the caller has it (computed here otherwise):
+        both versions are smoothings of it.
 
     Returns
     -------
@@ -243,8 +315,9 @@ def motion_periodicity(rotations: np.ndarray, fps: float, smooth_s: float = 0.0,
     s = smooth_s if smooth_s > 0 else check_smooth_s
     out = {"bpm": None, "reason": ""}
     devs = []
+    raw = weight_effort(rotations, fps) if we_raw is None else np.asarray(we_raw, dtype=float)
     for key, sm in (("raw", 0.0), ("smoothed", s)):
-        we = weight_effort(rotations, fps, sm)
+        we = smooth_weight_effort(raw, fps, sm)
         if period_s is None:
             try:
                 bpm, _ = beats_from_motion(we, fps, bpm_range)
@@ -343,6 +416,53 @@ def e_beat(g_a: np.ndarray, g_b: np.ndarray) -> np.ndarray:
     return 1.0 - np.outer(g_a, g_b)
 
 
+def window_frames(starts: np.ndarray, window: int, samples: int, n_frames: int) -> np.ndarray:
+    """The frames :func:`pose_windows` samples: ``samples`` frames evenly over each window.
+
+    Parameters
+    ----------
+    starts : np.ndarray [shape=(N,)]
+        First frame of each window.
+    window : int
+        Window length in frames.
+    samples : int
+    n_frames : int
+        Frames in the clip: frames past its end are clamped to its last frame.
+
+    Returns
+    -------
+    frames : np.ndarray [shape=(N, samples), int]
+    """
+    offs = np.round(np.linspace(0, max(window - 1, 0), samples)).astype(int)
+    return np.clip(np.asarray(starts)[:, None] + offs[None, :], 0, n_frames - 1)
+
+
+def window_clouds(cloud_positions: np.ndarray, joint_weights: np.ndarray | None = None):
+    """Kovar point clouds from the joint positions at each window's sampled frames.
+
+    Parameters
+    ----------
+    cloud_positions : np.ndarray [shape=(N, S, J, 3)]
+        World joint positions (Y up) at the frames of :func:`window_frames`.
+    joint_weights : np.ndarray [shape=(J,)] or None
+        Per-joint weights (uniform when None).
+
+    Returns
+    -------
+    xz, y, total_weight
+        As :func:`pose_windows`.
+    """
+    cloud_positions = np.asarray(cloud_positions, dtype=float)
+    N, S, J, _ = cloud_positions.shape
+    w = np.ones(J) if joint_weights is None else np.asarray(joint_weights, dtype=float)
+    sw = np.sqrt(np.tile(w, S) / 1.0)  # (P,)
+    cloud = cloud_positions.reshape(N, S * J, 3)
+    wt = sw ** 2
+    c = cloud[..., 0] + 1j * cloud[..., 2]
+    c = c - (c * wt).sum(axis=1, keepdims=True) / wt.sum()
+    return c * sw, cloud[..., 1] * sw, float(wt.sum())
+
+
 def pose_windows(positions: np.ndarray, starts: np.ndarray, window: int, samples: int = 5,
                  joint_weights: np.ndarray | None = None):
     """Kovar point clouds: joint positions over a window after each start frame.
@@ -373,22 +493,15 @@ def pose_windows(positions: np.ndarray, starts: np.ndarray, window: int, samples
     Notes
     -----
     A DJ crossfade plays both dances forward from the transition, so both windows start at
-    the transition beat (Kovar's windows straddle it: A's ends and B's starts there).
+    the transition beat (Kovar's windows straddle it: A's ends and B's starts there). A
+    caller that has only the positions at :func:`window_frames` (the transition table: a
+    few frames per beat, not the whole clip) uses :func:`window_clouds` on them.
     """
     positions = np.asarray(positions, dtype=float)
-    T, J, _ = positions.shape
-    offs = np.round(np.linspace(0, max(window - 1, 0), samples)).astype(int)
-    frames = np.clip(np.asarray(starts)[:, None] + offs[None, :], 0, T - 1)  # (N, S)
-    w = np.ones(J) if joint_weights is None else np.asarray(joint_weights, dtype=float)
-    sw = np.sqrt(np.tile(w, samples) / 1.0)  # (P,)
-    cloud = positions[frames].reshape(len(frames), samples * J, 3)
-    wt = sw ** 2
-    c = cloud[..., 0] + 1j * cloud[..., 2]
-    c = c - (c * wt).sum(axis=1, keepdims=True) / wt.sum()
-    return c * sw, cloud[..., 1] * sw, float(wt.sum())
+    return window_clouds(positions[window_frames(starts, window, samples, len(positions))], joint_weights)
 
 
-def pose_distance(xz_a, y_a, xz_b, y_b, total_weight: float, block: int = 2048,
+def pose_distance(xz_a, y_a, xz_b, y_b, total_weight: float, block: int | None = None,
                   return_yaw: bool = False, dtype=np.complex64):
     """E_pose before normalisation: aligned RMS distance between every pair of clouds.
 
@@ -397,14 +510,18 @@ def pose_distance(xz_a, y_a, xz_b, y_b, total_weight: float, block: int = 2048,
     xz_a, y_a : np.ndarray [shape=(Na, P)]
         From :func:`pose_windows`.
     xz_b, y_b : np.ndarray [shape=(Nb, P)]
+        When these are the very arrays ``xz_a, y_a`` (a library against itself), only one
+        triangle of the symmetric result is computed and the other mirrored: half the work.
     total_weight : float
-    block : int
-        Rows per matrix product, bounding memory to ``block * Nb`` complex numbers.
+    block : int or None
+        Rows per matrix product (None: about two million entries per block), bounding the
+        temporaries to ``block * Nb`` numbers.
     return_yaw : bool
         Also return the yaw (radians, about +Y) that best aligns cloud ``j`` of B onto cloud
         ``i`` of A.
     dtype : numpy complex dtype
-        complex64 halves time and memory; distances keep about 6 significant digits.
+        complex64 halves time and memory: distances agree with complex128's to about
+        ``1e-6`` of the clouds' size (``|a|^2 / total_weight``) in the squared distance.
 
     Returns
     -------
@@ -419,23 +536,39 @@ def pose_distance(xz_a, y_a, xz_b, y_b, total_weight: float, block: int = 2048,
     Kovar, Gleicher & Pighin 2002, section 3.1, in complex form: with the horizontal parts
     centred, the best rotation is ``-arg(sum conj(a) b)`` and the residual is
     ``|a|^2 + |b|^2 - 2 |sum conj(a) b|`` plus the height term, so one matrix product gives
-    all pairs.
+    all pairs. The height term ``|y_a - y_b|^2`` is the same after subtracting any height
+    per point from both sides; the mean over both sets is subtracted first, so the
+    cancellation in ``|y_a|^2 + |y_b|^2 - 2 y_a . y_b`` acts on the heights' spread (about a
+    tenth of a dancer's height), not on the heights themselves.
     """
+    symmetric = xz_b is xz_a and y_b is y_a and not return_yaw
+    y_mean = (y_a.sum(axis=0) + (0.0 if symmetric else y_b.sum(axis=0))) / (len(y_a) + (0 if symmetric else len(y_b)))
+    y_a = y_a - y_mean
+    y_b = y_a if symmetric else y_b - y_mean
     na = (np.abs(xz_a) ** 2).sum(axis=1) + (y_a ** 2).sum(axis=1)
-    nb = (np.abs(xz_b) ** 2).sum(axis=1) + (y_b ** 2).sum(axis=1)
+    nb = na if symmetric else (np.abs(xz_b) ** 2).sum(axis=1) + (y_b ** 2).sum(axis=1)
     B = np.ascontiguousarray(xz_b.T.astype(dtype))
     YB = np.ascontiguousarray(y_b.T.astype(np.float32 if dtype == np.complex64 else float))
-    out = np.empty((len(xz_a), len(xz_b)), dtype=np.float32)
+    Na, Nb = len(xz_a), len(xz_b)
+    block = int(block or max(64, (1 << 21) // max(Nb, 1)))
+    out = np.empty((Na, Nb), dtype=np.float32)
     yaw = np.empty_like(out) if return_yaw else None
-    for s in range(0, len(xz_a), block):
-        A = np.conj(xz_a[s:s + block]).astype(dtype)
-        C = A @ B
-        cost = na[s:s + block, None] + nb[None, :] - 2.0 * np.abs(C) - 2.0 * (y_a[s:s + block].astype(YB.dtype) @ YB)
-        out[s:s + block] = np.sqrt(np.maximum(cost, 0.0) / total_weight)
+    for s in range(0, Na, block):
+        e = min(s + block, Na)
+        c0 = s if symmetric else 0   # the symmetric case: columns from the diagonal on
+        A = np.conj(xz_a[s:e]).astype(dtype)
+        C = A @ B[:, c0:]
+        cost = na[s:e, None] + nb[None, c0:] - 2.0 * np.abs(C) - 2.0 * (y_a[s:e].astype(YB.dtype) @ YB[:, c0:])
+        out[s:e, c0:] = np.sqrt(np.maximum(cost, 0.0) / total_weight)
         if return_yaw:
             # A rotation by phi about +Y maps x + iz to (x + iz) e^{-i phi}; the best
             # complex factor is e^{-i arg C}, so phi = arg C.
-            yaw[s:s + block] = np.angle(C)
+            yaw[s:e] = np.angle(C)
+        if symmetric:
+            out[e:, s:e] = out[s:e, e:].T
+            diag = out[s:e, s:e]
+            lower = np.tril_indices(e - s, -1)
+            diag[lower] = diag.T[lower]
     return (out, yaw) if return_yaw else out
 
 
@@ -485,9 +618,21 @@ def e_pose_scale(distances: np.ndarray, percentile: float = 95.0) -> float:
         The given percentile, so E_pose spans [0, 1] for nearly every pair and the weights
         w1, w2 of eq. 5.1 trade comparable quantities.
     """
-    d = np.asarray(distances, dtype=float).ravel()
-    d = d[np.isfinite(d)]
-    s = float(np.percentile(d, percentile)) if len(d) else 0.0
+    d = np.asarray(distances).ravel()
+    finite = np.isfinite(d)
+    if not finite.all():
+        d = d[finite]
+    if len(d) == 0:
+        return 1.0
+    # np.percentile's linear rule on the two order statistics around the rank, found by one
+    # partition of the table's own float32 values (np.percentile would first copy all of
+    # them to float64): the same number, half the memory
+    rank = (len(d) - 1) * (float(percentile) / 100.0)
+    lo = int(np.floor(rank))
+    hi = min(lo + 1, len(d) - 1)
+    part = np.partition(d, [lo, hi] if hi > lo else lo)
+    a, b, t = float(part[lo]), float(part[hi]), rank - lo
+    s = b - (b - a) * (1.0 - t) if t >= 0.5 else a + (b - a) * t
     return s if s > 0 else 1.0
 
 
