@@ -65,6 +65,7 @@
   }
 
   function drawFigure(cv, key, pos, colour, label) {
+    if (window.kaguraStage3d && window.kaguraStage3d.active) return; // stage3d (issue 16): the 3D stage draws
     const ctx = cv.getContext("2d");
     const [W, H] = sizeCanvas(cv);
     ctx.clearRect(0, 0, W, H);

@@ -1,0 +1,321 @@
+// kagura 3D stage (issue 16): the performer screen's three views (deck A, the mix, deck B) and the
+// audience view drawn in WebGL with three.js, vendored in ./vendor (no CDN, no network at run time).
+//
+// Each view is a scene of its own: a floor grid, lights, the beat flash (a ring on the floor and a
+// light that pulse on each beat, red on the downbeat, as the beat bars) and the character, orbited
+// by mouse drag (double-click resets the camera). The character is a mannequin built from the
+// skeleton the server sends: a cylinder per bone and a sphere per joint, posed each frame from the
+// frame's joint positions (the frame carries positions only; a cylinder needs no twist, so the
+// positions pose it exactly). It reads the frames view.js receives (window.kaguraView.state) on its
+// own requestAnimationFrame and only draws a view when its frame or camera changed.
+//
+// Fallback: without WebGL2 (or with ?stage=2d, or when the context is lost) the 2D stick figures
+// of view.js draw as before; view.js asks `window.kaguraStage3d.active` before drawing a figure.
+import * as THREE from "./vendor/three.module.min.js";
+import { OrbitControls } from "./vendor/OrbitControls.min.js";
+
+const KEYS = ["A", "mix", "B"];
+const COLOURS = { A: 0x2ec4b6, B: 0xffb020, mix: 0xf2f4f8 };
+// beat flash colours: the beat bars' (view.css #beatbars): red on count 1, pale blue otherwise
+const FLASH = { down: 0xff4d4f, beat: 0x7fa8ff };
+const FOV = 35; // degrees, vertical
+
+const api = {
+  active: false, reason: "", views: {},
+  stats: { rendered: 0, renderMs: 0 },
+};
+window.kaguraStage3d = api;
+
+function hasWebGL2() {
+  try {
+    return !!document.createElement("canvas").getContext("webgl2");
+  } catch (e) {
+    return false;
+  }
+}
+
+// --------------------------------------------------------------------------- the mannequin
+// Radii as fractions of the character's height: torso chain thickest, hands and feet thinnest.
+function boneRadius(name, side) {
+  const n = name.toLowerCase();
+  if (/hand|wrist|toe|finger|thumb|foot|ankle/.test(n)) return 0.02;
+  if (side === "C") return 0.045;
+  if (/shoulder|clavicle|collar/.test(n)) return 0.026;
+  return 0.03;
+}
+
+const UNIT_CYLINDER = new THREE.CylinderGeometry(1, 1, 1, 14, 1, true);
+const UNIT_SPHERE = new THREE.SphereGeometry(1, 18, 12);
+const Y_AXIS = new THREE.Vector3(0, 1, 0);
+
+function material(colour, factor) {
+  const c = new THREE.Color(colour).multiplyScalar(factor);
+  return new THREE.MeshStandardMaterial({ color: c, roughness: 0.55, metalness: 0.05 });
+}
+
+/** The mannequin of skeleton `sk` (view.js prepareSkeleton: names, parents, side, bones, head, n). */
+function buildMannequin(sk, colour) {
+  const group = new THREE.Group();
+  // the right side darker, as in the 2D figures, so left and right read apart from any angle
+  const mats = { L: material(colour, 1), C: material(colour, 0.92), R: material(colour, 0.72) };
+  const bones = sk.bones.map(([p, j]) => {
+    const r = boneRadius(sk.names[j], sk.side[j]);
+    const mesh = new THREE.Mesh(UNIT_CYLINDER, mats[sk.side[j]]);
+    group.add(mesh);
+    return { p, j, r, mesh };
+  });
+  const jr = new Float32Array(sk.n).fill(0.018);
+  for (const b of bones) { jr[b.p] = Math.max(jr[b.p], b.r); jr[b.j] = Math.max(jr[b.j], b.r); }
+  const joints = Array.from({ length: sk.n }, (_, i) => {
+    const mesh = new THREE.Mesh(UNIT_SPHERE, mats[sk.side[i]]);
+    group.add(mesh);
+    return { mesh, r: jr[i] * 1.04 };
+  });
+  let head = null;
+  if (sk.head >= 0) {
+    head = new THREE.Mesh(UNIT_SPHERE, mats.C);
+    group.add(head);
+  }
+  return { group, bones, joints, head, mats };
+}
+
+const _a = new THREE.Vector3(), _b = new THREE.Vector3(), _d = new THREE.Vector3();
+
+/** Pose the mannequin: `P` is (n, 3) metres flattened, `h` the character height (metres). */
+function poseMannequin(m, sk, P, h) {
+  for (let i = 0; i < sk.n; i++) {
+    const j = m.joints[i];
+    j.mesh.position.set(P[3 * i], P[3 * i + 1], P[3 * i + 2]);
+    j.mesh.scale.setScalar(j.r * h);
+  }
+  for (const b of m.bones) {
+    _a.set(P[3 * b.p], P[3 * b.p + 1], P[3 * b.p + 2]);
+    _b.set(P[3 * b.j], P[3 * b.j + 1], P[3 * b.j + 2]);
+    _d.subVectors(_b, _a);
+    const len = _d.length();
+    b.mesh.visible = len > 1e-6;
+    if (!b.mesh.visible) continue;
+    b.mesh.position.addVectors(_a, _b).multiplyScalar(0.5);
+    b.mesh.quaternion.setFromUnitVectors(Y_AXIS, _d.divideScalar(len));
+    b.mesh.scale.set(b.r * h, len, b.r * h);
+  }
+  if (m.head) {
+    const hj = sk.head, p = sk.parents[hj];
+    _b.set(P[3 * hj], P[3 * hj + 1], P[3 * hj + 2]);
+    // the skull sits past the head joint, along the neck
+    if (p >= 0) _d.set(P[3 * hj] - P[3 * p], P[3 * hj + 1] - P[3 * p + 1], P[3 * hj + 2] - P[3 * p + 2]).normalize();
+    else _d.copy(Y_AXIS);
+    m.head.position.copy(_b).addScaledVector(_d, 0.045 * h);
+    m.head.scale.setScalar(0.065 * h);
+  }
+}
+
+function disposeMannequin(m) {
+  for (const k of Object.keys(m.mats)) m.mats[k].dispose();
+}
+
+// --------------------------------------------------------------------------- one view
+function makeView(key) {
+  const flat = document.getElementById(`cv-${key}`);
+  const canvas = document.createElement("canvas");
+  canvas.id = `gl-${key}`;
+  canvas.className = "gl";
+  flat.after(canvas); // under the column's label and weight bar, as the 2D canvas
+  const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, alpha: true });
+  renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+  renderer.outputColorSpace = THREE.SRGBColorSpace;
+
+  const scene = new THREE.Scene();
+  scene.add(new THREE.HemisphereLight(0xc8d8ff, 0x1a1c24, 1.4));
+  const sun = new THREE.DirectionalLight(0xffffff, 2.2);
+  sun.position.set(-1.5, 3, 2.5);
+  scene.add(sun);
+  const flashLight = new THREE.DirectionalLight(FLASH.beat, 0);
+  flashLight.position.set(0, 2, 3);
+  scene.add(flashLight);
+
+  // the floor, in units of the character's height (scaled once the height is known)
+  const floor = new THREE.Group();
+  const disc = new THREE.Mesh(new THREE.CircleGeometry(3, 64),
+    new THREE.MeshBasicMaterial({ color: 0x121722, transparent: true, opacity: 0.85 }));
+  disc.rotation.x = -Math.PI / 2;
+  floor.add(disc);
+  const grid = new THREE.GridHelper(6, 24, 0x3a4560, 0x252c3c);
+  grid.position.y = 0.001;
+  floor.add(grid);
+  scene.add(floor);
+  const shadow = new THREE.Mesh(new THREE.CircleGeometry(0.18, 40),
+    new THREE.MeshBasicMaterial({ color: 0x000000, transparent: true, opacity: 0.45, depthWrite: false }));
+  shadow.rotation.x = -Math.PI / 2;
+  shadow.position.y = 0.002;
+  scene.add(shadow);
+  const ring = new THREE.Mesh(new THREE.RingGeometry(0.26, 0.34, 64),
+    new THREE.MeshBasicMaterial({ color: FLASH.beat, transparent: true, opacity: 0, depthWrite: false,
+      blending: THREE.AdditiveBlending, side: THREE.DoubleSide }));
+  ring.rotation.x = -Math.PI / 2;
+  ring.position.y = 0.003;
+  scene.add(ring);
+
+  const camera = new THREE.PerspectiveCamera(FOV, 1, 0.01, 200);
+  const controls = new OrbitControls(camera, canvas);
+  controls.enablePan = false;
+  controls.maxPolarAngle = Math.PI * 0.495; // never under the floor
+  const v = {
+    key, flat, canvas, renderer, scene, camera, controls, floor, shadow, ring, flashLight,
+    skel: null, man: null, frame: null, dirty: true, height: 0, follow: null, fitted: 0,
+    seq: 0, renders: 0, ms: 0, w: 0, h: 0,
+  };
+  controls.addEventListener("change", () => { v.dirty = true; });
+  canvas.addEventListener("dblclick", () => { v.fitted = 0; v.dirty = true; });
+  canvas.addEventListener("webglcontextlost", (e) => { e.preventDefault(); fallBack(`WebGL context lost (${key})`); });
+  return v;
+}
+
+/** Put the camera in front of the character (+Z), the whole figure in view. */
+function fitCamera(v, h) {
+  const t = Math.tan((FOV * Math.PI) / 360), aspect = v.w / Math.max(1, v.h);
+  const dist = Math.max((1.25 * h) / (2 * t), (1.0 * h) / (2 * t * aspect));
+  const cx = v.follow ? v.follow.x : 0, cz = v.follow ? v.follow.z : 0;
+  // a little above the chest, looking slightly down, so the floor grid reads as a floor
+  v.controls.target.set(cx, 0.48 * h, cz);
+  v.camera.position.set(cx, 0.48 * h + 0.22 * dist, cz + 0.975 * dist);
+  v.controls.minDistance = 0.4 * dist;
+  v.controls.maxDistance = 4 * dist;
+  v.controls.update();
+  v.fitted = h;
+}
+
+function resize(v) {
+  const w = v.canvas.clientWidth, h = v.canvas.clientHeight;
+  if (w === v.w && h === v.h) return false;
+  v.w = w; v.h = h;
+  v.renderer.setSize(w, h, false);
+  v.camera.aspect = w / Math.max(1, h);
+  v.camera.updateProjectionMatrix();
+  v.fitted = 0;
+  return true;
+}
+
+/** Beat flash strength 0..1 and whether it is the downbeat: decays through each beat. */
+function flash(beat) {
+  if (beat === null || beat === undefined || !isFinite(beat)) return [0, false];
+  const frac = beat - Math.floor(beat);
+  const down = ((Math.floor(beat) % 4) + 4) % 4 === 0;
+  return [(1 - frac) * (1 - frac) * (down ? 1 : 0.6), down];
+}
+
+// one height for all views, as the 2D figures: the tallest pose seen so far
+const shared = { skel: null, height: 0 };
+
+function update(v, f, sk) {
+  const deck = v.key === "mix" ? null : (f.decks ? f.decks[v.key] : null);
+  const pos = v.key === "mix" ? f.mix : deck ? deck.pos : null;
+  if (sk !== v.skel) {
+    if (v.man) { v.scene.remove(v.man.group); disposeMannequin(v.man); }
+    v.man = sk ? buildMannequin(sk, COLOURS[v.key]) : null;
+    if (v.man) v.scene.add(v.man.group);
+    v.skel = sk; v.follow = null; v.fitted = 0;
+  }
+  const ok = v.man && pos && pos.length === 3 * sk.n;
+  if (v.man) v.man.group.visible = !!ok;
+  v.shadow.visible = v.ring.visible = !!ok;
+  if (!ok) return;
+  const P = new Float32Array(pos.length);
+  let ymax = -Infinity;
+  for (let i = 0; i < pos.length; i++) { P[i] = pos[i] / 1000; if (i % 3 === 1) ymax = Math.max(ymax, P[i]); }
+  if (shared.skel !== sk) { shared.skel = sk; shared.height = 0; }
+  shared.height = Math.max(shared.height, ymax * 1.04, 1e-3);
+  const h = shared.height;
+  poseMannequin(v.man, sk, P, h);
+
+  // the camera follows the root over the floor (smoothly; a jump of a body height at once) and
+  // keeps the orbit the performer dragged it to
+  const root = { x: P[0], z: P[2] };
+  if (!v.follow) v.follow = { ...root };
+  const dx = root.x - v.follow.x, dz = root.z - v.follow.z;
+  const far = Math.hypot(dx, dz) > h, k = far ? 1 : 0.08;
+  v.follow.x += k * dx; v.follow.z += k * dz;
+  if (!v.fitted || Math.abs(v.fitted - h) > 0.05 * h) fitCamera(v, h);
+  else {
+    _d.set(v.follow.x - v.controls.target.x, 0, v.follow.z - v.controls.target.z);
+    v.controls.target.add(_d); v.camera.position.add(_d);
+  }
+  v.floor.scale.setScalar(h);
+  v.floor.position.set(Math.round(v.follow.x / (h / 4)) * (h / 4), 0, Math.round(v.follow.z / (h / 4)) * (h / 4));
+  v.shadow.scale.setScalar(h);
+  v.shadow.position.set(P[0], 0.002, P[2]);
+  v.ring.scale.setScalar(h);
+  v.ring.position.set(P[0], 0.003, P[2]);
+
+  const beat = v.key === "mix" ? (f.master ? f.master.beat : null) : deck && deck.playing ? deck.beat : null;
+  const [s, down] = flash(beat);
+  const c = down ? FLASH.down : FLASH.beat;
+  v.ring.material.color.setHex(c);
+  v.ring.material.opacity = s;
+  v.flashLight.color.setHex(c);
+  v.flashLight.intensity = 1.6 * s;
+}
+
+// --------------------------------------------------------------------------- the loop
+function loop() {
+  if (!api.active) return;
+  requestAnimationFrame(loop);
+  const view = window.kaguraView;
+  const S = view ? view.state : null;
+  const f = S ? S.frame : null, sk = S ? S.skel : null;
+  for (const key of KEYS) {
+    const v = api.views[key];
+    if (!v.canvas.clientWidth || !v.canvas.clientHeight) continue; // hidden (audience view)
+    if (resize(v)) v.dirty = true;
+    const fresh = f && f !== v.frame;
+    if (!fresh && !v.dirty) continue;
+    const t0 = performance.now();
+    if (f && (fresh || !v.fitted)) update(v, f, sk);
+    v.renderer.render(v.scene, v.camera);
+    v.frame = f; v.dirty = false;
+    v.seq = f ? f.seq : 0;
+    v.renders++;
+    v.ms = 0.9 * v.ms + 0.1 * (performance.now() - t0);
+    api.stats.rendered++;
+  }
+  api.stats.renderMs = KEYS.reduce((a, k) => a + api.views[k].ms, 0);
+}
+
+function showFlat(flat) {
+  for (const key of KEYS) {
+    const v = api.views[key];
+    if (v) v.canvas.style.display = flat ? "none" : "";
+    const cv = document.getElementById(`cv-${key}`);
+    if (cv) cv.style.display = flat ? "" : "none";
+  }
+}
+
+function fallBack(reason) {
+  api.active = false;
+  api.reason = reason;
+  showFlat(true);
+  const S = window.kaguraView && window.kaguraView.state;
+  if (S) S.dirty = true; // view.js redraws the 2D figures on its next frame
+}
+
+function start() {
+  if (new URLSearchParams(location.search).get("stage") === "2d") { api.reason = "?stage=2d"; return; }
+  if (!hasWebGL2()) { api.reason = "no WebGL2"; return; }
+  try {
+    for (const key of KEYS) api.views[key] = makeView(key);
+  } catch (e) {
+    for (const key of KEYS) {
+      const v = api.views[key];
+      if (v) { v.renderer.dispose(); v.canvas.remove(); }
+    }
+    api.views = {};
+    api.reason = `WebGL failed: ${e && e.message ? e.message : e}`;
+    return;
+  }
+  api.active = true;
+  api.reason = "";
+  showFlat(false);
+  requestAnimationFrame(loop);
+}
+
+start();
