@@ -34,6 +34,7 @@ import json
 import os
 import re
 import shutil
+import stat
 import time
 import uuid
 from dataclasses import dataclass
@@ -161,6 +162,7 @@ class Cache:
         self.on_corrupt = on_corrupt or (lambda key, why: None)
         self.on_warning = on_warning or (lambda text: None)
         self.read_only = False
+        self._entries = None    # the entries folder as text, for has()
         if self.root is not None:
             self._claim(adopt)
 
@@ -204,7 +206,16 @@ class Cache:
         return self.root / "entries" / key[:2] / key
 
     def has(self, key: str) -> bool:
-        return self.enabled and (self._dir(key) / _MANIFEST).is_file()
+        """Whether `key` is stored: one stat (a fully cached graph makes one per node, so
+        the path is joined as text, not through pathlib's 20 us of parsing)."""
+        if self.root is None:
+            return False
+        if self._entries is None:
+            self._entries = os.path.join(os.fspath(self.root), "entries")
+        try:
+            return stat.S_ISREG(os.stat(os.path.join(self._entries, key[:2], key, _MANIFEST)).st_mode)
+        except (OSError, ValueError):
+            return False
 
     # ------------------------------------------------------------------ write
     def put(self, key: str, node_type: str, outputs: dict, extra: dict | None = None) -> None:

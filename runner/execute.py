@@ -90,10 +90,16 @@ def _canonical_params(inst: NodeInstance, digests) -> dict:
     return out
 
 
-def compute_keys(graph: Graph, digests=_DIGESTS) -> dict[str, str]:
-    """Cache key of every node of `graph` (hex), in topological order."""
+#: the canonical JSON of a key's document: json.dumps's, with the encoder made once instead
+#: of per call (a third of a key's cost)
+_KEY_JSON = json.JSONEncoder(sort_keys=True, separators=(",", ":"), default=str).encode
+
+
+def compute_keys(graph: Graph, digests=_DIGESTS, order: list | None = None) -> dict[str, str]:
+    """Cache key of every node of `graph` (hex), in topological order (`order`, when the
+    caller has it: a topological sort of 1,000 nodes costs 7 ms)."""
     keys: dict[str, str] = {}
-    for name in graph.order():
+    for name in order or graph.order():
         inst = graph.nodes[name]
         ins = {}
         for port, ref in sorted(inst.inputs.items()):
@@ -102,8 +108,7 @@ def compute_keys(graph: Graph, digests=_DIGESTS) -> dict[str, str]:
             ins[port] = texts if isinstance(ref, list) else texts[0]
         doc = {"type": inst.type.name, "version": inst.type.version, "code": inst.type.code_digest,
                "params": _canonical_params(inst, digests), "inputs": ins}
-        blob = json.dumps(doc, sort_keys=True, separators=(",", ":"), default=str).encode()
-        keys[name] = hashlib.blake2b(blob, digest_size=20).hexdigest()
+        keys[name] = hashlib.blake2b(_KEY_JSON(doc).encode(), digest_size=20).hexdigest()
     return keys
 
 
@@ -251,10 +256,11 @@ def _stamp_files(outputs: dict):
                 f.digest = T.hash_file(f.path)
 
 
-def new_records(graph: Graph, keys: dict) -> dict:
+def new_records(graph: Graph, keys: dict, order: list | None = None) -> dict:
     """One pending NodeRecord per node of `graph`, in topological order."""
-    return {n: NodeRecord(n, graph.nodes[n].type.name, key=keys[n],
-                          location=f"{graph.nodes[n].loc.file}:{graph.nodes[n].loc.line}") for n in graph.order()}
+    nodes = graph.nodes
+    return {n: NodeRecord(n, nodes[n].type.name, key=keys[n], location=f"{nodes[n].loc.file}:{nodes[n].loc.line}")
+            for n in order or graph.order()}
 
 
 def cached_outputs(inst: NodeInstance, key: str, cache: Cache) -> tuple[bool, dict | None]:
@@ -262,7 +268,7 @@ def cached_outputs(inst: NodeInstance, key: str, cache: Cache) -> tuple[bool, di
     loaded to decide (nodes that write files are hits only while those files are intact)."""
     if not inst.type.cache or not cache.has(key):
         return False, None
-    if not any(isinstance(s.item_type, type) and issubclass(s.item_type, T.File) for s in inst.type.outputs.values()):
+    if not inst.type.writes_files:
         return True, None
     got = cache.get(key)
     if got is None or not file_outputs_intact(got):
@@ -336,12 +342,14 @@ def error_text(e: BaseException) -> tuple[str, str | None]:
     return f"{type(e).__name__}: {e}", traceback.format_exc()
 
 
-def forced_nodes(graph: Graph, force) -> set[str]:
+def forced_nodes(graph: Graph, force, order: list | None = None) -> set[str]:
     """The nodes `force` names and everything downstream of them: a forced node's new outputs
     would not change its dependants' keys (keys hash the inputs' keys, not their values), so
     they are forced too, or they would serve results made from the old outputs."""
     force = set(force)
-    order = graph.order()
+    if not force:
+        return force
+    order = order or graph.order()
     unknown = force - set(order)
     if unknown:
         raise KeyError(f"--force: no node named {', '.join(sorted(unknown))}")
@@ -355,17 +363,17 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
               keys: dict | None = None) -> RunResult:
     """Run `graph` on this machine; returns a RunResult with one record per node."""
     reporter = reporter or Reporter(quiet=True)
-    keys = keys or compute_keys(graph)
     order = graph.order()
-    records = new_records(graph, keys)
+    keys = keys or compute_keys(graph, order=order)
+    records = new_records(graph, keys, order)
     result = RunResult(graph, records, keys, cache)
-    force = forced_nodes(graph, force)
+    force = forced_nodes(graph, force, order)
     # which nodes must run: not stored, forced, uncached type, or a written file gone/changed
     to_run = []
     live = set()
     for n in order:
         inst = graph.nodes[n]
-        if inst.type.live or any(u in live for u in inst.upstream()):
+        if inst.type.live or (live and any(u in live for u in inst.upstream())):
             # live nodes tick under `kagura live`; the batch part of a live graph runs here
             live.add(n)
             records[n].status = "skipped"

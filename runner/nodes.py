@@ -184,6 +184,7 @@ class NodeType:
     live: bool = False
     cache: bool = True
     _code_digest: str | None = None
+    _writes_files: bool | None = None
 
     @property
     def summary(self) -> str:
@@ -200,6 +201,15 @@ class NodeType:
         if self._code_digest is None:
             self._code_digest = _closure_digest(getattr(self.func, "__module__", ""))
         return self._code_digest
+
+    @property
+    def writes_files(self) -> bool:
+        """Whether an output port holds files (a File or a list of them): such a node is a
+        cache hit only while the files it wrote are intact. Decided once per type."""
+        if self._writes_files is None:
+            self._writes_files = any(isinstance(s.item_type, type) and issubclass(s.item_type, T.File)
+                                     for s in self.outputs.values())
+        return self._writes_files
 
     def call(self, inputs: dict, params: dict) -> dict:
         """Run the node on concrete inputs and params; returns {output port: value}."""

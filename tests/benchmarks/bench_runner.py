@@ -3,6 +3,9 @@
 Measures: graph validation (YAML load + type checks), a cold run (every node runs and is
 stored), a fully cached rerun (keys + manifest checks only), and the engine's overhead per
 node on the cached rerun. The cold run is the baseline the cached rerun is compared with.
+``cached_rerun_per_node_ms`` is the engine's cached path alone (``kagura.run`` on the loaded
+graph: keys, one stat per node, run.json; median of five), against its floor measured in the
+same run, a dictionary lookup and a stat per node (``floor_lookup_and_stat_per_node_ms``).
 
     python tests/benchmarks/bench_runner.py [--nodes 1000] [--json out/bench/runner.json]
 """
@@ -10,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -55,6 +59,23 @@ def main(argv=None):
         r2 = kagura.run(graph2, out=tmp / "o", cache=tmp / "cache", jobs=1)
         cached_s = time.perf_counter() - t0
         assert r2.counts()["cached"] == n, r2.counts()
+        # the engine's cached path alone (the graph loaded: validate_s is the load), median of
+        # five, and its floor in the same run: a dictionary lookup and a stat per node
+        runs = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            r3 = kagura.run(graph2, out=tmp / "o", cache=tmp / "cache", jobs=1)
+            runs.append(time.perf_counter() - t0)
+            assert r3.counts()["cached"] == n, r3.counts()
+        run_only_s = sorted(runs)[2]
+        entries = {name: str(tmp / "cache" / "entries" / k[:2] / k / "manifest.json") for name, k in r3.keys.items()}
+        floors = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for name in graph2.nodes:
+                os.stat(entries[name])
+            floors.append(time.perf_counter() - t0)
+        floor_s = sorted(floors)[2]
         # what a user types: the whole CLI process, interpreter start-up included
         t0 = time.perf_counter()
         proc = subprocess.run([sys.executable, "-m", "kagura", "run", str(g), "--cache", str(tmp / "cache"),
@@ -69,6 +90,11 @@ def main(argv=None):
         "cached_rerun_cli_process_s": round(cli_cached_s, 4),
         "overhead_per_node_ms_cached": round(1000 * cached_s / n, 4),
         "cached_vs_cold_ratio": round(cached_s / cold_s, 4),
+        "cached_run_only_s": round(run_only_s, 4),
+        "cached_rerun_per_node_ms": round(1000 * run_only_s / n, 4),
+        "floor_lookup_and_stat_per_node_ms": round(1000 * floor_s / n, 4),
+        "cached_rerun_vs_floor_ratio": round(run_only_s / floor_s, 2),
+        "target_cached_rerun_per_node_ms": 0.05,
         "target_validate_s": 1.0,
         "target_cached_rerun_s": 2.0,
     }
@@ -76,7 +102,7 @@ def main(argv=None):
     print(f"{'measure':<34}{'value':>12}")
     for k, v in figures.items():
         print(f"{k:<34}{v:>12}")
-    ok = validate_s < 1.0 and cached_s < 2.0
+    ok = validate_s < 1.0 and cached_s < 2.0 and 1000 * run_only_s / n <= 0.05
     print("targets met" if ok else "TARGETS MISSED")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
