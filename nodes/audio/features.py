@@ -17,6 +17,12 @@ Decisions where the seed is silent (docs/singing_face.md):
 - Deltas are Savitzky-Golay derivatives over ``delta_width`` frames (librosa's
   ``feature.delta``) with the first/last frame repeated at the ends, which a stream can
   reproduce; a stream emits frame ``i`` once frame ``i + delta_width // 2`` is known.
+- ``delta_look_ahead`` moves that regression window back for a live predictor: the window
+  of frame ``i`` is ``[i - (delta_width - 1 - a), i + a]`` with ``a = delta_look_ahead``
+  (0: causal, only past and present frames; None: centred, ``a = delta_width // 2``). The
+  slope and curvature of the fit are the window's whatever the point they are reported
+  at, so a causal delta is the centred one ``delta_width // 2 - a`` frames later; the
+  model trained on it learns that lag (docs/singing_face.md, "A causal live model").
 - Numba is not used, so there is no first-call JIT cost.
 """
 from __future__ import annotations
@@ -37,13 +43,14 @@ class FeatureConfig(dict):
     """Voice-feature settings, a plain dict so it is stored as JSON with a model.
 
     Keys: ``sr`` (24000), ``fps`` (30.0), ``n_fft`` (1024), ``n_mels`` (40), ``n_mfcc`` (13),
-    ``fmin`` (40.0), ``fmax`` (None: sr / 2), ``delta_width`` (9), ``amin`` (1e-10).
+    ``fmin`` (40.0), ``fmax`` (None: sr / 2), ``delta_width`` (9), ``amin`` (1e-10),
+    ``delta_look_ahead`` (None: centred deltas, ``delta_width // 2`` frames ahead; 0: causal).
     Settings come from node parameters and from model files, so a bad one is an
     :class:`InputError`.
     """
 
     DEFAULTS = {"sr": 24000, "fps": 30.0, "n_fft": 1024, "n_mels": 40, "n_mfcc": 13,
-                "fmin": 40.0, "fmax": None, "delta_width": 9, "amin": 1e-10}
+                "fmin": 40.0, "fmax": None, "delta_width": 9, "amin": 1e-10, "delta_look_ahead": None}
 
     def __init__(self, **kw):
         unknown = set(kw) - set(self.DEFAULTS)
@@ -52,6 +59,16 @@ class FeatureConfig(dict):
         super().__init__({**self.DEFAULTS, **kw})
         if self["delta_width"] < 3 or self["delta_width"] % 2 == 0:
             raise InputError(f"voice features: delta_width must be odd and >= 3, got {self['delta_width']}")
+        a = self["delta_look_ahead"]
+        if a is not None and not (isinstance(a, (int, np.integer)) and 0 <= a <= self["delta_width"] // 2):
+            raise InputError(f"voice features: delta_look_ahead must be empty (centred) or a whole number of "
+                             f"frames from 0 to delta_width // 2 = {self['delta_width'] // 2}, got {a!r}")
+
+    @property
+    def ahead(self) -> int:
+        """Frames after a frame that its deltas use (``delta_look_ahead``, centred when None)."""
+        a = self["delta_look_ahead"]
+        return self["delta_width"] // 2 if a is None else int(a)
 
 
 def feature_names(n_mfcc: int = 13) -> list[str]:
@@ -126,33 +143,38 @@ def base_features(padded: np.ndarray, offsets: np.ndarray, cfg: FeatureConfig) -
 
 
 @functools.lru_cache(maxsize=8)
-def _delta_kernels(width):
+def _delta_kernels(width, ahead):
     from scipy.signal import savgol_coeffs
 
-    return (savgol_coeffs(width, 1, deriv=1, use="dot"), savgol_coeffs(width, 2, deriv=2, use="dot"))
+    pos = width - 1 - ahead  # the frame's place in its window
+    return (savgol_coeffs(width, 1, deriv=1, pos=pos, use="dot"),
+            savgol_coeffs(width, 2, deriv=2, pos=pos, use="dot"))
 
 
-def add_deltas(base: np.ndarray, width: int, left: int, right: int) -> np.ndarray:
+def add_deltas(base: np.ndarray, width: int, left: int, right: int, ahead: int | None = None) -> np.ndarray:
     """Delta and delta-delta of base features; the 42-column voice-feature layout.
 
     Parameters
     ----------
     base : np.ndarray [shape=(F, B)]
         base features with `left` frames of context before and `right` after the frames
-        to finish (``left = right = width // 2`` inside a signal; fewer at its ends, where
-        the first / last frame is repeated).
+        to finish (``left = width - 1 - ahead``, ``right = ahead`` inside a signal; fewer
+        at its ends, where the first / last frame is repeated).
     width : int
         Savitzky-Golay window (odd).
+    ahead : int or None
+        frames of the window after the frame (:class:`FeatureConfig` ``delta_look_ahead``);
+        None: ``width // 2``, the centred window.
 
     Returns
     -------
     features : np.ndarray [shape=(F - left - right, 3 * B)]
         ``[mfcc, d mfcc, dd mfcc, power, d power, dd power]`` for ``B = n_mfcc + 1``.
     """
-    h = width // 2
-    x = np.pad(base, ((h - left, h - right), (0, 0)), mode="edge")
+    ahead = width // 2 if ahead is None else int(ahead)
+    x = np.pad(base, ((width - 1 - ahead - left, ahead - right), (0, 0)), mode="edge")
     win = np.lib.stride_tricks.sliding_window_view(x, width, axis=0)  # (F', B, width)
-    k1, k2 = _delta_kernels(width)
+    k1, k2 = _delta_kernels(width, ahead)
     core = base[left:len(base) - right]
     d1, d2 = win @ k1, win @ k2
     return np.concatenate([core[:, :-1], d1[:, :-1], d2[:, :-1], core[:, -1:], d1[:, -1:], d2[:, -1:]],
@@ -199,8 +221,8 @@ class VoiceFeatureStream:
 
     ``push(block)`` returns the frames that became final; ``flush()`` returns the rest at
     the end of the stream. A frame is final when its analysis window and the
-    ``delta_width // 2`` frames after it are known: :attr:`latency_frames` frames
-    plus half a window behind the audio.
+    ``delta_look_ahead`` frames after it (``delta_width // 2`` by default) are known:
+    :attr:`latency_frames` frames plus half a window behind the audio.
 
     Parameters
     ----------
@@ -210,7 +232,8 @@ class VoiceFeatureStream:
     def __init__(self, cfg=None):
         self.cfg = FeatureConfig(**(cfg or {}))
         self._half = self.cfg["n_fft"] // 2
-        self._h = self.cfg["delta_width"] // 2
+        self._h = self.cfg.ahead                              # delta frames after a frame
+        self._before = self.cfg["delta_width"] - 1 - self._h  # and before it
         self._audio = np.zeros(self._half, dtype=np.float32)  # left padding, then samples
         self._audio_start = 0        # index in the padded signal of self._audio[0]
         self._n_samples = 0          # real samples received
@@ -273,19 +296,19 @@ class VoiceFeatureStream:
             upto = min(upto, total)
         if upto <= self._n_out:
             return np.zeros((0, 3 * (self.cfg["n_mfcc"] + 1)), dtype=np.float32)
-        lo = max(self._n_out - self._h, 0)
+        lo = max(self._n_out - self._before, 0)
         hi = min(upto + self._h, self._n_base if total is None else min(self._n_base, total))
         seg = self._base[lo - self._base_start:hi - self._base_start]
         left = self._n_out - lo
         right = hi - upto
-        out = add_deltas(seg, self.cfg["delta_width"], left, right)
+        out = add_deltas(seg, self.cfg["delta_width"], left, right, self._h)
         self._n_out = upto
         self._trim()
         return out
 
     def _trim(self):
         # keep the base frames later deltas need, and the audio later windows need
-        keep_base = max(self._n_out - self._h, 0)
+        keep_base = max(self._n_out - self._before, 0)
         if keep_base > self._base_start:
             self._base = self._base[keep_base - self._base_start:]
             self._base_start = keep_base

@@ -180,6 +180,14 @@ def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | Non
                   min_duration: Annotated[float, Param("shortest take accepted for training (s)", ge=0)] = 2.0,
                   want_duration: Annotated[float, Param("training data (s) below which a warning says the "
                                                         "model wants more", ge=0)] = 60.0,
+                  base: Annotated[Literal["lstm", "ridge"],
+                                  Param("lstm: the network predicts the face alone (the seed's model); ridge: it "
+                                        "corrects a ridge regression on the same inputs")] = "lstm",
+                  look_ahead_s: Annotated[float | None, Param("most the model looks past a frame (s, beyond half an "
+                                                              "analysis window): 0 is causal, for live graphs "
+                                                              "(21 ms latency at 24 kHz); empty: the seed's "
+                                                              "centred deltas (4 frames, 155 ms at 30 fps)",
+                                                              ge=0)] = None,
                   ) -> Model:
     """Train the singing-face model (seed ch. 4): mouth model, normalisers, NMF basis and LSTM.
 
@@ -196,7 +204,8 @@ def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | Non
     m = _train(list(takes), inputs=tuple(inputs), nmf_k=nmf_k, look_back_s=look_back_s, hidden=hidden,
                layers=layers, batch=batch, epochs=epochs, recipe=recipe, held_out=held_out, patience=patience,
                lr=lr, weight_decay=weight_decay, seed=seed, threads=threads, min_duration=min_duration,
-               want_duration=want_duration, mouth_takes=list(mouth_takes or []), on_progress=bar)
+               want_duration=want_duration, mouth_takes=list(mouth_takes or []),
+               base=None if base == "lstm" else base, look_ahead_s=look_ahead_s, on_progress=bar)
     return Model(kind=m["kind"], config=m["config"], arrays=m["arrays"])
 
 
