@@ -29,7 +29,7 @@ from .arkit import EYE_CHANNELS, HEAD_CHANNELS, MOUTH_PREFIXES, split_mouth
 from .mouth import fit_mouth, predict_mouth, ridge_solve
 from .nmf import nmf_decode, nmf_encode, nmf_fit
 
-__all__ = ["SingingTake", "MODEL_KIND", "LOOK_BACK_S", "WANT_DURATION_S", "ShortTrainingWarning",
+__all__ = ["SingingTake", "MODEL_KIND", "LOOK_BACK_S", "LSTM_MODE", "WANT_DURATION_S", "ShortTrainingWarning",
            "held_out_mask", "calibrate", "INPUT_GROUPS", "check_take", "stretch_take",
            "train_singing", "predict_singing", "singing_inputs", "lstm_activations", "decode_activations",
            "StreamingSingingPredictor", "model_parts", "output_channels", "activation_channels",
@@ -38,6 +38,8 @@ __all__ = ["SingingTake", "MODEL_KIND", "LOOK_BACK_S", "WANT_DURATION_S", "Short
 MODEL_KIND = "kagura.singing_face"
 #: the seed's look-back, 20 frames at 30 fps, in seconds
 LOOK_BACK_S = 20 / 30
+#: the network's mode when train_singing is given none (kagura.nodes.face.lstm.MODES)
+LSTM_MODE = "windowed"
 #: the ridge base's frame offsets (past and present: causal like the network) and penalties
 BASE_OFFSETS = (0, -2, -4)
 BASE_ALPHAS = (0.01, 0.1, 1.0, 10.0, 100.0)
@@ -126,19 +128,6 @@ def stretch_take(take: SingingTake, factor: float) -> SingingTake:
                        meta={**take.meta, "stretch": factor})
 
 
-def _look_ahead(look_ahead_s, fps, mouth_offsets, features):
-    """The FeatureConfig override for `train_singing`'s ``look_ahead_s`` ({} when None)."""
-    if look_ahead_s is None:
-        return {}
-    frames = int(round(float(look_ahead_s) * fps))
-    future = max(0, max(int(o) for o in mouth_offsets))
-    if look_ahead_s < 0 or future > frames:
-        raise InputError(f"look_ahead_s={look_ahead_s:g}: must be >= 0 and cover the mouth context's "
-                         f"{future} future frame(s) (mouth_offsets {list(mouth_offsets)}) at {fps:g} fps")
-    width = FeatureConfig(**{**(features or {}), "fps": fps})["delta_width"]
-    return {"delta_look_ahead": min(width // 2, frames - future)}
-
-
 def _channels(take_channels, mouth_prefixes):
     names = [c for c in take_channels if c not in HEAD_CHANNELS]
     mouth, rest = split_mouth(names, mouth_prefixes)
@@ -165,11 +154,11 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
                   look_back: int | None = None, hidden: int = 64, layers: int = 3, batch: int = 200,
                   epochs: int = 200, lr: float = 1e-3, weight_decay: float = 0.0, dropout: float = 0.0,
                   seed: int = 0, threads="auto", recipe: str = "held_out", held_out: float = 0.2,
-                  patience: int = 20, mouth_prefixes=MOUTH_PREFIXES, mouth_offsets=(-4, -2, 0),
+                  patience: int = 20, mode: str | None = None, mouth_prefixes=MOUTH_PREFIXES, mouth_offsets=(-4, -2, 0),
                   mouth_alpha: float = 1.0, onset_tau: float = 0.2, min_duration: float = 2.0,
                   want_duration: float = WANT_DURATION_S, features: dict | None = None,
                   mouth_takes=None, base: str | None = None, base_offsets=BASE_OFFSETS,
-                  base_alphas=BASE_ALPHAS, look_ahead_s: float | None = None, on_progress=None) -> dict:
+                  base_alphas=BASE_ALPHAS, on_progress=None) -> dict:
     """Train the singing-face model on one or more takes (seed section 4.3).
 
     Parameters
@@ -197,6 +186,12 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         held-out frames best (:func:`calibrate`), so none does worse there than holding
         its mean. ``"seed"``: every frame is trained
         on for exactly `epochs` epochs (seed section 4.3), no shrinking.
+    mode : {"stateful", "windowed"} or None
+        how the network reads the past (:func:`kagura.nodes.face.lstm.train_lstm`):
+        ``"windowed"``, the seed's look-back windows; ``"stateful"``, truncated
+        backpropagation through time over the takes in chunks of the look-back, the state
+        carried; it predicts in one pass and streams one LSTM step per frame. None:
+        :data:`LSTM_MODE`. A model saved without a mode is windowed.
     mouth_prefixes : sequence of str
         names of the mouth set (:func:`kagura.nodes.face.arkit.split_mouth`).
     mouth_offsets, mouth_alpha :
@@ -210,13 +205,6 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         :class:`ShortTrainingWarning` says how much the model wants.
     features : dict or None
         :class:`FeatureConfig` overrides (``sr``, ``n_fft`` ...); ``fps`` comes from the takes.
-    look_ahead_s : float or None
-        the most the model may look past a frame's time (s) beyond half an analysis window,
-        for a live predictor: the voice deltas' window ends ``round(look_ahead_s * fps)``
-        frames after the frame, less any future mouth context (``mouth_offsets > 0``,
-        refused when longer). 0: causal (the live graphs' model, docs/singing_face.md "A
-        causal live model"). None: the seed's centred deltas (``delta_width // 2`` frames).
-        The streaming predictor's latency follows (:attr:`StreamingSingingPredictor.latency_s`).
     base : {"ridge", None}
         ``"ridge"``: the network learns the residual of a ridge regression from the same
         inputs at frames ``t + base_offsets`` to the activations (penalty from
@@ -252,12 +240,15 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         if float(tk.fps) != fps or list(tk.channels) != list(takes[0].channels):
             raise InputError(f"take {tk.name}: every training take needs the same fps and channels as "
                              f"{takes[0].name} ({fps:g} fps, {len(takes[0].channels)} channels)")
-    cfg = FeatureConfig(**{**(features or {}), "fps": fps, **_look_ahead(look_ahead_s, fps, mouth_offsets, features)})
+    cfg = FeatureConfig(**{**(features or {}), "fps": fps})
     mouth_names, target_names = _channels(takes[0].channels, mouth_prefixes)
     col = {c: i for i, c in enumerate(takes[0].channels)}
     lengths = [check_take(tk, min_duration=min_duration) for tk in takes]
     if recipe not in ("held_out", "seed"):
         raise InputError(f"recipe: 'held_out' or 'seed', got {recipe!r}")
+    mode = LSTM_MODE if mode is None else mode
+    if mode not in _lstm.MODES:
+        raise InputError(f"mode: one of {list(_lstm.MODES)}, got {mode!r}")
     if look_back is None:
         look_back = max(1, int(round(look_back_s * fps)))
     total_s = sum(lengths) / fps
@@ -325,7 +316,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     state, hist = _lstm.train_lstm(X, net_targets, look_back=look_back, hidden=hidden, layers=layers,
                                    batch=batch, epochs=epochs, lr=lr, weight_decay=weight_decay,
                                    dropout=dropout, seed=seed, threads=threads, held_out=masks,
-                                   patience=patience, on_progress=on_progress)
+                                   patience=patience, mode=mode, on_progress=on_progress)
     arrays.update({f"lstm.{k}": v for k, v in state.items()})
     input_names = ((feature_names(cfg["n_mfcc"]) if "sing" in inputs else []) +
                    (list(SONG_FEATURES) if "song" in inputs else []) +
@@ -336,7 +327,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         "targets": target_names, "nmf_k": int(nmf_k) if nmf_k else None, "base": base_cfg,
         "lstm": {"look_back": look_back, "look_back_s": look_back / fps, "hidden": hidden, "layers": layers,
                  "batch": batch, "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "dropout": dropout,
-                 "seed": seed},
+                 "seed": seed, "mode": mode},
         "train": {"takes": [tk.name for tk in takes], "frames": int(sum(lengths)), "seconds_of_data": total_s,
                   "mouth_takes": [tk.name for tk in mouth_takes], "recipe": recipe,
                   "held_out": held_out if recipe == "held_out" else 0.0,
@@ -350,14 +341,18 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         # the activations the network should have given on the held-out frames, and its own
         true_h = [t * arrays["h_scale"] if nmf_k else t for t in targets]
         run = _lstm.LSTMRunner(state, X[0].shape[1], len(activation_channels(config)), hidden=hidden,
-                               layers=layers, threads=threads)
-        wins = [_lstm.windows(x.astype(np.float32), look_back)[m] for x, m in zip(X, masks)]
+                               layers=layers, threads=threads, mode=mode)
+        full = [_lstm.windows(x.astype(np.float32), look_back) for x in X]
+        wins = [w[m] for w, m in zip(full, masks)]
+        # a stateful network reads a take from its first frame; a windowed one each window alone
+        outs = ([run(w)[m] for w, m in zip(full, masks)] if mode == "stateful" else [run(w) for w in wins])
         if base == "ridge":
-            net = np.concatenate([run(w) for w in wins])
+            net = np.concatenate(outs)
             lin = np.concatenate([base_context(w, base_offsets) for w in wins])
             lin = _ridge_apply(lin, arrays["base_coef"])
             arrays["base_gain"] = calibrate(lin + net, np.concatenate([t[m] for t, m in zip(targets, masks)]), lin)
-        pred = np.concatenate([_activations(config, arrays, network_outputs(config, arrays, run, w)) for w in wins])
+        pred = np.concatenate([_activations(config, arrays, network_outputs(config, arrays, run, w, y=o))
+                               for w, o in zip(wins, outs)])
         mean = np.concatenate([h[~m] for h, m in zip(true_h, masks)]).mean(axis=0)
         gain = calibrate(pred, np.concatenate([h[m] for h, m in zip(true_h, masks)]), mean)
         arrays["calib_mean"], arrays["calib_gain"] = mean, gain
@@ -409,11 +404,12 @@ def _ridge_err(ctx, targets, masks, alpha):
     return float(np.mean(np.concatenate([(_ridge_apply(c[m], coef) - t[m]) ** 2 for c, t, m in zip(ctx, targets, masks)])))
 
 
-def network_outputs(config, arrays, run, win: np.ndarray) -> np.ndarray:
+def network_outputs(config, arrays, run, win: np.ndarray, y: np.ndarray | None = None) -> np.ndarray:
     """The network stage's outputs [shape=(N, K)] for look-back windows [shape=(N, L, D)]: the LSTM's
     (`run`, an :class:`~kagura.nodes.face.lstm.LSTMRunner`), added to the ridge base's prediction with
-    its held-out gain for a model that has one (:func:`train_singing`'s ``base``)."""
-    y = run(win)
+    its held-out gain for a model that has one (:func:`train_singing`'s ``base``); `y`: the LSTM's outputs
+    for `win` when already computed."""
+    y = run(win) if y is None else y
     if config.get("base"):
         lin = _ridge_apply(base_context(win, config["base"]["offsets"]), arrays["base_coef"])
         y = lin + arrays.get("base_gain", 1.0) * y
@@ -422,6 +418,11 @@ def network_outputs(config, arrays, run, win: np.ndarray) -> np.ndarray:
 
 def _lstm_state(arrays):
     return {k[5:]: v for k, v in arrays.items() if k.startswith("lstm.")}
+
+
+def _lstm_mode(config) -> str:
+    """The network's mode (:data:`kagura.nodes.face.lstm.MODES`); a model saved before modes is windowed."""
+    return config["lstm"].get("mode", "windowed")
 
 
 def _activations(config, arrays, y):
@@ -542,7 +543,7 @@ def lstm_activations(model, x: np.ndarray, *, threads="auto") -> np.ndarray:
         raise InputError(f"network inputs of shape {x.shape}; the model takes {len(arrays['in_lo'])} per frame")
     L = config["lstm"]
     run = _lstm.LSTMRunner(_lstm_state(arrays), x.shape[1], len(activation_channels(config)),
-                           hidden=L["hidden"], layers=L["layers"], threads=threads)
+                           hidden=L["hidden"], layers=L["layers"], threads=threads, mode=_lstm_mode(config))
     y = network_outputs(config, arrays, run, _lstm.windows(np.asarray(x, dtype=np.float32), L["look_back"]))
     return _activations(config, arrays, y)
 
@@ -619,9 +620,8 @@ class StreamingSingingPredictor:
     Frames equal :func:`predict_singing`'s on the same audio (a test checks it).
 
     Latency: frame ``i`` is emitted once the audio reaches ``i / fps + latency_s`` seconds,
-    i.e. :attr:`latency_frames` frames (the deltas' look-ahead, 4 frames by default and 0
-    for a model trained with ``look_ahead_s=0``, plus any future mouth context) plus half an
-    analysis window: 155 ms at 30 fps and 24 kHz, 21 ms for a causal model.
+    i.e. :attr:`latency_frames` frames (the deltas' look-ahead plus any future mouth
+    context) plus half an analysis window.
 
     Parameters
     ----------
@@ -644,8 +644,14 @@ class StreamingSingingPredictor:
         L = self.config["lstm"]
         self._look_back = L["look_back"]
         n_out = len(activation_channels(self.config))
-        self._net = _lstm.LSTMRunner(_lstm_state(self.arrays), len(self.arrays["in_lo"]), n_out,
-                                     hidden=L["hidden"], layers=L["layers"], threads=threads)
+        # a stateful model's frame is one numpy LSTM step per layer, its state carried (a call
+        # into torch costs more than the step); the window of the ridge base is still kept
+        self._cell_only = _lstm_mode(self.config) == "stateful" and not self.config.get("base")
+        if _lstm_mode(self.config) == "stateful":
+            self._net = _lstm.CellRunner(_lstm_state(self.arrays), layers=L["layers"])
+        else:
+            self._net = _lstm.LSTMRunner(_lstm_state(self.arrays), len(self.arrays["in_lo"]), n_out,
+                                         hidden=L["hidden"], layers=L["layers"], threads=threads)
         self._voice = np.zeros((0, len(self.arrays["voice_lo"])), dtype=np.float32)  # normalised, recent
         self._voice_start = 0
         self._n_voice = 0
@@ -704,11 +710,14 @@ class StreamingSingingPredictor:
         if "mouth" in groups:
             parts.append(mouth)
         x_new = apply_minmax(np.concatenate(parts, axis=1), self.arrays["in_lo"], self.arrays["in_hi"])
-        self._x = np.concatenate([self._x, x_new])
-        # windows ending at first..upto-1; before frame 0 the first frame repeats
-        L = self._look_back
-        need = np.arange(first, upto)[:, None] + np.arange(-L + 1, 1)[None, :]
-        win = self._x[np.clip(need, 0, None) - self._x_start]
+        if self._cell_only:
+            win = x_new[:, None, :]
+        else:
+            self._x = np.concatenate([self._x, x_new])
+            # windows ending at first..upto-1; before frame 0 the first frame repeats
+            L = self._look_back
+            need = np.arange(first, upto)[:, None] + np.arange(-L + 1, 1)[None, :]
+            win = self._x[np.clip(need, 0, None) - self._x_start]
         y = network_outputs(self.config, self.arrays, self._net, win)
         values = np.concatenate([mouth, _decode(self.config, self.arrays, y)], axis=1)
         self._n_out = upto
