@@ -128,6 +128,19 @@ def stretch_take(take: SingingTake, factor: float) -> SingingTake:
                        meta={**take.meta, "stretch": factor})
 
 
+def _look_ahead(look_ahead_s, fps, mouth_offsets, features):
+    """The FeatureConfig override for `train_singing`'s ``look_ahead_s`` ({} when None)."""
+    if look_ahead_s is None:
+        return {}
+    frames = int(round(float(look_ahead_s) * fps))
+    future = max(0, max(int(o) for o in mouth_offsets))
+    if look_ahead_s < 0 or future > frames:
+        raise InputError(f"look_ahead_s={look_ahead_s:g}: must be >= 0 and cover the mouth context's "
+                         f"{future} future frame(s) (mouth_offsets {list(mouth_offsets)}) at {fps:g} fps")
+    width = FeatureConfig(**{**(features or {}), "fps": fps})["delta_width"]
+    return {"delta_look_ahead": min(width // 2, frames - future)}
+
+
 def _channels(take_channels, mouth_prefixes):
     names = [c for c in take_channels if c not in HEAD_CHANNELS]
     mouth, rest = split_mouth(names, mouth_prefixes)
@@ -158,7 +171,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
                   mouth_alpha: float = 1.0, onset_tau: float = 0.2, min_duration: float = 2.0,
                   want_duration: float = WANT_DURATION_S, features: dict | None = None,
                   mouth_takes=None, base: str | None = None, base_offsets=BASE_OFFSETS,
-                  base_alphas=BASE_ALPHAS, on_progress=None) -> dict:
+                  base_alphas=BASE_ALPHAS, look_ahead_s: float | None = None, on_progress=None) -> dict:
     """Train the singing-face model on one or more takes (seed section 4.3).
 
     Parameters
@@ -205,6 +218,13 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         :class:`ShortTrainingWarning` says how much the model wants.
     features : dict or None
         :class:`FeatureConfig` overrides (``sr``, ``n_fft`` ...); ``fps`` comes from the takes.
+    look_ahead_s : float or None
+        the most the model may look past a frame's time (s) beyond half an analysis window,
+        for a live predictor: the voice deltas' window ends ``round(look_ahead_s * fps)``
+        frames after the frame, less any future mouth context (``mouth_offsets > 0``,
+        refused when longer). 0: causal (the live graphs' model, docs/singing_face.md "A
+        causal live model"). None: the seed's centred deltas (``delta_width // 2`` frames).
+        The streaming predictor's latency follows (:attr:`StreamingSingingPredictor.latency_s`).
     base : {"ridge", None}
         ``"ridge"``: the network learns the residual of a ridge regression from the same
         inputs at frames ``t + base_offsets`` to the activations (penalty from
@@ -240,7 +260,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         if float(tk.fps) != fps or list(tk.channels) != list(takes[0].channels):
             raise InputError(f"take {tk.name}: every training take needs the same fps and channels as "
                              f"{takes[0].name} ({fps:g} fps, {len(takes[0].channels)} channels)")
-    cfg = FeatureConfig(**{**(features or {}), "fps": fps})
+    cfg = FeatureConfig(**{**(features or {}), "fps": fps, **_look_ahead(look_ahead_s, fps, mouth_offsets, features)})
     mouth_names, target_names = _channels(takes[0].channels, mouth_prefixes)
     col = {c: i for i, c in enumerate(takes[0].channels)}
     lengths = [check_take(tk, min_duration=min_duration) for tk in takes]
@@ -620,8 +640,9 @@ class StreamingSingingPredictor:
     Frames equal :func:`predict_singing`'s on the same audio (a test checks it).
 
     Latency: frame ``i`` is emitted once the audio reaches ``i / fps + latency_s`` seconds,
-    i.e. :attr:`latency_frames` frames (the deltas' look-ahead plus any future mouth
-    context) plus half an analysis window.
+    i.e. :attr:`latency_frames` frames (the deltas' look-ahead, 4 frames by default and 0
+    for a model trained with ``look_ahead_s=0``, plus any future mouth context) plus half an
+    analysis window: 155 ms at 30 fps and 24 kHz, 21 ms for a causal model.
 
     Parameters
     ----------
