@@ -3,12 +3,12 @@ name: singing_live_audio
 description: >
   Singing face (seed ch. 4) live for a new song without a score: the song information is
   estimated from the recording before the loop (audio.song_from_audio), the recording is
-  played in real time as the microphone (audio.live_file), the model trained by
-  graphs/singing_train_capture.yaml turns each block into face frames (face.live_predict)
+  played in real time as the microphone (audio.live_file), the causal model trained by
+  graphs/singing_train_capture.yaml (21 ms behind the voice) turns each block into face frames (face.live_predict)
   and the performance is recorded as a validated UsdSkel stage when the loop ends.
 params:
   voice:   {default: song.wav, doc: "the singing voice played live"}
-  model:   {default: out/singing/model_singer.npz, doc: "a model written by face.save_model (singing_train_capture.yaml)"}
+  model:   {default: out/singing/model_singer_live.npz, doc: "a model written by face.save_model: the causal one singing_train_capture.yaml writes (model_<singer>.npz works too, 0.155 s behind)"}
   loop:    {default: false, doc: "play the voice over and over (stop with Ctrl-C or --duration)"}
   usd:     {default: singing/live_song.usda, doc: "stage the performance is recorded to (under the output folder)"}
 nodes:

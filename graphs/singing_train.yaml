@@ -2,7 +2,8 @@ kagura: 1
 name: singing_train
 description: >
   Singing face (seed ch. 4) on the synthetic singer data set: make the takes, export them as
-  WAV / MIDI / Live Link Face files, train one singer's model on one song, save it, and run
+  WAV / MIDI / Live Link Face files, train one singer's model on one song, save it (and its
+  causal twin for graphs/singing_live.yaml, model_<singer>_live.npz), and run
   Table 4.1 (ablation, NMF, mean pose), the individuality check and the tempo test.
 params:
   seed: {default: 0, doc: "seed of the data set and of training"}
@@ -19,6 +20,10 @@ nodes:
   train:   {type: face.train_singing, inputs: {takes: takes.takes, mouth_takes: mouth.takes},
             params: {epochs: "${epochs}", seed: "${seed}", threads: "${threads}"}}
   save:    {type: face.save_model, inputs: {model: train.model}, params: {path: "singing/model_${singer}.npz"}}
+  # the live graph's model: trained the same way, causal (no look-ahead: 21 ms instead of 155 ms)
+  train_live: {type: face.train_singing, inputs: {takes: takes.takes, mouth_takes: mouth.takes},
+            params: {epochs: "${epochs}", seed: "${seed}", threads: "${threads}", look_ahead_s: 0.0}}
+  save_live: {type: face.save_model, inputs: {model: train_live.model}, params: {path: "singing/model_${singer}_live.npz"}}
   eval:    {type: face.evaluate_singing, inputs: {dataset: data.dataset},
             params: {epochs: "${epochs}", seeds: "${eval_seeds}", threads: "${threads}", figure: singing/curves.png}}
   table:   {type: core.write_table, inputs: {table: eval.table}, params: {path: singing/table_4_1.json}}
@@ -26,5 +31,6 @@ nodes:
   tempo:   {type: core.write_table, inputs: {table: eval.tempo}, params: {path: singing/tempo.json}}
 outputs:
   model: save.file
+  live_model: save_live.file
   table: table.file
   figure: eval.figure

@@ -450,7 +450,8 @@ class LivePredict:
 
     The frame is a dict (kagura.nodes.face.live): index, t, song_t, weights {ARKit name: value},
     head {yaw, pitch, roll} in degrees and head_wxyz (the same rotation as a quaternion),
-    latency_s (audio-to-face, >= 0.155 s at 30 fps), and `frames`, every frame this block
+    latency_s (audio-to-face: >= 0.021 s for a causal model, look_ahead_s=0, which the live graphs
+    use; >= 0.155 s at 30 fps for the seed's look-ahead model), and `frames`, every frame this block
     produced (0, 1 or more), for a recorder. Frames equal face.predict_singing's on the same
     audio. Until the first frame is out it is the neutral face with index None.
     """
