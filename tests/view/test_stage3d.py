@@ -2,7 +2,9 @@
 three views render, change with the show, follow a MIDI crossfader move sent through the live
 graph, and fall back to the 2D stick figures when WebGL is missing.
 
-    .venv/bin/python tests/view/test_stage3d.py --png docs/img/stage3d.png   # the docs' screenshot
+    .venv/bin/python tests/view/test_stage3d.py --png docs/img/stage3d.png [--seconds 6] [--json out.json]
+
+writes the docs' screenshot and measures how often the 3D stage draws against the 2D page.
 """
 import io
 import sys
@@ -86,6 +88,13 @@ def figure(img, key) -> np.ndarray:
     if key == "B":
         return (r > b + 80) & (g > b + 30) & (r > 120)
     return (np.minimum(np.minimum(r, g), b) > 110) & (np.ptp(img, axis=-1) < 60)
+
+
+def flat_lit(page) -> list:
+    """Pixels drawn on each view's 2D canvas (the stick figures), deck A, mix, deck B."""
+    return page.evaluate("""(keys) => keys.map(k => {
+        const c = document.getElementById('cv-' + k), d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        let n = 0; for (let i = 3; i < d.length; i += 4) if (d[i]) n++; return n; })""", list(VIEWS))
 
 
 def iou(a, b) -> float:
@@ -175,14 +184,47 @@ def test_without_webgl_the_2d_stick_figures_draw(playwright, frames):
             page.wait_for_function("s => window.kaguraView.stats.lastDrawnSeq >= s", arg=seq, timeout=30000)
             assert page.evaluate("[window.kaguraStage3d.active, window.kaguraStage3d.reason]") == [False, "no WebGL2"]
             assert page.evaluate("document.querySelectorAll('canvas.gl').length") == 0
-            lit = page.evaluate("""(keys) => keys.map(k => {
-                const c = document.getElementById('cv-' + k), d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
-                let n = 0; for (let i = 3; i < d.length; i += 4) if (d[i]) n++; return n; })""", list(VIEWS))
+            lit = flat_lit(page)
             assert all(n > 2000 for n in lit), lit
             assert not errors
             page.close()
     finally:
         b.close()
+
+
+def test_a_lost_webgl_context_falls_back_to_the_2d_figures(browser, frames):
+    from kagura.nodes.view.server import ViewServer
+
+    with ViewServer(port=0) as view:
+        page, errors = open_page(browser, view.url)
+        wait_rendered(page, view.publish(frames[40]))
+        assert flat_lit(page) == [0, 0, 0]  # hidden and never drawn while the 3D stage runs
+        page.evaluate("window.kaguraStage3d.views.B.renderer.getContext().getExtension('WEBGL_lose_context').loseContext()")
+        page.wait_for_function("!window.kaguraStage3d.active", timeout=10000)
+        assert "context lost (B)" in page.evaluate("window.kaguraStage3d.reason")
+        seq = view.publish(frames[41])
+        page.wait_for_function("s => window.kaguraView.stats.lastDrawnSeq >= s", arg=seq, timeout=30000)
+        lit = flat_lit(page)
+        assert all(n > 2000 for n in lit), lit
+        shown = page.evaluate("(keys) => keys.map(k => [getComputedStyle(document.getElementById('cv-' + k)).display, "
+                              "getComputedStyle(document.getElementById('gl-' + k)).display])", list(VIEWS))
+        assert shown == [["block", "none"]] * 3
+        assert not errors
+        page.close()
+
+
+def test_the_audience_view_renders_the_mix_alone_full_screen(browser, frames):
+    from kagura.nodes.view.server import ViewServer
+
+    with ViewServer(port=0) as view:
+        page, errors = open_page(browser, view.audience_url)
+        wait_rendered(page, view.publish(frames[50]), ["mix"])
+        box = page.locator("#gl-mix").bounding_box()
+        assert box["width"] >= 1270 and box["height"] >= 710
+        assert page.evaluate("[window.kaguraStage3d.views.A.renders, window.kaguraStage3d.views.B.renders]") == [0, 0]
+        assert figure(pixels(page, "mix"), "mix").sum() > 5000
+        assert not errors
+        page.close()
 
 
 # ------------------------------------------------------------------ the live graph, MIDI in
@@ -268,29 +310,80 @@ def test_a_midi_crossfader_move_changes_the_centre_view(browser, tmp_path):
     assert r.stop_reason.startswith("stopped by") and "stage3d test is done" in r.stop_reason
 
 
-def _docs_screenshot(path: str) -> None:
-    """The performer page on the demo set, 3D stage, 1280x720."""
+def _publish(view, ds, seconds):
+    """Publish the demo set's frames at 60 Hz for `seconds`; the last seq."""
+    start, k, seq = time.perf_counter(), 0, 0
+    while time.perf_counter() - start < seconds:
+        seq = view.publish(ds.frame())
+        k += 1
+        time.sleep(max(0.0, start + k / 60 - time.perf_counter()))
+    return seq
+
+
+def main(argv=None) -> int:
+    """The docs' screenshot of the 3D stage (--png) and its drawing rate against the 2D page in
+    the same browser and run (--seconds per page), as a table and --json."""
+    import argparse
+    import json
+    import os
+
     from playwright.sync_api import sync_playwright
 
     from kagura.nodes.view.server import ViewServer
 
-    ds = DemoSet()
+    ap = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
+    ap.add_argument("--png", default=None, help="performer page screenshot, 1280x720, mid-crossfade")
+    ap.add_argument("--seconds", type=float, default=6.0, help="seconds of 60 Hz frames per page when measuring")
+    ap.add_argument("--disable-gpu", action="store_true", help="software compositing (WebGL stays, on SwiftShader)")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    out = {}
     with ViewServer(port=0) as view, sync_playwright() as p:
-        b = _launch(p, GL_ARGS)
-        page = b.new_page(viewport={"width": 1280, "height": 720})
-        page.goto(view.url)
-        page.wait_for_function("window.kaguraStage3d && window.kaguraStage3d.active", timeout=30000)
-        for _ in range(96):  # mid-crossfade, both decks dancing
-            seq = view.publish(ds.frame())
-            time.sleep(1 / 60)
-        wait_rendered(page, seq)
-        page.screenshot(path=path)
+        b = _launch(p, GL_ARGS + (["--disable-gpu"] if a.disable_gpu else []))
+        if a.png:
+            ds = DemoSet()
+            page = b.new_page(viewport={"width": 1280, "height": 720})
+            page.goto(view.url)
+            page.wait_for_function("window.kaguraStage3d && window.kaguraStage3d.active", timeout=30000)
+            seq = _publish(view, ds, 130 / 60)  # mid-crossfade, both decks dancing
+            wait_rendered(page, seq)
+            page.wait_for_function("s => window.kaguraView.stats.lastDrawnSeq >= s", arg=seq, timeout=30000)
+            time.sleep(1.2)  # the status line's once-a-second update
+            page.screenshot(path=a.png)
+            page.close()
+            print(f"wrote {a.png}")
+        # the 2D page first (the baseline), then the 3D stage, each on a fresh demo set
+        for name, query, drawn in (("2d", "?stage=2d", "window.kaguraView.stats.drawn"),
+                                   ("3d", "", "window.kaguraStage3d.views.mix.renders")):
+            page = b.new_page(viewport={"width": 1280, "height": 720})
+            page.goto(view.url + query)
+            page.wait_for_function("window.kaguraStage3d !== undefined", timeout=30000)
+            ds = DemoSet()
+            _publish(view, ds, 1.0)  # warm up: the module, the contexts, the shaders
+            n0 = page.evaluate(f"[{drawn}, performance.now(), window.kaguraView.stats.received]")
+            _publish(view, ds, a.seconds)
+            n1 = page.evaluate(f"[{drawn}, performance.now(), window.kaguraView.stats.received]")
+            secs = (n1[1] - n0[1]) / 1000
+            out[f"stage{name}_drawn_fps"] = round((n1[0] - n0[0]) / secs, 2)
+            out[f"stage{name}_received_fps"] = round((n1[2] - n0[2]) / secs, 2)
+            if name == "3d":
+                out["stage3d_render_ms_ema_all_views"] = round(page.evaluate("window.kaguraStage3d.stats.renderMs"), 2)
+                out["stage3d_webgl_renderer"] = page.evaluate("""(() => { const g = window.kaguraStage3d.views.mix.renderer.getContext();
+                    const e = g.getExtension('WEBGL_debug_renderer_info'); return e ? g.getParameter(e.UNMASKED_RENDERER_WEBGL) : ''; })()""")
+            page.close()
         b.close()
+    out["stage3d_over_stage2d_drawn_ratio"] = round(out["stage3d_drawn_fps"] / max(out["stage2d_drawn_fps"], 1e-9), 3)
+    out["load_average_1min"] = round(os.getloadavg()[0], 2)
+    out["software_compositing"] = bool(a.disable_gpu)
+    print(f"{'page':<10}{'drawn fps':>10}{'received fps':>14}")
+    for name in ("2d", "3d"):
+        print(f"{name:<10}{out[f'stage{name}_drawn_fps']:>10.1f}{out[f'stage{name}_received_fps']:>14.1f}")
+    print(f"3D / 2D drawn: {out['stage3d_over_stage2d_drawn_ratio']:.2f}; 3D render (three views, EMA) "
+          f"{out['stage3d_render_ms_ema_all_views']:.1f} ms on {out['stage3d_webgl_renderer']}; load {out['load_average_1min']}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=1) + "\n")
+    return 0
 
 
 if __name__ == "__main__":
-    import argparse
-
-    ap = argparse.ArgumentParser(description=_docs_screenshot.__doc__)
-    ap.add_argument("--png", required=True)
-    _docs_screenshot(ap.parse_args().png)
+    sys.exit(main())

@@ -21,16 +21,23 @@ const FLASH = { down: 0xff4d4f, beat: 0x7fa8ff };
 const FOV = 35; // degrees, vertical
 
 const api = {
-  active: false, reason: "", views: {},
+  active: false, reason: "", views: {}, renderer: "", software: false,
   stats: { rendered: 0, renderMs: 0 },
 };
 window.kaguraStage3d = api;
 
-function hasWebGL2() {
+/** null without WebGL2, else the GL renderer's name ("" when the browser hides it). */
+function webGL2Renderer() {
   try {
-    return !!document.createElement("canvas").getContext("webgl2");
+    const gl = document.createElement("canvas").getContext("webgl2");
+    if (!gl) return null;
+    const info = gl.getExtension("WEBGL_debug_renderer_info");
+    const name = info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : "";
+    const lose = gl.getExtension("WEBGL_lose_context");
+    if (lose) lose.loseContext(); // the probe's context: give it back now, not at GC
+    return name;
   } catch (e) {
-    return false;
+    return null;
   }
 }
 
@@ -121,8 +128,10 @@ function makeView(key) {
   canvas.id = `gl-${key}`;
   canvas.className = "gl";
   flat.after(canvas); // under the column's label and weight bar, as the 2D canvas
-  const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, alpha: true });
-  renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+  // a CPU rasteriser (SwiftShader, llvmpipe: a machine without a GPU) pays for every sample, so
+  // there the views draw without multisampling at one pixel per CSS pixel
+  const renderer = new THREE.WebGLRenderer({ canvas, antialias: !api.software, alpha: true });
+  renderer.setPixelRatio(api.software ? 1 : Math.min(window.devicePixelRatio || 1, 2));
   renderer.outputColorSpace = THREE.SRGBColorSpace;
 
   const scene = new THREE.Scene();
@@ -300,7 +309,10 @@ function fallBack(reason) {
 
 function start() {
   if (new URLSearchParams(location.search).get("stage") === "2d") { api.reason = "?stage=2d"; return; }
-  if (!hasWebGL2()) { api.reason = "no WebGL2"; return; }
+  const gl = webGL2Renderer();
+  if (gl === null) { api.reason = "no WebGL2"; return; }
+  api.renderer = gl;
+  api.software = /swiftshader|llvmpipe|softpipe|software/i.test(gl);
   try {
     for (const key of KEYS) api.views[key] = makeView(key);
   } catch (e) {
