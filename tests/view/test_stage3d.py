@@ -283,9 +283,14 @@ def test_a_midi_crossfader_move_changes_the_centre_view(browser, tmp_path):
             wait_rendered(page, seq, ["mix"])
             return seq
 
+        no_clip = page.locator("#col-B .label", has_text="NO CLIP")
+        wait_rendered(page, until(f"!{state}.decks.B.clip"), ["B"])  # the graph starts with deck A only
+        assert no_clip.is_visible()
         ctl.send(press(2, channel=9))  # pad 3 of deck B: load library clip 2 (wave)
         ctl.send(cc(31, 0, channel=6))
-        until(f"{state}.decks.B.clip && {state}.decks.B.clip !== {state}.decks.A.clip && {state}.x === 0")
+        seq = until(f"{state}.decks.B.clip && {state}.decks.B.clip !== {state}.decks.A.clip && {state}.x === 0")
+        wait_rendered(page, seq, ["B"])
+        assert not no_clip.is_visible() and figure(pixels(page, "B"), "B").sum() > 1500
         assert not page.evaluate(f"{state}.decks.A.playing || {state}.decks.B.playing")
         x0 = pixels(page, "mix")
         s = page.evaluate(f"{state}.seq")

@@ -128,6 +128,14 @@ function makeView(key) {
   canvas.id = `gl-${key}`;
   canvas.className = "gl";
   flat.after(canvas); // under the column's label and weight bar, as the 2D canvas
+  let empty = null;
+  if (key !== "mix") { // the 2D figures' "NO CLIP", for a deck with nothing loaded
+    empty = document.createElement("div");
+    empty.className = "label";
+    empty.textContent = "NO CLIP";
+    empty.style.cssText = "top: 45%; font-size: 28px; font-weight: bold; color: #3a4254; display: none";
+    canvas.after(empty);
+  }
   // a CPU rasteriser (SwiftShader, llvmpipe: a machine without a GPU) pays for every sample, so
   // there the views draw without multisampling at one pixel per CSS pixel
   const renderer = new THREE.WebGLRenderer({ canvas, antialias: !api.software, alpha: true });
@@ -170,7 +178,7 @@ function makeView(key) {
   controls.enablePan = false;
   controls.maxPolarAngle = Math.PI * 0.495; // never under the floor
   const v = {
-    key, flat, canvas, renderer, scene, camera, controls, floor, shadow, ring, flashLight,
+    key, flat, canvas, empty, renderer, scene, camera, controls, floor, shadow, ring, flashLight,
     skel: null, man: null, frame: null, dirty: true, height: 0, follow: null, fitted: 0,
     seq: 0, renders: 0, ms: 0, w: 0, h: 0,
   };
@@ -228,7 +236,13 @@ function update(v, f, sk) {
   const ok = v.man && pos && pos.length === 3 * sk.n;
   if (v.man) v.man.group.visible = !!ok;
   v.shadow.visible = v.ring.visible = !!ok;
-  if (!ok) return;
+  if (v.empty) v.empty.style.display = ok ? "none" : "";
+  if (!ok) {
+    // an empty deck: its floor, seen as a character of the show's height would be
+    const h = shared.height || 1.8;
+    if (!v.fitted) { fitCamera(v, h); v.floor.scale.setScalar(h); }
+    return;
+  }
   const P = new Float32Array(pos.length);
   let ymax = -Infinity;
   for (let i = 0; i < pos.length; i++) { P[i] = pos[i] / 1000; if (i % 3 === 1) ymax = Math.max(ymax, P[i]); }
@@ -294,6 +308,7 @@ function showFlat(flat) {
   for (const key of KEYS) {
     const v = api.views[key];
     if (v) v.canvas.style.display = flat ? "none" : "";
+    if (v && v.empty && flat) v.empty.style.display = "none";
     const cv = document.getElementById(`cv-${key}`);
     if (cv) cv.style.display = flat ? "" : "none";
   }
