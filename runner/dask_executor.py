@@ -172,9 +172,9 @@ def plan_graphs(graphs: list[Graph], cache: Cache, *, force=()) -> Plan:
     results = []
     for gi, graph in enumerate(graphs):
         order = graph.order()
-        forced = forced_nodes(graph, force)      # the named nodes and their dependants
-        keys = compute_keys(graph)
-        records = new_records(graph, keys)
+        forced = forced_nodes(graph, force, order)      # the named nodes and their dependants
+        keys = compute_keys(graph, order=order)
+        records = new_records(graph, keys, order)
         result = RunResult(graph, records, keys, cache)
         results.append(result)
         for n in order:
@@ -281,7 +281,7 @@ def _execute(desc: dict, cache_root, *deps) -> dict:
         inst = NodeInstance(desc["node"], nt, dict(desc["params"]), {}, [], Loc(desc["location"], None))
         if cache_root is not None:
             marker = _running_marker(cache_root, key)
-            marker.mkdir(exist_ok=True)
+            os.close(os.open(marker, os.O_CREAT | os.O_WRONLY, 0o644))
         token = current_node.set((Reporter(tty=False), desc["node"]))
         info = current_run_info.set({"graph": desc["graph"], "graph_file": desc["graph_file"], "node": desc["node"],
                                      "node_type": nt.name, "cache_key": key})
@@ -299,7 +299,7 @@ def _execute(desc: dict, cache_root, *deps) -> dict:
         out["error"], out["traceback"] = error_text(e)
     finally:
         if marker is not None:
-            shutil.rmtree(marker, ignore_errors=True)
+            _remove_marker(marker)
         out["seconds"] = time.perf_counter() - t0
         out["peak_rss_mb"] = round(RSS_SAMPLER.end(slot), 1)
     return out
@@ -343,9 +343,24 @@ def _apply(plan: Plan, task: Task, outcome: dict):
 BYSTANDER_RESUBMITS = 8
 
 
-def _running_marker(root: str, key: str) -> Path:
-    """Directory that exists while a node runs (under the cache's tmp/, which `cache gc` cleans)."""
-    return Path(root) / "tmp" / f"running-{key}"
+def _running_marker(root: str, key: str) -> str:
+    """An empty file that exists while a node runs (under the cache's tmp/).
+
+    A file, not a folder: on ext4 under a farm's write load a mkdir and rmdir pair waits on
+    the journal (9.6 ms measured, against 0.05 ms to create and unlink a file), which was
+    most of the dask executor's cost per task."""
+    return os.path.join(root, "tmp", f"running-{key}")
+
+
+def _remove_marker(marker: str) -> None:
+    try:
+        os.unlink(marker)
+    except FileNotFoundError:
+        pass
+    except (IsADirectoryError, PermissionError):  # a folder left by an older kagura
+        shutil.rmtree(marker, ignore_errors=True)
+    except OSError:
+        pass
 
 
 def execute_plan(client, plan: Plan, *, retries: int = 2, on_done=None, on_tick=None, poll: float = 0.05,
@@ -384,7 +399,7 @@ def execute_plan(client, plan: Plan, *, retries: int = 2, on_done=None, on_tick=
 
     def submit(task: Task, suffix: str = ""):
         if root is not None:
-            shutil.rmtree(_running_marker(root, task.desc["key"]), ignore_errors=True)
+            _remove_marker(_running_marker(root, task.desc["key"]))
         fut = client.submit(_execute, task.desc, root, *[futures[d] for d in task.deps],
                             key=f"{task.desc['type']}-{task.key}{suffix}", retries=retries)
         old = futures.get(task.key)
@@ -397,7 +412,7 @@ def execute_plan(client, plan: Plan, *, retries: int = 2, on_done=None, on_tick=
     def bystander(task: Task, exc) -> bool:
         return (isinstance(exc, KilledWorker) and root is not None
                 and resubmits.get(task.key, 0) < BYSTANDER_RESUBMITS
-                and not _running_marker(root, task.desc["key"]).exists())
+                and not os.path.lexists(_running_marker(root, task.desc["key"])))
 
     try:
         for task in plan.tasks.values():

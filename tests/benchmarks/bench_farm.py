@@ -9,7 +9,10 @@
    them) run by the local executor (one thread) and by the dask executor (1 and 2 workers),
    each on a fresh cache; overhead per task = (dask - local) / nodes. Both write the same
    1,000 cache entries, so the difference is what dask adds: submit, schedule, the worker's
-   cache reads of inputs, the result's trip back.
+   cache reads of inputs, the result's trip back. Baseline in the same run, on the same
+   cluster: the graph's shape as bare dask tasks (a number, a sum of two futures), submitted
+   one by one as the executor does; ``overhead_over_bare_dask_per_task_ms_1w`` is what kagura
+   adds beyond dask's own cost per task.
 
     .venv/bin/python tests/benchmarks/bench_farm.py [--instances 16] [--burn 6000000] [--nodes 1000] [--repeat 3] [--json out.json]
 
@@ -114,6 +117,27 @@ def _wide_graph(path: Path, nodes: int):
     path.write_text("\n".join(lines) + "\n")
 
 
+def _bare_one(i):
+    return float(i)
+
+
+def _bare_sum(a, b):
+    return a + b
+
+
+def _bare_dask(client, nodes: int) -> float:
+    """The overhead graph's shape as bare dask tasks (no kagura: no keys, no cache), submitted
+    one by one as the executor submits: dask's own cost per task, the floor."""
+    half = nodes // 2
+    t0 = time.perf_counter()
+    nums = [client.submit(_bare_one, i, pure=False) for i in range(half)]
+    sums = [client.submit(_bare_sum, nums[i], nums[(i + 1) % half], pure=False) for i in range(half)]
+    got = client.gather(sums)
+    dt = time.perf_counter() - t0
+    assert got[0] == 1.0
+    return dt
+
+
 def bench_overhead(tmp: Path, nodes: int) -> dict:
     from kagura.runner.cache import Cache
     from kagura.runner.dask_executor import run_dask
@@ -135,6 +159,8 @@ def bench_overhead(tmp: Path, nodes: int) -> dict:
     for w in (1, 2):
         cluster, client, _ = _cluster(w)
         try:
+            _bare_dask(client, nodes)             # the workers' first tasks: not measured
+            bare_s = _bare_dask(client, nodes)
             cache = Cache(tmp / f"cache-dask{w}")
             t0 = time.perf_counter()
             res = run_dask(graph, cache, scheduler=cluster.scheduler_address)
@@ -151,7 +177,11 @@ def bench_overhead(tmp: Path, nodes: int) -> dict:
         out[f"dask_per_node_ms_{w}w"] = 1000 * dask_s / n
         out[f"dask_vs_local_ratio_{w}w"] = dask_s / local_s
         out[f"dask_cached_rerun_s_{w}w"] = warm_s
+        out[f"bare_dask_s_{w}w"] = bare_s
+        out[f"bare_dask_per_task_ms_{w}w"] = 1000 * bare_s / n
     out["overhead_per_task_ms_1w"] = 1000 * (out["dask_s_1w"] - local_s) / n
+    # what kagura adds per task beyond dask's own cost (issue 17's target: <= 1 ms)
+    out["overhead_over_bare_dask_per_task_ms_1w"] = out["overhead_per_task_ms_1w"] - out["bare_dask_per_task_ms_1w"]
     return out
 
 
@@ -191,7 +221,11 @@ def main(argv=None) -> int:
         label = f"dask ({w} worker{'s' if w > 1 else ''})"
         print(f"  {label:<22}{ov[f'dask_s_{w}w']:>8.2f}{ov[f'dask_per_node_ms_{w}w']:>10.2f}"
               f"{ov[f'dask_vs_local_ratio_{w}w']:>10.2f}{ov[f'dask_cached_rerun_s_{w}w']:>16.2f}")
-    print(f"  dask overhead per task (1 worker - local) / nodes: {ov['overhead_per_task_ms_1w']:.2f} ms")
+    print(f"  {'bare dask tasks, 1 worker':<22}{ov['bare_dask_s_1w']:>8.2f}{ov['bare_dask_per_task_ms_1w']:>10.2f}")
+    print(f"  {'bare dask tasks, 2 workers':<22}{ov['bare_dask_s_2w']:>8.2f}{ov['bare_dask_per_task_ms_2w']:>10.2f}")
+    print(f"  dask overhead per task (1 worker - local) / nodes: {ov['overhead_per_task_ms_1w']:.2f} ms; beyond bare "
+          f"dask's own {ov['bare_dask_per_task_ms_1w']:.2f} ms: {ov['overhead_over_bare_dask_per_task_ms_1w']:.2f} ms "
+          "(target <= 1 ms)")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=1))
         print(f"\nwrote {args.json}")
