@@ -19,12 +19,13 @@ Decisions
 - An inverted mapping (det <= 0: the artist or DT folded a triangle) has no SPD stretch; it is
   blended through its nearest rotation and its absolute singular values, and counted
   (:func:`decompose`'s ``n_inverted``) so a caller can warn.
-- Everything is closed-form and vectorised over triangles, no per-triangle scipy calls (speed
-  matters at 100K vertices): the polar parts from one batched eigh of ``f^T f`` per CT call,
-  and per blended shape only elementwise work: SLERP from the identity in closed form
-  (:func:`slerp_arcs` once), ``expm`` by scaling and squaring on the 6 entries of the
-  symmetric log-stretch (:func:`expm_sym`; a batched eigh is one LAPACK call per 3x3 matrix).
-  tests/mesh/test_speed_equivalence.py holds them to the SVD/eigh forms within 1e-9.
+- Everything is closed-form and vectorised over triangles as rows of numbers (SoA, below), no
+  per-matrix LAPACK call (speed matters at 100K vertices): the polar parts from the closed-form
+  eigendecomposition of ``f^T f`` (:func:`eigh_sym3`) once per CT call (:class:`PolarParts`),
+  and per blended shape only elementwise work: SLERP from the identity in closed form, ``expm``
+  by scaling and squaring on the 6 entries of the symmetric log-stretch (:func:`expm_sym`).
+  tests/mesh/test_speed_equivalence.py and test_sym3.py hold them to the SVD/eigh forms
+  within 1e-9.
 
 Quaternions are (w, x, y, z), real part first, from :mod:`kagura.nodes.core.quat` (the one
 SLERP of the project).
@@ -38,19 +39,235 @@ from kagura.nodes.core import quat
 __all__ = [
     "polar",
     "decompose",
+    "PolarParts",
+    "polar_parts",
     "blend_polar",
-    "slerp_arcs",
+    "blend_polar_soa",
     "expm_sym",
+    "eigh3",
+    "eigh_sym3",
     "blend_linear",
     "count_inverted",
+    "to_soa",
+    "from_soa",
+    "mul3",
+    "inv3",
 ]
+
+# Batched 3x3 work is done on "structure of arrays" (SoA): a batch of N matrices is an array
+# [shape=(3, 3, N)] whose entries are rows of N numbers, a symmetric one its 6 distinct entries
+# [shape=(6, N)] (xx, yy, zz, xy, xz, yz). An elementwise numpy operation on N numbers costs
+# ~1 ns a number, numpy's batched (N, 3, 3) matmul ~80 ns a matrix and a batched LAPACK call
+# (inv, solve, eigh) 1-5 us a matrix (measured, N = 10K-200K), so a 3x3 product (45 row
+# operations) is 4-6x faster as SoA and an inverse or an eigendecomposition 20-100x.
+
+#: a symmetric 3x3 matrix as its 6 entries (xx, yy, zz, xy, xz, yz): _SYM[i, j] is entry (i, j)
+_SYM = np.array([[0, 3, 4], [3, 1, 5], [4, 5, 2]])
+_UPPER = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
+
+
+def to_soa(m):
+    """(..., 3, 3) matrices -> SoA [shape=(3, 3, N)], N the product of the leading axes."""
+    m = np.asarray(m, dtype=np.float64)
+    return np.ascontiguousarray(m.reshape(-1, 3, 3).transpose(1, 2, 0))
+
+
+def from_soa(a, shape=None):
+    """SoA [shape=(3, 3, N)] -> matrices [shape=(N, 3, 3)] (or `shape` + (3, 3))."""
+    out = np.ascontiguousarray(np.moveaxis(a, -1, 0))
+    return out if shape is None else out.reshape(tuple(shape) + (3, 3))
+
+
+def mul3(a, b):
+    """``a @ b`` of SoA matrices [shape=(3, 3, N)] (either may be a symmetric [shape=(6, N)])."""
+    a = a[_SYM] if len(a) == 6 else a
+    b = b[_SYM] if len(b) == 6 else b
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    for i in range(3):
+        for k in range(3):
+            o = out[i, k]
+            np.multiply(a[i, 0], b[0, k], out=o)
+            o += a[i, 1] * b[1, k]
+            o += a[i, 2] * b[2, k]
+    return out
+
+
+def _sym_gram(f):
+    """``f^T f`` of SoA matrices [shape=(3, 3, N)] as its 6 entries [shape=(6, N)]."""
+    return np.stack([f[0, i] * f[0, j] + f[1, i] * f[1, j] + f[2, i] * f[2, j] for i, j in _UPPER])
+
+
+def _sym_from_eig(V, g):
+    """``V diag(g) V^T`` [shape=(6, N)] of SoA eigenvectors [shape=(3, 3, N)] and values [shape=(3, N)]."""
+    return np.stack([V[i, 0] * g[0] * V[j, 0] + V[i, 1] * g[1] * V[j, 1] + V[i, 2] * g[2] * V[j, 2]
+                     for i, j in _UPPER])
+
+
+def _det3_soa(m):
+    return (m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
+            - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+            + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]))
+
+
+def inv3(m):
+    """Inverses of SoA matrices [shape=(3, 3, N)] by the adjugate, and their determinants.
+
+    ``inv(m) = adj(m) / det(m)``: the same as LAPACK's LU inverse to ``cond(m)`` times the
+    rounding (the matrices here are triangle frames and gradients, cond below ~1e3), and ~50x
+    faster on 3x3 matrices. A singular matrix gives inf/nan entries, as a division by zero.
+
+    Returns
+    -------
+    inv : np.ndarray [shape=(3, 3, N)]
+    det : np.ndarray [shape=(N,)]
+    """
+    adj = np.empty_like(m)
+    for i in range(3):
+        for j in range(3):
+            r0, r1 = [k for k in range(3) if k != j]    # rows of the minor of entry (j, i)
+            c0, c1 = [k for k in range(3) if k != i]
+            sign = 1.0 if (i + j) % 2 == 0 else -1.0
+            adj[i, j] = sign * (m[r0, c0] * m[r1, c1] - m[r0, c1] * m[r1, c0])
+    det = m[0, 0] * adj[0, 0] + m[0, 1] * adj[1, 0] + m[0, 2] * adj[2, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return adj * (1.0 / det), det
+
+
+def _cross(a, b):
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+#: residual ``|(A - lambda I) w|`` of the first eigenvector (relative to the matrix's largest
+#: entry) above which :func:`eigh_sym3` hands a matrix to LAPACK; the closed form stays below
+#: ~1e-15 on random, repeated and nearly repeated eigenvalues (tests/mesh/test_sym3.py), so
+#: this is a guard, not a path
+_EIGH_FALLBACK = 1e-12
+
+
+def eigh_sym3(s):
+    """Eigendecomposition of symmetric 3x3 matrices in closed form, vectorised.
+
+    Smith (1961)'s trigonometric solution of the characteristic cubic gives the eigenvalues,
+    of which only the one farthest from the other two is kept (the sign of ``det(B) / 2``
+    says which: it is accurate to rounding, while near a repeated pair the other two lose up
+    to half their digits through the ``arccos``). Its eigenvector is the largest cross product
+    of two rows of ``A - lambda I`` (Kopp 2008; Eberly 2014's robust variant), and the other
+    two come from the 2x2 matrix that ``A`` leaves on the orthogonal complement, by one Jacobi
+    rotation: their eigenvalues ``mean +- hypot`` are accurate whatever the gap, and the three
+    vectors are orthonormal by construction, so ``V diag(g(lambda)) V^T`` is accurate even
+    where the eigenvectors themselves are not unique (repeated eigenvalues). Any matrix whose
+    first eigenvector's residual exceeds 1e-12 of its largest entry, or whose cross products
+    underflow, is redone by ``numpy.linalg.eigh`` (the fallback; no random or degenerate
+    matrix of the tests needs it but the underflowing one).
+
+    Parameters
+    ----------
+    s : np.ndarray [shape=(6, N)], the entries (xx, yy, zz, xy, xz, yz)
+
+    Returns
+    -------
+    lam : np.ndarray [shape=(3, N)], ascending
+    V : np.ndarray [shape=(3, 3, N)], ``V[:, k]`` the unit eigenvector of ``lam[k]``
+    """
+    s = np.asarray(s, dtype=np.float64)
+    N = s.shape[1]
+    c = np.abs(s).max(axis=0)
+    c = np.where(c > 0, c, 1.0)                           # scaled: no overflow or underflow
+    a = s / c
+    q = (a[0] + a[1] + a[2]) / 3.0
+    b = a.copy()
+    b[:3] -= q                                            # B = A - q I
+    p = np.sqrt(((b[:3] ** 2).sum(axis=0) + 2.0 * (b[3:] ** 2).sum(axis=0)) / 6.0)
+    flat = p == 0                                         # A = q I: any basis
+    ps = np.where(flat, 1.0, p)
+    bn = b / ps
+    half_det = 0.5 * (bn[0] * (bn[1] * bn[2] - bn[5] * bn[5]) - bn[3] * (bn[3] * bn[2] - bn[5] * bn[4])
+                      + bn[4] * (bn[3] * bn[5] - bn[1] * bn[4]))
+    phi = np.arccos(np.clip(half_det, -1.0, 1.0)) / 3.0
+    top = half_det >= 0                                   # the largest is the farthest; else the smallest
+    beta = np.where(top, 2.0 * np.cos(phi), 2.0 * np.cos(phi + 2.0 * np.pi / 3.0))
+    mu = p * beta                                         # that eigenvalue of B
+    Bm = b[_SYM]                                          # (3, 3, N)
+    rows = Bm.copy()
+    rows[0, 0] -= mu
+    rows[1, 1] -= mu
+    rows[2, 2] -= mu
+    cands = [_cross(rows[0], rows[1]), _cross(rows[0], rows[2]), _cross(rows[1], rows[2])]
+    norms = np.stack([(x ** 2).sum(axis=0) for x in cands])
+    best = np.argmax(norms, axis=0)
+    w = np.where(best == 0, cands[0], np.where(best == 1, cands[1], cands[2]))
+    wn = np.sqrt(norms.max(axis=0))
+    lost = ~flat & ~(wn > 0)                              # underflow: to LAPACK
+    w = np.where(flat | lost, np.array([[1.0], [0.0], [0.0]]), w / np.where(wn > 0, wn, 1.0))
+    # an orthonormal basis U, W x U of the complement (Eberly's ComputeOrthogonalComplement)
+    big0 = np.abs(w[0]) > np.abs(w[1])
+    l0 = np.sqrt(w[0] ** 2 + w[2] ** 2)
+    l1 = np.sqrt(w[1] ** 2 + w[2] ** 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.where(big0, np.stack([-w[2], np.zeros(N), w[0]]) / l0, np.stack([np.zeros(N), w[2], -w[1]]) / l1)
+    v = _cross(w, u)
+    Bu = np.stack([Bm[i, 0] * u[0] + Bm[i, 1] * u[1] + Bm[i, 2] * u[2] for i in range(3)])
+    Bv = np.stack([Bm[i, 0] * v[0] + Bm[i, 1] * v[1] + Bm[i, 2] * v[2] for i in range(3)])
+    m00, m01, m11 = (u * Bu).sum(axis=0), (u * Bv).sum(axis=0), (v * Bv).sum(axis=0)
+    half = 0.5 * (m00 - m11)
+    r = np.hypot(half, m01)
+    mean = 0.5 * (m00 + m11)
+    theta = 0.5 * np.arctan2(m01, half)                   # the Jacobi rotation of the 2x2 block
+    ct, st = np.cos(theta), np.sin(theta)
+    e_hi = ct * u + st * v                                # eigenvalue mean + r
+    e_lo = ct * v - st * u                                # mean - r
+    lam = np.where(top, np.stack([mean - r, mean + r, mu]), np.stack([mu, mean - r, mean + r])) + q
+    V = np.where(top, np.stack([e_lo, e_hi, w], axis=1), np.stack([w, e_lo, e_hi], axis=1))
+    # the cross product is the one step that can fail (rows nearly parallel after rounding);
+    # given w, the 2x2 block is exact
+    res = np.abs(rows[:, 0] * w[0] + rows[:, 1] * w[1] + rows[:, 2] * w[2]).max(axis=0)
+    lam *= c
+    redo = np.flatnonzero(lost | ~(res <= _EIGH_FALLBACK))
+    if len(redo):
+        l2, V2 = np.linalg.eigh(s[_SYM][:, :, redo].transpose(2, 0, 1))
+        lam[:, redo] = l2.T
+        V[:, :, redo] = V2.transpose(1, 2, 0)
+    return lam, V
+
+
+def eigh3(a):
+    """:func:`eigh_sym3` for matrices [shape=(..., 3, 3)] (the upper triangle is read), shaped
+    as ``numpy.linalg.eigh``'s result: ``lam`` [shape=(..., 3)] ascending, ``V`` [shape=(..., 3, 3)]."""
+    a = np.asarray(a, dtype=np.float64)
+    lead = a.shape[:-2]
+    s = np.stack([a[..., i, j].reshape(-1) for i, j in _UPPER])
+    lam, V = eigh_sym3(s)
+    return lam.T.reshape(lead + (3,)), from_soa(V, lead)
+
+
+#: matrices per block of the closed-form SoA work that runs once over many (the polar parts
+#: of M F mappings): its ~30 rows of 8-byte numbers stay in the cache
+BLOCK = 16384
+
+
+def _polar_soa(f):
+    """Polar parts of SoA matrices [shape=(3, 3, N)]: ``R`` [shape=(3, 3, N)], ``V``, ``sigma``
+    [shape=(3, N)] as in :func:`polar` (from the closed-form eigendecomposition of ``f^T f``),
+    block by block."""
+    N = f.shape[-1]
+    if N > BLOCK:
+        R, V, s = np.empty((3, 3, N)), np.empty((3, 3, N)), np.empty((3, N))
+        for lo in range(0, N, BLOCK):
+            sl = slice(lo, lo + BLOCK)
+            R[:, :, sl], V[:, :, sl], s[:, sl] = _polar_soa(f[:, :, sl])
+        return R, V, s
+    lam, V = eigh_sym3(_sym_gram(f))
+    s = np.sqrt(np.maximum(lam, 0.0))
+    s[0] *= np.where(_det3_soa(f) < 0, -1.0, 1.0)
+    inv_s = np.divide(1.0, s, out=np.zeros_like(s), where=s != 0)
+    return mul3(f, _sym_from_eig(V, inv_s)), V, s
 
 
 def polar(f):
     """Polar decomposition ``f = R S`` of a batch of 3x3 matrices.
 
-    From the symmetric eigen-decomposition ``f^T f = V diag(sigma^2) V^T`` (one batched
-    eigh: 4-5x faster than a batched SVD on 3x3 matrices, measured) and
+    From the symmetric eigendecomposition ``f^T f = V diag(sigma^2) V^T`` (in closed form,
+    :func:`eigh_sym3`: ~20x a batched LAPACK eigh on 3x3 matrices, measured) and
     ``R = f V diag(d / sigma) V^T``, ``d`` flipping the smallest singular value when
     ``det f < 0`` so that ``det R = +1`` (the SVD form ``R = U diag(1, 1, d) V^T``).
 
@@ -66,13 +283,70 @@ def polar(f):
         when ``det f < 0``. ``S = V diag(sigma) V^T``.
     """
     f = np.asarray(f, dtype=np.float64)
-    lam, V = np.linalg.eigh(np.swapaxes(f, -1, -2) @ f)
-    s = np.sqrt(np.maximum(lam, 0.0))
-    d = np.where(_det3(f) < 0, -1.0, 1.0)
-    s[..., 0] *= d
-    inv_s = np.divide(1.0, s, out=np.zeros_like(s), where=s != 0)
-    R = f @ ((V * inv_s[..., None, :]) @ np.swapaxes(V, -1, -2))
-    return R, V, s
+    lead = f.shape[:-2]
+    R, V, s = _polar_soa(to_soa(f))
+    return from_soa(R, lead), from_soa(V, lead), s.T.reshape(lead + (3,))
+
+
+class PolarParts:
+    """What polar blending needs of M mappings of F triangles, as SoA, computed once.
+
+    Attributes
+    ----------
+    quats : np.ndarray [shape=(M, 4, F)], ``q(R_m)`` (w >= 0)
+    log_sym : np.ndarray [shape=(M, 6, F)], ``logm(S_m)``'s 6 entries
+    theta, vec, inv_sin, small : what SLERP from the identity needs whatever the weight
+        (:func:`slerp_arcs`): the arc [shape=(M, F)], ``sign(q_w) q_xyz`` [shape=(M, 3, F)],
+        ``1 / sin(theta)`` (0 where `small`) [shape=(M, F)] and where ``sin(theta) < 1e-6``
+        [shape=(M, F), bool]
+    n_inverted : int, mappings with det <= 0 (see the module docstring)
+    """
+
+    def __init__(self, quats, log_sym, n_inverted=0):
+        self.quats = np.ascontiguousarray(quats)
+        self.log_sym = np.ascontiguousarray(log_sym)
+        self.n_inverted = int(n_inverted)
+        q = self.quats
+        sign = np.where(q[:, 0] < 0.0, -1.0, 1.0)
+        self.theta = np.arccos(np.minimum(np.abs(q[:, 0]), 1.0))
+        s = np.sin(self.theta)
+        self.small = s < quat._SLERP_EPS
+        self.inv_sin = np.where(self.small, 0.0, 1.0 / np.where(self.small, 1.0, s))
+        self.vec = sign[:, None] * q[:, 1:]
+
+    @classmethod
+    def of(cls, quats, log_sym):
+        """From :func:`decompose`'s AoS ``quats`` [shape=(M, F, 4)] and ``log_sym`` [shape=(M, F, 3, 3)]."""
+        q = np.moveaxis(np.asarray(quats, dtype=np.float64), -1, 1)
+        L = np.asarray(log_sym, dtype=np.float64)
+        return cls(q, np.stack([L[:, :, i, j] for i, j in _UPPER], axis=1))
+
+    def take(self, idx):
+        """The parts of the triangles `idx` (a slice: views; indices: copies) only."""
+        out = object.__new__(PolarParts)
+        out.n_inverted = 0
+        for name in ("quats", "log_sym", "theta", "vec", "inv_sin", "small"):
+            a = getattr(self, name)
+            # np.take along the last axis, not a[..., idx]: ~6x faster for an index array (measured)
+            setattr(out, name, a[..., idx] if isinstance(idx, slice) else np.take(a, idx, axis=-1))
+        return out
+
+
+def polar_parts(mappings, *, soa_of=None):
+    """:class:`PolarParts` of M mappings of F triangles [shape=(M, F, 3, 3)], or with `soa_of`
+    = M of SoA mappings [shape=(3, 3, M F)] (example-major)."""
+    m = np.asarray(mappings, dtype=np.float64)
+    if soa_of is None:
+        M, F = m.shape[:2]
+        m = to_soa(m)
+    else:
+        M, F = soa_of, m.shape[-1] // max(soa_of, 1)
+    R, V, s = _polar_soa(m)
+    n_inverted = int((s[0] <= 0).sum())
+    log_sym = _sym_from_eig(V, np.log(np.maximum(np.abs(s), 1e-12)))
+    q = quat.from_matrix(from_soa(R))                      # (M F, 4)
+    return PolarParts(q.reshape(M, F, 4).transpose(0, 2, 1), log_sym.reshape(6, M, F).transpose(1, 0, 2),
+                      n_inverted)
 
 
 def decompose(mappings):
@@ -88,77 +362,89 @@ def decompose(mappings):
     log_sym : np.ndarray [shape=(M, F, 3, 3)], logm(S_m)
     n_inverted : int, mappings with det <= 0 (see the module docstring)
     """
-    R, V, s = polar(mappings)
-    n_inverted = int((s[..., 0] <= 0).sum())
-    logs = np.log(np.maximum(np.abs(s), 1e-12))
-    log_sym = (V * logs[..., None, :]) @ np.swapaxes(V, -1, -2)
-    return quat.from_matrix(R), log_sym, n_inverted
+    parts = polar_parts(mappings)
+    return (np.moveaxis(parts.quats, 1, -1), np.moveaxis(parts.log_sym[:, _SYM], (1, 2), (-2, -1)),
+            parts.n_inverted)
 
 
-def blend_polar(quats, log_sym, weights, *, arcs=None):
-    """Polar blending of mappings (eq. 3.18-3.20).
+def blend_polar(quats, log_sym, weights):
+    """Polar blending of mappings (eq. 3.18-3.20), :func:`blend_polar_soa` on AoS arrays.
 
     Parameters
     ----------
     quats, log_sym : from :func:`decompose` [shape=(M, F, 4)], [shape=(M, F, 3, 3)]
     weights : np.ndarray [shape=(F, M)], each triangle's blending weights
-    arcs : from :func:`slerp_arcs` (of `quats`) or None
-        Computed once when the same mappings are blended for many shapes.
 
     Returns
     -------
     F : np.ndarray [shape=(F, 3, 3)]
     """
+    return from_soa(blend_polar_soa(PolarParts.of(quats, log_sym), weights))
+
+
+def _qmul_soa(a, b):
+    """Hamilton product of SoA quaternions [shape=(4, N)] (``b`` first, as quat.mul)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+
+
+def _qmatrix_soa(q):
+    """Rotation matrices [shape=(3, 3, N)] of SoA unit quaternions [shape=(4, N)] (quat.to_matrix)."""
+    w, x, y, z = q
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+    return np.stack([1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+                     2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+                     2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)]).reshape(3, 3, -1)
+
+
+def blend_polar_soa(parts, weights):
+    """Polar blending of mappings (eq. 3.18-3.20) on SoA arrays.
+
+    ``Rot = prod_m slerp(I, q_m, w_m)`` in the examples' order, ``Sym = expm(sum_m w_m L_m)``,
+    ``F = Rot Sym``; an example that no triangle takes is skipped (``slerp(I, q, 0) = I``).
+
+    Parameters
+    ----------
+    parts : PolarParts of M mappings of F triangles
+    weights : np.ndarray [shape=(F, M)]
+
+    Returns
+    -------
+    F : np.ndarray [shape=(3, 3, F)]
+    """
     w = np.asarray(weights, dtype=np.float64)
-    if arcs is None:
-        arcs = slerp_arcs(quats)
     rot = None
-    for m in range(quats.shape[0]):
+    for m in range(parts.quats.shape[0]):
         if not w[:, m].any():
-            continue                                      # slerp(I, q, 0) = I, exactly
-        step = _slerp_from_identity(quats[m], w[:, m], tuple(a[m] for a in arcs))
-        rot = step if rot is None else quat.mul(rot, step)
-    L = np.einsum("fm,mfij->fij", w, log_sym)
-    sym = expm_sym(0.5 * (L + L.transpose(0, 2, 1)))
-    return sym if rot is None else quat.to_matrix(rot) @ sym
+            continue
+        step = _slerp_soa(parts, m, w[:, m])
+        rot = step if rot is None else _qmul_soa(rot, step)
+    L = w[:, 0] * parts.log_sym[0]
+    for m in range(1, w.shape[1]):
+        L += w[:, m] * parts.log_sym[m]
+    sym = _expm6(L)
+    return sym[_SYM] if rot is None else mul3(_qmatrix_soa(rot), sym)
 
 
-def slerp_arcs(quats):
-    """What ``quat.slerp(identity, q, t)`` needs of ``q`` whatever ``t`` [shape=(..., 4)]:
-    the arc ``theta`` [shape=(...)] (``cos(theta) = |q_w|``), the axis scaled for the vector
-    part ``sign(q_w) q_xyz / sin(theta)`` [shape=(..., 3)], and where ``sin(theta) < 1e-6``
-    (quat.slerp's normalised LERP) [shape=(...), bool]."""
-    q = np.asarray(quats, dtype=np.float64)
-    sign = np.where(q[..., 0] < 0.0, -1.0, 1.0)
-    theta = np.arccos(np.minimum(np.abs(q[..., 0]), 1.0))
-    s = np.sin(theta)
-    small = s < quat._SLERP_EPS
-    return theta, (sign / np.where(small, 1.0, s))[..., None] * q[..., 1:], small
-
-
-def _slerp_from_identity(q, t, arc):
-    """``quat.slerp(identity, q, t)`` [shape=(F, 4)] in closed form,
-    ``(cos(t theta), sin(t theta) / sin(theta) q_xyz)`` (the general SLERP's weight
-    ``sin((1 - t) theta) / sin(theta)`` on the identity reduces to this), `arc` from
-    :func:`slerp_arcs`; where ``sin(theta) < 1e-6`` quat.slerp's normalised LERP, as there."""
-    theta, axis, small = arc
-    tt = t * theta
-    out = np.empty(q.shape)
-    out[..., 0] = np.cos(tt)
-    out[..., 1:] = np.sin(tt)[..., None] * axis
-    if small.any():
-        sign = np.where(q[small, 0] < 0.0, -1.0, 1.0)
-        lerp = (t[small] * sign)[:, None] * q[small]
-        lerp[:, 0] += 1.0 - t[small]
-        out[small] = lerp / np.linalg.norm(lerp, axis=-1, keepdims=True)
+def _slerp_soa(parts, m, t):
+    """``quat.slerp(identity, q_m, t)`` [shape=(4, F)] on SoA: ``(cos(t theta), r q_xyz)`` with
+    ``r = sin(t theta) / sin(theta)`` (:func:`_slerp_from_identity`), and ``r = t`` where
+    ``sin(theta) < 1e-6``: there this and quat.slerp's normalised LERP differ by O(theta^3),
+    below 1e-17 (one vectorised formula, no gather of the near-identity triangles, which are
+    most of an unmoved face)."""
+    tt = t * parts.theta[m]
+    out = np.empty((4, len(t)))
+    np.cos(tt, out=out[0])
+    out[1:] = np.where(parts.small[m], t, np.sin(tt) * parts.inv_sin[m]) * parts.vec[m]
     return out
 
 
-#: Taylor coefficients 1/k! of the matrix exponential, to degree 16 (see :func:`expm_sym`)
-_EXP_COEF = [1.0 / np.prod(np.arange(1, k + 1, dtype=np.float64)) for k in range(17)]
-#: a symmetric 3x3 matrix as its 6 entries (xx, yy, zz, xy, xz, yz): _SYM[i, j] is entry (i, j)
-_SYM = np.array([[0, 3, 4], [3, 1, 5], [4, 5, 2]])
-_UPPER = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
+#: Taylor coefficients 1/k! of the matrix exponential, to degree 8 (see :func:`expm_sym`)
+_EXP_COEF = [1.0 / np.prod(np.arange(1, k + 1, dtype=np.float64)) for k in range(9)]
+#: :func:`expm_sym` scales every matrix to at most this infinity norm
+_EXP_NORM = 1.0 / 16.0
 
 
 def _sym_mul(a, b):
@@ -174,20 +460,33 @@ def _sym_mul(a, b):
 def expm_sym(L):
     """Matrix exponential of a batch of symmetric 3x3 matrices [shape=(F, 3, 3)].
 
-    Scaling and squaring around a degree-16 Taylor polynomial, evaluated Paterson-Stockmeyer
-    style as a polynomial in ``X^4`` (six products), on the 6 distinct entries of each matrix
-    as rows of one array: each matrix is scaled by ``2^-s`` so that its infinity norm is at
-    most 1, where the truncation error is below ``e / 17! < 1e-14`` relative, then squared
-    ``s`` times (most log-stretches of a face need s <= 1). About 4x faster than a batched
-    eigh on 3x3 matrices (whose per-matrix LAPACK call dominates), and equal to
-    ``Q exp(Lambda) Q^T`` to rounding (tests/mesh/test_speed_equivalence.py).
+    Scaling and squaring around a degree-8 Taylor polynomial, evaluated Paterson-Stockmeyer
+    style as ``P0(X) + X^4 (P1(X) + c_8 X^4)`` (four products), on the 6 distinct entries of
+    each matrix as rows of one array: each matrix is scaled by ``2^-s`` so that its infinity
+    norm is at most 1/16, where the truncation error is below ``(1/16)^9 / 9! < 1e-16``
+    relative, then squared ``s`` times. A face's blended log-stretches are small (demo: median
+    norm 1e-3, 5 % above 1/16), so most need no squaring, and this costs 4 products where a
+    degree-16 polynomial at norm 1 needs 6. About 10x faster than a batched eigh on 3x3
+    matrices, and equal to ``Q exp(Lambda) Q^T`` to rounding (tests/mesh/test_speed_equivalence.py).
     """
     L = np.asarray(L, dtype=np.float64)
     if not len(L):
         return L.copy()
-    norm = np.abs(L).sum(axis=-1).max(axis=-1)
-    s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300)))).astype(np.int64)
-    x = np.stack([L[:, i, j] for i, j in _UPPER]) * np.exp2(-s.astype(np.float64))
+    return from_soa(_expm6(np.stack([L[:, i, j] for i, j in _UPPER]))[_SYM])
+
+
+def _expm6(x):
+    """:func:`expm_sym` of symmetric matrices as their 6 entries [shape=(6, F)] -> [shape=(6, F)]."""
+    if not x.shape[1]:
+        return x.copy()
+    norm = np.abs(x[:3])
+    norm[0] += np.abs(x[3]) + np.abs(x[4])
+    norm[1] += np.abs(x[3]) + np.abs(x[5])
+    norm[2] += np.abs(x[4]) + np.abs(x[5])
+    norm = norm.max(axis=0)
+    s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / _EXP_NORM))).astype(np.int64)
+    if s.any():
+        x = x * np.exp2(-s.astype(np.float64))
     c = _EXP_COEF
     x2 = _sym_mul(x, x)
     x3 = _sym_mul(x2, x)
@@ -198,14 +497,12 @@ def expm_sym(L):
         out[:3] += c[4 * j]
         return out
 
-    e = chunk(3) + c[16] * x4
-    for j in (2, 1, 0):                                    # Horner in X^4
-        e = chunk(j) + _sym_mul(x4, e)
+    e = chunk(0) + _sym_mul(x4, chunk(1) + c[8] * x4)
     idx = np.flatnonzero(s > 0)
     for i in range(int(s.max())):
         idx = idx[s[idx] > i]
         e[:, idx] = _sym_mul(e[:, idx], e[:, idx])
-    return e[_SYM].transpose(2, 0, 1)
+    return e
 
 
 def blend_linear(mappings, weights):

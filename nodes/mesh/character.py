@@ -57,8 +57,8 @@ from scipy.optimize import lsq_linear
 
 from kagura.runner.errors import InputError
 
-from .blending import blend_linear, blend_polar, count_inverted, decompose, slerp_arcs
-from .gradient import deformation_gradients, triangle_frames
+from .blending import blend_linear, blend_polar_soa, from_soa, inv3, mul3, polar_parts, to_soa
+from .gradient import triangle_frames_soa
 from .segmentation import region_vertices
 from .solver import GradientSolver, thin_blas
 
@@ -96,7 +96,7 @@ def training_indices(names, training_names, *, where="rig"):
 
 
 def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None, *, ridge=LOCAL_RIDGE,
-                   rest_inverse=None, guard=False):
+                   rest_inverse=None, guard=False, gradients=None):
     """Per-triangle linear individuality map learnt from every example (beyond the seed).
 
     Per triangle ``i``, ridge regression toward the identity,
@@ -124,6 +124,9 @@ def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None,
     ridge : float
     guard : bool
         Fit the map again for every input (:func:`likeness`); False: one map for all inputs.
+    gradients : (np.ndarray [shape=(M, 3, 3, F)], np.ndarray [shape=(M, 3, 3, F)]) or None
+        The rough and artist examples' gradients as SoA (:func:`_example_gradients`) when the
+        caller has them.
 
     Returns
     -------
@@ -138,48 +141,85 @@ def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None,
     rest = np.asarray(rest, dtype=np.float64)
     tri = np.asarray(triangles, dtype=np.int64)
     F = len(tri)
-    eye = np.eye(3)
-    if rest_inverse is None:
-        rest_inverse = np.linalg.inv(triangle_frames(rest, tri))
     rough_examples = np.asarray(rough_examples, dtype=np.float64)
-    D = np.stack([deformation_gradients(rest, rest + r, tri, rest_inverse=rest_inverse)
-                  for r in rough_examples]) - eye
-    E = np.stack([deformation_gradients(rest, rest + a, tri, rest_inverse=rest_inverse)
-                  for a in np.asarray(artist_offsets, dtype=np.float64)]) - eye
-    DD = D @ D.transpose(0, 1, 3, 2)                      # (M, F, 3, 3)
-    RD = (E - D) @ D.transpose(0, 1, 3, 2)
+    # SoA throughout (blending's module notes): D, E [shape=(M, 3, 3, F)]
+    if gradients is None:
+        gradients = _example_gradients(rest, tri, _rest_inverse_soa(rest, tri, rest_inverse), rough_examples,
+                                       artist_offsets)
+    D, E = gradients[0].copy(), gradients[1].copy()
+    for X in (D, E):
+        X[:, [0, 1, 2], [0, 1, 2]] -= 1.0
+    DD = np.stack([_gram_rows(d) for d in D])             # D D^T as 6 entries (M, 6, F)
+    RD = np.stack([mul3(e - d, d.transpose(1, 0, 2)) for d, e in zip(D, E)])   # (E - D) D^T
     G, C = DD.sum(axis=0), RD.sum(axis=0)
-    c = float(np.trace(G, axis1=1, axis2=2).mean())
-    local = {"G": DD, "C": RD, "norms": np.sqrt((D ** 2).sum(axis=(2, 3))),
-             "motion": rough_examples[:, tri].mean(axis=2), "trust": np.zeros(F), "lam": 0.0,
+    c = float((G[0] + G[1] + G[2]).mean())
+    local = {"norms": np.sqrt((D ** 2).sum(axis=(1, 2))), "trust": np.zeros(F), "lam": 0.0,
              "triangles": tri, "guard": bool(guard), "change": np.zeros((F, 3, 3))}
+    if guard:                                             # the per-example statistics the guard refits from
+        local.update(G=from_soa(_sym9(DD.transpose(1, 0, 2).reshape(6, -1))).reshape(len(D), F, 3, 3),
+                     C=np.moveaxis(RD, -1, 1).copy(), motion=rough_examples[:, tri].mean(axis=2))
     if not c > 0:
         return local, np.zeros(0)
-    lam = ridge * c * eye
-    local["lam"] = ridge * c
+    lam = ridge * c
+    local["lam"] = lam
     local["trust"][:] = 1.0
 
     def change(g, cc):                                    # A - I = C (G + lam)^-1, G symmetric
-        return np.linalg.solve(g + lam, cc.transpose(0, 2, 1)).transpose(0, 2, 1)
+        g = g.copy()
+        g[:3] += lam
+        return mul3(cc, inv3(_sym9(g))[0])
 
-    local["change"] = change(G, C)
-    if labels is None or len(D) < 2:
-        return local, np.zeros(0)
-    labels = np.asarray(labels, dtype=np.int64)
-    R = int(labels.max()) + 1
-    num, den, dt_err = np.zeros(R), np.zeros(R), np.zeros(R)
-    for m in range(len(D)):
-        delta = change(G - DD[m], C - RD[m]) @ D[m]       # change over DT, A learnt without m
-        resid = D[m] - E[m]                                # DT's error on example m
-        num += np.bincount(labels, (resid * delta).sum(axis=(1, 2)), minlength=R)
-        den += np.bincount(labels, (delta ** 2).sum(axis=(1, 2)), minlength=R)
-        dt_err += np.bincount(labels, (resid ** 2).sum(axis=(1, 2)), minlength=R)
-    # a region where leaving an example out changes (almost) nothing: no check, full trust
-    checked = den > 1e-6 * np.maximum(dt_err, 1e-300)
-    alpha = np.where(checked, np.clip(-num / np.where(checked, den, 1.0), 0.0, 1.0), 1.0)
-    local["trust"] = alpha[labels]
-    local["change"] *= local["trust"][:, None, None]
+    ch = change(G, C)
+    if labels is not None and len(D) >= 2:
+        labels = np.asarray(labels, dtype=np.int64)
+        R = int(labels.max()) + 1
+        num, den, dt_err = np.zeros(R), np.zeros(R), np.zeros(R)
+        for m in range(len(D)):
+            delta = mul3(change(G - DD[m], C - RD[m]), D[m])   # change over DT, A learnt without m
+            resid = D[m] - E[m]                                # DT's error on example m
+            num += np.bincount(labels, (resid * delta).sum(axis=(0, 1)), minlength=R)
+            den += np.bincount(labels, (delta ** 2).sum(axis=(0, 1)), minlength=R)
+            dt_err += np.bincount(labels, (resid ** 2).sum(axis=(0, 1)), minlength=R)
+        # a region where leaving an example out changes (almost) nothing: no check, full trust
+        checked = den > 1e-6 * np.maximum(dt_err, 1e-300)
+        alpha = np.where(checked, np.clip(-num / np.where(checked, den, 1.0), 0.0, 1.0), 1.0)
+        local["trust"] = alpha[labels]
+        ch *= local["trust"]
+    else:
+        alpha = np.zeros(0)
+    local["change"] = from_soa(ch)
     return local, alpha
+
+
+def _sym9(s6):
+    """A symmetric matrix's 6 entries [shape=(6, N)] as the SoA matrix [shape=(3, 3, N)]."""
+    return s6[np.array([[0, 3, 4], [3, 1, 5], [4, 5, 2]])]
+
+
+def _gram_rows(d):
+    """``d d^T`` of SoA matrices [shape=(3, 3, N)] as its 6 entries [shape=(6, N)]."""
+    return np.stack([d[i, 0] * d[j, 0] + d[i, 1] * d[j, 1] + d[i, 2] * d[j, 2]
+                     for i, j in [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]])
+
+
+def _example_gradients(rest, tri, W, rough_examples, artist_offsets):
+    """The rough and the artist examples' gradients from the rest mesh (eq. 3.5), SoA
+    [shape=(M, 3, 3, F)] each, `W` the rest frames' inverse [shape=(3, 3, F)]."""
+    return tuple(np.stack([_gradients_soa(rest + x, tri, W) for x in np.asarray(X, dtype=np.float64)])
+                 for X in (rough_examples, artist_offsets))
+
+
+def _rest_inverse_soa(rest, tri, rest_inverse=None):
+    """``inv(triangle_frames(rest))`` as SoA [shape=(3, 3, F)], from `rest_inverse` [shape=(F, 3, 3)] if given."""
+    if rest_inverse is not None:
+        return to_soa(rest_inverse)
+    return inv3(triangle_frames_soa(rest, tri))[0]
+
+
+def _gradients_soa(deformed, tri, W):
+    """Deformation gradients ``V' V^-1`` (eq. 3.2) as SoA [shape=(3, 3, F)], ``W`` the rest
+    frames' inverse [shape=(3, 3, F)]."""
+    return mul3(triangle_frames_soa(deformed, tri), W)
 
 
 def likeness(local, gradients, offsets):
@@ -234,6 +274,18 @@ def apply_local(local, gradients, offsets=None):
     return gradients + local["trust"][:, None, None] * (C @ Y)
 
 
+def _apply_local_soa(local, change, J, offsets):
+    """:func:`apply_local` on SoA gradients [shape=(3, 3, F)]; `change` is ``local["change"]``
+    as SoA (converted once per call, not per shape)."""
+    if local is None:
+        return J
+    if local.get("guard") and offsets is not None:
+        return to_soa(apply_local(local, from_soa(J), offsets))
+    X = J.copy()
+    X[[0, 1, 2], [0, 1, 2]] -= 1.0
+    return J + mul3(change, X)
+
+
 def individuality_mappings(rest, triangles, rough, artist, *, rest_inverse=None, local=None):
     """Individuality mapping of every training example and triangle (eq. 3.5-3.10).
 
@@ -254,11 +306,18 @@ def individuality_mappings(rest, triangles, rough, artist, *, rest_inverse=None,
     local : np.ndarray [shape=(F, 3, 3)] or None
         The local individuality map (:func:`local_mappings`) the rough gradients go through first.
     """
-    if rest_inverse is None:
-        rest_inverse = np.linalg.inv(triangle_frames(rest, triangles))
-    s = apply_local(local, deformation_gradients(rest, rough, triangles, rest_inverse=rest_inverse))
-    t = deformation_gradients(rest, artist, triangles, rest_inverse=rest_inverse)
-    return t @ np.linalg.inv(s), s
+    tri = np.asarray(triangles, dtype=np.int64)
+    rest = np.asarray(rest, dtype=np.float64)
+    f, s = _mappings_soa(*_example_gradients(rest, tri, _rest_inverse_soa(rest, tri, rest_inverse),
+                                             np.asarray(rough) - rest, np.asarray(artist) - rest), local)
+    return np.moveaxis(f, -1, 1).copy(), np.moveaxis(s, -1, 1).copy()
+
+
+def _mappings_soa(rough_gradients, artist_gradients, local):
+    """:func:`individuality_mappings` on SoA gradients [shape=(M, 3, 3, F)]: ``f``, ``s`` [shape=(M, 3, 3, F)]."""
+    change = None if local is None else to_soa(local["change"])
+    s = np.stack([_apply_local_soa(local, change, J, None) for J in rough_gradients])
+    return np.stack([mul3(tm, inv3(sm)[0]) for tm, sm in zip(artist_gradients, s)]), s
 
 
 def region_weights(input_offsets, example_offsets, members, *, ridge=1e-4, bounds=(0.0, 1.0),
@@ -370,22 +429,30 @@ def _box_qp(G, c, lo, hi):
     R, K, M = c.shape
     best = np.full((R, K), np.inf)
     out = np.zeros((R, K, M))
-    for pattern in itertools.product((0, 1, 2), repeat=M):   # 0 free, 1 at lo, 2 at hi
-        p = np.array(pattern)
-        free, fixed = np.flatnonzero(p == 0), np.flatnonzero(p != 0)
-        w = np.empty((R, K, M))
-        w[:, :, fixed] = np.where(p[fixed] == 1, lo, hi)
-        if len(free):
-            rhs = c[:, :, free] - np.einsum("rij,rkj->rki", G[:, free][:, :, fixed], w[:, :, fixed])
-            w[:, :, free] = np.einsum("rij,rkj->rki", np.linalg.inv(G[:, free][:, :, free]), rhs)
-            span = max(hi - lo, 1.0)
-            ok = ((w[:, :, free] >= lo - 1e-12 * span) & (w[:, :, free] <= hi + 1e-12 * span)).all(axis=-1)
-        else:
-            ok = np.ones((R, K), dtype=bool)
-        obj = 0.5 * np.einsum("rki,rij,rkj->rk", w, G, w) - (c * w).sum(axis=-1)
-        take = ok & (obj < best)
-        best[take] = obj[take]
-        out[take] = w[take]
+    span = max(hi - lo, 1.0)
+    # by free set (2^M of them), every lo/hi assignment of the fixed weights at once: one
+    # inverse of the free block per free set, not per pattern
+    for n_free in range(M, -1, -1):
+        for free in itertools.combinations(range(M), n_free):
+            free = list(free)
+            fixed = [m for m in range(M) if m not in free]
+            vals = np.array(list(itertools.product((lo, hi), repeat=len(fixed))), dtype=np.float64)
+            n = len(vals)                                      # (n, |fixed|)
+            w = np.empty((n, R, K, M))
+            w[:, :, :, fixed] = vals[:, None, None, :]
+            if free:
+                rhs = c[None][:, :, :, free] - np.einsum("rij,nj->nri", G[:, free][:, :, fixed], vals)[:, :, None, :]
+                w[:, :, :, free] = np.einsum("rij,nrkj->nrki", np.linalg.inv(G[:, free][:, :, free]), rhs)
+                ok = ((w[..., free] >= lo - 1e-12 * span) & (w[..., free] <= hi + 1e-12 * span)).all(axis=-1)
+            else:
+                ok = np.ones((n, R, K), dtype=bool)
+            obj = 0.5 * np.einsum("nrki,rij,nrkj->nrk", w, G, w) - (c[None] * w).sum(axis=-1)
+            obj = np.where(ok, obj, np.inf)
+            i = np.argmin(obj, axis=0)                         # the best assignment of this free set
+            o = np.take_along_axis(obj, i[None], axis=0)[0]
+            take = o < best
+            best[take] = o[take]
+            out[take] = np.take_along_axis(w, i[None, :, :, None], axis=0)[0][take]
     return np.clip(out, lo, hi)
 
 
@@ -397,8 +464,8 @@ def blend_mappings(mappings, weights, *, blend="polar", decomposed=None):
     mappings : np.ndarray [shape=(M, F, 3, 3)]
     weights : np.ndarray [shape=(F, M)]
     blend : {"polar", "linear"}
-    decomposed : (quats, log_sym, n_inverted) from :func:`~kagura.nodes.mesh.blending.decompose`,
-        optionally followed by the quats' :func:`~kagura.nodes.mesh.blending.slerp_arcs`
+    decomposed : :class:`~kagura.nodes.mesh.blending.PolarParts` of `mappings`, or None
+        Computed once when the same mappings are blended for many shapes.
 
     Returns
     -------
@@ -408,14 +475,14 @@ def blend_mappings(mappings, weights, *, blend="polar", decomposed=None):
         return blend_linear(mappings, weights)
     if blend != "polar":
         raise InputError(f"blend must be 'polar' or 'linear', got {blend!r}")
-    dec = decomposed if decomposed is not None else decompose(mappings)
-    return blend_polar(dec[0], dec[1], weights, arcs=dec[3] if len(dec) > 3 else None)
+    parts = decomposed if decomposed is not None else polar_parts(mappings)
+    return from_soa(blend_polar_soa(parts, weights))
 
 
 def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, *, blend, ridge,
            confidence, weights, local, guard=False):
-    """What every blended mapping needs: the learnt mappings (eq. 3.10), their polar parts and
-    the region weights (eq. 3.16-3.17), after checking the shapes of the arrays."""
+    """What every blended mapping needs: the learnt mappings (eq. 3.10) [shape=(M, 3, 3, F)], SoA,
+    their polar parts and the region weights (eq. 3.16-3.17), after checking the arrays' shapes."""
     rest = np.asarray(rest, dtype=np.float64)
     tri = np.asarray(triangles, dtype=np.int64)
     rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
@@ -432,14 +499,11 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
     if labels.shape != (len(tri),):
         raise InputError(f"regions label {labels.shape[0] if labels.ndim else 0} triangles but the "
                          f"target has {len(tri)}")
-    rest_inv = np.linalg.inv(triangle_frames(rest, tri))
-    A = local_mappings(rest, tri, rough_ex, artist_offsets, labels, rest_inverse=rest_inv,
-                       guard=guard)[0] if local else None
-    f, _ = individuality_mappings(rest, tri, rest + rough_ex, rest + artist_offsets, rest_inverse=rest_inv,
-                                  local=A)
-    dec = decompose(f) if blend == "polar" else None
-    if dec is not None:                                   # the SLERP arcs, once for every shape
-        dec = dec + (slerp_arcs(dec[0]),)
+    W = _rest_inverse_soa(rest, tri)
+    grads = _example_gradients(rest, tri, W, rough_ex, artist_offsets)
+    A = local_mappings(rest, tri, rough_ex, artist_offsets, labels, guard=guard, gradients=grads)[0] if local else None
+    f, _ = _mappings_soa(*grads, A)
+    parts = _polar_parts_soa(f) if blend == "polar" else None
     members = region_vertices(labels, tri, len(rest))
     R = len(members)
     if weights is None:
@@ -460,29 +524,56 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
             weights[k, :, example_of[k]] = 1.0
     if weights.shape != (K, R, M):
         raise InputError(f"blending weights have shape {weights.shape}, expected {(K, R, M)}")
-    return f, dec, weights, labels, A, example_of, rest_inv
+    return f, parts, weights, labels, A, example_of, W
 
 
-def _blend_one(f, dec, triangle_weights, blend):
+def _polar_parts_soa(f):
+    """:class:`PolarParts` of SoA mappings [shape=(M, 3, 3, F)]."""
+    M, F = f.shape[0], f.shape[-1]
+    return polar_parts(f.transpose(1, 2, 0, 3).reshape(3, 3, M * F), soa_of=M)
+
+
+def _n_inverted(f):
+    """Mappings with det <= 0 among SoA matrices [shape=(..., 3, 3, N)]."""
+    f = np.moveaxis(f, (-3, -2), (0, 1))
+    det = (f[0, 0] * (f[1, 1] * f[2, 2] - f[1, 2] * f[2, 1]) - f[0, 1] * (f[1, 0] * f[2, 2] - f[1, 2] * f[2, 0])
+           + f[0, 2] * (f[1, 0] * f[2, 1] - f[1, 1] * f[2, 0]))
+    return int((det <= 0).sum())
+
+
+def _blend_one(f, parts, triangle_weights, blend):
     """Blended mapping of the triangles whose region takes something from the examples.
 
     Triangles whose region has all weights (near) zero keep the identity mapping, i.e. plain
     DT; only the others are blended (for a local expression, most keep the identity).
 
+    Parameters
+    ----------
+    f : np.ndarray [shape=(M, 3, 3, F)], the learnt mappings (SoA)
+    parts : PolarParts of `f`, or None (linear blending)
+
     Returns
     -------
     active : np.ndarray [shape=(n,), int64], the blended triangles
-    F : np.ndarray [shape=(n, 3, 3)], their mappings
+    F : np.ndarray [shape=(3, 3, n)], their mappings (SoA)
     """
     on = (triangle_weights > _WEIGHT_EPS).any(axis=1)
     if on.all():
-        return np.arange(len(on)), blend_mappings(f, triangle_weights, blend=blend, decomposed=dec)
-    act = np.flatnonzero(on)
-    if not len(act):
-        return act, np.zeros((0, 3, 3))
-    sub = None if dec is None else (dec[0][:, act], dec[1][:, act], 0, tuple(a[:, act] for a in dec[3]))
-    return act, blend_mappings(None if dec is not None else f[:, act], triangle_weights[act], blend=blend,
-                               decomposed=sub)
+        act, w = np.arange(len(on)), triangle_weights
+    else:
+        act = np.flatnonzero(on)
+        if not len(act):
+            return act, np.zeros((3, 3, 0))
+        w = triangle_weights[act]
+        f = np.take(f, act, axis=-1) if parts is None else None
+        parts = None if parts is None else parts.take(act)
+    if parts is not None:
+        return act, blend_polar_soa(parts, w)
+    out = np.zeros(f.shape[1:])                           # linear: I + sum_m w_m (f_m - I)
+    for m in range(len(f)):
+        out += w[:, m] * f[m]
+    out[[0, 1, 2], [0, 1, 2]] += 1.0 - w.sum(axis=1)
+    return act, out
 
 
 def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, *,
@@ -534,17 +625,17 @@ def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offs
         ``local`` [shape=(F, 3, 3)] or None (the local map, which :func:`solve_blended` needs),
         ``example_of`` [shape=(K,)] (the training example each blendshape is, or -1).
     """
-    f, dec, weights, labels, A, example_of, _ = _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels,
-                                        blend=blend, ridge=ridge, confidence=confidence, weights=weights,
-                                        local=local, guard=guard)
+    f, parts, weights, labels, A, example_of, _ = _learn(
+        rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, blend=blend, ridge=ridge,
+        confidence=confidence, weights=weights, local=local, guard=guard)
     K = len(weights)
     acts, maps = [], []
     inverted = np.zeros(K, dtype=np.int64)
     for k in range(K):
-        act, Fa = _blend_one(f, dec, weights[k][labels], blend)
-        inverted[k] = count_inverted(Fa)
+        act, Fa = _blend_one(f, parts, weights[k][labels], blend)
+        inverted[k] = _n_inverted(Fa)
         acts.append(act)
-        maps.append(Fa)
+        maps.append(from_soa(Fa))
         if on_progress is not None:
             on_progress(k + 1)
     starts = np.zeros(K + 1, dtype=np.int64)
@@ -552,7 +643,7 @@ def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offs
     active = np.concatenate(acts).astype(np.int64) if K else np.zeros(0, np.int64)
     mappings = np.concatenate(maps) if K else np.zeros((0, 3, 3))
     return active, mappings, starts, {"weights": weights, "inverted_mappings": inverted,
-                                      "inverted_examples": count_inverted(f), "local": A,
+                                      "inverted_examples": _n_inverted(f), "local": A,
                                       "example_of": example_of}
 
 
@@ -581,27 +672,36 @@ def solve_blended(solver, rough_offsets, blended, *, local=None, examples=None, 
     -------
     offsets : np.ndarray [shape=(K, V, 3)], refined blendshapes as offsets from the rest mesh
     """
+    blended = ((act, to_soa(Fa)) for act, Fa in blended)
+    return _solve_all(solver, rough_offsets, blended, local=local, examples=examples, example_of=example_of,
+                      on_progress=on_progress,
+                      W=None if rest_inverse is None else to_soa(rest_inverse))
+
+
+def _solve_all(solver, rough_offsets, blended, *, local, examples, example_of, on_progress, W=None):
+    """:func:`solve_blended` of SoA mappings ``(active, F [shape=(3, 3, n_k)])``, `W` the rest
+    frames' inverse as SoA or None."""
     if not isinstance(solver, GradientSolver):
         raise TypeError("solver must be a GradientSolver factorised on the target")
     rest, tri = solver.rest, solver.triangles
     rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
-    if rest_inverse is None:
-        rest_inverse = np.linalg.inv(triangle_frames(rest, tri))
+    if W is None:
+        W = _rest_inverse_soa(rest, tri)
+    change = None if local is None else to_soa(local["change"])
     out = np.empty_like(rough_offsets)
     n = 0
     for k, (act, Fa) in enumerate(blended):
         n = k + 1
         if k >= len(rough_offsets):
             raise InputError(f"more sets of blended mappings than the {len(rough_offsets)} rough blendshapes")
-        J = deformation_gradients(rest, rest + rough_offsets[k], tri, rest_inverse=rest_inverse)
-        J = apply_local(local, J, rough_offsets[k])
+        J = _apply_local_soa(local, change, _gradients_soa(rest + rough_offsets[k], tri, W), rough_offsets[k])
         if len(act) == len(tri):
-            J = Fa @ J
+            J = mul3(Fa, J)
         elif len(act):
-            J[act] = Fa @ J[act]
+            J[:, :, act] = mul3(Fa, J[:, :, act])
         # one solve per shape: SuperLU's solve with 3K right-hand sides is no faster than K
         # solves with 3 (measured), and K right-hand sides of a 100K-vertex face are 125 MB
-        out[k] = solver.solve(J) - rest
+        out[k] = solver.solve_soa(J) - rest
         if example_of is not None and example_of[k] >= 0:
             out[k] = examples[example_of[k]]
         if on_progress is not None:
@@ -638,17 +738,65 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
     """
     if not isinstance(solver, GradientSolver):
         raise TypeError("solver must be a GradientSolver factorised on the target")
-    f, dec, weights, labels, A, example_of, rest_inv = _learn(solver.rest, solver.triangles, rough_offsets, rough_examples,
-                                        artist_offsets, labels, blend=blend, ridge=ridge, confidence=confidence,
-                                        weights=weights, local=local, guard=guard)
+    f, parts, weights, labels, A, example_of, W = _learn(
+        solver.rest, solver.triangles, rough_offsets, rough_examples, artist_offsets, labels, blend=blend,
+        ridge=ridge, confidence=confidence, weights=weights, local=local, guard=guard)
+    rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
+    artist_offsets = np.asarray(artist_offsets, dtype=np.float64)
+    change = None if A is None else to_soa(A["change"])
     inverted = np.zeros(len(weights), dtype=np.int64)
+    out = np.empty_like(rough_offsets)
+    for k in range(len(weights)):
+        G, inverted[k] = _shape_gradients(solver.rest, solver.triangles, W, A, change, f, parts,
+                                          weights[k][labels], rough_offsets[k], blend)
+        # one solve per shape: SuperLU's solve with 3K right-hand sides is no faster than K
+        # solves with 3 (measured), and K right-hand sides of a 100K-vertex face are 125 MB
+        out[k] = artist_offsets[example_of[k]] if example_of[k] >= 0 else solver.solve_soa(G) - solver.rest
+        if on_progress is not None:
+            on_progress(k + 1)
+    return out, {"weights": weights, "inverted_mappings": inverted, "inverted_examples": _n_inverted(f)}
 
-    def each():
-        for k in range(len(weights)):
-            act, Fa = _blend_one(f, dec, weights[k][labels], blend)
-            inverted[k] = count_inverted(Fa)
-            yield act, Fa
 
-    out = solve_blended(solver, rough_offsets, each(), local=A, examples=np.asarray(artist_offsets, dtype=np.float64),
-                        example_of=example_of, on_progress=on_progress, rest_inverse=rest_inv)
-    return out, {"weights": weights, "inverted_mappings": inverted, "inverted_examples": count_inverted(f)}
+#: triangles per block of :func:`_shape_gradients`: its ~20 SoA rows of 8-byte numbers stay in
+#: the cache (a 100K-vertex face's 190K triangles are 1.5 MB a row)
+_BLOCK = 16384
+
+
+def _shape_gradients(rest, tri, W, local, change, f, parts, triangle_weights, offsets, blend):
+    """One shape's target gradients ``F_i (I + A_i (J_i - I))`` (eq. 3.21) [shape=(3, 3, F)], SoA,
+    and how many of its blended mappings invert a triangle, computed block by block.
+
+    Parameters
+    ----------
+    W : np.ndarray [shape=(3, 3, F)], the rest frames' inverse
+    local, change : the local map (:func:`local_mappings`) and its ``change`` as SoA, or None
+    f, parts : from :func:`_learn`
+    triangle_weights : np.ndarray [shape=(F, M)]
+    offsets : np.ndarray [shape=(V, 3)], the rough shape
+    """
+    F = len(tri)
+    x = np.ascontiguousarray((rest + offsets).T)
+    whole = None
+    if local is not None and local.get("guard"):         # the per-input refit takes the whole shape
+        whole = _apply_local_soa(local, change, _gradients_soa(rest + offsets, tri, W), offsets)
+    G = np.empty((3, 3, F))
+    n_inv = 0
+    for lo in range(0, F, _BLOCK):
+        sl = slice(lo, min(lo + _BLOCK, F))
+        if whole is not None:
+            J = whole[:, :, sl]
+        else:
+            J = mul3(triangle_frames_soa(x, tri[sl], points_soa=True), W[:, :, sl])
+            if change is not None:
+                X = J.copy()
+                X[[0, 1, 2], [0, 1, 2]] -= 1.0
+                J += mul3(change[:, :, sl], X)
+        act, Fa = _blend_one(f[..., sl], None if parts is None else parts.take(sl), triangle_weights[sl], blend)
+        if parts is None:                                 # polar: det(Rot Sym) = exp(tr L) > 0, never inverted
+            n_inv += _n_inverted(Fa)
+        if len(act) == J.shape[-1]:
+            J = mul3(Fa, J)
+        elif len(act):
+            J[:, :, act] = mul3(Fa, np.take(J, act, axis=-1))
+        G[:, :, sl] = J
+    return G, n_inv

@@ -26,6 +26,7 @@ __all__ = [
     "triangle_normals",
     "triangle_areas",
     "triangle_frames",
+    "triangle_frames_soa",
     "deformation_gradients",
     "tangent_projectors",
     "gradient_operator",
@@ -101,6 +102,36 @@ def triangle_frames(points, triangles):
     length = np.sqrt(np.linalg.norm(n, axis=1, keepdims=True))
     e3 = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
     return np.stack([e1, e2, e3], axis=2)
+
+
+def triangle_frames_soa(points, triangles, *, points_soa=False):
+    """:func:`triangle_frames` as SoA [shape=(3, 3, F)]: ``frames[i, c, j]`` is component i of
+    column c of triangle j's frame (batched 3x3 work is ~5x faster on rows of F numbers, see
+    :mod:`~kagura.nodes.mesh.blending`).
+
+    Parameters
+    ----------
+    points : np.ndarray [shape=(V, 3)]
+    triangles : np.ndarray [shape=(F, 3), int]
+    points_soa : bool
+        `points` given as SoA [shape=(3, V)] (a caller taking the frames of a few blocks of
+        triangles transposes once).
+    """
+    p = np.asarray(points, dtype=np.float64) if points_soa else np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
+    t = np.asarray(triangles).T
+    # take, not p[:, t[0]]: numpy's fancy indexing along the last axis is ~6x slower (measured)
+    p0 = p.take(t[0], axis=1)
+    e1 = p.take(t[1], axis=1) - p0
+    e2 = p.take(t[2], axis=1) - p0
+    out = np.empty((3, 3, t.shape[1]))
+    out[:, 0], out[:, 1] = e1, e2
+    n = out[:, 2]
+    n[0] = e1[1] * e2[2] - e1[2] * e2[1]
+    n[1] = e1[2] * e2[0] - e1[0] * e2[2]
+    n[2] = e1[0] * e2[1] - e1[1] * e2[0]
+    length = np.sqrt(np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]))
+    np.divide(n, length, out=n, where=length > 0)
+    return out
 
 
 def deformation_gradients(rest, deformed, triangles, *, rest_inverse=None):

@@ -151,6 +151,13 @@ class GradientSolver:
         self._At_free = self._A_free.T.tocsr()
         self._solve, self.backend = factorize(self._At_free @ self._A_free)
         self.projectors = tangent_projectors(self.rest, self.triangles)
+        # A^T with its columns in component-major order (column i F + j is A's row 3 j + i):
+        # then the right-hand side of SoA gradients [shape=(3, 3, F)] is a reshape, no copy
+        F = len(self.triangles)
+        order = (3 * np.arange(F)[None, :] + np.arange(3)[:, None]).ravel()
+        self._At_free_cm = self._At_free[:, order].tocsr()
+        self._AtA_pin = (self._At_free @ self._A_pin).tocsr()
+        self._pin_rhs = self._AtA_pin @ self.rest[self.pins] if len(self.pins) else None
 
     @property
     def n_triangles(self) -> int:
@@ -176,6 +183,7 @@ class GradientSolver:
         Parameters
         ----------
         gradients : np.ndarray [shape=(F, 3, 3)]
+            Wanted deformation gradient of every triangle.
         pin_positions : np.ndarray [shape=(P, 3)] or None
             Positions of :attr:`pins`; None keeps them at rest.
 
@@ -183,11 +191,33 @@ class GradientSolver:
         -------
         points : np.ndarray [shape=(V, 3)]
         """
-        B = self.rhs(gradients)
-        x_pin = self.rest[self.pins] if pin_positions is None else np.asarray(pin_positions, dtype=np.float64)
-        if len(self.pins):
-            B = B - self._A_pin @ x_pin
+        g = np.asarray(gradients, dtype=np.float64)
+        if g.shape != (self.n_triangles, 3, 3):
+            raise InputError(f"expected gradients of shape ({self.n_triangles}, 3, 3), got {g.shape}")
+        return self.solve_soa(np.ascontiguousarray(g.transpose(1, 2, 0)), pin_positions=pin_positions)
+
+    def solve_soa(self, gradients, *, pin_positions=None):
+        """:meth:`solve` of gradients as SoA [shape=(3, 3, F)] (``gradients[:, :, j]`` is triangle j's).
+
+        The normal equations' right-hand side is ``A_free^T (B - A_pin x_pin)`` with
+        ``B_j = P_j G_j^T`` (:meth:`rhs`); the projector drops out of it exactly
+        (``A_j^T = D_j^T pinv(E_j)`` and ``pinv(E_j) P_j = pinv(E_j)``: the rows of ``pinv(E_j)``
+        lie in the triangle's plane), so ``G_j^T`` is used as it is, and the pins' term at rest
+        is computed once.
+        """
+        g = np.asarray(gradients, dtype=np.float64)
+        if g.shape != (3, 3, self.n_triangles):
+            raise InputError(f"expected SoA gradients of shape (3, 3, {self.n_triangles}), got {g.shape}")
+        b = self._At_free_cm @ g.reshape(3, -1).T
+        if pin_positions is None:
+            x_pin = self.rest[self.pins]
+            if self._pin_rhs is not None:
+                b -= self._pin_rhs
+        else:
+            x_pin = np.asarray(pin_positions, dtype=np.float64)
+            if len(self.pins):
+                b -= self._AtA_pin @ x_pin
         out = np.empty_like(self.rest)
         out[self.pins] = x_pin
-        out[self.free] = self._solve(self._At_free @ B)
+        out[self.free] = self._solve(b)
         return out

@@ -15,6 +15,7 @@ Measures on the demo assets (kagura.nodes.mesh.demo):
   topologies; the worst held-out shape's CT/DT; the training examples' largest error.
 
     python tests/benchmarks/bench_character_transfer.py [--json out.json] [--repeat 3]
+        [--skip-100k] [--skip-real-face] [--only-real-face]
 
 Timings depend on the machine's load (other processes share its cores): say so when quoting.
 """
@@ -116,7 +117,7 @@ def bench_5k(repeat):
         "vertices_5k": V, "triangles_5k": len(tt), "blendshapes_5k": K, "unmatched_share_5k": unmatched, "unmatched_share_5k_filled": unmatched_share(pairs, len(tt)),
         "backend_5k": solver.backend,
         "factorize_s_5k": min(fact), "dt_per_blendshape_s_5k": min(dt_t), "ct_per_blendshape_s_5k": min(ct_t),
-        "ct_over_dt_per_blendshape_ratio_5k": min(ct_t) / min(dt_t),
+        "ct_over_dt_per_blendshape_ratio_5k": min(ct_t) / min(dt_t), "ct_over_dt_time_ratio_5k": min(ct_t) / min(dt_t),
         "refactorize_per_blendshape_s_5k": refac, "refactorize_over_factorized_dt_ratio_5k": refac / min(dt_t),
         "seed_per_blendshape_s": 13.0, "seed_over_kagura_ct_ratio_5k": 13.0 / (min(dt_t) + min(ct_t)),
     }
@@ -224,6 +225,7 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3, help="repeats of the 5K timings (the best is kept)")
     ap.add_argument("--skip-100k", action="store_true", help="only the 5K-vertex part")
     ap.add_argument("--only-real-face", action="store_true", help="only the real-face part")
+    ap.add_argument("--skip-real-face", action="store_true", help="no real-face part (the speed figures only)")
     ap.add_argument("--guard", action="store_true", help="real face: fit the local map per input (likeness guard)")
     args = ap.parse_args(argv)
     res = {}
@@ -232,7 +234,9 @@ def main(argv=None):
         res["peak_rss_mb_5k"] = peak_rss_mb()
         if not args.skip_100k:
             res.update(bench_100k())
-    if real_face.available():
+    if args.skip_real_face:
+        pass
+    elif real_face.available():
         res.update(bench_real_face(on_case=lambda r: print("  " + ", ".join(
             f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items())), guard=args.guard)[0])
     else:

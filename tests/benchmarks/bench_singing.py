@@ -6,10 +6,15 @@ Measures, in one run on this machine:
   same song as the baseline, given as a ratio; song information estimated from the audio
   (beat tracking, YIN), first call (numba JIT) and warm;
 - training with the seed's hyper-parameters (3 x 64 LSTM, look-back 20, batch 200,
-  200 epochs, Adam) on that song; the seed took 13 min 21 s on a GTX 1080 Ti;
-- offline inference over the whole song (warm), as a real-time factor;
-- the streaming predictor fed one frame of audio at a time: time per frame (median, 99th
-  percentile) against the frame period, and its latency in frames;
+  200 epochs, Adam) on that song (``train_s``, the baseline); the seed took 13 min 21 s on a
+  GTX 1080 Ti;
+- the two network modes (windowed, the seed's look-back windows; stateful, truncated BPTT
+  over the take) trained by held-out error (early stopping on the last 20 %, at most
+  --epochs): seconds, epochs and the best held-out MSE of each, stateful / windowed ratios;
+- for each mode's model: offline inference over the whole song (warm), whole and the network
+  stage alone, as real-time factors; the streaming predictor fed one frame of audio at a
+  time: time per frame (median, 99th percentile) against the frame period, the network's
+  share, and its latency in frames; the unsuffixed keys are the default mode's;
 - with ../shared (real voices): the pitch tracker's raw pitch accuracy on vocadito_1 against
   its reference f0 (mir_eval, 50 cents) and its time per 3-minute song (warm), and the
   real-voice evaluation (:func:`kagura.nodes.face.evaluate.evaluate_real_voice`): vocadito_1,
@@ -153,8 +158,7 @@ def synthetic_figures(args) -> dict:
     from kagura.nodes.audio.song import song_features
     t_import = time.perf_counter() - t0
 
-    from kagura.nodes.face.singing import (SingingTake, StreamingSingingPredictor, predict_singing,
-                                           train_singing)
+    from kagura.nodes.face.singing import SingingTake, train_singing
     from kagura.nodes.face.synthetic import make_take
 
     gen0 = time.perf_counter()
@@ -196,27 +200,10 @@ def synthetic_figures(args) -> dict:
     lib_warm = statistics.median(_time(librosa_baseline) for _ in range(5))
 
     t0 = time.perf_counter()
-    model = train_singing([take], epochs=args.epochs, threads=args.threads, recipe="seed")  # the seed's fixed epochs
+    model = train_singing([take], epochs=args.epochs, threads=args.threads, recipe="seed",  # the seed's fixed epochs
+                          mode="windowed")
     train_s = time.perf_counter() - t0
-
-    predict_singing(model, take.audio[: 5 * take.sr], take.sr, take.song, threads=args.threads)  # warm-up
-    infer = statistics.median(_time(lambda: predict_singing(model, take.audio, take.sr, take.song,
-                                                            threads=args.threads)) for _ in range(3))
-
-    stream = StreamingSingingPredictor(model, take.song, threads=1)
-    hop = int(round(take.sr / fps))
-    per_frame = []
-    emitted = 0
-    for i in range(0, min(len(take.audio), 60 * take.sr), hop):
-        t0 = time.perf_counter()
-        _, frames = stream.push(take.audio[i:i + hop])
-        dt = time.perf_counter() - t0
-        if len(frames):
-            per_frame.append(dt / len(frames))
-            emitted += len(frames)
-    per_frame = np.array(per_frame[fps.__int__():])  # the first second warms torch up
-
-    return {
+    out = {
         "song_s": round(song_s, 2), "frames": n, "fps": fps, "threads": args.threads, "generate_song_s": round(gen_s, 2),
         "features_first_call_s": round(first, 3), "features_warm_s_3min": round(warm, 4),
         "librosa_mfcc_delta_first_call_s": round(lib_first, 3), "librosa_mfcc_delta_warm_s_3min": round(lib_warm, 4),
@@ -226,12 +213,81 @@ def synthetic_figures(args) -> dict:
         "train_s_per_epoch": round(train_s / args.epochs, 3),
         "train_vs_seed_gtx1080ti_801s_ratio": round(801.0 / train_s, 2),
         "train_final_loss": round(model["config"]["train"]["final_loss"], 5),
-        "infer_offline_s_3min": round(infer, 3), "infer_realtime_factor": round(song_s / infer, 1),
-        "stream_ms_per_frame_median": round(1e3 * float(np.median(per_frame)), 3),
-        "stream_ms_per_frame_p99": round(1e3 * float(np.percentile(per_frame, 99)), 3),
-        "stream_frame_period_ms": round(1e3 / fps, 2),
-        "stream_latency_frames": stream.latency_frames, "stream_latency_ms": round(1e3 * stream.latency_s, 1),
     }
+    # the two network modes by held-out error (early stopping on the last 20 %, at most
+    # --epochs epochs), then each model's offline pass and stream
+    from kagura.nodes.face.singing import LSTM_MODE
+
+    models = {}
+    for mode in ("windowed", "stateful"):
+        t0 = time.perf_counter()
+        models[mode] = m = train_singing([take], epochs=args.epochs, threads=args.threads, mode=mode)
+        tr = m["config"]["train"]
+        out.update({f"train_{mode}_held_out_s": round(time.perf_counter() - t0, 1),
+                    f"train_{mode}_held_out_network_s": round(tr["seconds"], 1),
+                    f"train_{mode}_held_out_epochs_run": tr["epochs_run"],
+                    f"train_{mode}_held_out_s_per_epoch": round(tr["seconds"] / tr["epochs_run"], 3),
+                    f"train_{mode}_held_out_best_val_mse": round(tr["best_val_loss"], 6)})
+    for k in ("s", "network_s", "s_per_epoch", "best_val_mse"):
+        out[f"train_stateful_over_windowed_{k}_ratio"] = round(out[f"train_stateful_held_out_{k}"]
+                                                                / out[f"train_windowed_held_out_{k}"], 3)
+    out["train_stateful_over_seed_recipe_s_ratio"] = round(out["train_stateful_held_out_s"] / train_s, 3)
+    out["lstm_default_mode"] = LSTM_MODE
+    for mode, m in models.items():
+        out.update({f"{k}_{mode}" if not k.startswith("stream_") else f"stream_{mode}_{k[7:]}": v
+                    for k, v in _run_figures(m, take).items()})
+    # the rows of the issue's table: the default mode's model
+    out.update({k: out[f"{k}_{LSTM_MODE}"] for k in ("infer_offline_s_3min", "infer_realtime_factor",
+                                                     "infer_network_s_3min", "infer_network_realtime_factor")})
+    out.update({f"stream_{k}": out[f"stream_{LSTM_MODE}_{k}"] for k in ("ms_per_frame_median", "ms_per_frame_p99",
+                                                                      "network_ms_per_frame_median")})
+    out.update({"stream_frame_period_ms": round(1e3 / fps, 2), "stream_latency_frames": out["stream_windowed_latency_frames"],
+                "stream_latency_ms": out["stream_windowed_latency_ms"]})
+    out["infer_stateful_over_windowed_s_ratio"] = round(out["infer_offline_s_3min_stateful"] /
+                                                        out["infer_offline_s_3min_windowed"], 3)
+    out["stream_stateful_over_windowed_median_ratio"] = round(out["stream_stateful_ms_per_frame_median"] /
+                                                              out["stream_windowed_ms_per_frame_median"], 3)
+    return out
+
+
+def _run_figures(model, take, threads=1) -> dict:
+    """Offline inference over the whole song (warm; whole and network stage alone) and the
+    stream fed one frame of audio at a time (per frame; the network's share)."""
+    from kagura.nodes.face.singing import StreamingSingingPredictor, lstm_activations, predict_singing, singing_inputs
+
+    song_s, fps = len(take.audio) / take.sr, take.fps
+    predict_singing(model, take.audio[: 5 * take.sr], take.sr, take.song, threads=threads)  # warm-up
+    infer = statistics.median(_time(lambda: predict_singing(model, take.audio, take.sr, take.song,
+                                                            threads=threads)) for _ in range(3))
+    x, _ = singing_inputs(model, take.audio, take.sr, take.song)
+    net = statistics.median(_time(lambda: lstm_activations(model, x, threads=threads)) for _ in range(3))
+
+    stream = StreamingSingingPredictor(model, take.song, threads=1)
+    net_times = []
+    run = stream._net
+
+    def timed(win):
+        t0 = time.perf_counter()
+        y = run(win)
+        net_times.append((time.perf_counter() - t0) / max(len(win), 1))
+        return y
+
+    stream._net = timed
+    hop = int(round(take.sr / fps))
+    per_frame = []
+    for i in range(0, min(len(take.audio), 60 * take.sr), hop):
+        t0 = time.perf_counter()
+        _, frames = stream.push(take.audio[i:i + hop])
+        dt = time.perf_counter() - t0
+        if len(frames):
+            per_frame.append(dt / len(frames))
+    per_frame = np.array(per_frame[int(fps):])  # the first second warms torch up
+    return {"infer_offline_s_3min": round(infer, 3), "infer_realtime_factor": round(song_s / infer, 1),
+            "infer_network_s_3min": round(net, 4), "infer_network_realtime_factor": round(song_s / net, 1),
+            "stream_ms_per_frame_median": round(1e3 * float(np.median(per_frame)), 3),
+            "stream_ms_per_frame_p99": round(1e3 * float(np.percentile(per_frame, 99)), 3),
+            "stream_network_ms_per_frame_median": round(1e3 * float(np.median(net_times[int(fps):])), 4),
+            "stream_latency_frames": stream.latency_frames, "stream_latency_ms": round(1e3 * stream.latency_s, 1)}
 
 
 def _time(fn):

@@ -1,6 +1,7 @@
 """The fast forms of Character Transfer's pieces (issue 12, speed) against the plain ones they
-replaced: batched SVD polar, eigh-based matrix exponential, the general SLERP and the
-per-region dense fit. Each must agree within 1e-9 relative."""
+replaced: batched SVD polar, eigh-based matrix exponential, the general SLERP, the per-region
+dense fit and LAPACK's batched inverse. Each must agree within
+1e-9 relative."""
 from __future__ import annotations
 
 import numpy as np
@@ -79,18 +80,38 @@ def test_slerp_from_identity_equals_general_slerp():
     q = quat.canonical(quat.normalize(rng.normal(size=(400, 4))))
     q[:50] = quat.canonical(quat.from_rotvec(rng.normal(size=(50, 3)) * 1e-8))   # the LERP branch
     q[50] = [1.0, 0, 0, 0]
+    q[51] = quat.canonical(quat.from_rotvec(np.array([0.0, 0.0, 3.1])))         # near half a turn
     t = rng.uniform(0, 1, 400)
     t[:3] = [0.0, 1.0, 0.5]
-    assert close(blending._slerp_from_identity(q, t, blending.slerp_arcs(q)), quat.slerp(quat.identity((400,)), q, t))
+    parts = blending.PolarParts(q.T[None], np.zeros((1, 6, 400)))
+    assert parts.small[0, :50].all() and not parts.small[0, 52:].any()
+    assert close(blending._slerp_soa(parts, 0, t).T, quat.slerp(quat.identity((400,)), q, t))
 
 
 def test_blend_polar_equals_the_reference_blend():
     f = np.stack([mappings(200, 6, inverted=3), mappings(200, 7), mappings(200, 8), mappings(200, 9)])
+    f[:, :20] = np.eye(3)                                  # unmoved triangles: SLERP's LERP branch
     q, logs, _ = blending.decompose(f)
     w = np.random.default_rng(10).uniform(0, 1, (200, 4)) * (np.random.default_rng(11).uniform(0, 1, (200, 4)) < 0.6)
     assert close(blending.blend_polar(q, logs, w), reference_blend(q, logs, w))
     w[:, 1] = 0.0                                          # an example no triangle takes
-    assert close(blending.blend_polar(q, logs, w, arcs=blending.slerp_arcs(q)), reference_blend(q, logs, w))
+    parts = blending.polar_parts(f)
+    assert close(blending.from_soa(blending.blend_polar_soa(parts, w)), reference_blend(q, logs, w))
+    sub = np.arange(5, 150, 3)
+    assert close(blending.from_soa(blending.blend_polar_soa(parts.take(sub), w[sub])),
+                 reference_blend(q[:, sub], logs[:, sub], w[sub]))
+
+
+def test_soa_products_and_inverses_equal_numpy():
+    rng = np.random.default_rng(13)
+    a, b = rng.normal(size=(500, 3, 3)), rng.normal(size=(500, 3, 3))
+    assert close(blending.from_soa(blending.mul3(blending.to_soa(a), blending.to_soa(b))), a @ b)
+    sym = a + a.transpose(0, 2, 1)
+    six = np.stack([sym[:, i, j] for i, j in blending._UPPER])
+    assert close(blending.from_soa(blending.mul3(six, blending.to_soa(b))), sym @ b)
+    frames = mappings(500, 14)                              # well conditioned, as triangle frames are
+    inv, det = blending.inv3(blending.to_soa(frames))
+    assert close(blending.from_soa(inv), np.linalg.inv(frames)) and close(det, np.linalg.det(frames))
 
 
 def dense_region_weights(v, B, members, ridge=1e-4):
