@@ -514,7 +514,7 @@ def pose_distance(xz_a, y_a, xz_b, y_b, total_weight: float, block: int | None =
         triangle of the symmetric result is computed and the other mirrored: half the work.
     total_weight : float
     block : int or None
-        Rows per matrix product (None: about two million entries per block), bounding the
+        Rows per matrix product (None: about a million entries per block), bounding the
         temporaries to ``block * Nb`` numbers.
     return_yaw : bool
         Also return the yaw (radians, about +Y) that best aligns cloud ``j`` of B onto cloud
@@ -550,7 +550,7 @@ def pose_distance(xz_a, y_a, xz_b, y_b, total_weight: float, block: int | None =
     B = np.ascontiguousarray(xz_b.T.astype(dtype))
     YB = np.ascontiguousarray(y_b.T.astype(np.float32 if dtype == np.complex64 else float))
     Na, Nb = len(xz_a), len(xz_b)
-    block = int(block or max(64, (1 << 21) // max(Nb, 1)))
+    block = int(block or max(64, (1 << 20) // max(Nb, 1)))
     out = np.empty((Na, Nb), dtype=np.float32)
     yaw = np.empty_like(out) if return_yaw else None
     for s in range(0, Na, block):
@@ -618,22 +618,77 @@ def e_pose_scale(distances: np.ndarray, percentile: float = 95.0) -> float:
         The given percentile, so E_pose spans [0, 1] for nearly every pair and the weights
         w1, w2 of eq. 5.1 trade comparable quantities.
     """
-    d = np.asarray(distances).ravel()
-    finite = np.isfinite(d)
-    if not finite.all():
-        d = d[finite]
-    if len(d) == 0:
+    d = np.asarray(distances)
+    if d.dtype != np.float32:
+        d = d.astype(float).ravel()
+        d = d[np.isfinite(d)]
+        s = float(np.percentile(d, percentile)) if len(d) else 0.0
+        return s if s > 0 else 1.0
+    n, at = _float32_order_statistics(d, lambda n: _percentile_ranks(n, percentile))
+    if n == 0:
         return 1.0
-    # np.percentile's linear rule on the two order statistics around the rank, found by one
-    # partition of the table's own float32 values (np.percentile would first copy all of
-    # them to float64): the same number, half the memory
-    rank = (len(d) - 1) * (float(percentile) / 100.0)
-    lo = int(np.floor(rank))
-    hi = min(lo + 1, len(d) - 1)
-    part = np.partition(d, [lo, hi] if hi > lo else lo)
-    a, b, t = float(part[lo]), float(part[hi]), rank - lo
+    a, b = at
+    # np.percentile's linear rule between the two order statistics around the rank
+    t = (n - 1) * (float(percentile) / 100.0) - _percentile_ranks(n, percentile)[0]
     s = b - (b - a) * (1.0 - t) if t >= 0.5 else a + (b - a) * t
     return s if s > 0 else 1.0
+
+
+def _percentile_ranks(n: int, percentile: float) -> list[int]:
+    """The 0-based ranks np.percentile's linear rule interpolates between, of ``n`` values."""
+    lo = int(np.floor((n - 1) * (float(percentile) / 100.0)))
+    return [lo, min(lo + 1, n - 1)]
+
+
+def _float32_order_statistics(values: np.ndarray, ranks_of, chunk: int = 1 << 20) -> tuple[int, list]:
+    """Exact order statistics of the finite values of a large float32 array, in bounded memory.
+
+    Parameters
+    ----------
+    values : np.ndarray [float32, any shape]
+    ranks_of : callable(int) -> list of int
+        The 0-based ranks wanted, given the number of finite values.
+    chunk : int
+        Values handled at once (the only temporaries).
+
+    Returns
+    -------
+    n : int
+        Finite values.
+    at : list of float
+        The values at those ranks (empty when ``n`` is 0).
+
+    Notes
+    -----
+    A radix selection on the top 16 bits of each float (sign, exponent, 7 bits of mantissa):
+    one pass counts them, one pass collects the few values in the buckets that hold the
+    ranks, which are sorted. Buckets of positive floats rise with their bits, negative ones
+    fall, and an all-ones exponent holds only infinities and NaNs. np.partition would copy
+    the whole array (128 MB for a 16-clip table) and np.percentile first converts it to
+    float64 (256 MB).
+    """
+    flat = values.reshape(-1)
+    hist = np.zeros(1 << 16, dtype=np.int64)
+    for s in range(0, len(flat), chunk):
+        hist += np.bincount(flat[s:s + chunk].view(np.uint32) >> 16, minlength=1 << 16)
+    # buckets in the order of their values, finite ones only
+    order = np.r_[np.arange(0xFF7F, 0x7FFF, -1), np.arange(0, 0x7F80)]
+    counts = hist[order]
+    n = int(counts.sum())
+    if n == 0:
+        return 0, []
+    ranks = [int(r) for r in ranks_of(n)]
+    cum = np.cumsum(counts)
+    at = [int(np.searchsorted(cum, r, side="right")) for r in ranks]   # positions in `order`
+    keep = sorted(set(at))
+    found = {k: [] for k in keep}
+    for s in range(0, len(flat), chunk):
+        part = flat[s:s + chunk]
+        top = part.view(np.uint32) >> 16
+        for k in keep:
+            found[k].append(part[top == order[k]])
+    found = {k: np.sort(np.concatenate(v)) for k, v in found.items()}
+    return n, [float(found[k][r - int(cum[k] - counts[k])]) for r, k in zip(ranks, at)]
 
 
 def e_trans(e_beat_ij: np.ndarray, e_pose_ij: np.ndarray, w1: float = 0.5, w2: float = 0.5) -> np.ndarray:

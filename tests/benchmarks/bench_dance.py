@@ -10,7 +10,8 @@ at 96-140 BPM) unless --bvh gives a real dance, which is then looped to the leng
 
 Baselines, measured in the same run: the transition table against a per-pair loop of the
 same closed form (Kovar's alignment one pair of beats at a time, timed on a sample of pairs
-and scaled), the mixer frame's FK against a per-joint Python loop.
+and scaled), the analysis and tables together against one read of their input (the floor:
+``analysis_input_pass_floor_s``), the mixer frame's FK against a per-joint Python loop.
 """
 from __future__ import annotations
 
@@ -89,6 +90,16 @@ def looped_bvh(path, name, seconds, rng):
     idx = (start + np.arange(T)) % len(c.rotations)
     return MotionClip(name=name, joint_names=c.joint_names, parents=c.parents, offsets=c.offsets,
                       root_translation=c.root_translation[idx], rotations=c.rotations[idx], fps=c.fps, meta={})
+
+
+def input_pass_floor(clips) -> float:
+    """Seconds for one read of the analysis's input (every clip's rotations and root, the
+    benchmark's 52 M floats): the floor the analysis and tables are compared with."""
+    t0 = time.perf_counter()
+    for c in clips:
+        np.add.reduce(c.rotations, axis=None)
+        np.add.reduce(c.root_translation, axis=None)
+    return time.perf_counter() - t0
 
 
 def per_pair_baseline(lib, n_pairs, rng, window, samples):
@@ -229,6 +240,7 @@ def main(argv=None):
     J = len(clips[0].joint_names)
 
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 ** 2
+    t_input_pass = input_pass_floor(clips)
     t0 = time.perf_counter()
     lib = MotionLibrary(**build_library(clips, name="bench"))
     t_analysis = time.perf_counter() - t0
@@ -303,6 +315,8 @@ def main(argv=None):
         "analysis_s": round(t_analysis, 3),
         "transition_table_s": round(t_table, 3),
         "analysis_plus_table_s": round(t_analysis + t_table, 3),
+        "analysis_input_pass_floor_s": round(t_input_pass, 3),
+        "analysis_plus_table_over_input_pass_ratio": round((t_analysis + t_table) / t_input_pass, 1),
         "clips_data_gb": round(sum(c.rotations.nbytes + c.root_translation.nbytes for c in clips) / 1024 ** 3, 3),
         "peak_rss_before_analysis_gb": round(rss_before, 3),
         "peak_rss_after_tables_gb": round(rss_after, 3),
@@ -321,8 +335,8 @@ def main(argv=None):
     print("DanceDJ benchmark (machine shared with other jobs: timings are upper bounds)")
     for k, v in res.items():
         print(f"  {k:<{width}}  {v}")
-    targets = [("analysis + tables < 60 s", res["analysis_plus_table_s"] < 60),
-               ("peak memory < 2 GB (whole process, clips included)", res["peak_rss_after_tables_gb"] < 2.0),
+    targets = [("analysis + tables <= 5 s (issue 17; a quiet machine)", res["analysis_plus_table_s"] <= 5.0),
+               ("peak memory <= 1 GB (issue 17; whole process, clips included)", res["peak_rss_after_tables_gb"] <= 1.0),
                ("candidate query < 1 ms", res["query_median_ms"] < 1.0),
                ("mixer frame < 0.5 ms", res["mixer_frame_median_ms"] < 0.5)]
     for label, ok in targets:

@@ -223,15 +223,30 @@ def test_transition_table_matches_the_replaced_path(which, synthetic_library, de
     assert abs(tab["pose_scale"] ** 2 - p95 ** 2) <= 2e-6 * size.max()
 
 
+def old_e_pose_scale(distances, percentile=95.0):
+    d = np.asarray(distances, dtype=float).ravel()
+    d = d[np.isfinite(d)]
+    s = float(np.percentile(d, percentile)) if len(d) else 0.0
+    return s if s > 0 else 1.0
+
+
 def test_pose_scale_is_np_percentile():
     rng = np.random.default_rng(7)
     for n in (1, 2, 7, 1000, 12345):
         d = rng.gamma(2.0, 10.0, size=n).astype(np.float32)
         for q in (0.0, 33.3, 50.0, 95.0, 100.0):
-            assert analysis.e_pose_scale(d, q) == float(np.percentile(d.astype(float), q))
-    d[::5] = np.nan
-    assert analysis.e_pose_scale(d) == float(np.percentile(d[np.isfinite(d)].astype(float), 95.0))
-    assert analysis.e_pose_scale(np.zeros(4)) == 1.0
+            assert analysis.e_pose_scale(d, q) == old_e_pose_scale(d, q)
+    # non-finite values left out, negative values ordered below zero, a chunk boundary crossed
+    d = (rng.normal(size=3000) * 10.0).astype(np.float32)
+    d[::7], d[::11], d[5] = np.nan, np.inf, -np.inf
+    d[:40] = -0.0
+    for q in (0.0, 10.0, 60.0, 95.0, 100.0):
+        assert analysis.e_pose_scale(d, q) == old_e_pose_scale(d, q)
+        assert analysis._float32_order_statistics(d, lambda n: [0, n // 2, n - 1], chunk=256)[1] == \
+            [float(v) for v in np.sort(d[np.isfinite(d)])[[0, (np.isfinite(d).sum()) // 2, np.isfinite(d).sum() - 1]]]
+    assert analysis.e_pose_scale(np.zeros(4, np.float32)) == 1.0
+    assert analysis.e_pose_scale(np.full(3, np.nan, np.float32)) == 1.0
+    assert analysis.e_pose_scale(np.arange(10.0)) == old_e_pose_scale(np.arange(10.0))
 
 
 def test_cross_pose_distance_is_unchanged_by_the_height_centring():
