@@ -50,8 +50,11 @@ __all__ = [
     "count_inverted",
     "to_soa",
     "from_soa",
+    "sym_full",
     "mul3",
     "inv3",
+    "det3",
+    "gram3",
 ]
 
 # Batched 3x3 work is done on "structure of arrays" (SoA): a batch of N matrices is an array
@@ -64,6 +67,11 @@ __all__ = [
 #: a symmetric 3x3 matrix as its 6 entries (xx, yy, zz, xy, xz, yz): _SYM[i, j] is entry (i, j)
 _SYM = np.array([[0, 3, 4], [3, 1, 5], [4, 5, 2]])
 _UPPER = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
+
+
+def sym_full(s6):
+    """A symmetric matrix's 6 entries [shape=(6, N)] as the SoA matrix [shape=(3, 3, N)]."""
+    return s6[_SYM]
 
 
 def to_soa(m):
@@ -92,7 +100,7 @@ def mul3(a, b):
     return out
 
 
-def _sym_gram(f):
+def gram3(f):
     """``f^T f`` of SoA matrices [shape=(3, 3, N)] as its 6 entries [shape=(6, N)]."""
     return np.stack([f[0, i] * f[0, j] + f[1, i] * f[1, j] + f[2, i] * f[2, j] for i, j in _UPPER])
 
@@ -103,7 +111,8 @@ def _sym_from_eig(V, g):
                      for i, j in _UPPER])
 
 
-def _det3_soa(m):
+def det3(m):
+    """Determinants of SoA matrices [shape=(3, 3, ...)] -> [shape=(...)]."""
     return (m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
             - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
             + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]))
@@ -256,9 +265,9 @@ def _polar_soa(f):
             sl = slice(lo, lo + BLOCK)
             R[:, :, sl], V[:, :, sl], s[:, sl] = _polar_soa(f[:, :, sl])
         return R, V, s
-    lam, V = eigh_sym3(_sym_gram(f))
+    lam, V = eigh_sym3(gram3(f))
     s = np.sqrt(np.maximum(lam, 0.0))
-    s[0] *= np.where(_det3_soa(f) < 0, -1.0, 1.0)
+    s[0] *= np.where(det3(f) < 0, -1.0, 1.0)
     inv_s = np.divide(1.0, s, out=np.zeros_like(s), where=s != 0)
     return mul3(f, _sym_from_eig(V, inv_s)), V, s
 
@@ -523,12 +532,4 @@ def blend_linear(mappings, weights):
 
 def count_inverted(mappings, *, tol=0.0):
     """Number of 3x3 mappings that invert or collapse a triangle (``det <= tol``)."""
-    return int((_det3(np.asarray(mappings)) <= tol).sum())
-
-
-def _det3(m):
-    """Determinants of 3x3 matrices [shape=(..., 3, 3)] -> [shape=(...)]."""
-    # the cofactor expansion, vectorised: a batched LU per 3x3 matrix is ~10x slower
-    return (m[..., 0, 0] * (m[..., 1, 1] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 1])
-            - m[..., 0, 1] * (m[..., 1, 0] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 0])
-            + m[..., 0, 2] * (m[..., 1, 0] * m[..., 2, 1] - m[..., 1, 1] * m[..., 2, 0]))
+    return int((det3(np.moveaxis(np.asarray(mappings), (-2, -1), (0, 1))) <= tol).sum())

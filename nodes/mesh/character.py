@@ -57,7 +57,8 @@ from scipy.optimize import lsq_linear
 
 from kagura.runner.errors import InputError
 
-from .blending import blend_linear, blend_polar_soa, from_soa, inv3, mul3, polar_parts, to_soa
+from .blending import (blend_linear, blend_polar_soa, det3, from_soa, gram3, inv3, mul3, polar_parts, sym_full,
+                       to_soa)
 from .gradient import triangle_frames_soa
 from .segmentation import region_vertices
 from .solver import GradientSolver, thin_blas
@@ -149,14 +150,14 @@ def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None,
     D, E = gradients[0].copy(), gradients[1].copy()
     for X in (D, E):
         X[:, [0, 1, 2], [0, 1, 2]] -= 1.0
-    DD = np.stack([_gram_rows(d) for d in D])             # D D^T as 6 entries (M, 6, F)
+    DD = np.stack([gram3(d.transpose(1, 0, 2)) for d in D])   # D D^T as 6 entries (M, 6, F)
     RD = np.stack([mul3(e - d, d.transpose(1, 0, 2)) for d, e in zip(D, E)])   # (E - D) D^T
     G, C = DD.sum(axis=0), RD.sum(axis=0)
     c = float((G[0] + G[1] + G[2]).mean())
     local = {"norms": np.sqrt((D ** 2).sum(axis=(1, 2))), "trust": np.zeros(F), "lam": 0.0,
              "triangles": tri, "guard": bool(guard), "change": np.zeros((F, 3, 3))}
     if guard:                                             # the per-example statistics the guard refits from
-        local.update(G=from_soa(_sym9(DD.transpose(1, 0, 2).reshape(6, -1))).reshape(len(D), F, 3, 3),
+        local.update(G=from_soa(sym_full(DD.transpose(1, 0, 2).reshape(6, -1))).reshape(len(D), F, 3, 3),
                      C=np.moveaxis(RD, -1, 1).copy(), motion=rough_examples[:, tri].mean(axis=2))
     if not c > 0:
         return local, np.zeros(0)
@@ -167,7 +168,7 @@ def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None,
     def change(g, cc):                                    # A - I = C (G + lam)^-1, G symmetric
         g = g.copy()
         g[:3] += lam
-        return mul3(cc, inv3(_sym9(g))[0])
+        return mul3(cc, inv3(sym_full(g))[0])
 
     ch = change(G, C)
     if labels is not None and len(D) >= 2:
@@ -189,17 +190,6 @@ def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None,
         alpha = np.zeros(0)
     local["change"] = from_soa(ch)
     return local, alpha
-
-
-def _sym9(s6):
-    """A symmetric matrix's 6 entries [shape=(6, N)] as the SoA matrix [shape=(3, 3, N)]."""
-    return s6[np.array([[0, 3, 4], [3, 1, 5], [4, 5, 2]])]
-
-
-def _gram_rows(d):
-    """``d d^T`` of SoA matrices [shape=(3, 3, N)] as its 6 entries [shape=(6, N)]."""
-    return np.stack([d[i, 0] * d[j, 0] + d[i, 1] * d[j, 1] + d[i, 2] * d[j, 2]
-                     for i, j in [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]])
 
 
 def _example_gradients(rest, tri, W, rough_examples, artist_offsets):
@@ -535,10 +525,7 @@ def _polar_parts_soa(f):
 
 def _n_inverted(f):
     """Mappings with det <= 0 among SoA matrices [shape=(..., 3, 3, N)]."""
-    f = np.moveaxis(f, (-3, -2), (0, 1))
-    det = (f[0, 0] * (f[1, 1] * f[2, 2] - f[1, 2] * f[2, 1]) - f[0, 1] * (f[1, 0] * f[2, 2] - f[1, 2] * f[2, 0])
-           + f[0, 2] * (f[1, 0] * f[2, 1] - f[1, 1] * f[2, 0]))
-    return int((det <= 0).sum())
+    return int((det3(np.moveaxis(f, (-3, -2), (0, 1))) <= 0).sum())
 
 
 def _blend_one(f, parts, triangle_weights, blend):
