@@ -68,12 +68,15 @@ class MicInput:
     max_buffer_s : float
         seconds of samples kept for the loop at most.
     stall_s : float
-        a microphone that sends nothing for this long counts as off (silence fills in).
+        a microphone that sends nothing for this long counts as off (silence fills in). Long
+        enough to ride out a busy machine's hiccups (a page's audio thread or the network
+        held up for half a second): silence filled in while the samples are only late would
+        push them later on the clock. A page that stops says so at once.
     max_rate : float
         bytes accepted per second, as a multiple of real time at the announced rate.
     """
 
-    def __init__(self, sr: int = 24000, *, max_buffer_s: float = 2.0, stall_s: float = 0.25, max_rate: float = 2.0):
+    def __init__(self, sr: int = 24000, *, max_buffer_s: float = 2.0, stall_s: float = 1.0, max_rate: float = 2.0):
         self.sr, self.max_buffer_s, self.stall_s, self.max_rate = int(sr), float(max_buffer_s), float(stall_s), float(max_rate)
         self._lock = threading.Lock()
         self._owner = None          # the client id that is the microphone now
@@ -227,8 +230,8 @@ class MicInput:
         s = t * self.sr
         with self._lock:
             for start, end, ms in reversed(self._marks):
-                if start <= s <= end:
-                    return ms - (end - s) / self.sr * 1000.0
-                if end < s:
+                if start <= s < end:
+                    return ms - (end - 1 - s) / self.sr * 1000.0
+                if end <= s:
                     return None
         return None

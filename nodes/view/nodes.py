@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from kagura.runner import Param, node, note
+from kagura.runner import OutputFile, Param, node, note
 from kagura.nodes.core.types import Rig
 
 
@@ -82,17 +82,32 @@ class Microphone:
     bytes per second beyond `max_rate` times real time and samples beyond `buffer_s` waiting
     are dropped and counted (printed when the loop ends). Browsers allow the microphone on
     http://127.0.0.1 or localhost (a secure context), not on a LAN address without HTTPS.
+    With `record`, the blocks the loop received are written as they come (float WAV, silence
+    included): the take, to re-render the show offline or to train on.
     """
 
     def __init__(self, *, host: Annotated[str, Param("interface of the page's server (view.dance's)")] = "127.0.0.1",
                  port: Annotated[int, Param("TCP port of the page's server (view.dance's)", ge=0, le=65535)] = 8765,
                  sr: Annotated[int, Param("sample rate of the blocks (Hz): the model's, 24 kHz by default", gt=0)] = 24000,
                  buffer_s: Annotated[float, Param("seconds of audio kept for the loop at most", gt=0)] = 2.0,
-                 max_rate: Annotated[float, Param("bytes per second accepted, as a multiple of real time", gt=1)] = 2.0):
+                 max_rate: Annotated[float, Param("bytes per second accepted, as a multiple of real time", gt=1)] = 2.0,
+                 record: Annotated[str | None, OutputFile("WAV file the received audio is written to (optional)")] = None):
         from .mic import MicInput
         from .server import shared_server
 
         self.mic = MicInput(sr, max_buffer_s=buffer_s, max_rate=max_rate)
+        self.take_file = None
+        if record:
+            from pathlib import Path
+
+            import soundfile as sf
+
+            # written block by block (memory stays flat however long the show), moved into
+            # place when the loop ends
+            Path(record).parent.mkdir(parents=True, exist_ok=True)
+            self.record_path = record
+            self.take_file = sf.SoundFile(f"{record}.part", "w", samplerate=int(sr), channels=1,
+                                          subtype="FLOAT", format="WAV")
         self.server = shared_server(host, port)
         self.server.mic = self.mic
 
@@ -100,11 +115,20 @@ class Microphone:
         from kagura.runner import loop_time
 
         now = loop_time()
-        return self.mic.take(t if now is None else now)
+        block = self.mic.take(t if now is None else now)
+        if self.take_file is not None and len(block["samples"]):
+            self.take_file.write(block["samples"])
+        return block
 
     def close(self):
+        import os
+
         from .server import release_server
 
+        if self.take_file is not None:
+            self.take_file.close()
+            os.replace(f"{self.record_path}.part", self.record_path)
+            note(f"microphone take written to {self.record_path}")
         s = self.mic.stats()
         self.server.mic = None
         release_server(self.server)

@@ -1,0 +1,367 @@
+"""The singer's microphone at the performer's page, in a real headless Chromium whose fake
+microphone plays a WAV: the audio goes up the page's WebSocket into the live singing
+predictor, the face comes back to the performer and audience pages, and the microphone
+stopping leaves the show running with the neutral face.
+
+The voice is vocadito_1 (a real solo singer, ../shared/data) when it is there, else a demo
+take of the seeded generator. Run as a script to print the measurements:
+
+    .venv/bin/python tests/view/test_mic.py
+"""
+from __future__ import annotations
+
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+if __name__ == "__main__":
+    sys.path.insert(0, str(REPO))
+
+from kagura.nodes.view.mic import MicInput, encode_block  # noqa: E402
+
+CHROMIUM = Path("/usr/bin/chromium")
+VOCADITO = REPO.parent / "shared" / "data" / "audio" / "vocadito_1.wav"
+VOICE_S = 8.0
+SR = 24000
+#: the windows (s) of the take placed on the WAV one by one (Chromium may skip audio under load)
+WINDOW_S = 0.25
+#: the streaming/offline equivalence of tests/face/test_live.py (the same predictor, the same samples)
+ATOL = 2e-4
+#: face channels of the live show against the offline prediction of the WAV laid where the take
+#: heard it (window by window), gain-matched: Pearson correlation per channel that moves, on the
+#: frames half a second inside runs of heard audio; the median over channels must pass MIN_CORR,
+#: every channel MIN_CORR_ANY. Not 1, and not the ATOL above: Chromium's fake device plays the
+#: file at its own level and through its own resampler (48 kHz file -> 24 kHz context: the
+#: audio windows match the file at waveform correlation 0.997-1.0, not exactly), and where it
+#: skipped audio the windows' seams are not the browser's. Measured: median 0.997, min 0.988
+#: (vocadito_1, machine at load 16 on 2 cores).
+MIN_CORR, MIN_CORR_ANY = 0.95, 0.9
+
+
+def fake_mic_args(wav: Path) -> list[str]:
+    return ["--no-sandbox", "--use-angle=swiftshader", "--disable-gpu", "--use-fake-device-for-media-stream",
+            "--use-fake-ui-for-media-stream", f"--use-file-for-fake-audio-capture={wav}"]
+
+
+# --------------------------------------------------------------------------- the uplink alone
+def test_mic_input_blocks_bounds_and_silence():
+    mic = MicInput(SR, max_buffer_s=0.5, stall_s=0.25)
+    # nothing on: silence up to the loop's time, no gap on the sample clock
+    b0 = mic.take(0.1)
+    assert len(b0["samples"]) == 2400 and not b0["samples"].any() and b0["source"] == "microphone"
+    assert mic.receive(1, '{"mic": "on", "sr": 24000}') and not mic.receive(2, encode_block(0, 0.0, np.ones(10)))
+    y = np.sin(np.arange(2400) / 10.0) * 0.5
+    assert mic.receive(1, encode_block(0, 1000.0, y))
+    b1 = mic.take(0.2)
+    assert b1["t0"] == pytest.approx(0.1) and b1["index"] == 1
+    np.testing.assert_allclose(b1["samples"], y, atol=1 / 32767)   # int16 on the wire
+    # the page time of a sample: the block's last sample was at 1000 ms
+    assert mic.page_ms(0.1 + 2399 / SR) == pytest.approx(1000.0) and mic.page_ms(0.1) == pytest.approx(1000 - 2399 / 24)
+    assert mic.page_ms(0.05) is None                               # silence has no page time
+    # a page sending faster than twice real time loses the excess (counted)
+    for i in range(200):
+        mic.receive(1, encode_block(i + 1, 1000.0 + i, np.zeros(2400)))
+    st = mic.stats()
+    assert st["dropped_rate"] > 100 and st["on"] and st["blocks"] < 10
+    assert len(mic.take(0.3)["samples"]) == 2400 * (st["blocks"] - 1)
+    # at most buffer_s waits for the loop (a loop that stalls): the oldest samples go
+    fast = MicInput(SR, max_buffer_s=0.5, max_rate=1000.0)
+    fast.receive(1, '{"mic": "on", "sr": 24000}')
+    for i in range(20):
+        fast.receive(1, encode_block(i, 1000.0 + i, np.full(2400, i / 40)))
+    got = fast.take(0.0)["samples"]
+    assert len(got) == 5 * 2400 and got[0] == pytest.approx(15 / 40, abs=1e-4)
+    assert fast.stats()["dropped_buffer"] == 15 * 2400
+    # junk is counted, not fatal; another page's "off" does not stop this one
+    for junk in ("{", '{"mic": "on", "sr": 5}', "[]", b"\x00"):
+        mic.receive(1, junk)
+    mic.receive(2, '{"mic": "off"}')
+    assert mic.stats()["bad"] == 4 and mic.stats()["on"]
+    # the page closing turns it off: silence again up to the loop's time
+    mic.detach(1)
+    b = mic.take(5.0)
+    assert not mic.on and b["t0"] + len(b["samples"]) / SR == pytest.approx(5.0)
+
+
+def test_mic_input_resamples_a_page_at_its_own_rate():
+    mic = MicInput(SR)
+    mic.receive("p", '{"mic": "on", "sr": 48000}')
+    t = np.arange(48000) / 48000
+    y = 0.5 * np.sin(2 * np.pi * 440 * t)
+    for k in range(0, 48000, 480):
+        mic.receive("p", encode_block(k, k / 48, y[k:k + 480]))
+        mic._tokens = 1e9   # the test sends a second of audio at once
+    got = mic.take(0.0)["samples"]
+    # soxr holds back its filter's delay (about 30 ms at HQ) until more audio comes
+    assert 24000 - 0.04 * SR < len(got) <= 24000
+    ref = 0.5 * np.sin(2 * np.pi * 440 * np.arange(len(got)) / SR)
+    # soxr's delay is compensated; the middle matches the 24 kHz sine
+    mid = slice(2000, len(got) - 2000)
+    assert np.abs(got[mid] - ref[mid]).max() < 2e-3
+
+
+# --------------------------------------------------------------------------- the page in Chromium
+@pytest.fixture(scope="module")
+def voice(tmp_path_factory):
+    """(wav for the fake device, 48 kHz int16; the voice at 24 kHz; song info; name)."""
+    import soundfile as sf
+
+    from kagura.nodes.audio.io import load_audio
+
+    d = tmp_path_factory.mktemp("mic")
+    if VOCADITO.is_file():
+        from kagura.nodes.audio.song import song_from_audio
+
+        y, _ = load_audio(VOCADITO, SR)
+        y = y[:int(VOICE_S * SR)]
+        song, name = song_from_audio(y, SR, name="vocadito_1"), "vocadito_1 (real voice)"
+    else:
+        from kagura.nodes.face.synthetic import demo_takes
+
+        tk = {t.meta["song"]: t for t in demo_takes(singers=["aiko"], tempo_test=False)}["song_b"]
+        y, _ = load_audio_array(tk.audio, tk.sr)
+        y = y[:int(VOICE_S * SR)]
+        song, name = tk.song, "demo take aiko song_b"
+    y48, _ = load_audio_array(y, SR, 48000)
+    sf.write(d / "voice48k.wav", y48, 48000, subtype="PCM_16")
+    return d / "voice48k.wav", y, song, name
+
+
+def load_audio_array(y, sr, to=SR):
+    import soxr
+
+    return soxr.resample(np.asarray(y, dtype=np.float32), sr, to).astype(np.float32), to
+
+
+@pytest.fixture(scope="module")
+def model():
+    from kagura.nodes.face.singing import train_singing
+    from kagura.nodes.face.synthetic import demo_takes
+
+    takes = {t.meta["song"]: t for t in demo_takes(singers=["aiko"], tempo_test=False)}
+    return train_singing([takes["song_a"]], epochs=2, hidden=16, layers=2, threads=1)
+
+
+@pytest.fixture(scope="module")
+def browser_factory():
+    if not CHROMIUM.exists():
+        pytest.skip("needs Debian's chromium (apt-get install -y chromium)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="needs the playwright package")
+    with sync_api.sync_playwright() as p:
+        yield lambda args: p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=args)
+
+
+def mic_graph(tmp: Path, port: int, model, song) -> Path:
+    """The live graph: demo dance frames and the face on the page, the page's microphone into
+    the live singing predictor, the face recorded to a validated stage, the take to a WAV."""
+    from kagura.nodes.audio.song import write_midi
+    from kagura.nodes.face.modelio import save_model
+
+    save_model(model, tmp / "model.npz")
+    write_midi(song, tmp / "score.mid")
+    p = tmp / "mic.yaml"
+    p.write_text(textwrap.dedent(f"""
+        kagura: 1
+        nodes:
+          model:  {{type: face.load_model, params: {{path: "{tmp / 'model.npz'}"}}}}
+          score:  {{type: audio.read_midi, params: {{path: "{tmp / 'score.mid'}"}}}}
+          rig:    {{type: face.demo_rig}}
+          mix:    {{type: test_view.demo_frames}}
+          mic:    {{type: view.microphone, params: {{port: {port}, record: take.wav}}}}
+          face:   {{type: face.live_predict, inputs: {{model: model.model, block: mic.block, song: score.song}}}}
+          view:   {{type: view.dance, inputs: {{frame: mix.frame, face: face.frame, rig: rig.rig}}, params: {{port: {port}}}}}
+          record: {{type: face.record_live, inputs: {{frame: face.frame, rig: rig.rig, song: score.song}},
+                   params: {{path: face.usda}}}}
+          check:  {{type: usd.validate, inputs: {{stage: record.stage}}}}
+    """).lstrip())
+    return p
+
+
+def wait_listening(port: int, timeout: float) -> None:
+    import socket
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            return
+        except OSError:
+            time.sleep(0.05)
+    raise AssertionError(f"the show's server did not listen on {port} within {timeout} s")
+
+
+def run_show(browser_factory, voice, model, tmp_path, cache_dir, *, sing_s: float, after_s: float):
+    """A real-time show with the performer's page on the fake microphone and an audience page:
+    the microphone runs `sing_s` seconds once the face moves, then stops; the show goes on
+    `after_s` seconds more and the test ends it (a loaded machine may take long to get there).
+
+    Returns (live result, out dir, performer page measurements, audience page measurements)."""
+    from kagura.runner.cache import Cache
+    from kagura.runner.live import run_live
+    from kagura.runner.spec import load_graph
+    from tests.live.probe import free_port
+
+    from . import livenodes  # registers test_view.demo_frames and test_view.until_stopped
+
+    wav, y, song, name = voice
+    port = free_port()
+    graph_file = mic_graph(tmp_path, port, model, song)
+    graph_file.write_text(graph_file.read_text() + "  until:  {type: test_view.until_stopped}\n")
+    graph = load_graph(graph_file, {}, out_dir=tmp_path / "out")
+    livenodes.STOP.clear()
+    box = {}
+    show = threading.Thread(target=lambda: box.update(r=run_live(graph, Cache(cache_dir), realtime=True)))
+    b = browser_factory(fake_mic_args(wav))
+    show.start()
+    try:
+        wait_listening(port, 120)
+        url = f"http://127.0.0.1:{port}/?stage=2d"
+        perf, aud = (b.new_page(viewport={"width": 1280, "height": 720}) for _ in range(2))
+        errors = []
+        for pg, u in ((perf, url), (aud, url + "&audience=1")):
+            pg.on("pageerror", lambda e: errors.append(str(e)))
+            pg.goto(u, timeout=60000)
+        perf.wait_for_function("window.kaguraMic && window.kaguraMic.wanted", timeout=60000)
+        perf.click("#mic")   # a real user gesture: the AudioContext may start
+        perf.wait_for_function("window.kaguraMic.stats.state === 'on'", timeout=60000)
+        perf.wait_for_function("window.kaguraFace.stats.faces > 30", timeout=60000)
+        cv = ("(() => { const c = document.getElementById('cv-face'); return c.getContext('2d')"
+              ".getImageData(0, 0, c.width, c.height).data.reduce((h, v, i) => (h * 31 + v * i) | 0, 0); })()")
+        shots = []
+        for _ in range(3):
+            shots.append(perf.evaluate(cv))
+            time.sleep(0.4)
+        time.sleep(max(0.0, sing_s - 1.2))
+        mic_on = perf.evaluate("window.kaguraMic.stats")
+        perf.evaluate("window.kaguraMic.stop('test: the track ended')")
+        aud.wait_for_function("window.kaguraFace.stats.mic === false && window.kaguraFace.stats.neutral", timeout=30000)
+        at_stop = aud.evaluate("window.kaguraView.stats.received")
+        time.sleep(after_s)
+        page = perf.evaluate("({lat: window.kaguraFace.stats.lat, history: window.kaguraFace.stats.history,"
+                             " drawn: window.kaguraFace.stats.drawn})")
+        audience = aud.evaluate("({drawn: window.kaguraFace.stats.drawn, mic: window.kaguraFace.stats.mic,"
+                                " neutral: window.kaguraFace.stats.neutral, received: window.kaguraView.stats.received,"
+                                " box: document.getElementById('facebox').getBoundingClientRect().width})")
+        audience["after_stop"] = audience["received"] - at_stop
+        page.update(shots=shots, errors=errors, mic_on=mic_on)
+    finally:
+        livenodes.STOP.set()
+        show.join()
+        b.close()
+    return box["r"], tmp_path / "out", page, audience
+
+
+def compare(out: Path, y: np.ndarray, score: Path, model):
+    """The recorded face against offline predictions.
+
+    Returns (channel names, the recorded face, the offline face of the take (the samples the
+    loop received), the offline face of the WAV placed where the take heard it, the frames
+    compared, per-channel correlations, fps, the fake device's gain)."""
+    import soundfile as sf
+    from scipy.signal import fftconvolve
+
+    from kagura.nodes.audio.song import read_midi
+    from kagura.nodes.face.capture import read_usd_weights
+    from kagura.nodes.face.singing import predict_singing
+
+    song = read_midi(score)  # what the graph read (a MIDI file keeps tempi in whole microseconds)
+    fps, names, live, _ = read_usd_weights(out / "face.usda")
+    take, sr = sf.read(out / "take.wav", dtype="float32")
+    ch, on_take = predict_singing(model, take, sr, song, threads=1)
+    # the fake device loops the file from wherever it was, and a starved browser (this 2-core
+    # machine under load) skips stretches of it or delivers nothing for a while (which the
+    # server fills with silence): the WAV is laid where the take heard it, each WINDOW of
+    # heard audio by its own offset in the looped file (the song's clock is the stream's, so
+    # the WAV must sit where the take heard it)
+    runs = heard_runs(take, sr)
+    loop3 = np.tile(y, 3)
+    placed = np.zeros_like(take)
+    win = int(WINDOW_S * sr)
+    quiet = 0.05 * float(np.sqrt(np.mean(np.concatenate([take[a:b] for a, b in runs]) ** 2)))
+    for r0, r1 in runs:
+        j = None
+        for w0 in range(r0, r1, win):
+            w1 = min(w0 + win, r1)
+            seg = take[w0:w1]
+            # the file goes on where the last window ended, unless this window says otherwise
+            # (a quiet one says nothing: its best offset is noise)
+            go_on = j is not None and (np.sqrt(np.mean(seg ** 2)) < quiet
+                                        or np.corrcoef(seg, loop3[j:j + len(seg)])[0, 1] > 0.9)
+            if not go_on:
+                j = int(np.argmax(np.abs(fftconvolve(loop3[:len(y) + len(seg)], seg[::-1], mode="valid"))))
+            placed[w0:w1] = loop3[j:j + len(seg)]
+            j = (j + len(seg)) % len(y)
+    inside = np.concatenate([np.arange(r0, r1) for r0, r1 in runs])
+    gain = float(take[inside] @ placed[inside] / (placed[inside] @ placed[inside]))
+    ch2, on_wav = predict_singing(model, placed * np.float32(gain), sr, song, threads=1)
+    idx = [ch.index(c) for c in names]
+    live_c, take_c, wav_c = live, on_take[:, idx], on_wav[:, [ch2.index(c) for c in names]]
+    # the frames whose audio is the microphone's, half a second in from either end of a run
+    # (the network's state and the analysis window carry the silence around it)
+    frames = np.concatenate([np.arange(int(np.ceil(r0 / sr * fps)) + int(fps // 2),
+                                       min(int(r1 / sr * fps) - int(fps // 2), len(live_c))) for r0, r1 in runs])
+    a, b = live_c[frames], wav_c[frames]
+    moving = b.std(0) > 1e-3
+    corr = np.array([np.corrcoef(a[:, j], b[:, j])[0, 1] for j in np.flatnonzero(moving)])
+    return names, live_c, take_c, (runs, len(frames)), corr, fps, gain
+
+
+def heard_runs(take: np.ndarray, sr: int, *, min_s: float = 2.0, gap_s: float = 0.05) -> list[tuple[int, int]]:
+    """[start, end) samples of the runs of microphone audio in a take: no exact-zero stretch
+    (silence the server filled in) longer than `gap_s` inside, `min_s` long at least."""
+    zero = np.concatenate([[True], take == 0, [True]])
+    starts, ends = np.flatnonzero(~zero[1:-1] & zero[:-2]), np.flatnonzero(~zero[1:-1] & zero[2:]) + 1
+    runs = []
+    for s0, e0 in zip(starts, ends):
+        if runs and s0 - runs[-1][1] < gap_s * sr:
+            runs[-1][1] = e0
+        else:
+            runs.append([s0, e0])
+    return [(int(a), int(b)) for a, b in runs if b - a >= min_s * sr]
+
+
+def test_the_page_microphone_animates_the_face_and_its_stop_leaves_the_show_on(browser_factory, voice, model,
+                                                                                tmp_path, cache_dir):
+    from kagura.nodes.usd.stage import validate_stage
+
+    wav, y, song, name = voice
+    r, out, page, audience = run_show(browser_factory, voice, model, tmp_path, cache_dir, sing_s=VOICE_S + 1.5,
+                                      after_s=2.0)
+    assert r.ok, r.error
+    assert "the test ended the show" in r.stop_reason and validate_stage(out / "face.usda") == []
+    assert not page["errors"]
+    assert page["mic_on"]["sr"] == SR and page["mic_on"]["blocks"] > 50   # Chromium gave the model's rate
+
+    # the live recording is the offline prediction of the very samples the loop received
+    names, live, on_take, (runs, n_cmp), corr, fps, gain = compare(out, y, tmp_path / "score.mid", model)
+    n = min(len(live), len(on_take))
+    assert n >= (VOICE_S + 3) * fps
+    np.testing.assert_allclose(live[:n], on_take[:n], atol=ATOL)
+    # ... and, aligned, follows the offline prediction of the WAV the fake microphone played
+    print(f"\n{name}: {n_cmp} frames compared in {len(runs)} run(s) of heard audio "
+          f"{[(round(a / SR, 2), round(b / SR, 2)) for a, b in runs]} s (fake device gain {gain:.3f}); correlation of "
+          f"{len(corr)} moving channels: median {np.median(corr):.3f}, min {corr.min():.3f}")
+    assert n_cmp > 3 * fps
+    assert np.median(corr) > MIN_CORR and corr.min() > MIN_CORR_ANY, corr
+
+    # the face moved on the performer page (weights and pixels), the audience page drew it too
+    w = np.array([h[2] for h in page["history"] if h[4]], dtype=float)
+    assert len(w) > 30 and w.std(0).max() > 50      # 1/1000 units: a weight moved by more than 0.05
+    assert len(set(page["shots"])) == 3 and page["drawn"] > 30
+    assert audience["drawn"] > 30 and audience["box"] > 100
+    # the microphone stopped: the pages show the neutral face and the show went on (2 s of frames)
+    assert audience["mic"] is False and audience["neutral"] and audience["after_stop"] > 30
+    lat = np.array(page["lat"])
+    print(f"audio-in (page) to face-out (page) latency over {len(lat)} frames: p50 {np.percentile(lat, 50):.1f} ms, "
+          f"p99 {np.percentile(lat, 99):.1f} ms")
+    assert len(lat) > 100 and np.percentile(lat, 50) > 0
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__, "-q", "-s", "-p", "no:cacheprovider"]))
