@@ -227,6 +227,36 @@ def test_the_audience_view_renders_the_mix_alone_full_screen(browser, frames):
         page.close()
 
 
+CMU = Path("/work/shared/data/bvh/cmu_005_02.bvh")
+
+
+@pytest.mark.skipif(not CMU.exists(), reason="needs the shared CMU BVH (../shared/data/bvh)")
+def test_a_captured_100_joint_skeleton_gets_thin_fingers_and_both_sides(browser, frames):
+    """The CMU capture's CC_Base skeleton (fingers, twist and face bones; sides spelled _L_/_R_)."""
+    from kagura.nodes.motion.bvh import read_bvh
+    from kagura.nodes.motion.skeleton import pose_positions
+    from kagura.nodes.view.server import ViewServer
+
+    d = read_bvh(CMU)
+    pos = (pose_positions(d["parents"], d["offsets"], d["root_translation"][0], d["rotations"][0]) + d["offsets"][0]) * 0.01
+    f = dict(frames[10], joints=list(d["joint_names"]), parents=[int(p) for p in d["parents"]], mix=pos,
+             decks={"A": dict(frames[10]["decks"]["A"], positions=pos), "B": None})
+    with ViewServer(port=0) as view:
+        page, errors = open_page(browser, view.url)
+        wait_rendered(page, view.publish(f), ["A", "mix"])
+        bones = page.evaluate("""() => { const v = window.kaguraStage3d.views.mix, names = window.kaguraView.state.skel.names;
+            return v.man.bones.map(b => [names[b.j], b.r, b.mesh.material.color.getHex()]); }""")
+        assert len(bones) == 99
+        r = {n: rad for n, rad, _ in bones}
+        colour = {n: c for n, _, c in bones}
+        assert r["CC_Base_L_Index2"] < 0.01 and r["CC_Base_R_Thumb3"] < 0.01 and r["CC_Base_L_Eye"] < 0.01
+        assert r["CC_Base_Spine02"] > r["CC_Base_L_Forearm"] > r["CC_Base_L_Hand"] > r["CC_Base_L_Mid1"]
+        assert colour["CC_Base_L_Forearm"] != colour["CC_Base_R_Forearm"]  # the right side darker
+        assert figure(pixels(page, "mix"), "mix").sum() > 1500
+        assert not errors
+        page.close()
+
+
 # ------------------------------------------------------------------ the live graph, MIDI in
 STOP = threading.Event()
 

@@ -42,13 +42,36 @@ function webGL2Renderer() {
 }
 
 // --------------------------------------------------------------------------- the mannequin
-// Radii as fractions of the character's height: torso chain thickest, hands and feet thinnest.
+/** A joint name's words, lower case, digits dropped: "CC_Base_L_Mid1" -> [cc, base, l, mid],
+ * "mixamorig:LeftUpLeg" -> [mixamorig, left, up, leg], "LThumb" -> [l, thumb]. */
+function words(name) {
+  return name.replace(/([a-z0-9])([A-Z])/g, "$1 $2").replace(/([A-Z])([A-Z][a-z])/g, "$1 $2")
+    .toLowerCase().split(/[^a-z]+/).filter(Boolean);
+}
+
+/** "L", "R" or "C", from the name's words (view.js's test misses "CC_Base_L_Thigh", "Hand_R"). */
+function sideOf(name) {
+  const w = words(name);
+  if (w.some((x) => x === "l" || x === "left" || x === "lft")) return "L";
+  if (w.some((x) => x === "r" || x === "right" || x === "rgt")) return "R";
+  return "C";
+}
+
+// Radii as fractions of the character's height: the torso chain thickest, fingers thinnest; the
+// face's bones (jaw, eyes, tongue: in captured skeletons) stay inside the skull
+const RADII = [
+  [/^(thumb|index|mid|middle|ring|pinky|little|finger|fingers|carpal|metacarpal)$/, 0.007],
+  [/^(jaw|tongue|teeth|eye|eyes|facial|brow|lip|lips|nose|cheek|eyelid)$/, 0.006],
+  [/^(toe|toes|toebase|ball)$/, 0.014],
+  [/^(hand|wrist|foot|ankle)$/, 0.02],
+  [/^(breast|ribs)$/, 0.03],
+  [/^(shoulder|clavicle|collar)$/, 0.026],
+];
+
 function boneRadius(name, side) {
-  const n = name.toLowerCase();
-  if (/hand|wrist|toe|finger|thumb|foot|ankle/.test(n)) return 0.02;
-  if (side === "C") return 0.045;
-  if (/shoulder|clavicle|collar/.test(n)) return 0.026;
-  return 0.03;
+  const w = words(name);
+  for (const [re, r] of RADII) if (w.some((x) => re.test(x))) return r;
+  return side === "C" ? 0.045 : 0.03;
 }
 
 const UNIT_CYLINDER = new THREE.CylinderGeometry(1, 1, 1, 14, 1, true);
@@ -65,16 +88,17 @@ function buildMannequin(sk, colour) {
   const group = new THREE.Group();
   // the right side darker, as in the 2D figures, so left and right read apart from any angle
   const mats = { L: material(colour, 1), C: material(colour, 0.92), R: material(colour, 0.72) };
+  const side = sk.names.map(sideOf);
   const bones = sk.bones.map(([p, j]) => {
-    const r = boneRadius(sk.names[j], sk.side[j]);
-    const mesh = new THREE.Mesh(UNIT_CYLINDER, mats[sk.side[j]]);
+    const r = boneRadius(sk.names[j], side[j]);
+    const mesh = new THREE.Mesh(UNIT_CYLINDER, mats[side[j]]);
     group.add(mesh);
     return { p, j, r, mesh };
   });
-  const jr = new Float32Array(sk.n).fill(0.018);
+  const jr = new Float32Array(sk.n).fill(0.006); // a joint as thick as its thickest bone
   for (const b of bones) { jr[b.p] = Math.max(jr[b.p], b.r); jr[b.j] = Math.max(jr[b.j], b.r); }
   const joints = Array.from({ length: sk.n }, (_, i) => {
-    const mesh = new THREE.Mesh(UNIT_SPHERE, mats[sk.side[i]]);
+    const mesh = new THREE.Mesh(UNIT_SPHERE, mats[side[i]]);
     group.add(mesh);
     return { mesh, r: jr[i] * 1.04 };
   });
