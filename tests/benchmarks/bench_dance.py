@@ -160,6 +160,33 @@ REAL_LIBRARIES = {"cmu": ["cmu_005_02", "cmu_005_05", "cmu_005_09"],
                              "bandai/dataset-2_walk_normal_001"]}
 
 
+def ranking_bounds(lib, trials, min_tail_beats: int = 4) -> dict:
+    """How low the ranked pose jump can go on a library, from transition_quality's trials.
+
+    The jump at a cut is the single-frame RMS joint distance after the mixer's floor alignment
+    (Kovar's closed form on one frame), so the best target any ranking could pick is found
+    without rendering: over B's allowed cues (``best_cue``), and over every frame up to the
+    last allowed cue (``best_frame``: targets between cues, which the mixer cannot CUE to today).
+    Returned over the random cues' mean jump, as the ranked one is."""
+    fps = lib.meta["fps"]
+    names = [c.name for c in lib.clips]
+    pos = [clip_positions(c) for c in lib.clips]
+    cue, frame, rnd = [], [], []
+    for t in trials:
+        a, b, i = names.index(t["a"]), names.index(t["b"]), t["i"]
+        beats_b = np.asarray(lib.beat_times[b])
+        allowed = np.round(beats_b[:max(len(beats_b) - min_tail_beats, 1)] * fps).astype(int)
+        xa, ya, w = analysis.pose_windows(pos[a], np.round([lib.beat_times[a][i] * fps]).astype(int), 1, 1)
+        every = np.arange(0, allowed[-1] + 1)
+        xb, yb, _ = analysis.pose_windows(pos[b], every, 1, 1)
+        d = analysis.pose_distance(xa, ya, xb, yb, w, dtype=np.complex128)[0]
+        cue.append(d[np.minimum(allowed, len(d) - 1)].min())
+        frame.append(d.min())
+        rnd.append(t["random"]["pose_jump"])
+    return {"best_cue_over_random_pose_jump_ratio": round(float(np.mean(cue) / np.mean(rnd)), 3),
+            "best_frame_over_random_pose_jump_ratio": round(float(np.mean(frame) / np.mean(rnd)), 3)}
+
+
 def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
     """Issue 13's crossfade figures on the real clips of ../shared/data/bvh (none without it).
 
@@ -202,6 +229,7 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
             k + "random_fade_max_speed_over_deck_ratio": round(m["random"]["fade_speed_ratio_max"], 3),
             k + "fade_foot_slide_cm_s": round(m["e_trans"]["foot_slide_mean"], 2),
             k + "source_foot_slide_cm_s": round(q["source_foot_slide"], 2),
+            **{k + key: v for key, v in ranking_bounds(lib, q["trials"]).items()},
             k + "beat_source": ",".join(lib.meta["beat_source"]),
             k + "beat_confidence": lib.meta["beat_confidence"],
             k + "s": round(time.perf_counter() - t0, 1),
