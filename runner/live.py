@@ -40,6 +40,7 @@ import gc
 import json
 import sys
 import time
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -101,6 +102,9 @@ class LiveResult:
     final: dict = field(default_factory=dict)
     #: live node -> tick statistics in ms (median, p99, max, mean, ticks)
     stats: dict = field(default_factory=dict)
+    #: the loop's own timing in ms, as `stats`: ``wake_late`` (a frame's start after its due
+    #: time, real time only) and ``poll`` (all sources polled)
+    pacing: dict = field(default_factory=dict)
     #: after-part node -> NodeRecord
     after: dict = field(default_factory=dict)
     #: after-part node -> {port: value}
@@ -261,6 +265,60 @@ def _start_live_nodes(graph: Graph, live_nodes: list[str], batch: RunResult, res
     return objects, static, wired, sources
 
 
+class Durations:
+    """Seconds, many of them, in bounded memory: the summary of a show of any length.
+
+    :attr:`recent` is an ``array('d')`` the loop appends to (as cheap as a list's append, 8
+    bytes a value). :meth:`fold` moves it, once it holds ``keep`` values, into a histogram of
+    log-spaced bins (1 % wide from 100 ns to 1000 s), so a three-hour show keeps under 150 KB
+    per node instead of growing by 1 MB a minute (a list of floats). The summary is exact
+    until the first fold (a run of 4.5 minutes at 60 fps); after it, percentiles are exact to
+    a bin (1 %), the count, mean and max stay exact.
+    """
+
+    _EDGES = np.geomspace(1e-7, 1e3, int(np.log(1e10) / np.log(1.01)) + 1)
+
+    def __init__(self, keep: int = 1 << 14):
+        self.keep = int(keep)
+        self.recent = array("d")
+        self._hist = None
+        self._n = 0
+        self._sum = 0.0
+        self._max = -np.inf
+
+    def fold(self, force: bool = False) -> None:
+        """Fold :attr:`recent` into the histogram when it holds ``keep`` values (or `force`)."""
+        if not self.recent or (len(self.recent) < self.keep and not force):
+            return
+        x = np.frombuffer(self.recent, dtype=float)
+        counts = np.bincount(np.searchsorted(self._EDGES, x), minlength=self._EDGES.size + 1)
+        self._hist = counts if self._hist is None else self._hist + counts
+        self._n += x.size
+        self._sum += float(x.sum())
+        self._max = max(self._max, float(x.max()))
+        del x
+        del self.recent[:]
+
+    def summary(self) -> dict:
+        """``{"ticks", "median_ms", "p99_ms", "max_ms", "mean_ms"}`` (``{"ticks": 0}`` when empty)."""
+        if self._hist is None:
+            ms = np.frombuffer(self.recent, dtype=float) * 1000.0
+            if not ms.size:
+                return {"ticks": 0}
+            return {"ticks": int(ms.size), "median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)),
+                    "max_ms": float(ms.max()), "mean_ms": float(ms.mean())}
+        self.fold(force=True)
+        cum = np.cumsum(self._hist)
+        # a bin's value is its geometric middle (the edges are 1 % apart)
+        mids = np.concatenate([[self._EDGES[0]], np.sqrt(self._EDGES[1:] * self._EDGES[:-1]), [self._EDGES[-1]]])
+
+        def pct(q):
+            return float(min(mids[np.searchsorted(cum, q / 100.0 * self._n)], self._max) * 1000.0)
+
+        return {"ticks": int(self._n), "median_ms": pct(50), "p99_ms": pct(99), "max_ms": self._max * 1000.0,
+                "mean_ms": self._sum / self._n * 1000.0}
+
+
 class _Loop:
     """The frames of one live run: poll the sources, tick the live nodes, keep to the clock.
 
@@ -274,14 +332,19 @@ class _Loop:
         self.sources, self.result, self.reporter = sources, result, reporter
         self.limit, self.realtime, self.status_every_s = limit, realtime, status_every_s
         self.period = 1.0 / result.fps
-        self.tick_s = {n: [] for n in live_nodes}
+        self.tick_s = {n: Durations() for n in live_nodes}
+        self.wake_late, self.poll_s = Durations(), Durations()
         self.outputs: dict = {}
         # one row per node, resolved once: the per-frame loop does no lookups it can avoid
         self.plan = [(n, objects[n].tick, static[n], [(p, refs, many) for p, (refs, many) in wired[n].items()],
-                      _single_port(graph.nodes[n]), self.tick_s[n]) for n in live_nodes]
+                      _single_port(graph.nodes[n]), self.tick_s[n].recent) for n in live_nodes]
         self.current = None      # the node being polled or ticked, named if it raises
         self.frame_t = 0.0
         self.start = 0.0
+
+    #: how long before a frame's due time the loop stops sleeping and spins on the clock:
+    #: a sleep wakes up to a scheduler's tick late on a busy machine, a spin on time
+    spin_s = 0.001
 
     def run(self) -> None:
         """Frames until the limit, a StopLive, Ctrl-C or an error."""
@@ -302,18 +365,28 @@ class _Loop:
         self.start = start = time.perf_counter()
         clock_token = _LOOP_CLOCK.set((lambda: time.perf_counter() - start) if realtime else (lambda: self.frame_t))
         next_status = start + self.status_every_s
+        clock, spin, wake_late, poll_s = time.perf_counter, self.spin_s, self.wake_late.recent, self.poll_s.recent
         try:
             while limit is None or k < limit:
                 t = self.frame_t = k * period
                 if realtime:
-                    wait = start + t - time.perf_counter()
-                    if wait > 0:
-                        time.sleep(wait)
+                    due = start + t
+                    wait = due - clock()
+                    if wait > spin:
+                        time.sleep(wait - spin)
+                    now = clock()
+                    while now < due:
+                        now = clock()
+                    wake_late.append(now - due)
+                p0 = clock()
                 events, stop = self._poll(t)
+                poll_s.append(clock() - p0)
                 stop = self._tick(t, events) or stop
                 self.current = None
                 k += 1
                 result.frames += 1
+                if not result.frames & 1023:
+                    self._fold()
                 if stop is not None:
                     result.stop_reason = f"stopped by {stop}"
                     break
@@ -393,15 +466,17 @@ class _Loop:
                 k += skip
         return k
 
+    def _fold(self) -> None:
+        for d in (*self.tick_s.values(), self.wake_late, self.poll_s):
+            d.fold()
+
     def record_stats(self) -> None:
-        """Each live node's last outputs and tick times (ms) into the result."""
+        """Each live node's last outputs and tick times (ms) into the result, and the pacing."""
         for n in self.live_nodes:
             if n in self.outputs:
                 self.result.final[n] = self.outputs[n]
-            ms = np.asarray(self.tick_s[n]) * 1000.0
-            self.result.stats[n] = ({"ticks": int(ms.size), "median_ms": float(np.median(ms)),
-                                     "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
-                                     "mean_ms": float(ms.mean())} if ms.size else {"ticks": 0})
+            self.result.stats[n] = self.tick_s[n].summary()
+        self.result.pacing = {"wake_late": self.wake_late.summary(), "poll": self.poll_s.summary()}
 
 
 def _close_all(graph, live_nodes, objects, result: LiveResult, reporter, static=None, wired=None):
@@ -475,6 +550,10 @@ def _run_after(graph, after_nodes, result: LiveResult, reporter):
                       + (f"\n    {rec.location}: {rec.error}" if rec.error else ""))
 
 
+def _rounded(stats: dict) -> dict:
+    return {n: {k: (round(v, 4) if isinstance(v, float) else v) for k, v in st.items()} for n, st in stats.items()}
+
+
 def write_live_report(result: LiveResult, out_dir: Path) -> Path:
     """Write ``live.json`` and ``runs/<graph>.live.json`` (and the batch part's ``run.json``)
     under `out_dir`."""
@@ -485,8 +564,7 @@ def write_live_report(result: LiveResult, out_dir: Path) -> Path:
            "ok": result.ok, "fps": result.fps, "frames": result.frames, "seconds": round(result.seconds, 4),
            "dropped_frames": result.dropped_frames, "late_frames": result.late_frames,
            "stop_reason": result.stop_reason, "error": result.error,
-           "tick_ms": {n: {k: (round(v, 4) if isinstance(v, float) else v) for k, v in s.items()}
-                       for n, s in result.stats.items()},
+           "tick_ms": _rounded(result.stats), "pacing_ms": _rounded(result.pacing),
            "after": [r.to_json() for r in result.after.values()]}
     path = Path(out_dir) / "live.json"
     text = json.dumps(doc, indent=1, default=str)

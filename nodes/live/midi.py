@@ -21,17 +21,23 @@ A source is named by a spec string (:func:`open_source`):
     ALSA sequencer (containers, this build machine) have no ports: the error says so and
     lists what is there.
 
-Messages from sockets and ports are stamped on arrival (the poll that received them), never
-with the MIDI delta time the device sends: python-rtmidi reports a first delta of 0 and a
-controller's clock is not the loop's.
+Messages from sockets are stamped on arrival: a reader thread per socket source waits on the
+connections and stamps each chunk as it comes (parsing stays in ``poll``, within the frame's
+budget), and ``poll`` puts the stamp on the loop's clock, between the previous poll's ``now``
+and its own. Ports are stamped by the poll that received them. The MIDI delta time a device
+sends is never used: python-rtmidi reports a first delta of 0 and a controller's clock is not
+the loop's.
 """
 from __future__ import annotations
 
 import re
 import socket
+import threading
+import time
 from pathlib import Path
 
 from kagura.runner.errors import InputError
+from kagura.runner.live import loop_time
 
 __all__ = ["open_source", "MidiStream", "SocketSource", "FileSource", "PortSource", "input_port_names", "SPEC_HELP"]
 
@@ -123,6 +129,9 @@ class MidiStream:
     def __init__(self, max_sysex: int = 4096, max_backlog: int = 16384):
         self.max_sysex, self.max_backlog = int(max_sysex), int(max_backlog)
         self._buf = bytearray()
+        # arrival marks of the queued bytes: [end, t] per fed chunk, end counted from buf[0]
+        # (at most one per queued byte, so bounded by max_backlog)
+        self._marks: list = []
         self._status = 0        # running status (a channel message's status byte), 0: none
         self._data: list = []   # data bytes of the message in progress
         self._need = 0          # data bytes that message takes
@@ -134,13 +143,19 @@ class MidiStream:
         """Bytes received and not yet parsed."""
         return len(self._buf)
 
-    def feed(self, data) -> None:
-        """Queue received bytes (parsed by :meth:`parse`); drops the oldest beyond ``max_backlog``."""
+    def feed(self, data, t: float | None = None) -> None:
+        """Queue received bytes (parsed by :meth:`parse`); drops the oldest beyond ``max_backlog``.
+
+        ``t`` is when they arrived (any clock); :meth:`parse_stamped` gives each message the
+        arrival of the chunk that completed it."""
         buf = self._buf
         buf += data
+        if t is not None and data:
+            self._marks.append([len(buf), t])
         over = len(buf) - self.max_backlog
         if over > 0:
             del buf[:over]
+            self._shift_marks(over)
             self.bytes_dropped += over
             # the message in progress lost its bytes: wait for the next status byte
             self._status, self._data, self._need = 0, [], 0
@@ -148,8 +163,35 @@ class MidiStream:
                 self.sysex_dropped += 1
             self._sysex = None
 
-    def parse(self, max_messages: int, max_bytes: int) -> list:
+    def _shift_marks(self, n: int) -> None:
+        """The first n queued bytes are gone: marks move down, those wholly consumed go."""
+        marks = self._marks
+        if not marks:
+            return
+        k = 0
+        while k < len(marks) and marks[k][0] <= n:
+            k += 1
+        del marks[:k]
+        for m in marks:
+            m[0] -= n
+
+    def parse_stamped(self, max_messages: int, max_bytes: int, default: float = 0.0) -> list:
+        """As :meth:`parse`, each message with its arrival: ``[(t, message)]``.
+
+        ``t`` is the arrival given to :meth:`feed` with the chunk that completed the message
+        (``default`` for bytes fed without one).
+        """
+        stamps: list = []
+        out = self.parse(max_messages, max_bytes, stamps, default)
+        return list(zip(stamps, out))
+
+    def parse(self, max_messages: int, max_bytes: int, stamps: list | None = None, default: float = 0.0) -> list:
         """Up to ``max_messages`` messages from at most ``max_bytes`` queued bytes (the rest waits).
+
+        Parameters
+        ----------
+        stamps : list, optional
+            Gets each message's arrival (see :meth:`parse_stamped`).
 
         Returns
         -------
@@ -158,6 +200,7 @@ class MidiStream:
         buf = self._buf
         n = min(len(buf), int(max_bytes))
         out = []
+        ends = [] if stamps is not None else None
         i = 0
         status, data, need, sysex = self._status, self._data, self._need, self._sysex
         while i < n and len(out) < max_messages:
@@ -166,12 +209,16 @@ class MidiStream:
             if b >= 0xF8:  # real time: anywhere, even inside another message
                 if b in _REALTIME:
                     out.append(self._message((b,)))
+                    if ends is not None:
+                        ends.append(i)
                 continue
             if sysex is not None:
                 if b == 0xF7:
                     if sysex is not False:
                         sysex.append(b)
                         out.append(self._sysex_message(sysex))
+                        if ends is not None:
+                            ends.append(i)
                     sysex = None
                     continue
                 if b < 0x80:
@@ -204,6 +251,8 @@ class MidiStream:
                     continue
                 if need == 0:
                     out.append(self._message((b,)))
+                    if ends is not None:
+                        ends.append(i)
                     status, data = 0, []
                     continue
                 status, data = b, []
@@ -217,11 +266,22 @@ class MidiStream:
             data.append(b)
             if len(data) == need:
                 out.append(self._message((status, *data)))
+                if ends is not None:
+                    ends.append(i)
                 # running status: channel messages only; system common messages cancel it
                 data = []
                 if status >= 0xF0:
                     status = 0
+        if stamps is not None:
+            # ends holds each message's end (the index after its last byte): the first
+            # chunk reaching past it completed the message
+            marks, k = self._marks, 0
+            for e in ends:
+                while k < len(marks) and marks[k][0] < e:
+                    k += 1
+                stamps.append(marks[k][1] if k < len(marks) else default)
         del buf[:i]
+        self._shift_marks(i)
         self._status, self._data, self._need, self._sysex = status, data, need, sysex
         return out
 
@@ -290,32 +350,37 @@ class SocketSource:
         budget wait for the next frames; beyond ``max_backlog`` per client the oldest are
         dropped (``bytes_dropped``).
     max_read : int
-        Bytes read from one client per poll (1 MiB: a copy in C, 0.1-0.3 ms). A flood is
-        drained this fast and all but its newest ``max_backlog`` bytes dropped, so what it
-        queues in the kernel reaches the show a fraction of a second late at most; a sender
-        faster than 60 MiB/s is slowed by TCP itself.
+        Bytes read from one client between two polls (1 MiB: a copy in C, 0.1-0.3 ms). A
+        flood is drained this fast and all but its newest ``max_backlog`` bytes dropped, so
+        what it queues in the kernel reaches the show a fraction of a second late at most; a
+        sender faster than 60 MiB/s is slowed by TCP itself.
     max_sysex : int
         Longest sysex kept (longer ones are dropped and counted).
     idle_s : float
         How long a client must have been silent before a newcomer may replace it.
     clock : callable
         Seconds, for the idle times (default ``time.monotonic``).
+    reader : bool
+        Accept and read on a thread of the source's own, which stamps each chunk when it
+        arrives (default). False reads in :meth:`poll`, as the frame starts, stamping the
+        poll's time: what the thread saves a frame is the system calls, and the stamps say
+        when a message really came (the breakdown of ``bench_midi_latency.py``).
 
     Notes
     -----
     mido's ``PortServer.poll()``/``iter_pending()`` never return in mido 1.3.3 and its
     ``SocketPort`` reads one byte per system call, so this class owns a non-blocking
     listening socket and feeds each connection's bytes to a :class:`MidiStream`; clients are
-    plain ``mido.sockets.connect(host, port)`` ports. Counters (``stats()``): ``received``
-    messages, ``connected``, ``disconnected``, ``evicted``, ``refused``, ``bytes_dropped``,
-    ``sysex_dropped``, ``stray`` bytes.
+    plain ``mido.sockets.connect(host, port)`` ports. Parsing stays in :meth:`poll`, within
+    the frame's budget, so a flood costs the reader thread only copies in C (its reads wait
+    for the next poll once a client has sent ``max_read``). Counters (``stats()``):
+    ``received`` messages, ``connected``, ``disconnected``, ``evicted``, ``refused``,
+    ``bytes_dropped``, ``sysex_dropped``, ``stray`` bytes.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, max_clients: int = 8, max_messages: int = 256,
                  max_bytes: int = 4096, max_backlog: int = 4096, max_read: int = 1 << 20, max_sysex: int = 4096,
-                 idle_s: float = 2.0, clock=None):
-        import time
-
+                 idle_s: float = 2.0, clock=None, reader: bool = True):
         self.max_clients = int(max_clients)
         self.max_messages, self.max_bytes = int(max_messages), int(max_bytes)
         self.max_backlog, self.max_read, self.max_sysex = int(max_backlog), int(max_read), int(max_sysex)
@@ -336,6 +401,18 @@ class SocketSource:
         self.connected = self.disconnected = self.evicted = self.refused = 0
         self.received = 0
         self._gone = {"bytes_dropped": 0, "sysex_dropped": 0, "stray": 0}
+        self._last_now = None
+        self._lock = threading.Lock()
+        self._thread = None
+        if reader:
+            # a byte on this pair wakes the thread's select: to close, or to read again a
+            # client that had used its max_read
+            self._wake_r, self._wake_w = socket.socketpair()
+            self._wake_r.setblocking(False)
+            self._wake_w.setblocking(False)
+            self._closing = False
+            self._thread = threading.Thread(target=self._run, name=f"kagura-midi-{self.address[1]}", daemon=True)
+            self._thread.start()
 
     @property
     def address(self) -> tuple[str, int]:
@@ -345,14 +422,15 @@ class SocketSource:
     @property
     def clients(self) -> int:
         """Connected clients now."""
-        return sum(c.sock is not None for c in self._clients)
+        return sum(c.sock is not None for c in list(self._clients))
 
     def stats(self) -> dict:
         """The counters (see the class notes), the departed clients' included."""
-        out = {"received": self.received, "clients": self.clients, "connected": self.connected,
-               "disconnected": self.disconnected, "evicted": self.evicted, "refused": self.refused}
-        for k, v in self._gone.items():
-            out[k] = v + sum(getattr(c.stream, k) for c in self._clients)
+        with self._lock:
+            out = {"received": self.received, "clients": self.clients, "connected": self.connected,
+                   "disconnected": self.disconnected, "evicted": self.evicted, "refused": self.refused}
+            for k, v in self._gone.items():
+                out[k] = v + sum(getattr(c.stream, k) for c in self._clients)
         return out
 
     def _drop(self, c, counter: str | None) -> None:
@@ -383,8 +461,64 @@ class SocketSource:
             self._clients.append(_SocketClient(conn, f"{h}:{p}", MidiStream(self.max_sysex, self.max_backlog), now_s))
             self.connected += 1
 
+    def _read(self, c, now_s: float, arrived: float) -> bool:
+        """Read what `c` sent (up to its ``max_read`` between polls), stamped `arrived`
+        (perf_counter seconds); False when it went away."""
+        got = 0
+        while c.read < self.max_read:
+            try:
+                data = c.sock.recv(min(65536, self.max_read - c.read))
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # reset by the peer
+                return False
+            if not data:  # orderly disconnect
+                return False
+            got += len(data)
+            c.read += len(data)
+            c.stream.feed(data, arrived)
+        if got:
+            c.last_rx = now_s
+        return True
+
+    def _pump(self, ready=None) -> None:
+        """Accept newcomers and read the clients (those in `ready`, or all); the lock is held."""
+        now_s, arrived = self._clock(), time.perf_counter()
+        if ready is None or self._server in ready:
+            self._accept(now_s)
+        for c in list(self._clients):
+            if c.sock is not None and (ready is None or c.sock in ready) and not self._read(c, now_s, arrived):
+                # gone: its socket closes now, what it sent last is still parsed (its final
+                # fader positions) before it leaves the list
+                c.sock.close()
+                c.sock = None
+
+    def _run(self) -> None:
+        """The reader thread: wait on the sockets (without the GIL), read and stamp on arrival."""
+        import select
+
+        server, wake = self._server, self._wake_r
+        while not self._closing:
+            with self._lock:
+                socks = [c.sock for c in self._clients if c.sock is not None and c.read < self.max_read]
+            try:
+                ready, _, _ = select.select([server, wake, *socks], [], [], 1.0)
+            except (OSError, ValueError):  # a socket closed meanwhile: look again
+                continue
+            if self._closing:
+                break
+            if wake in ready:
+                try:
+                    while wake.recv(4096):
+                        pass
+                except (BlockingIOError, InterruptedError):
+                    pass
+            with self._lock:
+                self._pump(set(ready))
+
     def poll(self, now: float) -> list:
-        """Messages received since the last poll (within the parse budget), each stamped ``now``.
+        """Messages received since the last poll (within the parse budget), each stamped with
+        its arrival in loop seconds, between the previous poll's ``now`` and this one's.
 
         Parameters
         ----------
@@ -397,66 +531,71 @@ class SocketSource:
         """
         if self._server is None:
             return []
-        now_s = self._clock()
-        self._accept(now_s)
-        for c in list(self._clients):
-            if c.sock is None:
-                if not c.stream.backlog:
+        out, rearm = [], False
+        with self._lock:
+            if self._thread is None:
+                self._pump()
+            perf = time.perf_counter()
+            for c in list(self._clients):
+                if c.sock is None and not c.stream.backlog:
                     self._drop(c, "disconnected")
-            elif not self._read(c, now_s):
-                # gone: its socket closes now, what it sent last is still parsed (its final
-                # fader positions) before it leaves the list
-                c.sock.close()
-                c.sock = None
-                if not c.stream.backlog:
-                    self._drop(c, "disconnected")
-        waiting = [c for c in self._clients if c.stream.backlog]
-        out = []
-        if waiting:
-            # the budget in equal shares, starting with a different client each poll
-            k = self._turn = (self._turn + 1) % len(waiting)
-            share_m = max(1, self.max_messages // len(waiting))
-            share_b = max(3, self.max_bytes // len(waiting))
-            for c in waiting[k:] + waiting[:k]:
-                out += [(now, m) for m in c.stream.parse(share_m, share_b)]
-        self.received += len(out)
+                elif c.read:
+                    rearm = rearm or c.read >= self.max_read
+                    c.read = 0
+            waiting = [c for c in self._clients if c.stream.backlog]
+            if waiting:
+                # the budget in equal shares, starting with a different client each poll
+                k = self._turn = (self._turn + 1) % len(waiting)
+                share_m = max(1, self.max_messages // len(waiting))
+                share_b = max(3, self.max_bytes // len(waiting))
+                for c in waiting[k:] + waiting[:k]:
+                    out += c.stream.parse_stamped(share_m, share_b, perf)
+        if rearm:
+            self._wake()
+        if out:
+            # arrival on the loop's clock: its time now less the message's age, kept within
+            # this poll's interval (a message the budget held back counts from the last poll)
+            wall = loop_time()
+            wall = now if wall is None else wall
+            lo = self._last_now if self._last_now is not None else -float("inf")
+            out = [(min(now, max(lo, wall - (perf - a))), m) for a, m in out]
+            self.received += len(out)
+        self._last_now = now
         return out
 
-    def _read(self, c, now_s: float) -> bool:
-        """Read what `c` sent (at most ``max_read`` bytes); False when it went away."""
-        got = 0
-        while got < self.max_read:
-            try:
-                data = c.sock.recv(min(65536, self.max_read - got))
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:  # reset by the peer
-                return False
-            if not data:  # orderly disconnect
-                return False
-            got += len(data)
-            c.stream.feed(data)
-        if got:
-            c.last_rx = now_s
-        return True
+    def _wake(self) -> None:
+        try:
+            self._wake_w.send(b"x")
+        except OSError:  # full (the thread is awake anyway) or closing
+            pass
 
     def close(self) -> None:
         """Close every connection and stop listening (idempotent)."""
-        for c in list(self._clients):
-            self._drop(c, None)
-        if self._server is not None:
+        if self._server is None:
+            return
+        if self._thread is not None:
+            self._closing = True
+            self._wake()
+            self._thread.join(5.0)
+        with self._lock:
+            for c in list(self._clients):
+                self._drop(c, None)
             self._server.close()
             self._server = None
+        if self._thread is not None:
+            self._wake_r.close()
+            self._wake_w.close()
 
     def __repr__(self):
         return f"SocketSource({self.address if self._server else 'closed'}, {self.clients} clients)"
 
 
 class _SocketClient:
-    __slots__ = ("sock", "name", "stream", "last_rx")
+    __slots__ = ("sock", "name", "stream", "last_rx", "read")
 
     def __init__(self, sock, name, stream, last_rx):
         self.sock, self.name, self.stream, self.last_rx = sock, name, stream, last_rx
+        self.read = 0  # bytes read since the last poll
 
 
 class FileSource:

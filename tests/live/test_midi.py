@@ -159,3 +159,46 @@ def test_missing_and_corrupt_files_are_named(tmp_path):
     bad.write_bytes(b"MThd\x00\x00\x00\x06\x00\x01")  # a truncated header
     with pytest.raises(InputError, match=r"bad\.mid: not a readable MIDI file"):
         FileSource(bad)
+
+
+def test_the_parser_stamps_each_message_with_the_chunk_that_completed_it():
+    from kagura.nodes.live.midi import MidiStream
+
+    s = MidiStream(max_backlog=64)
+    s.feed(bytes([0xB6, 31, 10, 0xB6]), t=1.0)          # a whole cc and the status of the next
+    s.feed(bytes([31, 20]), t=2.0)                        # ... completed by the second chunk
+    s.feed(bytes([0xF8]), t=3.0)                          # a clock byte
+    got = s.parse_stamped(10, 100)
+    assert [(t, m.type, getattr(m, "value", None)) for t, m in got] == [
+        (1.0, "control_change", 10), (2.0, "control_change", 20), (3.0, "clock", None)]
+    # over the backlog bound the oldest bytes go, and their marks with them
+    s.feed(bytes([0xB6, 31, 1]) * 30, t=4.0)
+    s.feed(bytes([0xB6, 31, 2]) * 10, t=5.0)
+    got = s.parse_stamped(100, 1000)
+    assert s.bytes_dropped > 0 and got[-1] == (5.0, mido.Message("control_change", channel=6, control=31, value=2))
+    assert {t for t, _ in got} <= {4.0, 5.0} and s._marks == []
+    # within a budget the rest waits with its marks
+    s.feed(bytes([0xB6, 31, 3]) * 4, t=6.0)
+    assert [t for t, _ in s.parse_stamped(2, 100)] == [6.0, 6.0] and len(s.parse_stamped(10, 100)) == 2
+
+
+@pytest.mark.parametrize("reader", [True, False])
+def test_socket_stamps_are_the_arrival_between_two_polls(reader):
+    src = SocketSource("127.0.0.1", 0, reader=reader)
+    try:
+        c = mido.sockets.connect(*src.address)
+        assert src.poll(9.0) == []
+        c.send(mido.Message("control_change", control=31, value=5, channel=6))
+        time.sleep(0.3)
+        got = src.poll(10.0)
+        assert [m.value for _, m in got] == [5]
+        t = got[0][0]
+        assert 9.0 <= t <= 10.0
+        if reader:   # its own thread read it on arrival, about 0.3 s before this poll
+            assert t < 9.9
+        else:        # read by this poll: stamped with its time
+            assert t > 9.99
+        c.close()
+    finally:
+        src.close()
+    assert not any(th.name.startswith("kagura-midi") and th.is_alive() for th in threading.enumerate())

@@ -260,3 +260,46 @@ def test_loop_time_is_frame_time_when_fast_and_the_wall_clock_in_real_time(tmp_p
     pairs = real.final["lt"]["pairs"]
     assert all(w >= t - 1e-4 for t, w in pairs) and pairs[-1][1] == pytest.approx(19 / 60, abs=0.1)
     assert loop_time() is None                                          # outside a loop
+
+
+def test_tick_times_keep_bounded_memory_and_their_summary(tmp_path, cache_dir):
+    import numpy as np
+
+    from kagura.runner.live import Durations
+
+    rng = np.random.default_rng(0)
+    x = rng.lognormal(np.log(1e-3), 0.8, 50_000)        # tick times around 1 ms, a long tail
+    d = Durations(keep=4096)
+    for v in x:
+        d.recent.append(float(v))
+        d.fold()
+    assert len(d.recent) < 4096                          # folded: memory is the histogram's
+    s = d.summary()
+    assert s["ticks"] == x.size
+    assert s["max_ms"] == pytest.approx(x.max() * 1000, rel=1e-12)
+    assert s["mean_ms"] == pytest.approx(x.mean() * 1000, rel=1e-9)
+    for q, key in ((50, "median_ms"), (99, "p99_ms")):   # a bin is 1 % wide
+        assert s[key] == pytest.approx(np.percentile(x, q) * 1000, rel=0.011)
+    # before the first fold the summary is exact
+    few = Durations()
+    few.recent.extend(x[:100])
+    assert few.summary()["p99_ms"] == pytest.approx(np.percentile(x[:100], 99) * 1000, rel=1e-12)
+    assert Durations().summary() == {"ticks": 0}
+
+
+def test_real_time_frames_wake_on_their_deadline_and_the_pacing_is_reported(tmp_path, cache_dir):
+    text = """
+        kagura: 1
+        nodes:
+          a: {type: test.const, params: {value: 2}}
+          g: {type: test.live_gain, inputs: {value: a.value}}
+    """
+    r = run_live(_graph(tmp_path, text=text), Cache(cache_dir), frames=30, realtime=True)
+    assert r.ok, r.error
+    late = r.pacing["wake_late"]
+    # the loop never starts a frame before its due time; it spins the last 1 ms, so a frame the
+    # machine lets run starts within a fraction of a millisecond
+    assert late["ticks"] == 30 and late["median_ms"] >= 0.0 and late["median_ms"] < 2.0
+    assert r.pacing["poll"]["ticks"] == 30
+    fast = run_live(_graph(tmp_path, text=text), Cache(cache_dir), frames=5, realtime=False)
+    assert fast.pacing["wake_late"] == {"ticks": 0}
