@@ -353,9 +353,26 @@ def polar_parts(mappings, *, soa_of=None):
     R, V, s = _polar_soa(m)
     n_inverted = int((s[0] <= 0).sum())
     log_sym = _sym_from_eig(V, np.log(np.maximum(np.abs(s), 1e-12)))
-    q = quat.from_matrix(from_soa(R))                      # (M F, 4)
-    return PolarParts(q.reshape(M, F, 4).transpose(0, 2, 1), log_sym.reshape(6, M, F).transpose(1, 0, 2),
+    q = _quat_of_rotations(R)                              # (4, M F)
+    return PolarParts(q.reshape(4, M, F).transpose(1, 0, 2), log_sym.reshape(6, M, F).transpose(1, 0, 2),
                       n_inverted)
+
+
+def _quat_of_rotations(R):
+    """Unit quaternions (w >= 0) [shape=(4, N)] of SoA rotations [shape=(3, 3, N)], as quat.from_matrix.
+
+    ``w = sqrt(1 + tr R) / 2`` and the vector part from the antisymmetric part over ``4 w``,
+    which divides by nothing small while the rotation is below ~145 degrees (``w > 0.3``: the
+    mappings of a face); the others go to quat.from_matrix (Shepperd's method)."""
+    w = 0.5 * np.sqrt(np.maximum(1.0 + R[0, 0] + R[1, 1] + R[2, 2], 0.0))
+    direct = w > 0.3
+    d = 0.25 / np.where(direct, w, 1.0)
+    q = np.stack([w, (R[2, 1] - R[1, 2]) * d, (R[0, 2] - R[2, 0]) * d, (R[1, 0] - R[0, 1]) * d])
+    q /= np.sqrt((q * q).sum(axis=0))
+    other = np.flatnonzero(~direct)
+    if len(other):
+        q[:, other] = quat.from_matrix(from_soa(np.take(R, other, axis=-1))).T
+    return q
 
 
 def decompose(mappings):
@@ -450,10 +467,10 @@ def _slerp_soa(parts, m, t):
     return out
 
 
-#: Taylor coefficients 1/k! of the matrix exponential, to degree 8 (see :func:`expm_sym`)
-_EXP_COEF = [1.0 / np.prod(np.arange(1, k + 1, dtype=np.float64)) for k in range(9)]
+#: Taylor coefficients 1/k! of the matrix exponential, to degree 6 (see :func:`expm_sym`)
+_EXP_COEF = [1.0 / np.prod(np.arange(1, k + 1, dtype=np.float64)) for k in range(7)]
 #: :func:`expm_sym` scales every matrix to at most this infinity norm
-_EXP_NORM = 1.0 / 16.0
+_EXP_NORM = 1.0 / 64.0
 
 
 def _sym_mul(a, b):
@@ -469,13 +486,13 @@ def _sym_mul(a, b):
 def expm_sym(L):
     """Matrix exponential of a batch of symmetric 3x3 matrices [shape=(F, 3, 3)].
 
-    Scaling and squaring around a degree-8 Taylor polynomial, evaluated Paterson-Stockmeyer
-    style as ``P0(X) + X^4 (P1(X) + c_8 X^4)`` (four products), on the 6 distinct entries of
-    each matrix as rows of one array: each matrix is scaled by ``2^-s`` so that its infinity
-    norm is at most 1/16, where the truncation error is below ``(1/16)^9 / 9! < 1e-16``
-    relative, then squared ``s`` times. A face's blended log-stretches are small (demo: median
-    norm 1e-3, 5 % above 1/16), so most need no squaring, and this costs 4 products where a
-    degree-16 polynomial at norm 1 needs 6. About 10x faster than a batched eigh on 3x3
+    Scaling and squaring around a degree-6 Taylor polynomial, evaluated Paterson-Stockmeyer
+    style as ``P0(X) + X^3 P1(X)`` (three products), on the 6 distinct entries of each matrix
+    as rows of one array: each matrix is scaled by ``2^-s`` so that its infinity norm is at
+    most 1/64, where the truncation error is below ``(1/64)^7 / 7! < 1e-16`` relative, then
+    squared ``s`` times. A face's blended log-stretches are small (demo: median norm 1e-3,
+    5 % above 1/16), so most need no squaring, and this costs 3 products where a degree-16
+    polynomial at norm 1 needs 6. About 10x faster than a batched eigh on 3x3
     matrices, and equal to ``Q exp(Lambda) Q^T`` to rounding (tests/mesh/test_speed_equivalence.py).
     """
     L = np.asarray(L, dtype=np.float64)
@@ -499,14 +516,11 @@ def _expm6(x):
     c = _EXP_COEF
     x2 = _sym_mul(x, x)
     x3 = _sym_mul(x2, x)
-    x4 = _sym_mul(x2, x2)
-
-    def chunk(j):                                          # sum_{i<4} c[4j+i] X^i
-        out = c[4 * j + 1] * x + c[4 * j + 2] * x2 + c[4 * j + 3] * x3
-        out[:3] += c[4 * j]
-        return out
-
-    e = chunk(0) + _sym_mul(x4, chunk(1) + c[8] * x4)
+    p0 = c[1] * x + c[2] * x2                              # c0 + c1 X + c2 X^2
+    p0[:3] += c[0]
+    p1 = c[4] * x + c[5] * x2 + c[6] * x3                  # c3 + c4 X + c5 X^2 + c6 X^3
+    p1[:3] += c[3]
+    e = p0 + _sym_mul(x3, p1)
     idx = np.flatnonzero(s > 0)
     for i in range(int(s.max())):
         idx = idx[s[idx] > i]

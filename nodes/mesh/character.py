@@ -436,7 +436,7 @@ def _box_qp(G, c, lo, hi):
                 ok = ((w[..., free] >= lo - 1e-12 * span) & (w[..., free] <= hi + 1e-12 * span)).all(axis=-1)
             else:
                 ok = np.ones((n, R, K), dtype=bool)
-            obj = 0.5 * np.einsum("nrki,rij,nrkj->nrk", w, G, w) - (c[None] * w).sum(axis=-1)
+            obj = ((0.5 * np.einsum("rij,nrkj->nrki", G, w) - c[None]) * w).sum(axis=-1)
             obj = np.where(ok, obj, np.inf)
             i = np.argmin(obj, axis=0)                         # the best assignment of this free set
             o = np.take_along_axis(obj, i[None], axis=0)[0]
