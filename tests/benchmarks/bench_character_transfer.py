@@ -93,19 +93,21 @@ def bench_5k(repeat):
         t = time.perf_counter()
         solver = GradientSolver(tp, tt, pin_scores=scores)
         fact.append(time.perf_counter() - t)
-    dt_t = []
+    dt_t, dt_c = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         rough = deformation_transfer(src, soff, stri, solver, pairs)
         dt_t.append((time.perf_counter() - t) / K)
+        dt_c.append((time.process_time() - c) / K)
     train = [d["names"].index(n) for n in demo.DEFAULT_TRAINING]
     artist = d["artist_offsets"][train]
     labels = hierarchical_segmentation(tp, tt, artist)
-    ct_t = []
+    ct_t, ct_c = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         character_transfer(solver, rough, rough[train], artist, labels)
         ct_t.append((time.perf_counter() - t) / K)
+        ct_c.append((time.process_time() - c) / K)
     # baseline: build A, A^T A and its factorisation again for every blendshape
     rest_inv = np.linalg.inv(triangle_frames(src, stri))
     t = time.perf_counter()
@@ -118,6 +120,9 @@ def bench_5k(repeat):
         "backend_5k": solver.backend,
         "factorize_s_5k": min(fact), "dt_per_blendshape_s_5k": min(dt_t), "ct_per_blendshape_s_5k": min(ct_t),
         "ct_over_dt_per_blendshape_ratio_5k": min(ct_t) / min(dt_t), "ct_over_dt_time_ratio_5k": min(ct_t) / min(dt_t),
+        # CPU time of this process: on a loaded machine the wall clock waits for other processes
+        "dt_per_blendshape_cpu_s_5k": min(dt_c), "ct_per_blendshape_cpu_s_5k": min(ct_c),
+        "ct_over_dt_cpu_time_ratio_5k": min(ct_c) / min(dt_c),
         "refactorize_per_blendshape_s_5k": refac, "refactorize_over_factorized_dt_ratio_5k": refac / min(dt_t),
         "seed_per_blendshape_s": 13.0, "seed_over_kagura_ct_ratio_5k": 13.0 / (min(dt_t) + min(ct_t)),
     }
