@@ -112,13 +112,12 @@ def real_voices() -> list[dict]:
     return out
 
 
-def real_voice_figures(seeds, threads=1) -> dict:
-    import warnings
-
+def real_voice_takes() -> dict:
+    """The real-voice evaluation's takes: {style: [a SingingTake per shared voice]}, song
+    information from the audio alone."""
     from kagura.nodes.audio.song import song_from_audio
     from kagura.nodes.face.arkit import ARKIT_52, HEAD_CHANNELS
-    from kagura.nodes.face.evaluate import CHANNEL_GROUPS, evaluate_real_voice
-    from kagura.nodes.face.singing import ShortTrainingWarning, SingingTake
+    from kagura.nodes.face.singing import SingingTake
     from kagura.nodes.face.voicefaces import STYLES, style_capture, voice_control
 
     voices = real_voices()
@@ -132,6 +131,17 @@ def real_voice_figures(seeds, threads=1) -> dict:
                                             channels=list(ARKIT_52) + list(HEAD_CHANNELS),
                                             capture=style_capture(ctl, st, name=v["name"]),
                                             song=songs[v["name"]], singer=st))
+    return by_style
+
+
+def real_voice_figures(seeds, threads=1) -> dict:
+    import warnings
+
+    from kagura.nodes.face.evaluate import CHANNEL_GROUPS, evaluate_real_voice
+    from kagura.nodes.face.singing import ShortTrainingWarning
+    from kagura.nodes.face.voicefaces import STYLES
+
+    by_style = real_voice_takes()
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ShortTrainingWarning)   # 32 s per style: the warning is expected
