@@ -107,7 +107,7 @@ def foot_sliding(positions: np.ndarray, fps: float, feet, contact_height: float)
 
 def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 1.0, seed: int = 0,
                        w1: float = 0.5, w2: float = 0.5, feet=None, min_tail_beats: int = 4,
-                       foot_lock: bool = True) -> dict:
+                       foot_lock: bool = True, paced: bool = True) -> dict:
     """Render transitions with the mixer and measure pose jump and foot sliding.
 
     Parameters
@@ -126,13 +126,16 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
     foot_lock : bool
         The mixer's stance-foot lock during crossfades (on in the product; off measures
         what the transition choice alone does).
+    paced : bool
+        Paced fades (the mixer's default: the crossfader slows where the blend would outrun
+        the decks, up to 4x the asked length); False: linear fades of the asked length.
 
     Returns
     -------
     result : dict
         ``methods``: {name: {"pose_jump_mean", "pose_jump_std", "foot_slide_mean",
         "foot_slide_std", "stance_jump_mean", "stance_jump_std", "fade_speed_ratio_max",
-        "fade_speed_ratio_p99"}} (see :func:`_render_transition`); ``source_foot_slide`` (the same measure on the untouched clips,
+        "fade_speed_ratio_p99", "fade_stretch_mean", "fade_stretch_max"}} (see :func:`_render_transition`); ``source_foot_slide`` (the same measure on the untouched clips,
         the floor the transitions are compared with); ``n_trials``, ``fade_beats``,
         ``contact_height``; ``trials`` (per trial numbers).
     """
@@ -150,7 +153,7 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
         i = int(rng.integers(1, max(nbeats[a] - min_tail_beats - int(np.ceil(fade_beats)) - 1, 2)))
         triples.append((int(a), int(b), i, int(rng.integers(0, 1 << 30))))
     methods = {"e_trans": (w1, w2), "e_pose": (0.0, 1.0), "random": None}
-    keys = ("pose_jump", "foot_slide", "stance_jump", "fade_speed_ratio")
+    keys = ("pose_jump", "foot_slide", "stance_jump", "fade_speed_ratio", "fade_stretch")
     out = {m: {k: [] for k in keys} for m in methods}
     trials = []
     for a, b, i, r in triples:
@@ -163,7 +166,7 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
                 e = e_trans_block(table, a, b, w[0], w[1], rows=[i])[0]
                 e[max(nb - min_tail_beats, 1):] = np.inf
                 j = int(np.argmin(e))
-            got = _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fps, foot_lock)
+            got = _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fps, foot_lock, paced)
             for k in keys:
                 out[m][k].append(got[k])
             row[m] = {"j": j, **got}
@@ -171,20 +174,24 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
     src = [foot_sliding(clip_positions(c), fps, feet, contact) for c in library.clips]
     return {"methods": {m: {**{f"{k}_{s}": float(f(v[k])) for k in keys[:3] for s, f in (("mean", np.mean), ("std", np.std))},
                             "fade_speed_ratio_max": float(np.max(v["fade_speed_ratio"])),
-                            "fade_speed_ratio_p99": float(np.percentile(v["fade_speed_ratio"], 99))}
+                            "fade_speed_ratio_p99": float(np.percentile(v["fade_speed_ratio"], 99)),
+                            "fade_stretch_mean": float(np.mean(v["fade_stretch"])),
+                            "fade_stretch_max": float(np.max(v["fade_stretch"]))}
                         for m, v in out.items()},
             "source_foot_slide": float(np.mean(src)), "n_trials": n_trials, "fade_beats": fade_beats,
             "contact_height": contact, "trials": trials}
 
 
-def _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fps, foot_lock) -> dict:
+def _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fps, foot_lock, paced=True) -> dict:
     """One crossfade from beat ``i`` of clip ``a`` into beat ``j`` of clip ``b``, rendered by the mixer.
 
     Returns ``pose_jump`` (RMS joint distance of the two decks' placed poses when B comes in),
     ``stance_jump`` (how far the foot A stands on is from the same foot of B then),
     ``foot_slide`` (:func:`foot_sliding` over the fade) and ``fade_speed_ratio`` (the largest,
     over the fade's frames, of the mix's fastest joint speed over the faster deck's fastest
-    joint speed at that frame: above 1 the blend itself moves the body)."""
+    joint speed at that frame: above 1 the blend itself moves the body) and ``fade_stretch``
+    (the fade's length over the asked one: 1 unless paced). The fade's frames run until the
+    crossfader arrives, and one more."""
     clock = MasterClock(library.bpm[a])
     mixer = Mixer(library.clips[a], clock, library, table, foot_lock=foot_lock, feet=feet, contact_height=contact)
     mixer.load("A", a, i)
@@ -207,20 +214,24 @@ def _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fp
     stance = feet[int(np.argmin(pa[feet, 1]))]
     stance_jump = float(np.linalg.norm((pa[stance] - pb[stance])[[0, 2]]))
     over = fade_beats * 60.0 / clock.bpm
-    mixer.apply({"do": "crossfader", "value": 1.0, "over": over})
-    n = int(np.ceil(over * fps)) + 1
+    mixer.apply({"do": "crossfader", "value": 1.0, "over": over, "paced": paced})
     pos, dpos = [mixer.positions(r0, q0)], [(pa, pb)]
-    for _ in range(n):
+    n = 0
+    while mixer.fading:
         r, q = mixer.tick(1.0 / fps)
         pos.append(mixer.positions(r, q))
         dpos.append(deck_positions())
+        n += 1
+    r, q = mixer.tick(1.0 / fps)
+    pos.append(mixer.positions(r, q))
+    dpos.append(deck_positions())
     pos = np.asarray(pos)
     dpos = np.asarray(dpos)  # (n + 1, 2, J, 3)
     v_mix = np.linalg.norm(np.diff(pos, axis=0), axis=-1).max(axis=-1)
     v_deck = np.linalg.norm(np.diff(dpos, axis=0), axis=-1).max(axis=(1, 2))
     ratio = float(np.max(v_mix / np.maximum(v_deck, 1e-9)))
     return {"pose_jump": jump, "stance_jump": stance_jump, "foot_slide": foot_sliding(pos, fps, feet, contact),
-            "fade_speed_ratio": ratio}
+            "fade_speed_ratio": ratio, "fade_stretch": n / (over * fps)}
 
 
 # --------------------------------------------------------------------------- figures

@@ -15,17 +15,29 @@ does not wrap its loop while a fade is under way. A deck also
 re-anchors itself when its playhead jumps (CUE, loop wrap), so its own root continues.
 During a crossfade the stance foot is held on the floor (``foot_lock``): blended legs on a
 blended root would otherwise skate.
+
+Paced fades. Blending two poses over a fade of weight w(t) adds ``w'(t) (p_B - p_A)`` to every
+joint's velocity: a 30 cm pose gap crossed in half a second moves a hand 13x faster than either
+dancer does. A timed crossfade (``over``) is therefore *paced* by default: each frame the
+crossfader advances at most as fast as asked, and no faster than keeps the mix's fastest joint
+within ``fade_speed_cap`` (1.5) times the faster deck's fastest joint in that frame
+(:func:`fade_step`), so the blend hides inside the dancers' own motion. A fade stretches to at
+most ``fade_stretch`` (4) times its asked length; past that it goes at the rate that ends it
+then (the cap gives way). ``paced: false`` on the action (or ``Mixer(fade="linear")``) keeps
+the plain linear fade of the asked length.
 """
 from __future__ import annotations
+
+import bisect
+import math
 
 import numpy as np
 
 from kagura.runner.errors import InputError
 from kagura.nodes.core import quat
-from .analysis import time_to_beat
 from .skeleton import floor_contact_height, foot_joints, frame_at, pose_positions, translations_at
 
-__all__ = ["MasterClock", "Deck", "Mixer", "ACTIONS", "ACTION_ARGS", "check_action"]
+__all__ = ["MasterClock", "Deck", "Mixer", "ACTIONS", "ACTION_ARGS", "check_action", "fade_step", "slerp_along"]
 
 _UP = np.array([0.0, 1.0, 0.0])
 #: actions :meth:`Mixer.apply` understands, with their arguments
@@ -36,7 +48,8 @@ ACTIONS = {
     "sync": "deck, value (true/false; default true)",
     "scrub": "deck, value (frames, may be negative): the turntable",
     "cue": "deck, target (beat index or 'best': the best E_trans target from the other deck)",
-    "crossfader": "value in [0, 1] (0 = deck A, 1 = deck B), over (seconds, optional ramp)",
+    "crossfader": "value in [0, 1] (0 = deck A, 1 = deck B), over (seconds, optional ramp), "
+                  "paced (optional, default true: the ramp slows where the blend would outrun the decks)",
     "weights": "w1, w2 of E_trans (the pinch fader)",
     "master_bpm": "value",
     "master_phase": "beat, at (seconds, optional: default now): the master is at that beat then, tempo kept",
@@ -46,7 +59,7 @@ ACTION_ARGS = {
     "load": (("deck", "clip"), ("target",)), "play": (("deck",), ()), "pause": (("deck",), ()),
     "toggle": (("deck",), ()), "speed": (("deck", "value"), ()), "sync": (("deck",), ("value",)),
     "scrub": (("deck", "value"), ()), "cue": (("deck",), ("target", "value")),
-    "crossfader": (("value",), ("over",)), "weights": (("w1", "w2"), ()), "master_bpm": (("value",), ()),
+    "crossfader": (("value",), ("over", "paced")), "weights": (("w1", "w2"), ()), "master_bpm": (("value",), ()),
     "master_phase": (("beat",), ("at",)),
 }
 
@@ -116,14 +129,22 @@ class MasterClock:
         """Fractional beat position at time ``t`` seconds."""
         if self.beat_times is None:
             return t * self.bpm / 60.0 + self.offset
-        return float(time_to_beat(np.array([t]), self.beat_times)[0])
+        return _beat_at(t, self._grid)
 
     def beats_per_second(self, t: float) -> float:
         """Local tempo in beats per second (the grid's slope around ``t``)."""
         if self.beat_times is None:
             return self.bpm / 60.0
-        x = time_to_beat(np.array([t - 0.005, t + 0.005]), self.beat_times)
-        return float(x[1] - x[0]) / 0.01
+        return (_beat_at(t + 0.005, self._grid) - _beat_at(t - 0.005, self._grid)) / 0.01
+
+    @property
+    def beat_times(self):
+        return self._beat_times
+
+    @beat_times.setter
+    def beat_times(self, value):
+        self._beat_times = value
+        self._grid = None if value is None else value.tolist()
 
     def set_bpm(self, bpm: float, t: float) -> None:
         """Change tempo from time ``t`` on: drops the beat grid, keeps the beat position."""
@@ -172,8 +193,10 @@ class Deck:
         self.free = False
         self.rate = 0.0
         self._anchor_yaw = quat.identity()
+        self._anchor_m = (None, None)     # (the anchor's quaternion, its rotation matrix)
         self._anchor_t = np.zeros(3)
         self._memo = None
+        self._grid = None
         self._jumped = False
         #: counts the playhead's jumps (load, CUE, loop wrap): the mixer restarts a blend's
         #: quaternion hemispheres for a deck whose playhead jumped
@@ -264,7 +287,9 @@ class Deck:
         """The playhead's fractional beat on the clip's music."""
         if self.beats is None:
             return 0.0
-        return float(time_to_beat(np.array([self.position]), self.beats)[0])
+        if self._grid is None or self._grid[0] is not self.beats:
+            self._grid = (self.beats, self.beats.tolist())
+        return _beat_at(self.position, self._grid[1])
 
     def current_beat(self) -> int:
         """Index of the nearest music beat at or after the playhead (the next transition point)."""
@@ -289,7 +314,9 @@ class Deck:
         root, rot = self.local_pose()
         rot = rot.copy()
         rot[0] = quat.mul(self._anchor_yaw, rot[0])
-        return quat.rotate(self._anchor_yaw, root) + self._anchor_t, rot
+        if self._anchor_m[0] is not self._anchor_yaw:
+            self._anchor_m = (self._anchor_yaw, quat.to_matrix(self._anchor_yaw))
+        return self._anchor_m[1] @ root + self._anchor_t, rot
 
     def anchor_to(self, root_xz_target: np.ndarray, heading: float) -> None:
         """Refit the anchor so the deck's root sits at ``root_xz_target`` (floor position, y
@@ -342,10 +369,11 @@ class Deck:
         rate = self.speed
         if self.synced and clock is not None and self.beats is not None and not self.free:
             b = self.beat()
-            k = int(np.clip(np.floor(b), 0, len(self.beats) - 2))
-            clip_bps = 1.0 / (self.beats[k + 1] - self.beats[k])
+            k = min(max(math.floor(b), 0), len(self.beats) - 2)
+            grid = self._grid[1]
+            clip_bps = 1.0 / (grid[k + 1] - grid[k])
             err = (clock.beat(t_master) - b + 0.5) % 1.0 - 0.5
-            corr = float(np.clip(self.sync_gain * err, -0.5, 0.5))
+            corr = min(max(self.sync_gain * err, -0.5), 0.5)
             rate = clock.beats_per_second(t_master) * (1.0 + corr) / clip_bps
         self.rate = rate
         pos = self.position + rate * dt
@@ -378,11 +406,38 @@ class Mixer:
         For ``load`` by clip name and for beat grids.
     table : TransitionTable-like or None
         For ``cue best``.
+    foot_lock : bool
+        Hold the stance foot on the floor during a crossfade.
+    feet : list of int or None
+        Foot joints (default: the library's, else found by name).
+    contact_height : float or None
+        Height below which a foot is planted (default: from the library's clips).
+    fade : str
+        "paced" (the default): timed crossfades are paced (:func:`fade_step`) unless an action
+        says ``paced: false``, and a joint whose decks turn 180 degrees apart is handed over
+        to deck B (:meth:`_freeze`). "linear": the fades of issue 13's third round, linear
+        ramps of the asked length (unless an action says ``paced: true``) and every joint
+        blended along the arc it started on, the long way round if the decks turn past 180.
+    fade_speed_cap : float
+        A paced fade keeps the mix's fastest joint within this multiple of the faster deck's.
+    fade_stretch : float
+        A paced fade lasts at most this multiple of its asked length (then the cap gives way).
     """
 
     def __init__(self, skeleton, clock: MasterClock, library=None, table=None, foot_lock: bool = True,
-                 feet=None, contact_height: float | None = None):
+                 feet=None, contact_height: float | None = None, fade: str = "paced",
+                 fade_speed_cap: float = 1.5, fade_stretch: float = 4.0):
+        if fade not in ("paced", "linear"):
+            raise InputError(f"fade must be 'paced' or 'linear', got {fade!r}")
+        if not fade_speed_cap > 1.0:
+            raise InputError(f"fade_speed_cap must exceed 1 (the decks' own speed), got {fade_speed_cap}")
+        if not fade_stretch >= 1.0:
+            raise InputError(f"fade_stretch must be at least 1 (the asked length), got {fade_stretch}")
+        self.fade = fade
+        self.fade_speed_cap = float(fade_speed_cap)
+        self.fade_stretch = float(fade_stretch)
         self.parents = np.asarray(skeleton.parents)
+        self._fk = _Kinematics(self.parents)
         self.offsets = np.asarray(skeleton.offsets, dtype=float)
         self.foot_lock = bool(foot_lock)
         if self.foot_lock:
@@ -396,6 +451,8 @@ class Mixer:
         self._lock_prev = None
         # the blend's quaternions of the last frame, per deck, with the deck's epoch
         self._hemi = {"A": None, "B": None}
+        # joints handed over to deck B: (the decks' epochs, mask [shape=(J,)], offsets [shape=(J, 4)])
+        self._frozen = None
         self._cache = None
         #: local joint offsets [shape=(J, 3)] of the last pose (the rest offsets unless the
         #: library's joints translate: BVH position channels, blended like the root)
@@ -406,10 +463,11 @@ class Mixer:
         self.decks = {"A": Deck("A"), "B": Deck("B")}
         self.crossfader = 0.0
         self._ramp = None
+        self._pace = self._pace_prev = self._pace_next = None
         self.t = 0.0
         self.w1, self.w2 = 0.5, 0.5
         self.last_root = None
-        self.last_heading = 0.0
+        self._last_root_rot = None
         #: world joint positions [shape=(J, 3)] of the last pose, when they were computed
         self.last_positions = None
         self.log = []
@@ -499,7 +557,9 @@ class Mixer:
             if not 0.0 <= x <= 1.0:
                 raise InputError(f"crossfader must be in [0, 1], got {x}")
             over = float(action.get("over", 0.0))
-            self._ramp = (self.t, self.crossfader, self.t + over, x) if over > 0 else None
+            paced = bool(action.get("paced", self.fade == "paced")) and over > 0
+            self._ramp = (self.t, self.crossfader, self.t + over, x, paced) if over > 0 else None
+            self._pace_prev = self._pace_state() if paced else None
             if over <= 0:
                 self.crossfader = x
         elif act == "weights":
@@ -532,13 +592,52 @@ class Mixer:
             d.hold_loop = fading
             d.advance(dt, self.t, self.clock)
         self.t += dt
+        self._pace = None
         if self._ramp is not None:
-            t0, x0, t1, x1 = self._ramp
-            a = min(max((self.t - t0) / (t1 - t0), 0.0), 1.0)
-            self.crossfader = x0 + a * (x1 - x0)
-            if a >= 1.0:
-                self._ramp = None
-        return self.pose()
+            t0, x0, t1, x1, paced = self._ramp
+            if not paced:
+                a = min(max((self.t - t0) / (t1 - t0), 0.0), 1.0)
+                self.crossfader = x0 + a * (x1 - x0)
+                if a >= 1.0:
+                    self._ramp = None
+            else:
+                # at most the asked rate; at least the rate that ends the fade by its longest
+                rate = (x1 - x0) / (t1 - t0)
+                x, left = self.crossfader, t0 + self.fade_stretch * (t1 - t0) - (self.t - dt)
+                step = rate * dt
+                # (the tolerances keep rounding from adding a last sliver of a frame)
+                least = x1 - x if left <= dt * (1.0 + 1e-9) else (x1 - x) * dt / left
+                hi = x1 if abs(x1 - x) <= abs(step) * (1.0 + 1e-9) else x + step
+                lo = x + least if abs(least) < abs(hi - x) else hi
+                self._pace = (x, lo, hi)
+                self.crossfader = hi
+        self._pace_next = None
+        root, rot = self.pose()
+        if self._ramp is not None and self._ramp[4]:
+            if self.crossfader == self._ramp[3]:
+                self._ramp = self._pace_prev = None
+            else:
+                self._pace_prev = self._pace_next if self._pace_next is not None else self._pace_state()
+        return root, rot
+
+    @property
+    def fading(self) -> bool:
+        """A timed crossfade is under way."""
+        return self._ramp is not None
+
+    def _pace_state(self):
+        """What a paced fade compares the next frame with: the mix's and each deck's joint
+        positions now, and the decks' epochs (a jump breaks the comparison)."""
+        decks = [self.decks["A"], self.decks["B"]]
+        if any(d.clip is None for d in decks):
+            return None
+        mix = self.last_positions
+        if mix is None and self._cache is not None:
+            mix = self._fk.positions(self.translations, self._cache[0], self._cache[1])
+        if mix is None:
+            return None
+        return (mix, [self._fk.positions(d.local_translations(), *d.world_pose()) for d in decks],
+                [d.epoch for d in decks])
 
     def pose(self):
         """The mixed pose now (see :meth:`tick`), refitting silent decks' anchors."""
@@ -547,7 +646,7 @@ class Mixer:
             raise InputError("the mixer has no clip on either deck")
         if self.last_root is None:
             r, q = live[0].world_pose()
-            self.last_root, self.last_heading = r, float(quat.yaw(q[0]))
+            self.last_root, self._last_root_rot = r, q[0]
         for d in live:
             if d.jumped and self.weight(d.name) > 0.0:
                 # an audible deck that jumped (CUE) continues from where the mix was
@@ -557,7 +656,10 @@ class Mixer:
                     d.settle_at(self.last_root, self.last_heading)
         x = self.weight("B")
         pos = None
-        if x <= 0.0 or x >= 1.0:
+        pace = self._pace
+        if pace is not None and (0.0 < pace[0] < 1.0 or 0.0 < pace[2] < 1.0):
+            root, rot, pos = self._paced_blend(*pace)
+        elif x <= 0.0 or x >= 1.0:
             solo = self.decks["A"] if x <= 0.0 else self.decks["B"]
             if np.any(self._lock_offset):
                 # the blend ended: the foot-lock correction becomes part of the deck's anchor
@@ -565,21 +667,18 @@ class Mixer:
                 self._lock_offset = np.zeros(3)
             self._lock_foot = self._lock_prev = None
             self._hemi = {"A": None, "B": None}
+            self._frozen = None
             root, rot = solo.world_pose()
             self.translations = solo.local_translations()
         else:
-            ra, qa = self.decks["A"].world_pose()
-            rb, qb = self.decks["B"].world_pose()
-            root = (1.0 - x) * ra + x * rb + self._lock_offset
-            qa, qb = self._hemispheres(qa, qb)
-            rot = slerp_along(qa, qb, x)
-            self.translations = (1.0 - x) * self.decks["A"].local_translations() + x * self.decks["B"].local_translations()
-            if self.foot_lock:
-                root, pos = self._plant(root, rot)
-        self.last_root, self.last_heading = root, float(quat.yaw(rot[0]))
+            decks = self._deck_poses()
+            root, rot, self.translations, pos, lock = self._blend(x, *decks)
+            if lock is not None:
+                self._lock_offset, self._lock_foot, self._lock_prev = lock
+        self.last_root, self._last_root_rot = root, rot[0]
         silent = [d for d in live if self.weight(d.name) <= 0.0]
         if silent and pos is None:
-            pos = pose_positions(self.parents, self.translations, root, rot)
+            pos = self._fk.positions(self.translations, root, rot)
         for d in silent:
             # silent decks follow the mix, placed where their whole pose best covers it
             # (heading and floor position), so they come in where the body is
@@ -587,6 +686,11 @@ class Mixer:
         self.last_positions = pos
         self._cache = (root, rot, pos)
         return root, rot
+
+    @property
+    def last_heading(self) -> float:
+        """Heading (radians about +Y) of the last pose's root."""
+        return 0.0 if self._last_root_rot is None else float(quat.yaw(self._last_root_rot))
 
     def _hemispheres(self, qa, qb):
         """Signs of both decks' quaternions continuous over the fade (no flips inside a fade).
@@ -605,39 +709,239 @@ class Mixer:
         self._hemi = {"A": (self.decks["A"].epoch, qa), "B": (self.decks["B"].epoch, qb)}
         return qa, qb
 
-    def _plant(self, root, rot):
+    def _deck_poses(self):
+        """Both decks' world poses and local translations, with the blend's hemispheres:
+        ``(ra, qa, ta, rb, qb, tb)``."""
+        ra, qa = self.decks["A"].world_pose()
+        rb, qb = self.decks["B"].world_pose()
+        qa, qb = self._hemispheres(qa, qb)
+        if self.fade == "paced":
+            self._freeze(qa, qb)
+        return ra, qa, self.decks["A"].local_translations(), rb, qb, self.decks["B"].local_translations()
+
+    def _freeze(self, qa, qb):
+        """Hand a joint over to deck B with a fixed, fading offset once its decks turn 180
+        degrees apart (their hemisphere-continuous quaternions' dot product goes negative).
+
+        Following both decks the long way round from there on is continuous but unstable: as
+        the two rotations come round to each other again the long arc nears a full turn about
+        an axis that the decks' smallest moves swing (a CMU hand at dot -0.986 threw its thumb
+        53 cm in one frame, the decks' fastest joint moving 9 cm). From the frame it crosses,
+        the joint is ``slerp(o, 1, x) q_B`` with ``o = q_A q_B^-1`` of that frame, which equals
+        the blend then and is inertialization (a fixed offset decaying with the crossfader)
+        after. A deck's jump (CUE, wrap) starts over."""
+        epochs = (self.decks["A"].epoch, self.decks["B"].epoch)
+        fr = self._frozen
+        if fr is None or fr[0] != epochs:
+            fr = self._frozen = (epochs, np.zeros(len(qa), dtype=bool), quat.identity((len(qa),)))
+        new = (np.vecdot(qa, qb) < 0.0) & ~fr[1]
+        if new.any():
+            fr[2][new] = quat.mul(qa[new], quat.conj(qb[new]))
+            fr[1][new] = True
+
+    def _blend(self, x, ra, qa, ta, rb, qb, tb):
+        """The mix at crossfader ``x``, changing nothing: root, rotations, translations,
+        joint positions (None without foot lock) and the foot lock's next state (or None)."""
+        root = (1.0 - x) * ra + x * rb + self._lock_offset
+        rot = slerp_along(qa, qb, x)
+        fr = self._frozen
+        if fr is not None and fr[1].any():
+            m = fr[1]
+            rot[m] = quat.mul(slerp_along(fr[2][m], quat.identity((int(m.sum()),)), x), qb[m])
+        tr = (1.0 - x) * ta + x * tb
+        if not self.foot_lock:
+            return root, rot, tr, None, None
+        root, pos, lock = self._plant(root, rot, tr)
+        return root, rot, tr, pos, lock
+
+    def _paced_blend(self, x0, lo, hi):
+        """The mix of a paced fade's frame: the crossfader moves from ``x0`` by as much of the
+        step to ``hi`` as keeps every joint within the speed cap (:func:`fade_step`), and at
+        least to ``lo``. Sets :attr:`crossfader` and the foot lock's state.
+
+        The step is found on the straight line between the mix at ``x0`` and at ``hi``, then
+        once more between ``x0`` and that first answer: a long step bends (a hand swinging
+        through the gap moves on an arc), and the second pass brings it back within 1e-3 of
+        the cap where the first overshot by 4 %."""
+        decks = self._deck_poses()
+        ra, qa, ta, rb, qb, tb = decks
+        prev = self._pace_prev
+        epochs = [self.decks["A"].epoch, self.decks["B"].epoch]
+        pa, pb = self._fk.positions(ta, ra, qa), self._fk.positions(tb, rb, qb)
+        got = self._blend(hi, *decks)
+        x = hi
+        if prev is not None and prev[2] == epochs:  # else: nothing to compare with (after a jump)
+            mix_prev, (pa_prev, pb_prev), _ = prev
+            limit = self.fade_speed_cap * max(_max_step(pa, pa_prev), _max_step(pb, pb_prev))
+            d0 = self._positions_of(self._blend(x0, *decks)) - mix_prev
+            for _ in range(2):
+                d1 = self._positions_of(got) - mix_prev
+                if _max_step(d1, 0.0) <= limit * (1.0 + 1e-3):
+                    break
+                x = x0 + fade_step(d0, d1, limit) * (x - x0)
+                if abs(x - x0) < abs(lo - x0):
+                    x = lo
+                got = self._blend(x, *decks)
+        root, rot, self.translations, pos, lock = got
+        if lock is not None:
+            self._lock_offset, self._lock_foot, self._lock_prev = lock
+        pos = self._positions_of(got)
+        self.crossfader = float(x)
+        self._pace_next = (pos, [pa, pb], epochs)
+        return root, rot, pos
+
+    def _positions_of(self, blend) -> np.ndarray:
+        """Joint positions of a :meth:`_blend` result (computed by the foot lock, or here)."""
+        root, rot, tr, pos, _ = blend
+        return pos if pos is not None else self._fk.positions(tr, root, rot)
+
+    def _plant(self, root, rot, translations):
         """Keep the stance foot still during a crossfade by shifting the root on the floor.
 
         Blending two dances moves the feet even where both dances plant them (their roots
         and legs disagree); the lower foot, while it is below the contact height, is held at
-        its previous floor position and the root takes up the difference."""
-        pos = pose_positions(self.parents, self.translations, root, rot)
+        its previous floor position and the root takes up the difference. Changes nothing:
+        returns root, joint positions and the lock's next ``(offset, foot, foot position)``."""
+        pos = self._fk.positions(translations, root, rot)
         h = pos[self.feet, 1]
         c = int(np.argmin(h))
         foot = self.feet[c]
-        if h[c] < self.contact_height:
-            if self._lock_foot == foot and self._lock_prev is not None:
-                delta = self._lock_prev - pos[foot]
-                delta[1] = 0.0
-                root = root + delta
-                pos = pos + delta
-                self._lock_offset = self._lock_offset + delta
-            self._lock_foot, self._lock_prev = foot, pos[foot].copy()
-        else:
-            self._lock_foot = self._lock_prev = None
-        return root, pos
+        offset = self._lock_offset
+        if h[c] >= self.contact_height:
+            return root, pos, (offset, None, None)
+        if self._lock_foot == foot and self._lock_prev is not None:
+            delta = self._lock_prev - pos[foot]
+            delta[1] = 0.0
+            root = root + delta
+            pos = pos + delta
+            offset = offset + delta
+        return root, pos, (offset, foot, pos[foot].copy())
 
     def positions(self, root, rotations) -> np.ndarray:
         """World joint positions [shape=(J, 3)] of a pose (forward kinematics)."""
         if self._cache is not None and self._cache[0] is root and self._cache[1] is rotations \
                 and self._cache[2] is not None:
             return self._cache[2]
-        return pose_positions(self.parents, self.translations, root, rotations)
+        return self._fk.positions(self.translations, root, rotations)
+
+
+def fade_step(d0: np.ndarray, d1: np.ndarray, limit: float) -> float:
+    """How much of a crossfader step keeps every joint's move within ``limit``.
+
+    Parameters
+    ----------
+    d0, d1 : np.ndarray [shape=(J, 3)]
+        Each joint's move since the last frame if the crossfader stays (``d0``) or takes its
+        whole step (``d1``); in between the move is taken as linear in the step (one frame's
+        step is small enough for that).
+    limit : float
+        The longest move allowed (the speed cap times the faster deck's fastest joint).
+
+    Returns
+    -------
+    s : float
+        In [0, 1]: the largest part of the step with ``max_j |d0_j + s (d1_j - d0_j)| <= limit``;
+        0 when a joint is past the limit already without it.
+
+    Notes
+    -----
+    The blend adds ``w'(t) (p_B - p_A)`` to the joints' velocity; bounding the step bounds
+    that term by construction. Per joint the condition is a quadratic in ``s`` whose larger
+    root is where the joint reaches the limit.
+    """
+    e = d1 - d0
+    a = np.vecdot(e, e)
+    b = np.vecdot(d0, e)
+    c = np.vecdot(d0, d0) - limit * limit
+    if np.any(c > 0.0):
+        return 0.0
+    moving = a > 1e-18
+    if not moving.any():
+        return 1.0
+    a, b, c = a[moving], b[moving], c[moving]
+    root = (-b + np.sqrt(np.maximum(b * b - a * c, 0.0))) / a
+    return float(min(1.0, max(0.0, root.min())))
+
+
+def _max_step(p: np.ndarray, prev: np.ndarray) -> float:
+    """The longest joint move [shape=(J, 3) each] between two frames."""
+    d = p - prev
+    return float(np.sqrt(np.vecdot(d, d).max()))
+
+
+def _beat_at(t: float, b: list) -> float:
+    """:func:`analysis.time_to_beat` of one time on a grid given as a list (the same arithmetic
+    as its ``np.interp``, without building arrays: a mixer frame asks three times per deck)."""
+    if t < b[0]:
+        return (t - b[0]) / (b[1] - b[0])
+    if t > b[-1]:
+        return len(b) - 1 + (t - b[-1]) / (b[-1] - b[-2])
+    j = bisect.bisect_right(b, t) - 1
+    if j >= len(b) - 1:
+        return float(len(b) - 1)
+    return (1.0 / (b[j + 1] - b[j])) * (t - b[j]) + j
+
+
+class _Kinematics:
+    """Forward kinematics of one skeleton with buffers kept between frames (the mixer's FK).
+
+    Composes the 4x4 joint transforms by pointer doubling: after step k each joint holds the
+    product of its 2^k nearest ancestors' transforms and its own, so a skeleton of depth D
+    takes ceil(log2(D + 1)) batched products (4 for the 100-joint CMU rig, depth 10) where
+    :func:`skeleton.pose_positions` takes D, one per level. Same positions to rounding.
+    """
+
+    def __init__(self, parents):
+        par = np.asarray(parents, dtype=int)
+        J = len(par)
+        self.J = J
+        up = np.where(par < 0, J, par)           # index J: the identity above the roots
+        up = np.append(up, J)
+        self.steps = []
+        while np.any(up[:J] != J):
+            self.steps.append(up[:J].copy())
+            up = up[up]
+        self.m = np.zeros((J + 1, 4, 4))
+        self.m[:, 3, 3] = 1.0
+        self.m[J] = np.eye(4)
+        # buffers reused every frame: the products ping-pong between m and spare
+        self.spare = self.m.copy()
+        self.gathered = np.empty((J, 4, 4))
+        self.qq = np.empty((J, 4, 4))
+        self.r9 = np.empty((J, 9))
+        self.root = np.flatnonzero(par < 0)
+        # (q q^T) flattened -> the 9 entries of the rotation matrix, for unit quaternions
+        c = np.zeros((4, 4, 3, 3))
+        w, x, y, z = range(4)
+        for (i, j), (k, l), v in (((w, w), (0, 0), 1), ((x, x), (0, 0), 1), ((y, y), (0, 0), -1), ((z, z), (0, 0), -1),
+                                  ((w, w), (1, 1), 1), ((x, x), (1, 1), -1), ((y, y), (1, 1), 1), ((z, z), (1, 1), -1),
+                                  ((w, w), (2, 2), 1), ((x, x), (2, 2), -1), ((y, y), (2, 2), -1), ((z, z), (2, 2), 1),
+                                  ((x, y), (0, 1), 2), ((w, z), (0, 1), -2), ((x, z), (0, 2), 2), ((w, y), (0, 2), 2),
+                                  ((x, y), (1, 0), 2), ((w, z), (1, 0), 2), ((y, z), (1, 2), 2), ((w, x), (1, 2), -2),
+                                  ((x, z), (2, 0), 2), ((w, y), (2, 0), -2), ((y, z), (2, 1), 2), ((w, x), (2, 1), 2)):
+            c[i, j, k, l] += v
+        self.c = c.reshape(16, 9)
+
+    def positions(self, offsets, root_translation, rotations) -> np.ndarray:
+        """World joint positions [shape=(J, 3)]; arguments as :func:`skeleton.pose_positions`."""
+        J, m = self.J, self.m
+        q = rotations
+        np.multiply(q[:, :, None], q[:, None, :], out=self.qq)
+        np.matmul(self.qq.reshape(J, 16), self.c, out=self.r9)
+        m[:J, :3, :3] = self.r9.reshape(J, 3, 3)
+        m[:J, :3, 3] = offsets
+        m[self.root, :3, 3] = root_translation
+        src, dst = m, self.spare
+        for up in self.steps:
+            src.take(up, axis=0, out=self.gathered)
+            np.matmul(self.gathered, src[:J], out=dst[:J])
+            src, dst = dst, src
+        return src[:J, :3, 3].copy()
 
 
 def _same_side(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """``q`` [shape=(J, 4)] with each row's sign flipped where it lies opposite ``ref``'s."""
-    return np.where(np.sum(q * ref, axis=-1, keepdims=True) < 0.0, -q, q)
+    return np.negative(q, out=q.copy(), where=np.vecdot(q, ref)[:, None] < 0.0)
 
 
 def slerp_along(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
@@ -645,15 +949,23 @@ def slerp_along(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
     their dot product is negative (:func:`quat.slerp` always takes the shorter: a blend kept
     continuous over time needs the arc it started on). Where the two are opposite (the same
     rotation, a full turn apart) there is no arc to follow and the shorter one is used."""
-    d = np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)
+    d = np.clip(np.vecdot(a, b), -1.0, 1.0)
     theta = np.arccos(d)
     s = np.sin(theta)
     ok = s > 1e-6
-    safe = np.where(ok, s, 1.0)
-    wa = np.where(ok, np.sin((1.0 - t) * theta) / safe, 1.0 - t)
-    wb = np.where(ok, np.sin(t * theta) / safe, t)
-    q = wa[..., None] * a + wb[..., None] * b
+    if ok.all():
+        wa = np.sin((1.0 - t) * theta)
+        wa /= s
+        wb = np.sin(t * theta)
+        wb /= s
+    else:
+        safe = np.where(ok, s, 1.0)
+        wa = np.where(ok, np.sin((1.0 - t) * theta) / safe, 1.0 - t)
+        wb = np.where(ok, np.sin(t * theta) / safe, t)
+    q = wa[..., None] * a
+    q += wb[..., None] * b
     bad = ~ok & (d < 0.0)
     if bad.any():
         q[bad] = quat.slerp(a[bad], b[bad], t)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q /= np.sqrt(np.vecdot(q, q))[..., None]
+    return q

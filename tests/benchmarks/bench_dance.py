@@ -11,7 +11,9 @@ at 96-140 BPM) unless --bvh gives a real dance, which is then looped to the leng
 Baselines, measured in the same run: the transition table against a per-pair loop of the
 same closed form (Kovar's alignment one pair of beats at a time, timed on a sample of pairs
 and scaled), the analysis and tables together against one read of their input (the floor:
-``analysis_input_pass_floor_s``), the mixer frame's FK against a per-joint Python loop.
+``analysis_input_pass_floor_s``), the mixer frame's FK against a per-joint Python loop, the
+mixer frame against one FK by depth levels (``skeleton.pose_positions``, issue 17's floor), and
+on the real clips the paced crossfades against linear ones of the asked length.
 """
 from __future__ import annotations
 
@@ -191,7 +193,7 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
     """Issue 13's crossfade figures on the real clips of ../shared/data/bvh (none without it).
 
     Per library (CMU subject 5, Bandai Namco: three clips each, their motion's own beats where
-    :func:`analysis.motion_periodicity` trusts them, else free play: cue points every 0.5 s), ``n_trials`` transitions rendered by the mixer (1-beat fades, foot lock on) from the
+    :func:`analysis.motion_periodicity` trusts them, else free play: cue points every 0.5 s), ``n_trials`` transitions rendered by the mixer (1-beat paced fades, foot lock on; again with linear fades, the baseline) from the
     same random (source clip, beat) for ranked (E_trans) and random cues: pose jump, stance-foot
     jump, foot slide in the fade against the source clips', and the fastest joint of each fade
     frame over the faster deck's fastest joint then. The headline keys are the CMU library's."""
@@ -216,6 +218,8 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
         tab = TransitionTable(**transition_table(lib))
         q = transition_quality(lib, tab, n_trials=n_trials, seed=seed)
         m = q["methods"]
+        # the baseline: the same transitions with linear fades of the asked length
+        lin = transition_quality(lib, tab, n_trials=n_trials, seed=seed, paced=False)["methods"]
         k = f"real_{lib_name}_"
         out.update({
             k + "transitions": n_trials,
@@ -227,7 +231,12 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
             k + "fade_max_speed_over_deck_ratio": round(m["e_trans"]["fade_speed_ratio_max"], 3),
             k + "fade_p99_speed_over_deck_ratio": round(m["e_trans"]["fade_speed_ratio_p99"], 3),
             k + "random_fade_max_speed_over_deck_ratio": round(m["random"]["fade_speed_ratio_max"], 3),
+            k + "linear_fade_max_speed_over_deck_ratio": round(lin["e_trans"]["fade_speed_ratio_max"], 3),
+            k + "linear_fade_p99_speed_over_deck_ratio": round(lin["e_trans"]["fade_speed_ratio_p99"], 3),
+            k + "fade_stretch_mean_ratio": round(m["e_trans"]["fade_stretch_mean"], 3),
+            k + "fade_stretch_max_ratio": round(m["e_trans"]["fade_stretch_max"], 3),
             k + "fade_foot_slide_cm_s": round(m["e_trans"]["foot_slide_mean"], 2),
+            k + "linear_fade_foot_slide_cm_s": round(lin["e_trans"]["foot_slide_mean"], 2),
             k + "source_foot_slide_cm_s": round(q["source_foot_slide"], 2),
             **{k + key: v for key, v in ranking_bounds(lib, q["trials"]).items()},
             k + "beat_source": ",".join(lib.meta["beat_source"]),
@@ -237,6 +246,7 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
     if "real_cmu_transitions" in out:
         out["real_ranked_over_random_pose_jump_ratio"] = out["real_cmu_ranked_over_random_pose_jump_ratio"]
         out["real_fade_max_speed_over_deck_ratio"] = out["real_cmu_fade_max_speed_over_deck_ratio"]
+        out["real_linear_fade_max_speed_over_deck_ratio"] = out["real_cmu_linear_fade_max_speed_over_deck_ratio"]
     return out
 
 
@@ -319,6 +329,17 @@ def main(argv=None):
         m.positions(r, q)
         ft.append(time.perf_counter() - t0)
     f_med, f_p99 = float(np.median(ft)), float(np.percentile(ft, 99))
+    # frames of paced crossfades (each keeps its joints within 1.5x the decks': more FK)
+    m.apply({"do": "crossfader", "value": 0.0})
+    m.tick(1 / 60)
+    pt = []
+    while len(pt) < min(a.frames, 600):
+        m.apply({"do": "crossfader", "value": 1.0 - round(m.crossfader), "over": 2.0})
+        while m.fading and len(pt) < min(a.frames, 600):
+            t0 = time.perf_counter()
+            r, q = m.tick(1 / 60)
+            m.positions(r, q)
+            pt.append(time.perf_counter() - t0)
     r, q = m.pose()
     n = 500
     t0 = time.perf_counter()
@@ -353,6 +374,8 @@ def main(argv=None):
         "table_speedup_vs_per_pair_loop_ratio": round(t_table_baseline / t_table, 1),
         "query_median_ms": round(1e3 * q_med, 4), "query_p99_ms": round(1e3 * q_p99, 4),
         "mixer_frame_median_ms": round(1e3 * f_med, 4), "mixer_frame_p99_ms": round(1e3 * f_p99, 4),
+        "mixer_frame_over_fk_levels_ratio": round(f_med / fk_ours, 3),
+        "mixer_paced_fade_frame_median_ms": round(1e3 * float(np.median(pt)), 4),
         "fk_matrix_levels_ms": round(1e3 * fk_ours, 4), "fk_per_joint_loop_ms": round(1e3 * fk_loop_s, 4),
         "fk_speedup_vs_per_joint_loop_ratio": round(fk_loop_s / fk_ours, 1),
         **extra,
@@ -366,7 +389,12 @@ def main(argv=None):
     targets = [("analysis + tables <= 5 s (issue 17; a quiet machine)", res["analysis_plus_table_s"] <= 5.0),
                ("peak memory <= 1 GB (issue 17; whole process, clips included)", res["peak_rss_after_tables_gb"] <= 1.0),
                ("candidate query < 1 ms", res["query_median_ms"] < 1.0),
-               ("mixer frame < 0.5 ms", res["mixer_frame_median_ms"] < 0.5)]
+               ("mixer frame <= 0.15 ms median (issue 17; a quiet machine)", res["mixer_frame_median_ms"] <= 0.15),
+               ("mixer frame <= 0.3 ms p99 (issue 17; a quiet machine)", res["mixer_frame_p99_ms"] <= 0.3),
+               ("mixer frame <= 1.6x one FK by levels (0.15 / 0.094 ms)", res["mixer_frame_over_fk_levels_ratio"] <= 1.6)]
+    if "real_fade_max_speed_over_deck_ratio" in res:
+        targets.append(("real fades: no joint above 1.5x the faster deck (issue 13)",
+                        res["real_fade_max_speed_over_deck_ratio"] <= 1.5))
     for label, ok in targets:
         print(f"  {'PASS' if ok else 'FAIL'}  {label}")
     if a.json:

@@ -152,10 +152,11 @@ def _spin_clips(demo_clips, joint, end_deg):
     return a, dataclasses.replace(a, name="spin", rotations=rb)
 
 
-def test_a_fade_never_flips_a_joint_when_the_decks_pass_180_degrees_apart(demo_clips):
+@pytest.mark.parametrize("fade", ["paced", "linear"])
+def test_a_fade_never_flips_a_joint_when_the_decks_pass_180_degrees_apart(demo_clips, fade):
     joint = demo_clips[0].joint_names.index("LeftForeArm") if "LeftForeArm" in demo_clips[0].joint_names else 5
     a, b = _spin_clips(demo_clips, joint, 190.0)
-    m = Mixer(a, MasterClock(120.0), foot_lock=False)
+    m = Mixer(a, MasterClock(120.0), foot_lock=False, fade=fade)
     m.decks["A"].load(a)
     m.decks["B"].load(b)
     for d in "AB":
@@ -166,9 +167,14 @@ def test_a_fade_never_flips_a_joint_when_the_decks_pass_180_degrees_apart(demo_c
     # B turns 20 degrees in 2 s (0.17 degree a frame); half of it is in the blend. A per-frame
     # shortest arc would jump by 180 degrees where the decks are 180 apart.
     assert step.max() < 0.5, f"the blended joint jumped {step.max():.1f} degrees in one frame"
-    # and at x = 0.5 the blend sits halfway along the arc it started on: 85 -> 94 degrees
     half = np.degrees(quat.angle_between(qs[-1], quat.identity()))
-    assert 93.0 < half < 95.0
+    b_end = 170.0 + 20.0 * 110 / 120
+    if fade == "linear":
+        # the blend sits halfway along the arc it started on: 85 -> 94 degrees
+        assert abs(half - b_end / 2) < 0.1
+    else:
+        # handed over to B at 180 degrees apart: B's rotation less half the 180-degree offset
+        assert abs(half - (b_end - 90.0)) < 0.1
 
 
 def test_a_deck_does_not_wrap_its_loop_inside_a_fade(demo_lib, demo_table):
