@@ -30,7 +30,7 @@ VOCADITO = REPO.parent / "shared" / "data" / "audio" / "vocadito_1.wav"
 VOICE_S = 8.0
 SR = 24000
 #: the windows (s) of the take placed on the WAV one by one (Chromium may skip audio under load)
-WINDOW_S = 0.25
+WINDOW_S = 0.05
 #: the streaming/offline equivalence of tests/face/test_live.py (the same predictor, the same samples)
 ATOL = 2e-4
 #: face channels of the live show against the offline prediction of the WAV laid where the take
@@ -39,8 +39,8 @@ ATOL = 2e-4
 #: every channel MIN_CORR_ANY. Not 1, and not the ATOL above: Chromium's fake device plays the
 #: file at its own level and through its own resampler (48 kHz file -> 24 kHz context: the
 #: audio windows match the file at waveform correlation 0.997-1.0, not exactly), and where it
-#: skipped audio the windows' seams are not the browser's. Measured: median 0.997, min 0.988
-#: (vocadito_1, machine at load 16 on 2 cores).
+#: skipped audio the windows' seams are not the browser's. Measured on two takes of vocadito_1
+#: (machine at load 13-16 on 2 cores): median 0.992 / 0.993, min 0.977 / 0.985.
 MIN_CORR, MIN_CORR_ANY = 0.95, 0.9
 
 
@@ -196,29 +196,40 @@ def wait_listening(port: int, timeout: float) -> None:
     raise AssertionError(f"the show's server did not listen on {port} within {timeout} s")
 
 
-def run_show(browser_factory, voice, model, tmp_path, cache_dir, *, sing_s: float, after_s: float):
-    """A real-time show with the performer's page on the fake microphone and an audience page:
-    the microphone runs `sing_s` seconds once the face moves, then stops; the show goes on
-    `after_s` seconds more and the test ends it (a loaded machine may take long to get there).
-
-    Returns (live result, out dir, performer page measurements, audience page measurements)."""
+def start_show(tmp: Path, port: int, model, song, cache_dir):
+    """Start :func:`mic_graph`'s show in real time on a thread, until ``livenodes.STOP`` is set.
+    Returns (the thread, a dict that gets the live result as "r")."""
     from kagura.runner.cache import Cache
     from kagura.runner.live import run_live
     from kagura.runner.spec import load_graph
-    from tests.live.probe import free_port
 
     from . import livenodes  # registers test_view.demo_frames and test_view.until_stopped
 
-    wav, y, song, name = voice
-    port = free_port()
-    graph_file = mic_graph(tmp_path, port, model, song)
+    graph_file = mic_graph(tmp, port, model, song)
     graph_file.write_text(graph_file.read_text() + "  until:  {type: test_view.until_stopped}\n")
-    graph = load_graph(graph_file, {}, out_dir=tmp_path / "out")
+    graph = load_graph(graph_file, {}, out_dir=tmp / "out")
     livenodes.STOP.clear()
     box = {}
     show = threading.Thread(target=lambda: box.update(r=run_live(graph, Cache(cache_dir), realtime=True)))
-    b = browser_factory(fake_mic_args(wav))
     show.start()
+    return show, box
+
+
+def run_show(browser_factory, voice, model, tmp_path, cache_dir, *, sing_s: float, after_s: float, png=None):
+    """A real-time show with the performer's page on the fake microphone and an audience page:
+    the microphone runs `sing_s` seconds once the face moves, then stops; the show goes on
+    `after_s` seconds more and the test ends it (a loaded machine may take long to get there).
+    `png`: a screenshot of the performer page while the microphone is on.
+
+    Returns (live result, out dir, performer page measurements, audience page measurements)."""
+    from tests.live.probe import free_port
+
+    from . import livenodes
+
+    wav, y, song, name = voice
+    port = free_port()
+    b = browser_factory(fake_mic_args(wav))
+    show, box = start_show(tmp_path, port, model, song, cache_dir)
     try:
         wait_listening(port, 120)
         url = f"http://127.0.0.1:{port}/?stage=2d"
@@ -238,6 +249,8 @@ def run_show(browser_factory, voice, model, tmp_path, cache_dir, *, sing_s: floa
             shots.append(perf.evaluate(cv))
             time.sleep(0.4)
         time.sleep(max(0.0, sing_s - 1.2))
+        if png:
+            perf.screenshot(path=str(png))
         mic_on = perf.evaluate("window.kaguraMic.stats")
         perf.evaluate("window.kaguraMic.stop('test: the track ended')")
         aud.wait_for_function("window.kaguraFace.stats.mic === false && window.kaguraFace.stats.neutral", timeout=30000)
@@ -264,7 +277,6 @@ def compare(out: Path, y: np.ndarray, score: Path, model):
     loop received), the offline face of the WAV placed where the take heard it, the frames
     compared, per-channel correlations, fps, the fake device's gain)."""
     import soundfile as sf
-    from scipy.signal import fftconvolve
 
     from kagura.nodes.audio.song import read_midi
     from kagura.nodes.face.capture import read_usd_weights
@@ -280,23 +292,9 @@ def compare(out: Path, y: np.ndarray, score: Path, model):
     # heard audio by its own offset in the looped file (the song's clock is the stream's, so
     # the WAV must sit where the take heard it)
     runs = heard_runs(take, sr)
-    loop3 = np.tile(y, 3)
     placed = np.zeros_like(take)
-    win = int(WINDOW_S * sr)
-    quiet = 0.05 * float(np.sqrt(np.mean(np.concatenate([take[a:b] for a, b in runs]) ** 2)))
     for r0, r1 in runs:
-        j = None
-        for w0 in range(r0, r1, win):
-            w1 = min(w0 + win, r1)
-            seg = take[w0:w1]
-            # the file goes on where the last window ended, unless this window says otherwise
-            # (a quiet one says nothing: its best offset is noise)
-            go_on = j is not None and (np.sqrt(np.mean(seg ** 2)) < quiet
-                                        or np.corrcoef(seg, loop3[j:j + len(seg)])[0, 1] > 0.9)
-            if not go_on:
-                j = int(np.argmax(np.abs(fftconvolve(loop3[:len(y) + len(seg)], seg[::-1], mode="valid"))))
-            placed[w0:w1] = loop3[j:j + len(seg)]
-            j = (j + len(seg)) % len(y)
+        place_run(take[r0:r1], y, placed[r0:r1], int(WINDOW_S * sr))
     inside = np.concatenate([np.arange(r0, r1) for r0, r1 in runs])
     gain = float(take[inside] @ placed[inside] / (placed[inside] @ placed[inside]))
     ch2, on_wav = predict_singing(model, placed * np.float32(gain), sr, song, threads=1)
@@ -310,6 +308,40 @@ def compare(out: Path, y: np.ndarray, score: Path, model):
     moving = b.std(0) > 1e-3
     corr = np.array([np.corrcoef(a[:, j], b[:, j])[0, 1] for j in np.flatnonzero(moving)])
     return names, live_c, take_c, (runs, len(frames)), corr, fps, gain
+
+
+def place_run(seg: np.ndarray, y: np.ndarray, out: np.ndarray, win: int) -> None:
+    """Lay the looped file `y` into `out` where the run of heard audio `seg` has it.
+
+    Window by window: a window continues the file where the last one ended unless the file
+    elsewhere matches it better (the browser skipped audio there); a quiet window (under a
+    quarter of the run's RMS) says nothing and continues; quiet windows before the first
+    telling one are laid back from it.
+    """
+    from scipy.signal import fftconvolve
+
+    loop3 = np.tile(y, 3)
+    quiet = 0.25 * float(np.sqrt(np.mean(seg ** 2)))
+    corr = lambda a, j: float(np.corrcoef(a, loop3[j:j + len(a)])[0, 1])  # noqa: E731
+    starts, j, first = list(range(0, len(seg), win)), None, None
+    offsets = [None] * len(starts)
+    for k, w0 in enumerate(starts):
+        a = seg[w0:w0 + win]
+        if np.sqrt(np.mean(a ** 2)) >= quiet:
+            jg = int(np.argmax(fftconvolve(loop3[:len(y) + len(a)], a[::-1], mode="valid")))
+            if j is None or corr(a, jg) > corr(a, j) + 0.01:
+                j = jg
+            first = k if first is None else first
+        offsets[k] = j
+        if j is not None:
+            j = (j + len(a)) % len(y)
+    if first is None:
+        return
+    for k in range(first - 1, -1, -1):
+        offsets[k] = (offsets[k + 1] - len(seg[starts[k]:starts[k] + win])) % len(y)
+    for w0, j in zip(starts, offsets):
+        n = len(seg[w0:w0 + win])
+        out[w0:w0 + n] = loop3[j:j + n]
 
 
 def heard_runs(take: np.ndarray, sr: int, *, min_s: float = 2.0, gap_s: float = 0.05) -> list[tuple[int, int]]:

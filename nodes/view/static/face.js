@@ -50,6 +50,9 @@
   function drawRig(ctx, W, H, f) {
     const R = F.rig, n = R.n, p = R.p, v = R.v;
     v.set(p);
+    if (!R.moved || R.moved.length !== n) R.moved = new Float32Array(n);
+    const moved = R.moved;
+    moved.fill(0);
     for (let c = 0; c < f.w.length; c++) {
       const w = f.w[c] / 1000, sh = R.shapes[c];
       if (!w || !sh) continue;
@@ -57,6 +60,7 @@
       for (let k = 0; k < ids.length; k++) {
         const j = 3 * ids[k];
         v[j] += w * d[3 * k]; v[j + 1] += w * d[3 * k + 1]; v[j + 2] += w * d[3 * k + 2];
+        moved[ids[k]] += w * (Math.abs(d[3 * k]) + Math.abs(d[3 * k + 1]) + Math.abs(d[3 * k + 2]));
       }
     }
     // R = Ry(yaw) Rx(pitch) Rz(roll), as kagura.nodes.face.headpose, about the neck pivot
@@ -85,8 +89,13 @@
       const ux = v[b] - v[a], uy = v[b + 1] - v[a + 1], uz = v[b + 2] - v[a + 2];
       const wx = v[c] - v[a], wy = v[c + 1] - v[a + 1], wz = v[c + 2] - v[a + 2];
       const nx = uy * wz - uz * wy, ny = uz * wx - ux * wz, nz = ux * wy - uy * wx;
-      const len = Math.hypot(nx, ny, nz) || 1, lit = 0.3 + 0.7 * Math.abs(nz) / len;
-      ctx.fillStyle = `rgb(${Math.round(232 * lit)},${Math.round(184 * lit)},${Math.round(154 * lit)})`;
+      // a key light from the upper left front; what the weights move is tinted, so the
+      // mouth, eyes and brows read on a smooth head
+      const len = Math.hypot(nx, ny, nz) || 1;
+      const lit = 0.25 + 0.75 * Math.abs(-0.35 * nx + 0.45 * ny + 0.82 * nz) / len;
+      const u = Math.min(1, (moved[a / 3] + moved[b / 3] + moved[c / 3]) / 3 / 40);
+      const r = 232 + (214 - 232) * u, g = 184 + (70 - 184) * u, bl = 154 + (96 - 154) * u;
+      ctx.fillStyle = `rgb(${Math.round(r * lit)},${Math.round(g * lit)},${Math.round(bl * lit)})`;
       ctx.beginPath();
       ctx.moveTo(ox + v[a] * s, oy - v[a + 1] * s);
       ctx.lineTo(ox + v[b] * s, oy - v[b + 1] * s);
