@@ -533,8 +533,12 @@ class SocketSource:
             return []
         out, rearm = [], False
         with self._lock:
-            if self._thread is None:
-                self._pump()
+            # also with the thread: what came in the last moments (while the frame loop held
+            # the GIL, the thread could not take it) is read now rather than a frame later;
+            # it is stamped with this poll's time
+            connected = self.connected
+            self._pump()
+            rearm = self.connected != connected  # the thread's select must watch a newcomer
             perf = time.perf_counter()
             for c in list(self._clients):
                 if c.sock is None and not c.stream.backlog:
@@ -564,6 +568,8 @@ class SocketSource:
         return out
 
     def _wake(self) -> None:
+        if self._thread is None:
+            return
         try:
             self._wake_w.send(b"x")
         except OSError:  # full (the thread is awake anyway) or closing

@@ -202,3 +202,19 @@ def test_socket_stamps_are_the_arrival_between_two_polls(reader):
     finally:
         src.close()
     assert not any(th.name.startswith("kagura-midi") and th.is_alive() for th in threading.enumerate())
+
+
+@pytest.mark.parametrize("reader", [True, False])
+def test_a_client_is_read_at_most_max_read_bytes_between_polls(reader):
+    src = SocketSource("127.0.0.1", 0, reader=reader, max_read=30, max_backlog=4096)
+    try:
+        c = socket.create_connection(src.address, timeout=2)
+        c.sendall(bytes([0xB6, 31, 9]) * 100)                 # 300 bytes at once
+        time.sleep(0.2)
+        counts = [len(src.poll(k / 60)) for k in range(1, 6)]
+        assert all(n <= 10 for n in counts) and sum(counts) >= 10   # 30 bytes: 10 messages a poll
+        got = _drain(src, 100 - sum(counts))
+        assert sum(counts) + len(got) == 100
+        c.close()
+    finally:
+        src.close()
