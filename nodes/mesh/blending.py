@@ -162,7 +162,7 @@ def eigh_sym3(s):
     to half their digits through the ``arccos``). Its eigenvector is the largest cross product
     of two rows of ``A - lambda I`` (Kopp 2008; Eberly 2014's robust variant), and the other
     two come from the 2x2 matrix that ``A`` leaves on the orthogonal complement, by one Jacobi
-    rotation: their eigenvalues ``mean +- hypot`` are accurate whatever the gap, and the three
+    rotation (its cosine and sine algebraically, without cancellation): their eigenvalues ``mean +- hypot`` are accurate whatever the gap, and the three
     vectors are orthonormal by construction, so ``V diag(g(lambda)) V^T`` is accurate even
     where the eigenvectors themselves are not unique (repeated eigenvalues). Any matrix whose
     first eigenvector's residual exceeds 1e-12 of its largest entry, or whose cross products
@@ -221,12 +221,29 @@ def eigh_sym3(s):
     half = 0.5 * (m00 - m11)
     r = np.hypot(half, m01)
     mean = 0.5 * (m00 + m11)
-    theta = 0.5 * np.arctan2(m01, half)                   # the Jacobi rotation of the 2x2 block
-    ct, st = np.cos(theta), np.sin(theta)
+    # the Jacobi rotation (cos, sin) of the 2x2 block, without trigonometry: (half + r, m01) and
+    # (m01, r - half) both point along the eigenvector of mean + r; the first has no
+    # cancellation where half >= 0, the second where half < 0 (a repeated pair, r = 0: any)
+    pos = half >= 0
+    ct = np.where(pos, half + r, m01)
+    st = np.where(pos, m01, r - half)
+    n = np.hypot(ct, st)
+    none = n == 0
+    n[none] = 1.0
+    ct[none] = 1.0
+    ct /= n
+    st /= n
     e_hi = ct * u + st * v                                # eigenvalue mean + r
     e_lo = ct * v - st * u                                # mean - r
-    lam = np.where(top, np.stack([mean - r, mean + r, mu]), np.stack([mu, mean - r, mean + r])) + q
-    V = np.where(top, np.stack([e_lo, e_hi, w], axis=1), np.stack([w, e_lo, e_hi], axis=1))
+    lam = np.empty((3, N))
+    lam[0] = np.where(top, mean - r, mu)
+    lam[1] = np.where(top, mean + r, mean - r)
+    lam[2] = np.where(top, mu, mean + r)
+    lam += q
+    V = np.empty((3, 3, N))
+    V[:, 0] = np.where(top, e_lo, w)
+    V[:, 1] = np.where(top, e_hi, e_lo)
+    V[:, 2] = np.where(top, w, e_hi)
     # the cross product is the one step that can fail (rows nearly parallel after rounding);
     # given w, the 2x2 block is exact
     res = np.abs(rows[:, 0] * w[0] + rows[:, 1] * w[1] + rows[:, 2] * w[2]).max(axis=0)

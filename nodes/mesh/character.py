@@ -730,7 +730,12 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
         ridge=ridge, confidence=confidence, weights=weights, local=local, guard=guard)
     rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
     artist_offsets = np.asarray(artist_offsets, dtype=np.float64)
-    change = None if A is None else to_soa(A["change"])
+    change = None
+    if A is not None:
+        C = to_soa(A["change"])
+        IC = C.copy()
+        IC[[0, 1, 2], [0, 1, 2]] += 1.0
+        change = (IC, C)
     inverted = np.zeros(len(weights), dtype=np.int64)
     out = np.empty_like(rough_offsets)
     for k in range(len(weights)):
@@ -756,7 +761,8 @@ def _shape_gradients(rest, tri, W, local, change, f, parts, triangle_weights, of
     Parameters
     ----------
     W : np.ndarray [shape=(3, 3, F)], the rest frames' inverse
-    local, change : the local map (:func:`local_mappings`) and its ``change`` as SoA, or None
+    local, change : the local map (:func:`local_mappings`) and ``(I + C, C)`` of its ``change``
+        ``C`` as SoA, or None
     f, parts : from :func:`_learn`
     triangle_weights : np.ndarray [shape=(F, M)]
     offsets : np.ndarray [shape=(V, 3)], the rough shape
@@ -765,7 +771,7 @@ def _shape_gradients(rest, tri, W, local, change, f, parts, triangle_weights, of
     x = np.ascontiguousarray((rest + offsets).T)
     whole = None
     if local is not None and local.get("guard"):         # the per-input refit takes the whole shape
-        whole = _apply_local_soa(local, change, _gradients_soa(rest + offsets, tri, W), offsets)
+        whole = _apply_local_soa(local, change[1], _gradients_soa(rest + offsets, tri, W), offsets)
     G = np.empty((3, 3, F))
     n_inv = 0
     for lo in range(0, F, _BLOCK):
@@ -774,10 +780,9 @@ def _shape_gradients(rest, tri, W, local, change, f, parts, triangle_weights, of
             J = whole[:, :, sl]
         else:
             J = mul3(triangle_frames_soa(x, tri[sl], points_soa=True), W[:, :, sl])
-            if change is not None:
-                X = J.copy()
-                X[[0, 1, 2], [0, 1, 2]] -= 1.0
-                J += mul3(change[:, :, sl], X)
+            if change is not None:                        # J + C (J - I) = (I + C) J - C
+                J = mul3(change[0][:, :, sl], J)
+                J -= change[1][:, :, sl]
         act, Fa = _blend_one(f[..., sl], None if parts is None else parts.take(sl), triangle_weights[sl], blend)
         if parts is None:                                 # polar: det(Rot Sym) = exp(tr L) > 0, never inverted
             n_inv += _n_inverted(Fa)

@@ -27,10 +27,18 @@ def thin_blas():
     The products of the segmentation and the region fits are thin (n x 45 by 45 x 1, M x M):
     threading them gains nothing, and on a loaded 2-core machine OpenBLAS's threads thrash
     (two_means on a 100K-vertex face: 10.5 s threaded, 0.8 s single-threaded, measured).
+    The controller is made once per process: making one scans the loaded libraries (~1.3 ms a
+    call, measured), its ``limit`` costs ~0.03 ms.
     """
-    from threadpoolctl import threadpool_limits
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        from threadpoolctl import ThreadpoolController
 
-    return threadpool_limits(limits=1, user_api="blas")
+        _CONTROLLER = ThreadpoolController()
+    return _CONTROLLER.limit(limits=1, user_api="blas")
+
+
+_CONTROLLER = None
 
 
 def connected_components(n_vertices, triangles):
