@@ -10,8 +10,9 @@ Root alignment. Each deck maps its clip's root into the world through an *anchor
 about the vertical and a floor translation). While a deck is silent (crossfader weight 0)
 its anchor is refitted every tick so its whole pose best covers the mix's (Kovar's floor
 alignment of the joints); when the fader brings it in, nothing jumps or slides. The blend
-keeps each joint on the arc it started on (no shortest-arc flips inside a fade), and a deck
-does not wrap its loop while a fade is under way. A deck also
+keeps each joint on the arc it started on (no shortest-arc flips inside a fade) until its
+decks turn 180 degrees apart, where the joint is handed over to deck B with a fading offset
+(``fade="paced"``, the default), and a deck does not wrap its loop while a fade is under way. A deck also
 re-anchors itself when its playhead jumps (CUE, loop wrap), so its own root continues.
 During a crossfade the stance foot is held on the floor (``foot_lock``): blended legs on a
 blended root would otherwise skate.
@@ -762,7 +763,7 @@ class Mixer:
         The step is found on the straight line between the mix at ``x0`` and at ``hi``, then
         once more between ``x0`` and that first answer: a long step bends (a hand swinging
         through the gap moves on an arc), and the second pass brings it back within 1e-3 of
-        the cap where the first overshot by 4 %."""
+        its aim (0.999 of the cap) where the first overshot by 4 %."""
         decks = self._deck_poses()
         ra, qa, ta, rb, qb, tb = decks
         prev = self._pace_prev
@@ -776,9 +777,10 @@ class Mixer:
             d0 = self._positions_of(self._blend(x0, *decks)) - mix_prev
             for _ in range(2):
                 d1 = self._positions_of(got) - mix_prev
-                if _max_step(d1, 0.0) <= limit * (1.0 + 1e-3):
+                if _max_step(d1, 0.0) <= limit:
                     break
-                x = x0 + fade_step(d0, d1, limit) * (x - x0)
+                # aimed a little inside the cap: the second pass lands within 1e-3 of its aim
+                x = x0 + fade_step(d0, d1, limit * 0.999) * (x - x0)
                 if abs(x - x0) < abs(lo - x0):
                     x = lo
                 got = self._blend(x, *decks)

@@ -322,12 +322,16 @@ def main(argv=None):
         m.apply(act)
     for _ in range(50):
         m.positions(*m.tick(1 / 60))
-    ft = []
+    ft, fkt = [], []
     for _ in range(a.frames):
         t0 = time.perf_counter()
         r, q = m.tick(1 / 60)
         m.positions(r, q)
-        ft.append(time.perf_counter() - t0)
+        t1 = time.perf_counter()
+        # issue 17's floor, interleaved frame by frame so that load hits both alike
+        pose_positions(m.parents, m.offsets, r, q)
+        fkt.append(time.perf_counter() - t1)
+        ft.append(t1 - t0)
     f_med, f_p99 = float(np.median(ft)), float(np.percentile(ft, 99))
     # frames of paced crossfades (each keeps its joints within 1.5x the decks': more FK)
     m.apply({"do": "crossfader", "value": 0.0})
@@ -374,7 +378,7 @@ def main(argv=None):
         "table_speedup_vs_per_pair_loop_ratio": round(t_table_baseline / t_table, 1),
         "query_median_ms": round(1e3 * q_med, 4), "query_p99_ms": round(1e3 * q_p99, 4),
         "mixer_frame_median_ms": round(1e3 * f_med, 4), "mixer_frame_p99_ms": round(1e3 * f_p99, 4),
-        "mixer_frame_over_fk_levels_ratio": round(f_med / fk_ours, 3),
+        "mixer_frame_over_fk_levels_ratio": round(f_med / float(np.median(fkt)), 3),
         "mixer_paced_fade_frame_median_ms": round(1e3 * float(np.median(pt)), 4),
         "fk_matrix_levels_ms": round(1e3 * fk_ours, 4), "fk_per_joint_loop_ms": round(1e3 * fk_loop_s, 4),
         "fk_speedup_vs_per_joint_loop_ratio": round(fk_loop_s / fk_ours, 1),
