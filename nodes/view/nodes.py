@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from kagura.runner import OutputFile, Param, node, note
+from kagura.runner import InputFile, OutputFile, Param, node, note
 from kagura.nodes.core.types import Rig
 
 
@@ -18,14 +18,17 @@ class DanceView:
     delays the loop. With `face` (face.live_predict's frame) the pages draw the face next to
     the dancer: the `rig`'s front projection with the weights applied, or the ARKit weight
     bars without a rig. With a view.microphone on the same port, the face returns to neutral
-    while the microphone is off. Output: the number of browsers connected now. See
+    while the microphone is off. With `character` (a skinned glTF such as Khronos' Cesium Man)
+    the 3D stage draws it instead of the mannequin, posed by bone directions through the two
+    skeletons' profiles (nodes/motion/profiles). Output: the number of browsers connected now. See
     docs/live_view.md.
     """
 
     def __init__(self, *, host: Annotated[str, Param("interface to serve on; 0.0.0.0 lets other machines connect")] = "127.0.0.1",
                  port: Annotated[int, Param("TCP port; 0 picks a free one", ge=0, le=65535)] = 8765,
-                 open_browser: Annotated[bool, Param("open the performer's page in the default browser")] = False):
-        self.host, self.port, self.open_browser = host, port, open_browser
+                 open_browser: Annotated[bool, Param("open the performer's page in the default browser")] = False,
+                 character: Annotated[str | None, InputFile("skinned glTF (.glb) drawn on the 3D stage")] = None):
+        self.host, self.port, self.open_browser, self.character = host, port, open_browser, character
         self.server = None
         self._face_key = None
 
@@ -34,6 +37,8 @@ class DanceView:
             from .server import shared_server
 
             self.server = shared_server(self.host, self.port)
+            if self.character is not None:
+                self.server.set_character(self.character)
             url = self.server.url
             note(f"performer screen {url}  audience {self.server.audience_url}")
             if self.open_browser:

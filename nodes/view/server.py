@@ -44,7 +44,7 @@ import numpy as np
 
 from kagura.runner.errors import InputError
 
-__all__ = ["ViewServer", "FRAME_KEYS", "DECK_KEYS", "STATIC_DIR", "check_frame", "encode_frame",
+__all__ = ["ViewServer", "FRAME_KEYS", "DECK_KEYS", "STATIC_DIR", "check_frame", "encode_frame", "glb_joint_names",
            "shared_server", "release_server"]
 
 #: the page and its scripts
@@ -93,6 +93,43 @@ def _snapshot(frame: dict) -> dict:
                                                   else np.array(v["positions"], dtype=float)})
                     for k, v in frame["decks"].items()}
     return out
+
+
+def glb_joint_names(path) -> list[str]:
+    """The joint names of a binary glTF's first skin, read from its JSON chunk (glTF 2.0
+    specification, section 4.4 "Binary glTF Layout": a 12-byte header, then the JSON chunk).
+
+    Raises
+    ------
+    InputError
+        Not a readable .glb, or no skin, naming the file.
+    """
+    import struct
+
+    p = Path(path)
+    try:
+        with open(p, "rb") as f:
+            head = f.read(20)
+            magic, _, _, length, kind = struct.unpack("<4sIIII", head) if len(head) == 20 else (b"", 0, 0, 0, 0)
+            if magic != b"glTF" or kind != 0x4E4F534A:
+                raise InputError(f"{p}: not a binary glTF (.glb) file: the character must be one")
+            doc = json.loads(f.read(length))
+    except OSError as e:
+        raise InputError(f"{p}: cannot read the character: {e.strerror or e}") from None
+    except ValueError as e:
+        raise InputError(f"{p}: the glTF JSON chunk does not parse: {e}") from None
+    skins, nodes = doc.get("skins") or [], doc.get("nodes") or []
+    if not skins:
+        raise InputError(f"{p}: the glTF has no skin: the 3D stage draws a skinned character")
+    return [str(nodes[j].get("name", f"node_{j}")) for j in skins[0]["joints"]]
+
+
+def _roles(joint_names) -> dict | None:
+    """{"name", "joints": {role: joint name}} of the skeleton profile that fits, or None."""
+    from kagura.nodes.motion.retarget import detect_profile
+
+    prof = detect_profile(joint_names)
+    return None if prof is None else {"name": prof["name"], "joints": prof["joints"]}
 
 
 def _json_default(o):
@@ -252,6 +289,7 @@ class ViewServer:
         self._tl_memo = {}  # (deck, version) -> json
         self._memo = (0, "")
         self._face_meta = (0, None, "null")  # version, (channels, rig id), json
+        self._character = None            # (path, glb bytes, {"url", "name", "profile"})
         # (seq, json) of recent frames that carried actions or errors: a browser that skips
         # such a frame still gets its log, so no rejected action goes unflashed
         self._log = deque(maxlen=256)
@@ -439,6 +477,8 @@ class ViewServer:
             return None  # the WebSocket handshake
         if path == "/state.json":
             return self._response(200, "application/json", self.state_json().encode())
+        if path == "/character.glb" and self._character is not None:
+            return self._response(200, _TYPES[".glb"], self._character[1])
         name = "index.html" if path in ("/", "/index.html") else path[len("/static/"):] if path.startswith("/static/") else None
         body = self._files.get(name) if name else None
         if body is None:
@@ -475,7 +515,7 @@ class ViewServer:
             v, j0, p0, _ = self._skel
             if not (joints is j0 or joints == j0) or not (parents is p0 or list(parents) == p0):
                 self._skel = (v + 1, list(joints), [int(p) for p in parents],
-                              _dumps({"joints": list(joints), "parents": [int(p) for p in parents]}))
+                              self._skel_json(list(joints), [int(p) for p in parents]))
             for name, d in snap["decks"].items():
                 tl = None if d is None else d.get("timeline")
                 old = self._tl.get(name)
@@ -493,6 +533,37 @@ class ViewServer:
         if self._clients:
             self._wake()
         return seq
+
+    def _skel_json(self, joints, parents) -> str:
+        # the roles (skeleton profiles) let the page pose a skinned character by bone directions
+        from kagura.nodes.motion.retarget import BONES
+
+        ch = self._character
+        return _dumps({"joints": joints, "parents": parents, "profile": _roles(joints), "role_bones": BONES,
+                       "character": None if ch is None else ch[2]})
+
+    def set_character(self, path) -> None:
+        """Serve the skinned glTF at `path` as ``/character.glb`` (read once, that file only) for
+        the 3D stage, with its skeleton profile in the skeleton message; None: the mannequin.
+
+        Raises
+        ------
+        InputError
+            Not a .glb with a skin (see :func:`glb_joint_names`).
+        """
+        if path is None:
+            character = None
+        else:
+            names = glb_joint_names(path)
+            character = (str(path), Path(path).read_bytes(),
+                         {"url": "/character.glb", "name": Path(path).name, "profile": _roles(names)})
+        with self._lock:
+            self._character = character
+            v, joints, parents, _ = self._skel
+            if joints is not None:
+                self._skel = (v + 1, joints, parents, self._skel_json(joints, parents))
+        if self._clients:
+            self._wake()
 
     def set_face(self, channels, rig_json: str | None = None) -> None:
         """The face's channel names (weights, in the order frames send them) and, optionally, the

@@ -355,10 +355,21 @@ def _publish(view, ds, seconds):
     return seq
 
 
+def bench_args(doc, argv):
+    """The options of this file's and test_skinned.py's main: --png, --seconds, --disable-gpu, --json."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--png", default=None, help="performer page screenshot, 1280x720, mid-crossfade")
+    ap.add_argument("--seconds", type=float, default=6.0, help="seconds of 60 Hz frames per page when measuring")
+    ap.add_argument("--disable-gpu", action="store_true", help="software compositing (WebGL stays, on SwiftShader)")
+    ap.add_argument("--json", default=None)
+    return ap.parse_args(argv)
+
+
 def main(argv=None) -> int:
     """The docs' screenshot of the 3D stage (--png) and its drawing rate against the 2D page in
     the same browser and run (--seconds per page), as a table and --json."""
-    import argparse
     import json
     import os
 
@@ -366,12 +377,7 @@ def main(argv=None) -> int:
 
     from kagura.nodes.view.server import ViewServer
 
-    ap = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
-    ap.add_argument("--png", default=None, help="performer page screenshot, 1280x720, mid-crossfade")
-    ap.add_argument("--seconds", type=float, default=6.0, help="seconds of 60 Hz frames per page when measuring")
-    ap.add_argument("--disable-gpu", action="store_true", help="software compositing (WebGL stays, on SwiftShader)")
-    ap.add_argument("--json", default=None)
-    a = ap.parse_args(argv)
+    a = bench_args(main.__doc__, argv)
     out = {}
     with ViewServer(port=0) as view, sync_playwright() as p:
         b = _launch(p, GL_ARGS + (["--disable-gpu"] if a.disable_gpu else []))

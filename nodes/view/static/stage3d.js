@@ -9,10 +9,21 @@
 // positions pose it exactly). It reads the frames view.js receives (window.kaguraView.state) on its
 // own requestAnimationFrame and only draws a view when its frame or camera changed.
 //
+// The skinned character: when the live graph names one (view.dance's `character`, a .glb served as
+// /character.glb), each view draws it instead of the mannequin once it has loaded (GLTFLoader, one
+// parse per view). It is posed by bone directions, as kagura.nodes.motion.retarget: the skeleton
+// message carries the dancer's and the character's skeleton profiles (role -> joint name) and the
+// role bones; each mapped glTF bone is swung, in world space, onto the direction the dancer's bone
+// points, the hips get a whole orientation from their lateral axis and the line to the chest, and
+// the character is scaled to the dancer's leg length with its hips on the dancer's and its lowest
+// foot on the dancer's lowest. Where no profile fits either skeleton the mannequin stays, and the
+// views say why.
+//
 // Fallback: without WebGL2 (or with ?stage=2d, or when the context is lost) the 2D stick figures
 // of view.js draw as before; view.js asks `window.kaguraStage3d.active` before drawing a figure.
 import * as THREE from "./vendor/three.module.min.js";
 import { OrbitControls } from "./vendor/OrbitControls.min.js";
+import { GLTFLoader } from "./vendor/GLTFLoader.min.js";
 
 const KEYS = ["A", "mix", "B"];
 const COLOURS = { A: 0x2ec4b6, B: 0xffb020, mix: 0xf2f4f8 };
@@ -23,6 +34,8 @@ const FOV = 35; // degrees, vertical
 const api = {
   active: false, reason: "", views: {}, renderer: "", software: false,
   stats: { rendered: 0, renderMs: 0 },
+  // the skinned character: status "" (none named), "loading", "ready", "mannequin" (why in note)
+  character: { url: null, status: "", note: "" },
 };
 window.kaguraStage3d = api;
 
@@ -145,6 +158,188 @@ function disposeMannequin(m) {
   for (const k of Object.keys(m.mats)) m.mats[k].dispose();
 }
 
+// --------------------------------------------------------------------------- the skinned character
+let glbFetch = { url: null, promise: null };
+
+/** Why the character cannot be posed on skeleton `sk` ("" when it can). */
+function characterProblem(sk) {
+  const c = sk.character;
+  if (!sk.profile) {
+    return `no skeleton profile fits the dancer's joints (${sk.names.slice(0, 4).join(", ")} ...): the mannequin is shown`;
+  }
+  if (!c.profile) return `no skeleton profile fits ${c.name}'s joints: the mannequin is shown`;
+  return "";
+}
+
+const _q = new THREE.Quaternion(), _q2 = new THREE.Quaternion(), _m = new THREE.Matrix4();
+const _x = new THREE.Vector3(), _y = new THREE.Vector3(), _z = new THREE.Vector3();
+
+/** The world rotation whose columns are `lateral`, `up` made orthogonal to it, and their cross
+ * (retarget._frame), into `out`. */
+function frameQuat(lateral, up, out) {
+  _x.copy(lateral).normalize();
+  _y.copy(up).addScaledVector(_x, -up.dot(_x)).normalize();
+  _z.crossVectors(_x, _y);
+  return out.setFromRotationMatrix(_m.makeBasis(_x, _y, _z));
+}
+
+/** The posing plan of a loaded glTF scene for skeleton `sk`: its bones in parent-first order with
+ * their rest local and world rotations, what drives each (the hips, a role bone, or nothing), the
+ * rest positions the hips frame and the leg length come from. */
+function buildCharacter(gltf, sk, colour) {
+  const group = new THREE.Group();
+  const scene = gltf.scene;
+  group.add(scene);
+  group.updateMatrixWorld(true);
+  const cp = sk.character.profile.joints, byName = {};
+  let mesh = null;
+  const tint = new THREE.Color(0xffffff).lerp(new THREE.Color(colour), 0.45);
+  scene.traverse((o) => {
+    if (o.isBone) byName[o.name] = o;
+    if (o.isSkinnedMesh) {
+      mesh = mesh || o;
+      o.frustumCulled = false; // its bounds are the bind pose's; the dance moves it far from them
+    }
+    if (o.isMesh) {
+      o.material = o.material.clone();
+      o.material.color.multiply(tint);
+    }
+  });
+  const bone = (name) => byName[THREE.PropertyBinding.sanitizeNodeName(name)] || byName[name];
+  const roles = {};
+  for (const r of Object.keys(cp)) roles[r] = bone(cp[r]);
+  const missing = Object.keys(cp).filter((r) => !roles[r]);
+  if (!mesh || missing.length) {
+    return { error: `${sk.character.name}: ${mesh ? `no bone ${cp[missing[0]]}` : "no skinned mesh"}: the mannequin is shown` };
+  }
+  // its proportions are not the dancer's (Cesium Man's head is a third of his height): the views
+  // fit the character's rest height, scaled as posed, not the dancer's
+  const box = new THREE.Box3().setFromObject(scene, true);
+  const restPos = (o) => o.getWorldPosition(new THREE.Vector3());
+  const rest = {};
+  for (const r of Object.keys(roles)) rest[r] = restPos(roles[r]);
+  const si = {};
+  for (const [r, n] of Object.entries(sk.profile.joints)) si[r] = sk.names.indexOf(n);
+  // the first bone of a joint wins (retarget.BONES order): a rig without clavicles maps its
+  // shoulders to the chest, which follows the chest -> neck line, not an arm
+  const drive = new Map();
+  drive.set(roles.hips, { hips: true });
+  for (const [a, b] of sk.roleBones) {
+    if (drive.has(roles[a])) continue;
+    drive.set(roles[a], { a: si[a], b: si[b], restDir: rest[b].clone().sub(rest[a]).normalize(), role: a });
+  }
+  const order = [];
+  const walk = (o) => { if (o.isBone) order.push(o); for (const ch of o.children) walk(ch); };
+  walk(scene);
+  const plan = order.map((o) => ({
+    o, drive: drive.get(o) || null, parentIsBone: !!(o.parent && o.parent.isBone),
+    parentWorld: o.parent ? o.parent.getWorldQuaternion(new THREE.Quaternion()) : new THREE.Quaternion(),
+    restLocal: o.quaternion.clone(), restWorld: o.getWorldQuaternion(new THREE.Quaternion()),
+    restWorldInv: o.getWorldQuaternion(new THREE.Quaternion()).invert(),
+    world: new THREE.Quaternion(),
+  }));
+  const hipMid = rest.l_upper_leg.clone().add(rest.r_upper_leg).multiplyScalar(0.5);
+  const restHipsInv = frameQuat(_a.subVectors(rest.r_upper_leg, rest.l_upper_leg),
+    _b.subVectors(rest.chest, hipMid), new THREE.Quaternion()).invert();
+  const legLen = (pos) => ["l", "r"].reduce((t, s) => t + pos(`${s}_upper_leg`).distanceTo(pos(`${s}_lower_leg`))
+    + pos(`${s}_lower_leg`).distanceTo(pos(`${s}_foot`)), 0) / 2;
+  // the bones the character drives (the dancer's bone -> the character's), for the read-back
+  const mapped = [...drive.values()].filter((d) => !d.hips).map((d) => d.role);
+  return {
+    group, mesh, roles, plan, si, restHips: rest.hips.clone(), restHipsInv, legLen: legLen((r) => rest[r]),
+    legLenOf: legLen, mapped, srcLeg: 0, restHeight: box.max.y - box.min.y, height: 0,
+    bones: mesh.skeleton.bones,
+  };
+}
+
+const _src = new THREE.Vector3(), _now = new THREE.Vector3(), _pw = new THREE.Quaternion();
+
+/** Pose the character from `P` ((n, 3) metres flattened) on the dancer's skeleton `sk`. */
+function poseCharacter(c, sk, P) {
+  const at = (i, out) => out.set(P[3 * i], P[3 * i + 1], P[3 * i + 2]);
+  const si = c.si;
+  if (!c.srcLeg) c.srcLeg = c.legLenOf((r) => at(si[r], new THREE.Vector3()));
+  at(si.l_upper_leg, _a); at(si.r_upper_leg, _b);
+  _d.addVectors(_a, _b).multiplyScalar(0.5);
+  at(si.chest, _now).sub(_d);
+  const hips = frameQuat(_b.sub(_a), _now, _q2).multiply(c.restHipsInv); // rest frame -> the dancer's
+  for (const b of c.plan) {
+    _pw.copy(b.parentIsBone ? b.o.parent.userData.kWorld : b.parentWorld);
+    const d = b.drive;
+    if (d && d.hips) {
+      b.world.copy(hips).multiply(b.restWorld);
+    } else {
+      b.world.copy(_pw).multiply(b.restLocal); // at rest under its parent now
+      if (d) {
+        // where the bone would point so, swung onto where the dancer's bone points
+        _now.copy(d.restDir).applyQuaternion(_q.copy(b.world).multiply(b.restWorldInv));
+        at(d.b, _src).sub(at(d.a, _x));
+        if (_src.lengthSq() > 1e-12) b.world.premultiply(_q.setFromUnitVectors(_now, _src.normalize()));
+      }
+    }
+    b.o.userData.kWorld = b.world;
+    b.o.quaternion.copy(_pw.invert()).multiply(b.world);
+  }
+  // scaled to the dancer's leg length, the hips on the dancer's, the lowest foot on the dancer's lowest
+  const s = c.srcLeg / c.legLen;
+  c.height = s * c.restHeight;
+  c.group.scale.setScalar(s);
+  at(si.hips, c.group.position).addScaledVector(c.restHips, -s);
+  c.group.updateMatrixWorld(true);
+  let low = Infinity, lowSrc = Infinity;
+  for (const r of ["l_foot", "r_foot", "l_toe", "r_toe"]) {
+    low = Math.min(low, c.roles[r].getWorldPosition(_x).y);
+    lowSrc = Math.min(lowSrc, P[3 * si[r] + 1]);
+  }
+  c.group.position.y += lowSrc - low;
+  c.group.updateMatrixWorld(true);
+}
+
+function disposeCharacter(c) {
+  c.group.traverse((o) => {
+    if (o.geometry) o.geometry.dispose();
+    if (o.material) { for (const k of Object.keys(o.material)) if (o.material[k] && o.material[k].isTexture) o.material[k].dispose(); o.material.dispose(); }
+  });
+}
+
+/** Start loading skeleton `sk`'s character into view `v` (the file fetched once for all views). */
+function loadCharacter(v, sk) {
+  const url = sk.character.url;
+  if (glbFetch.url !== url) {
+    glbFetch = { url, promise: fetch(url).then((r) => { if (!r.ok) throw new Error(`${url}: HTTP ${r.status}`); return r.arrayBuffer(); }) };
+  }
+  api.character.url = url;
+  api.character.status = "loading";
+  glbFetch.promise.then((buf) => new GLTFLoader().parseAsync(buf, "")).then((gltf) => {
+    if (v.skel !== sk) return; // another skeleton came meanwhile
+    const c = buildCharacter(gltf, sk, COLOURS[v.key]);
+    if (c.error) { setNote(c.error); return; }
+    v.char = c;
+    v.scene.add(c.group);
+    v.frame = null; v.dirty = true; // posed and drawn on the next animation frame
+    if (KEYS.every((k) => !api.views[k].skel || !api.views[k].skel.character || api.views[k].char)) api.character.status = "ready";
+  }).catch((e) => setNote(`${sk.character.name}: ${e && e.message ? e.message : e}: the mannequin is shown`));
+}
+
+function setNote(text) {
+  api.character.status = "mannequin";
+  api.character.note = text;
+  for (const k of KEYS) {
+    const v = api.views[k];
+    if (v) { v.note.textContent = text; v.note.style.display = text ? "" : "none"; }
+  }
+}
+
+/** {role: [x, y, z]} world positions of the character's role joints in view `key` (metres, the
+ * dancer's frame), and the roles whose bones it drives: for tests and tools. */
+api.characterJoints = (key) => {
+  const c = api.views[key] && api.views[key].char;
+  if (!c) return null;
+  const out = {};
+  for (const [r, o] of Object.entries(c.roles)) out[r] = o.getWorldPosition(new THREE.Vector3()).toArray();
+  return { joints: out, mapped: c.mapped, bones: c.bones.map((b) => b.quaternion.toArray()) };
+};
+
 // --------------------------------------------------------------------------- one view
 function makeView(key) {
   const flat = document.getElementById(`cv-${key}`);
@@ -160,6 +355,10 @@ function makeView(key) {
     empty.style.cssText = "top: 45%; font-size: 28px; font-weight: bold; color: #3a4254; display: none";
     canvas.after(empty);
   }
+  const note = document.createElement("div"); // why the skinned character is not shown
+  note.className = "label";
+  note.style.cssText = "bottom: 8px; top: auto; font-size: 12px; color: #c9a04a; display: none";
+  canvas.after(note);
   // a CPU rasteriser (SwiftShader, llvmpipe: a machine without a GPU) pays for every sample, so
   // there the views draw without multisampling at one pixel per CSS pixel
   const renderer = new THREE.WebGLRenderer({ canvas, antialias: !api.software, alpha: true });
@@ -202,7 +401,7 @@ function makeView(key) {
   controls.enablePan = false;
   controls.maxPolarAngle = Math.PI * 0.495; // never under the floor
   const v = {
-    key, flat, canvas, empty, renderer, scene, camera, controls, floor, shadow, ring, flashLight,
+    key, flat, canvas, empty, note, char: null, renderer, scene, camera, controls, floor, shadow, ring, flashLight,
     skel: null, man: null, frame: null, dirty: true, height: 0, follow: null, fitted: 0,
     seq: 0, renders: 0, ms: 0, w: 0, h: 0,
   };
@@ -253,12 +452,18 @@ function update(v, f, sk) {
   const pos = v.key === "mix" ? f.mix : deck ? deck.pos : null;
   if (sk !== v.skel) {
     if (v.man) { v.scene.remove(v.man.group); disposeMannequin(v.man); }
+    if (v.char) { v.scene.remove(v.char.group); disposeCharacter(v.char); v.char = null; }
     v.man = sk ? buildMannequin(sk, COLOURS[v.key]) : null;
     if (v.man) v.scene.add(v.man.group);
     v.skel = sk; v.follow = null; v.fitted = 0;
+    if (sk && sk.character) {
+      const why = characterProblem(sk);
+      if (why) setNote(why); else loadCharacter(v, sk);
+    }
   }
   const ok = v.man && pos && pos.length === 3 * sk.n;
-  if (v.man) v.man.group.visible = !!ok;
+  if (v.man) v.man.group.visible = !!ok && !v.char;
+  if (v.char) v.char.group.visible = !!ok;
   v.shadow.visible = v.ring.visible = !!ok;
   if (v.empty) v.empty.style.display = ok ? "none" : "";
   if (!ok) {
@@ -271,9 +476,10 @@ function update(v, f, sk) {
   let ymax = -Infinity;
   for (let i = 0; i < pos.length; i++) { P[i] = pos[i] / 1000; if (i % 3 === 1) ymax = Math.max(ymax, P[i]); }
   if (shared.skel !== sk) { shared.skel = sk; shared.height = 0; }
-  shared.height = Math.max(shared.height, ymax * 1.04, 1e-3);
+  if (v.char) poseCharacter(v.char, sk, P);
+  shared.height = Math.max(shared.height, ymax * 1.04, v.char ? v.char.height * 1.04 : 0, 1e-3);
   const h = shared.height;
-  poseMannequin(v.man, sk, P, h);
+  if (!v.char) poseMannequin(v.man, sk, P, h);
 
   // the camera follows the root over the floor (smoothly; a jump of a body height at once) and
   // keeps the orbit the performer dragged it to

@@ -53,7 +53,8 @@
       if (/shoulder|clavicle|collar/.test(n)) return 0.05;
       return 0.05;
     });
-    return { names, parents, head, side, bones, width, n: names.length };
+    // profile and character (the skinned character's url and roles): for stage3d.js
+    return { names, parents, head, side, bones, width, n: names.length, profile: s.profile || null, roleBones: s.role_bones || [], character: s.character || null };
   }
 
   // ------------------------------------------------------------------ characters
