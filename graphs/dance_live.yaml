@@ -42,6 +42,8 @@ nodes:
     inputs: {frame: mixer.frame, library: library.library, song: grid.song}
     params: {path: dance_live/live_set.usda, set_path: dance_live/live_set.yaml}
   # the performer's screen and the audience view in a browser (docs/live_view.md)
+  # the 3D stage draws a skinned glTF instead of the mannequin with, e.g.,
+  # params: {port: "${view_port}", character: ../shared/data/character/CesiumMan.glb}
   view:    {type: view.dance, inputs: {frame: mixer.frame}, params: {port: "${view_port}"}}
   # pose, decks, beat and bpm to VTuber tools and engines over OSC (off unless --set osc=HOST:PORT)
   osc:     {type: live.osc_out, inputs: {frame: mixer.frame, clock: clock.clock}, params: {to: "${osc}"}}
