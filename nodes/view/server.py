@@ -244,7 +244,9 @@ class ViewServer:
     write_timeout : float
         Seconds a send to one browser may make no progress before its connection is aborted.
     keepalive : float
-        Seconds between WebSocket pings (finds vanished browsers).
+        Seconds between WebSocket pings; a browser that answers none for 20 s is closed (a
+        vanished browser while no frames flow; while they flow, `write_timeout` finds it first).
+        Not shorter: a page busy elsewhere reads its socket late, and that is only skipped frames.
     cors_origin : str or None
         An origin (``"http://host:port"``) whose pages may read ``/state.json`` across
         origins (sent as ``Access-Control-Allow-Origin``), and whose pages may open the
@@ -348,7 +350,7 @@ class ViewServer:
         try:
             server = await serve(self._handler, self.host, self.port, process_request=self._process_request,
                                  open_timeout=self.request_timeout, ping_interval=self.keepalive,
-                                 ping_timeout=max(self.write_timeout, 2 * self.keepalive), close_timeout=0.2,
+                                 ping_timeout=max(20.0, 2 * self.keepalive), close_timeout=0.2,
                                  max_size=MAX_MESSAGE, max_queue=64, create_connection=_Connection,
                                  server_header="kagura-view/2", backlog=64,
                                  origins=None, compression=None)

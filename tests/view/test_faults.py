@@ -140,3 +140,57 @@ def test_a_slow_header_client_at_the_end_of_a_show_does_not_hold_it(tmp_path, ca
           f"(loop {r.seconds:.2f} s; start-up and closing {closing:.2f} s)")
     assert report.is_file() and r.stop_reason == "90 frames"
     assert r.seconds < 1.5 + 0.5 and closing < 4.0
+
+
+@pytest.mark.parametrize("host, origin, status", [
+    ("127.0.0.1:{port}", None, 101),                         # a tool without an Origin
+    ("127.0.0.1:{port}", "http://127.0.0.1:{port}", 101),    # the server's own page
+    ("localhost:{port}", "http://localhost:{port}", 101),
+    ("evil.example:{port}", "http://evil.example:{port}", 421),   # DNS rebinding: the Host says so
+    ("127.0.0.1:{port}", "http://evil.example", 403),        # another site's page opening the socket
+    ("127.0.0.1:{port}", "null", 403),
+])
+def test_the_websocket_answers_only_this_servers_names_and_pages(host, origin, status):
+    from .client import raw_upgrade
+
+    with ViewServer(port=0) as view:
+        req = raw_upgrade(view.port).decode().replace(f"Host: 127.0.0.1:{view.port}", f"Host: {host.format(port=view.port)}")
+        if origin:
+            req = req.replace("\r\n\r\n", f"\r\nOrigin: {origin.format(port=view.port)}\r\n\r\n")
+        s = socket.create_connection(("127.0.0.1", view.port), timeout=5)
+        s.sendall(req.encode())
+        reply = s.recv(4096)
+        s.close()
+        assert reply.startswith(f"HTTP/1.1 {status} ".encode()), reply[:80]
+
+
+def test_a_page_message_over_the_bound_closes_that_page_only():
+    from websockets.exceptions import ConnectionClosed
+
+    from kagura.nodes.view.mic import MicInput, encode_block
+    from kagura.nodes.view.server import MAX_MESSAGE
+
+    from .client import Page
+
+    with ViewServer(port=0) as view:
+        view.mic = MicInput(24000)
+        big, good = Page(view.port), Page(view.port)
+        big.read_until(lambda ev: ev and ev[0][0] == "hello")
+        assert big.events[0][1]["mic_sr"] == 24000 and big.events[0][1]["max_message"] == MAX_MESSAGE
+        big.send('{"mic": "on", "sr": 24000}')
+        big.send(encode_block(0, 0.0, [0.1] * 256))
+        big.send(b"\0" * (MAX_MESSAGE + 1))
+        with pytest.raises(ConnectionClosed) as e:
+            for _ in range(50):
+                big.ws.recv(timeout=2)
+        assert e.value.rcvd.code == 1009            # message too big
+        end = time.monotonic() + 5
+        while view.clients > 1 and time.monotonic() < end:
+            time.sleep(0.01)
+        st = view.stats()
+        # the page that sent it is gone and its microphone with it; the block before it arrived
+        assert st["clients"] == 1 and st["mic"]["blocks"] == 1 and not st["mic"]["on"]
+        good.send("not json")                        # junk from a page: counted, not fatal
+        time.sleep(0.1)
+        assert view.stats()["mic"]["bad"] == 1 and view.clients == 1
+        good.close()

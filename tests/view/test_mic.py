@@ -106,6 +106,28 @@ def test_mic_input_resamples_a_page_at_its_own_rate():
     assert np.abs(got[mid] - ref[mid]).max() < 2e-3
 
 
+def test_without_a_page_the_show_runs_on_silence(model, tmp_path, cache_dir):
+    """No browser at all (`kagura live --fast`): the microphone node fills silence on the
+    loop's clock, the face is predicted from it, recorded, and the stage validates."""
+    import soundfile as sf
+
+    from kagura.runner.cache import Cache
+    from kagura.runner.live import run_live
+    from kagura.runner.spec import load_graph
+    from kagura.nodes.face.synthetic import demo_takes
+    from tests.live.probe import free_port
+
+    from . import livenodes  # noqa: F401  (registers test_view.demo_frames)
+
+    song = {t.meta["song"]: t for t in demo_takes(singers=["aiko"], tempo_test=False)}["song_b"].song
+    graph = load_graph(mic_graph(tmp_path, free_port(), model, song), {}, out_dir=tmp_path / "out")
+    r = run_live(graph, Cache(cache_dir), frames=120, realtime=False)
+    assert r.ok, r.error
+    take, sr = sf.read(tmp_path / "out" / "take.wav", dtype="float32")
+    assert sr == SR and len(take) == round(119 / 60 * SR) and not take.any()
+    assert r.after["check"].status == "ran" and r.final["view"]["clients"] == 0
+
+
 # --------------------------------------------------------------------------- the page in Chromium
 @pytest.fixture(scope="module")
 def voice(tmp_path_factory):
