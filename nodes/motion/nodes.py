@@ -174,7 +174,7 @@ def transition_table(library: MotionLibrary, *,
                                     on_progress=done))
 
 
-@node("motion.offline_set", version=1, output="clip")
+@node("motion.offline_set", version=2, output="clip")
 def offline_set(library: MotionLibrary, table: TransitionTable | None = None, song: SongInfo | None = None, *,
                 set_file: Annotated[str | None, InputFile("set file: YAML actions (a MIDI recording: live.offline_set)")] = None,
                 actions: Annotated[list[dict] | None, Param("the set's actions inline (same format as a set file's `actions`)")] = None,
@@ -202,7 +202,7 @@ class Evaluation(NamedTuple):
     report: File
 
 
-@node("motion.evaluate", version=2)
+@node("motion.evaluate", version=3)
 def evaluate(library: MotionLibrary, table: TransitionTable, *,
              n_trials: Annotated[int, Param("random transitions per method", ge=1)] = 200,
              fade_beats: Annotated[float, Param("crossfade length in beats", gt=0)] = 1.0,
