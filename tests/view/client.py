@@ -15,6 +15,9 @@ class Page:
     ``skeleton``, ``face_meta``, each timeline, each log entry and the ``frame``, in that order."""
 
     def __init__(self, port: int, host: str = "127.0.0.1", **kw):
+        # max_queue=None: the connection's thread takes every message off the socket as it
+        # comes, as a browser does (websockets' default stops reading after 16 unread ones)
+        kw.setdefault("max_queue", None)
         self.ws = connect(f"ws://{host}:{port}/ws", open_timeout=5, **kw).__enter__()
         self.events = []
 
