@@ -102,6 +102,38 @@ def test_the_skinned_character_is_drawn_and_follows_the_dancers_bones(browser, f
         page.close()
 
 
+CMU = Path("/work/shared/data/bvh/cmu_005_02.bvh")
+
+
+@pytest.mark.skipif(not CMU.exists(), reason="needs the shared CMU BVH (../shared/data/bvh)")
+def test_a_captured_100_joint_dancer_poses_the_character_too(browser, frames):
+    """The CMU capture's CC_Base skeleton (its profile, twist and finger joints between the role
+    joints) drives Cesium Man as the demo skeleton does."""
+    from kagura.nodes.motion.bvh import read_bvh
+    from kagura.nodes.motion.skeleton import pose_positions
+    from kagura.nodes.view.server import ViewServer
+
+    d = read_bvh(CMU)
+    with ViewServer(port=0) as view:
+        view.set_character(CESIUM)
+        page, errors = open_page(browser, view.url)
+        for i, t in enumerate((0, 60)):
+            pos = (pose_positions(d["parents"], d["offsets"], d["root_translation"][t], d["rotations"][t])
+                   + d["offsets"][0]) * 0.01
+            f = dict(frames[10], joints=list(d["joint_names"]), parents=[int(p) for p in d["parents"]], mix=pos,
+                     decks={"A": dict(frames[10]["decks"]["A"], positions=pos), "B": None})
+            seq = view.publish(f)
+            if i == 0:
+                wait_character(page, seq)
+            wait_rendered(page, seq, ["A", "mix"])
+            err = bone_errors(page, "mix", f)
+            print(f"\nCMU frame {t}: bone direction error mean {np.mean(list(err.values())):.2f}, "
+                  f"max {max(err.values()):.2f} deg over {len(err)} bones")
+            assert len(err) == 13 and np.mean(list(err.values())) < 15, err
+        assert not errors
+        page.close()
+
+
 def test_without_a_profile_for_the_dancer_the_mannequin_stays_and_the_page_says_so(browser, frames):
     from kagura.nodes.view.server import ViewServer
 

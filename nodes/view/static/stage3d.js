@@ -322,7 +322,7 @@ function loadCharacter(v, sk) {
 }
 
 function setNote(text) {
-  api.character.status = "mannequin";
+  if (text) api.character.status = "mannequin";
   api.character.note = text;
   for (const k of KEYS) {
     const v = api.views[k];
@@ -456,6 +456,7 @@ function update(v, f, sk) {
     v.man = sk ? buildMannequin(sk, COLOURS[v.key]) : null;
     if (v.man) v.scene.add(v.man.group);
     v.skel = sk; v.follow = null; v.fitted = 0;
+    if (v.note.textContent) setNote("");
     if (sk && sk.character) {
       const why = characterProblem(sk);
       if (why) setNote(why); else loadCharacter(v, sk);
