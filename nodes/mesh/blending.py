@@ -322,7 +322,7 @@ class PolarParts:
     quats : np.ndarray [shape=(M, 4, F)], ``q(R_m)`` (w >= 0)
     log_sym : np.ndarray [shape=(M, 6, F)], ``logm(S_m)``'s 6 entries
     theta, vec, inv_sin, small : what SLERP from the identity needs whatever the weight
-        (:func:`slerp_arcs`): the arc [shape=(M, F)], ``sign(q_w) q_xyz`` [shape=(M, 3, F)],
+        (``cos(theta) = |q_w|``): the arc [shape=(M, F)], ``sign(q_w) q_xyz`` [shape=(M, 3, F)],
         ``1 / sin(theta)`` (0 where `small`) [shape=(M, F)] and where ``sin(theta) < 1e-6``
         [shape=(M, F), bool]
     n_inverted : int, mappings with det <= 0 (see the module docstring)
@@ -473,7 +473,8 @@ def blend_polar_soa(parts, weights):
 
 def _slerp_soa(parts, m, t):
     """``quat.slerp(identity, q_m, t)`` [shape=(4, F)] on SoA: ``(cos(t theta), r q_xyz)`` with
-    ``r = sin(t theta) / sin(theta)`` (:func:`_slerp_from_identity`), and ``r = t`` where
+    ``r = sin(t theta) / sin(theta)`` (the general SLERP's weight ``sin((1 - t) theta) / sin(theta)``
+    on the identity reduces to this), and ``r = t`` where
     ``sin(theta) < 1e-6``: there this and quat.slerp's normalised LERP differ by O(theta^3),
     below 1e-17 (one vectorised formula, no gather of the near-identity triangles, which are
     most of an unmoved face)."""
