@@ -123,7 +123,8 @@ READ: list = []
 MAPPED: list = []
 
 #: the variants --compare runs: (name, the source reads on its own thread, the loop's spin_s)
-VARIANTS = {"thread+spin": (True, 0.001), "poll-read+sleep": (False, 0.0)}
+VARIANTS = {"thread+spin": (True, 0.001), "poll-read+sleep": (False, 0.0), "poll-read+spin": (False, 0.001),
+            "thread+sleep": (True, 0.0)}
 
 
 def bench_loop(tmp: Path, n: int, rate: float, variant: str = "thread+spin") -> dict:
@@ -185,16 +186,24 @@ def bench_loop(tmp: Path, n: int, rate: float, variant: str = "thread+spin") -> 
         raise RuntimeError(r.error)
     sent = np.load(times)
     # applied crossfader values in frame order; message k is served by the first applied
-    # value of a message j >= k (a later frame never applies an older value)
+    # value of a message j >= k (a later frame never applies an older value). A frame applies
+    # the last value it read, so j is searched back from the last message that frame had read
+    # (values repeat every 126 messages: after a stall one frame reads more than that, and a
+    # search forward from k would take an earlier message of the same value)
     unit = {v: round(_unit("cc", v), 9) for v in range(1, 127)}
     applied = [(wall, round(a["value"], 9)) for wall, acts in PROBE for a in acts if a["do"] == "crossfader"]
+    t_of = {w: t for t, _, w in FRAMES}
+    read_upto, count = {}, 0
+    for t, _, arrivals in READ:
+        count += len(arrivals)
+        read_upto[t] = count
     lat = np.full(n, np.nan)
     k = 0
     for wall, val in applied:
-        j = k
-        while j < n and unit[int(values[j])] != val:
-            j += 1
-        if j == n:
+        j = min(read_upto.get(t_of.get(wall), n), n) - 1
+        while j >= k and unit[int(values[j])] != val:
+            j -= 1
+        if j < k:
             continue
         lat[k:j + 1] = wall - sent[k:j + 1]
         k = j + 1
@@ -290,6 +299,8 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, default=1000.0, help="messages per second")
     ap.add_argument("--compare", action="store_true",
                     help="also run the loop as it read and woke before (keys prefixed pollread_)")
+    ap.add_argument("--variant", action="append", default=[], choices=sorted(VARIANTS),
+                    help="also run the loop this way (source reader, frame wake-up), repeatable")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     sys.path.insert(0, str(REPO))
@@ -304,6 +315,12 @@ def main(argv=None) -> int:
             # the way the loop read and woke before (issue 16): in the same run, same load
             old = bench_loop(Path(d) / "b", args.messages, args.rate, "poll-read+sleep")
             f.update({f"pollread_{k}": v for k, v in old.items()})
+        for i, v in enumerate(args.variant):
+            one = bench_loop(Path(d) / f"v{i}", args.messages, args.rate, v)
+            key = v.replace("+", "_").replace("-", "")
+            f.update({f"{key}_{k}": one[k] for k in one if k.startswith(("midi_to_frame", "loop_wake_late"))})
+            print(f"  variant {v}: send -> applied frame median {one['midi_to_frame_ms_median']:.2f}, p99 "
+                  f"{one['midi_to_frame_ms_p99']:.2f}, max {one['midi_to_frame_ms_max']:.2f} ms")
     f["loadavg_1min_at_end"] = os.getloadavg()[0]
     print(f"MIDI latency ({f['cpus']} CPUs, load average {f['loadavg_1min_at_start']:.2f} -> "
           f"{f['loadavg_1min_at_end']:.2f}): {f['messages_sent']} crossfader messages at {args.rate:g}/s over 127.0.0.1\n")
