@@ -138,3 +138,24 @@ def test_the_mixer_fk_equals_pose_positions_at_any_depth(depth):
     root = rng.normal(size=3)
     np.testing.assert_allclose(_Kinematics(parents).positions(offsets, root, q),
                                pose_positions(parents, offsets, root, q), atol=1e-10)
+
+
+def test_paced_fades_on_real_cmu_clips_are_slower_to_outrun_the_decks():
+    from kagura.nodes.core.types import MotionClip
+    from kagura.nodes.motion.bvh import read_bvh
+    from kagura.nodes.motion.evaluate import transition_quality
+    from kagura.nodes.motion.library import build_library, transition_table
+    from kagura.nodes.motion.types import MotionLibrary, TransitionTable
+
+    from .conftest import shared_bvh
+
+    clips = [MotionClip(**read_bvh(shared_bvh(f"cmu_005_{n}.bvh"))) for n in ("02", "05", "09")]
+    lib = MotionLibrary(**build_library(clips, smooth_s=0.04, name="cmu"))
+    tab = TransitionTable(**transition_table(lib))
+    # 30 transitions: foot slide is a mean over fades, too noisy over fewer (8: 19.8 cm/s)
+    got = {p: transition_quality(lib, tab, n_trials=30, seed=0, paced=p) for p in (True, False)}
+    paced, linear = got[True]["methods"]["e_trans"], got[False]["methods"]["e_trans"]
+    # (200 transitions in bench_dance: 13.5 -> 4.26; the cap itself is not met on CMU, see the docs)
+    assert paced["fade_speed_ratio_max"] < 0.5 * linear["fade_speed_ratio_max"]
+    assert paced["foot_slide_mean"] <= min(got[True]["source_foot_slide"], linear["foot_slide_mean"])
+    assert 1.0 <= paced["fade_stretch_mean"] and paced["fade_stretch_max"] <= 4.0 + 1e-9
