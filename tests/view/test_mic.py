@@ -39,8 +39,8 @@ ATOL = 2e-4
 #: every channel MIN_CORR_ANY. Not 1, and not the ATOL above: Chromium's fake device plays the
 #: file at its own level and through its own resampler (48 kHz file -> 24 kHz context: the
 #: audio windows match the file at waveform correlation 0.997-1.0, not exactly), and where it
-#: skipped audio the windows' seams are not the browser's. Measured on two takes of vocadito_1
-#: (machine at load 13-16 on 2 cores): median 0.992 / 0.993, min 0.977 / 0.985.
+#: skipped audio the windows' seams are not the browser's. Measured on four takes of vocadito_1
+#: (machine at load 9-16 on 2 cores): median 0.992-0.994, min 0.957-0.985.
 MIN_CORR, MIN_CORR_ANY = 0.95, 0.9
 
 
