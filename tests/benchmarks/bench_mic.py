@@ -5,7 +5,8 @@ A page sends a voice up the view server's WebSocket in real time, in 256-sample 
 was "captured"; the live graph (view.microphone -> face.live_predict -> view.dance, 60 Hz)
 sends the face back; the page takes, per face frame, its arrival time minus the capture
 time of that frame's audio (the server maps a frame's time to the page stamp). Reported: p50,
-p99 and max, beside the model's own look-ahead (the floor: a frame needs its future audio)
+p99 and max, beside the model's own look-ahead (the floor: a frame needs its future audio;
+the causal model of the live graphs by default, ``--look-ahead-s -1`` for the seed's)
 and, as the baseline in the same run, the round trip of a bare websockets echo server on
 this machine. The page is a Python client by default (no browser's audio path); --browser
 measures in headless Chromium with the fake microphone instead (tests/view/test_mic.py's show).
@@ -120,6 +121,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="seconds of singing")
     ap.add_argument("--browser", action="store_true", help="headless Chromium with the fake microphone as the page")
     ap.add_argument("--png", default=None, help="with --browser: a screenshot of the performer page, microphone on")
+    ap.add_argument("--look-ahead-s", type=float, default=0.0,
+                    help="the model's look-ahead (0: causal, what the live graphs use; -1: the seed's centred deltas)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
 
@@ -131,7 +134,9 @@ def main(argv=None) -> int:
     from tests.view.test_mic import VOCADITO, run_show, start_show, wait_listening
 
     takes = {t.meta["song"]: t for t in demo_takes(singers=["aiko"], tempo_test=False)}
-    model = train_singing([takes["song_a"]], epochs=2, hidden=16, layers=2, threads=1)
+    # latency does not depend on the weights: a short training of the live graphs' model kind
+    look = None if a.look_ahead_s < 0 else a.look_ahead_s
+    model = train_singing([takes["song_a"]], epochs=2, hidden=16, layers=2, threads=1, look_ahead_s=look)
     import soxr
 
     if VOCADITO.is_file():
@@ -147,7 +152,7 @@ def main(argv=None) -> int:
     load0 = os.getloadavg()[0]
 
     rtt = echo_baseline(3.0)
-    out = {"mic_model_lookahead_ms": round(lookahead_ms, 2),
+    out = {"mic_model_lookahead_ms": round(lookahead_ms, 2), "mic_model_causal": look == 0.0,
            "ws_echo_rtt_p50_ms": round(pct(rtt, 50), 3), "ws_echo_rtt_p99_ms": round(pct(rtt, 99), 3)}
     if a.browser:
         import soundfile as sf
