@@ -82,7 +82,8 @@ class LiveFacePredictor:
     song : SongInfo
         the song being sung (score or estimate); known ahead, like the offline predictor's.
     threads : int
-        torch threads of the per-block network pass (1 leaves the other core to the loop).
+        torch threads of a windowed model's per-block network pass (1 leaves the other core to
+        the loop); a stateful model's frame is one numpy LSTM step per layer, no torch call.
     """
 
     def __init__(self, model, song, *, threads: int = 1):

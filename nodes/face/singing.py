@@ -38,8 +38,10 @@ __all__ = ["SingingTake", "MODEL_KIND", "LOOK_BACK_S", "LSTM_MODE", "WANT_DURATI
 MODEL_KIND = "kagura.singing_face"
 #: the seed's look-back, 20 frames at 30 fps, in seconds
 LOOK_BACK_S = 20 / 30
-#: the network's mode when train_singing is given none (kagura.nodes.face.lstm.MODES)
-LSTM_MODE = "windowed"
+#: the network's mode when train_singing is given none (kagura.nodes.face.lstm.MODES): stateful,
+#: chosen by held-out error and speed (docs/singing_face.md, "Speed"): on the 3-min benchmark song
+#: a lower held-out error in a third of the time, on the real-voice evaluation no worse, in a quarter
+LSTM_MODE = "stateful"
 #: the ridge base's frame offsets (past and present: causal like the network) and penalties
 BASE_OFFSETS = (0, -2, -4)
 BASE_ALPHAS = (0.01, 0.1, 1.0, 10.0, 100.0)
@@ -651,7 +653,9 @@ class StreamingSingingPredictor:
     start : float
         song time of the first sample (s).
     threads : int
-        torch threads for the per-block network pass (1 keeps a live loop's other work going).
+        torch threads for a windowed model's per-block network pass (1 keeps a live loop's
+        other work going); a stateful model steps a numpy cell instead
+        (:class:`kagura.nodes.face.lstm.CellRunner`), one LSTM step per layer and frame.
     """
 
     def __init__(self, model, song: SongInfo, *, start: float = 0.0, threads: int = 1):

@@ -52,6 +52,16 @@ def test_stateful_stream_equals_offline(stateful_model, aiko_takes):
     np.testing.assert_allclose(on, off, atol=2e-4)
 
 
+def test_windowed_stream_equals_offline(aiko_takes):
+    """The seed's windowed model, whatever the default mode: the stream reruns torch's windows."""
+    m = train_singing([_cut(aiko_takes["song_a"], 25.0)], epochs=2, hidden=8, layers=1, threads=1,
+                      mode="windowed")
+    assert m["config"]["lstm"]["mode"] == "windowed"
+    tk = _cut(aiko_takes["song_b"], 5.0)
+    _, off = predict_singing(m, tk.audio, tk.sr, tk.song, threads=1)
+    np.testing.assert_allclose(_stream(m, tk, seed=2)[1], off, atol=2e-4)
+
+
 def test_stateful_with_ridge_base_streams_as_offline(aiko_takes):
     m = train_singing([_cut(aiko_takes["song_a"], 25.0)], epochs=2, hidden=8, layers=1, threads=1,
                       mode="stateful", base="ridge")
