@@ -62,14 +62,6 @@ function words(name) {
     .toLowerCase().split(/[^a-z]+/).filter(Boolean);
 }
 
-/** "L", "R" or "C", from the name's words (view.js's test misses "CC_Base_L_Thigh", "Hand_R"). */
-function sideOf(name) {
-  const w = words(name);
-  if (w.some((x) => x === "l" || x === "left" || x === "lft")) return "L";
-  if (w.some((x) => x === "r" || x === "right" || x === "rgt")) return "R";
-  return "C";
-}
-
 // Radii as fractions of the character's height: the torso chain thickest, fingers thinnest; the
 // face's bones (jaw, eyes, tongue: in captured skeletons) stay inside the skull
 const RADII = [
@@ -101,7 +93,7 @@ function buildMannequin(sk, colour) {
   const group = new THREE.Group();
   // the right side darker, as in the 2D figures, so left and right read apart from any angle
   const mats = { L: material(colour, 1), C: material(colour, 0.92), R: material(colour, 0.72) };
-  const side = sk.names.map(sideOf);
+  const side = sk.side;   // view.js's prepareSkeleton: "L", "R" or "C" from the name's words
   const bones = sk.bones.map(([p, j]) => {
     const r = boneRadius(sk.names[j], side[j]);
     const mesh = new THREE.Mesh(UNIT_CYLINDER, mats[side[j]]);

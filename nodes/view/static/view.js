@@ -38,11 +38,25 @@
   const $ = (sel, root = document) => root.querySelector(sel);
 
   // ------------------------------------------------------------------ skeleton
+  function nameWords(name) {
+    return name.replace(/([a-z0-9])([A-Z])/g, "$1 $2").replace(/([A-Z])([A-Z][a-z])/g, "$1 $2")
+      .toLowerCase().split(/[^a-z]+/).filter(Boolean);
+  }
+
+  function sideOf(name) {
+    const w = nameWords(name);
+    if (w.some((x) => x === "l" || x === "left" || x === "lft")) return "L";
+    if (w.some((x) => x === "r" || x === "right" || x === "rgt")) return "R";
+    return "C";
+  }
+
   function prepareSkeleton(s) {
     const names = s.joints, parents = s.parents, lower = names.map((n) => n.toLowerCase());
     let head = lower.findIndex((n) => n === "head" || n.endsWith("head"));
     if (head < 0) head = -1;
-    const side = lower.map((n) => (/^(left|l_|l\.|lft)|left/.test(n) ? "L" : /^(right|r_|r\.|rgt)|right/.test(n) ? "R" : "C"));
+    // the side from the name's words ("CC_Base_L_Thigh", "Hand_R", "LeftArm", "l_hip"): the 2D
+    // figures and the 3D stage (stage3d.js reads skel.side) colour a captured skeleton's sides
+    const side = names.map(sideOf);
     const bones = [];
     parents.forEach((p, j) => { if (p >= 0) bones.push([p, j]); });
     // limbs are thinner than the spine chain; hands and feet thinner still
