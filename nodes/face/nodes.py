@@ -188,6 +188,10 @@ def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | Non
                                                               "(21 ms latency at 24 kHz); empty: the seed's "
                                                               "centred deltas (4 frames, 155 ms at 30 fps)",
                                                               ge=0)] = None,
+                  mode: Annotated[Literal["stateful", "windowed"],
+                                  Param("stateful: truncated backpropagation through whole takes, one LSTM step a "
+                                        "frame live (the default: 3-4x faster to train, 20x cheaper to stream); "
+                                        "windowed: the seed's overlapping look-back windows")] = "stateful",
                   ) -> Model:
     """Train the singing-face model (seed ch. 4): mouth model, normalisers, NMF basis and LSTM.
 
@@ -205,7 +209,7 @@ def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | Non
                layers=layers, batch=batch, epochs=epochs, recipe=recipe, held_out=held_out, patience=patience,
                lr=lr, weight_decay=weight_decay, seed=seed, threads=threads, min_duration=min_duration,
                want_duration=want_duration, mouth_takes=list(mouth_takes or []),
-               base=None if base == "lstm" else base, look_ahead_s=look_ahead_s, on_progress=bar)
+               base=None if base == "lstm" else base, look_ahead_s=look_ahead_s, mode=mode, on_progress=bar)
     return Model(kind=m["kind"], config=m["config"], arrays=m["arrays"])
 
 
