@@ -36,4 +36,9 @@ def load_model(path) -> dict:
             arrays = {k: z[k] for k in z.files if k != "__model__"}
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(f"{path}: not a kagura model file ({exc})") from None
+    from .lstm import MODES
+
+    mode = (head.get("config", {}).get("lstm") or {}).get("mode", "windowed")
+    if mode not in MODES:
+        raise InputError(f"{path}: the model's lstm mode is {mode!r}; kagura knows {', '.join(MODES)}")
     return {"kind": head["kind"], "config": head["config"], "arrays": arrays}

@@ -103,6 +103,11 @@ def test_saved_stateful_model_and_old_models_without_a_mode(stateful_model, aiko
                                                   threads=1)[1], want)
     with pytest.raises(InputError, match="mode: one of"):
         train_singing([_cut(aiko_takes["song_a"], 25.0)], epochs=1, mode="chunked")
+    # a model file whose mode kagura does not know is refused when read, naming the file
+    old["config"]["lstm"]["mode"] = "chunked"
+    save_model(old, tmp_path / "edited.npz")
+    with pytest.raises(InputError, match=r"edited.npz: the model's lstm mode is 'chunked'; kagura knows windowed, stateful"):
+        load_model(tmp_path / "edited.npz")
 
 
 def test_an_epoch_scores_every_training_frame_once_outside_the_burn_in():

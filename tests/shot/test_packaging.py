@@ -40,8 +40,10 @@ def test_the_wheel_builds_without_warnings_and_holds_the_data(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     assert not [d for d in DATA if d not in names], sorted(n for n in names if not n.endswith(".py"))
     # every graph and every view file of the sources, not only the ones named above
-    for folder, pattern in (("graphs", "**/*.yaml"), ("nodes/view/static", "*")):
+    # (vendor/build.sh rebuilds the vendored three.js from npm: a tool of the source tree only)
+    for folder, pattern in (("graphs", "**/*.yaml"), ("nodes/view/static", "**/*")):
         for f in (REPO / folder).glob(pattern):
             rel = f.relative_to(REPO)
-            assert f"kagura/{rel}" in names, rel
+            if f.is_file() and f.suffix != ".sh":
+                assert f"kagura/{rel}" in names, rel
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
