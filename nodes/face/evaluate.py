@@ -35,7 +35,7 @@ import numpy as np
 from .arkit import HEAD_CHANNELS
 from .singing import predict_singing, stretch_take, train_singing
 
-__all__ = ["face_mse", "ABLATIONS", "evaluate_singers", "plot_curves", "mean_pose_mse", "nmf_floor_mse", "overall",
+__all__ = ["STATEFUL_ROW", "face_mse", "ABLATIONS", "evaluate_singers", "plot_curves", "mean_pose_mse", "nmf_floor_mse", "overall",
            "fit_ridge", "predict_ridge", "ridge_mse", "CHANNEL_GROUPS", "group_mse", "split_take",
            "evaluate_real_voice"]
 
@@ -49,6 +49,9 @@ ABLATIONS = [
     ("Sing+Song, NMF", ("sing", "song"), 7),
     ("Sing, NMF", ("sing",), 7),
 ]
+#: the full model with kagura's default network (truncated BPTT over whole takes), beside the
+#: seed's windowed rows of Table 4.1 when those use the seed's recipe
+STATEFUL_ROW = "Sing+Song+Mouth, NMF, stateful network"
 
 
 def _scale(names):
@@ -206,7 +209,10 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
     tempo_stretch : float
         augmentation factor ``s`` (training take at 1/s, 1 and s times its duration).
     epochs, threads, lstm :
-        training settings (``lstm``: other :func:`train_singing` hyper-parameters).
+        training settings (``lstm``: other :func:`train_singing` hyper-parameters). Table 4.1
+        is the seed's experiment, so its rows train the seed's windowed network unless
+        ``lstm["mode"]`` says otherwise; with the windowed rows, :data:`STATEFUL_ROW` is the
+        full model with kagura's default stateful network, trained the same way.
     seeds : sequence of int
         training seeds; Table 4.1 and the individuality check average over them (one seed's
         ranking of close rows is noise), the tempo test uses the first.
@@ -223,6 +229,7 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
         ``curves`` (one singer's predictions for :func:`plot_curves`), ``singers``.
     """
     lstm = dict(lstm or {})
+    lstm.setdefault("mode", "windowed")
     seeds = list(seeds)
     singers = sorted({t.singer for t in dataset.takes})
     done = [0]
@@ -237,6 +244,9 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
         return ch, pred, face_mse(ch, pred, tk, m["config"]["targets"])
 
     rows = {label: {} for label, _, _ in ABLATIONS}
+    stateful_row = lstm["mode"] == "windowed"
+    if stateful_row:
+        rows[STATEFUL_ROW] = {}
     rows["ridge baseline"] = {}
     rows["mean pose"] = {}
     rows["NMF reconstruction (floor)"] = {}
@@ -263,6 +273,15 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
                                       "fps": test.fps}
                 tick()
             rows[label][s] = _mean_errors(errs)
+        if stateful_row:
+            _, inputs, k = ABLATIONS[0]
+            errs = []
+            for sd in seeds:
+                m = train_singing([train], inputs=inputs, nmf_k=k, epochs=epochs, threads=threads, seed=sd,
+                                  **{**lstm, "mode": "stateful"})
+                errs.append(score(m, test)[2])
+                tick()
+            rows[STATEFUL_ROW][s] = _mean_errors(errs)
         rows["ridge baseline"][s] = ridge_mse(first_models[s], [train], test)
         rows["mean pose"][s] = mean_pose_mse(train, test, first_models[s]["config"]["targets"])
         rows["NMF reconstruction (floor)"][s] = nmf_floor_mse(first_models[s], test)

@@ -405,19 +405,19 @@ def evaluate_singing(dataset: SingerDataset, *,
     MSE over the non-mouth weights (in %) and head angles (in degrees); see
     kagura.nodes.face.evaluate for the protocol.
     """
-    from .evaluate import ABLATIONS, evaluate_singers, overall, plot_curves
+    from .evaluate import ABLATIONS, STATEFUL_ROW, evaluate_singers, overall, plot_curves
 
     if not seeds:
         raise InputError("seeds: give at least one training seed (the tables average over them)")
     n_singers = len({t.singer for t in dataset.takes})
-    n_models = n_singers * (len(ABLATIONS) * len(seeds) + (1 if tempo_song else 0))
+    n_models = n_singers * ((len(ABLATIONS) + 1) * len(seeds) + (1 if tempo_song else 0))
     res = evaluate_singers(dataset, train_song=train_song, test_song=test_song, tempo_song=tempo_song,
                            epochs=epochs, threads=threads, seeds=seeds, mouth_from_all=mouth_from_all,
                            on_progress=progress.callback("models", n_models))
     singers = res["singers"]
     cols = ["model"] + singers + ["all", "all: seed min-max", "weights (%^2)", "head (deg^2)"]
     rows = []
-    for label in [a[0] for a in ABLATIONS] + ["ridge baseline", "mean pose", "NMF reconstruction (floor)"]:
+    for label in [a[0] for a in ABLATIONS] + [STATEFUL_ROW, "ridge baseline", "mean pose", "NMF reconstruction (floor)"]:
         per = res["table"][label]
         fr = sum(v["frames"] for v in per.values())
         spread = "-"
@@ -428,7 +428,8 @@ def evaluate_singing(dataset: SingerDataset, *,
                      round(sum(v["weights"] * v["frames"] for v in per.values()) / fr, 3),
                      round(sum(v["head"] * v["frames"] for v in per.values()) / fr, 3)])
     table = Table(title=f"Table 4.1 (kagura demo set): MSE of non-mouth weights (%) and head angles (deg), "
-                        f"trained on {train_song}, tested on {test_song}, {epochs} epochs, "
+                        f"trained on {train_song}, tested on {test_song}, {epochs} epochs (the seed's windowed "
+                        f"network; one row kagura's stateful one), "
                         f"mean over seeds {list(seeds)}",
                   columns=cols, rows=rows,
                   notes="seed (its own data): NMF 81.93, no NMF 102.54, Sing+Song 88.88, Sing 90.77")

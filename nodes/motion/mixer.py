@@ -30,6 +30,7 @@ the plain linear fade of the asked length.
 from __future__ import annotations
 
 import bisect
+import collections
 import math
 
 import numpy as np
@@ -471,7 +472,9 @@ class Mixer:
         self._last_root_rot = None
         #: world joint positions [shape=(J, 3)] of the last pose, when they were computed
         self.last_positions = None
-        self.log = []
+        #: the most recent applied actions (for inspection); bounded, since a live show applies
+        #: about a thousand a second from a busy controller and the recorder keeps its own log
+        self.log = collections.deque(maxlen=1024)
 
     # ---------------------------------------------------------------- control events
     def deck(self, name) -> Deck:

@@ -710,4 +710,7 @@ class ViewServer:
         except asyncio.CancelledError:
             raise
         except Exception:  # noqa: BLE001 - timed out or closed: end this browser's connection
+            # the frames published while the stalled send waited never reached this browser
+            with self._lock:
+                client.dropped += max(self._seq - (last or 0), 0)
             ws.transport.abort()

@@ -1,7 +1,8 @@
 """The evaluation protocol on a tiny data set: every row, seeds averaged, the floors computed right."""
 import numpy as np
 
-from kagura.nodes.face.evaluate import ABLATIONS, evaluate_singers, face_mse, mean_pose_mse, plot_curves
+from kagura.nodes.face.evaluate import (ABLATIONS, STATEFUL_ROW, evaluate_singers, face_mse, mean_pose_mse,
+                                        plot_curves)
 from kagura.nodes.face.synthetic import demo_takes
 from kagura.nodes.face.types import SingerDataset
 
@@ -17,7 +18,10 @@ def test_protocol_on_two_singers(tmp_path):
     ds = SingerDataset(takes=takes)
     res = evaluate_singers(ds, train_song="song_a", test_song="song_b", epochs=1, threads=1, seeds=[0, 1],
                            lstm={"hidden": 8, "layers": 1})
-    assert set(res["table"]) == {a[0] for a in ABLATIONS} | {"ridge baseline", "mean pose", "NMF reconstruction (floor)"}
+    # the seed's windowed rows, and the full model with kagura's stateful network beside them
+    assert set(res["table"]) == {a[0] for a in ABLATIONS} | {STATEFUL_ROW, "ridge baseline", "mean pose",
+                                                             "NMF reconstruction (floor)"}
+    assert res["models"]["aiko"]["config"]["lstm"]["mode"] == "windowed"
     for label, per in res["table"].items():
         assert set(per) == {"aiko", "bao"}
         for v in per.values():

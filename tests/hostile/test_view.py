@@ -31,7 +31,7 @@ def view():
 @pytest.mark.parametrize("host", ["evil.example:{port}", "evil.example", "127.0.0.1.nip.io:{port}",
                                   "localhost.evil.example:{port}", "127.0.0.1:{other}", "localhost:{other}",
                                   None, "[not-an-ip", "127.0.0.1:notaport"])
-@pytest.mark.parametrize("path", ["/state.json", "/events", "/"])
+@pytest.mark.parametrize("path", ["/state.json", "/ws", "/"])
 def test_a_request_that_does_not_name_this_server_is_refused(view, host, path):
     host = host and host.format(port=view.port, other=view.port + 1 if view.port < 65535 else 1)
     status, headers, body = _get(view, path, host)
