@@ -131,6 +131,7 @@ def main(argv=None) -> int:
     from kagura.nodes.face.synthetic import demo_takes
     from tests.live.probe import free_port
     from tests.view import livenodes
+    from tests.view.conftest import launch
     from tests.view.test_mic import VOCADITO, run_show, start_show, wait_listening
 
     takes = {t.meta["song"]: t for t in demo_takes(singers=["aiko"], tempo_test=False)}
@@ -161,7 +162,7 @@ def main(argv=None) -> int:
         y48 = soxr.resample(y, SR, 48000)
         sf.write(tmp / "voice48k.wav", y48, 48000, subtype="PCM_16")
         with sync_playwright() as p:
-            factory = lambda args: p.chromium.launch(executable_path="/usr/bin/chromium", headless=True, args=args)  # noqa: E731
+            factory = lambda args: launch(p, args)  # noqa: E731
             r, _, page, _ = run_show(factory, (tmp / "voice48k.wav", y, song, voice), model, tmp, tmp / "cache",
                                      sing_s=a.seconds, after_s=0.5, png=a.png)
         lat = np.array(page["lat"])

@@ -14,7 +14,7 @@ from kagura.nodes.view.server import ViewServer
 
 from .frames import DemoSet
 
-CHROMIUM = Path("/usr/bin/chromium")
+from tests.view.conftest import CHROMIUM, launch  # noqa: E402,F401
 # The page draws on 2D canvases only. --disable-gpu gives headless Chromium its software
 # compositor (what a machine without a GPU uses); SwiftShader's emulated GPU compositing
 # draws this page at a few frames per second on a 2-core machine (docs/live_view.md).
@@ -35,14 +35,10 @@ def cost_rgb(v):
 
 
 @pytest.fixture(scope="module")
-def browser():
-    if not CHROMIUM.exists():
-        pytest.skip("needs Debian's chromium (apt-get install -y chromium)")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="needs the playwright package (pip install playwright)")
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=ARGS)
-        yield b
-        b.close()
+def browser(playwright):
+    b = launch(playwright, ARGS)
+    yield b
+    b.close()
 
 
 @pytest.fixture

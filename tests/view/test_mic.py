@@ -25,7 +25,7 @@ if __name__ == "__main__":
 
 from kagura.nodes.view.mic import MicInput, encode_block  # noqa: E402
 
-CHROMIUM = Path("/usr/bin/chromium")
+from tests.view.conftest import CHROMIUM, launch  # noqa: E402,F401
 VOCADITO = REPO.parent / "shared" / "data" / "audio" / "vocadito_1.wav"
 VOICE_S = 8.0
 SR = 24000
@@ -177,12 +177,8 @@ def model():
 
 
 @pytest.fixture(scope="module")
-def browser_factory():
-    if not CHROMIUM.exists():
-        pytest.skip("needs Debian's chromium (apt-get install -y chromium)")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="needs the playwright package")
-    with sync_api.sync_playwright() as p:
-        yield lambda args: p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=args)
+def browser_factory(playwright):
+    return lambda args: launch(playwright, args)
 
 
 def mic_graph(tmp: Path, port: int, model, song) -> Path:

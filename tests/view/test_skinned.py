@@ -20,7 +20,7 @@ if __name__ == "__main__":
     sys.path.insert(0, str(REPO))
 from tests.view.frames import DemoSet  # noqa: E402
 from tests.view.test_stage3d import (GL_ARGS, VIEWS, _launch, browser, open_page, pixels,  # noqa: E402,F401
-                                     playwright, wait_rendered)
+                                     wait_rendered)
 
 CESIUM = Path("/work/shared/data/character/CesiumMan.glb")
 pytestmark = pytest.mark.skipif(not CESIUM.exists(), reason="needs ../shared/data/character/CesiumMan.glb")

@@ -22,7 +22,7 @@ if __name__ == "__main__":
     sys.path.insert(0, str(REPO))
 from tests.view.frames import DemoSet  # noqa: E402
 
-CHROMIUM = Path("/usr/bin/chromium")
+from tests.view.conftest import CHROMIUM, launch  # noqa: E402,F401
 # SwiftShader's WebGL2 (docs/live_view.md); --disable-webgl is a browser without it
 GL_ARGS = ["--no-sandbox", "--use-angle=swiftshader"]
 NO_GL_ARGS = GL_ARGS + ["--disable-webgl"]
@@ -30,17 +30,7 @@ MAPPING = REPO / "graphs" / "controllers" / "ddj.yaml"
 VIEWS = ("A", "mix", "B")
 
 
-def _launch(p, args):
-    return p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=args)
-
-
-@pytest.fixture(scope="module")
-def playwright():
-    if not CHROMIUM.exists():
-        pytest.skip("needs Debian's chromium (apt-get install -y chromium)")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="needs the playwright package (pip install playwright)")
-    with sync_api.sync_playwright() as p:
-        yield p
+_launch = launch
 
 
 @pytest.fixture(scope="module")
@@ -227,7 +217,7 @@ def test_the_audience_view_renders_the_mix_alone_full_screen(browser, frames):
         page.close()
 
 
-CMU = Path("/work/shared/data/bvh/cmu_005_02.bvh")
+CMU = REPO / ".." / "shared" / "data" / "bvh" / "cmu_005_02.bvh"
 
 
 @pytest.mark.skipif(not CMU.exists(), reason="needs the shared CMU BVH (../shared/data/bvh)")
