@@ -12,7 +12,7 @@ KAGURA := $(VENV)/bin/kagura
 TORCH_SPEC ?= torch==2.13.0
 BPY_SPEC ?= bpy==5.0.1
 APT_PACKAGES := python3-venv libgl1 libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 \
-                libsm6 libice6 libxext6 libxcb1 chromium
+                libsm6 libice6 libxext6 libxcb1 chromium iproute2
 DEMO_GRAPHS ?= graphs/hello.yaml graphs/character_transfer.yaml graphs/singing_train.yaml graphs/singing_predict.yaml graphs/dance_mix.yaml
 # live graphs, rendered --fast from recorded input (a performer runs them without --fast)
 DEMO_LIVE_GRAPHS ?= graphs/singing_live.yaml graphs/dance_live.yaml
