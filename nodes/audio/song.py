@@ -14,6 +14,18 @@ per-frame dimensions (NOTES.md section 2 leaves their choice to us):
    the first/last beat period before/after the beat grid, so it is present in silence.
 3. ``note_onset``: ``exp(-(t - t_onset) / tau)`` since the latest score note-on (0 before
    the first), which marks note starts the voice alone shows only after the fact.
+
+Phrases (:func:`song_phrases`): runs of melody notes whose rests between them are shorter
+than a gap (:data:`PHRASE_GAP_S`, a breath); with ``phrase_gap`` :func:`song_features` adds
+three more dimensions (:data:`PHRASE_FEATURES`):
+
+4. ``phrase_pos``: position within the current phrase, 0 at its first onset rising to 1 at
+   its last offset; 0 in the rests between phrases. The song is known ahead (a score, or
+   the whole recording analysed first), so the phrase's end is known at its start.
+5. ``phrase_onset``: ``exp(-(t - t_start) / phrase_tau)`` since the latest phrase start
+   (0 before the first).
+6. ``phrase_rest``: ``exp(-(t - t_end) / phrase_tau)`` since the latest phrase end while in
+   the rest after it, 0 inside a phrase: the breath.
 """
 from __future__ import annotations
 
@@ -26,9 +38,14 @@ from kagura.runner.errors import InputError
 from .pitch import notes_from_pitch, track_pitch
 
 __all__ = ["SongInfo", "read_midi", "write_midi", "song_from_audio", "song_features",
-           "SONG_FEATURES", "melody_candidates", "read_notes_csv", "NOTE_LAYOUTS", "beats_from_onsets"]
+           "SONG_FEATURES", "PHRASE_FEATURES", "PHRASE_GAP_S", "song_phrases", "melody_candidates", "read_notes_csv", "NOTE_LAYOUTS", "beats_from_onsets"]
 
 SONG_FEATURES = ["melody_midi", "beat_phase", "note_onset"]
+#: the phrase dimensions :func:`song_features` adds when given a ``phrase_gap``
+PHRASE_FEATURES = ["phrase_pos", "phrase_onset", "phrase_rest"]
+#: a rest at least this long between two notes ends a phrase (s): a breath; the rests inside
+#: a sung phrase (consonants, note changes) are mostly under a tenth of a second
+PHRASE_GAP_S = 0.3
 
 
 @dataclass(eq=False)
@@ -465,9 +482,49 @@ def song_from_audio(y: np.ndarray, sr: int, *, melody: np.ndarray | None = None,
 
 
 # --------------------------------------------------------------------------- features
+def song_phrases(notes: np.ndarray, gap: float = PHRASE_GAP_S) -> np.ndarray:
+    """Phrase boundaries from melody notes: notes separated by rests shorter than `gap` join.
+
+    Parameters
+    ----------
+    notes : np.ndarray [shape=(N, >=2)]
+        ``onset_s, offset_s, ...`` sorted by onset (:attr:`SongInfo.notes`).
+    gap : float
+        the shortest rest (s) that ends a phrase.
+
+    Returns
+    -------
+    phrases : np.ndarray [shape=(P, 2), float64]
+        ``start_s, end_s`` of each phrase (its first onset, its latest offset), in order.
+    """
+    notes = np.asarray(notes, dtype=np.float64)
+    if not len(notes):
+        return np.zeros((0, 2))
+    end = np.maximum.accumulate(notes[:, 1])
+    new = np.r_[True, notes[1:, 0] - end[:-1] >= gap]
+    first = np.flatnonzero(new)
+    last = np.r_[first[1:] - 1, len(notes) - 1]
+    return np.c_[notes[first, 0], end[last]]
+
+
+def _phrase_features(song, t, gap, tau):
+    ph = song_phrases(song.notes, gap)
+    out = np.zeros((len(t), 3))
+    if not len(ph):
+        return out
+    k = np.searchsorted(ph[:, 0], t, side="right") - 1
+    kc = np.clip(k, 0, None)
+    s, e = ph[kc, 0], ph[kc, 1]
+    inside = (k >= 0) & (t < e)
+    out[:, 0] = np.where(inside, (t - s) / np.maximum(e - s, 1e-9), 0.0)
+    out[:, 1] = np.where(k >= 0, np.exp(-np.clip(t - s, 0, None) / tau), 0.0)
+    out[:, 2] = np.where((k >= 0) & ~inside, np.exp(-np.clip(t - e, 0, None) / tau), 0.0)
+    return out
+
+
 def song_features(song: SongInfo, n_frames: int, fps: float, *, onset_tau: float = 0.2,
-                  start: float = 0.0) -> np.ndarray:
-    """The three song dimensions per capture frame (module docstring).
+                  start: float = 0.0, phrase_gap: float | None = None, phrase_tau: float = 0.5) -> np.ndarray:
+    """The song dimensions per capture frame (module docstring): three, six with `phrase_gap`.
 
     Parameters
     ----------
@@ -478,11 +535,15 @@ def song_features(song: SongInfo, n_frames: int, fps: float, *, onset_tau: float
         decay time (s) of the note-onset dimension.
     start : float
         song time of frame 0 (s).
+    phrase_gap : float or None
+        with a gap (s, :func:`song_phrases`), the :data:`PHRASE_FEATURES` follow.
+    phrase_tau : float
+        decay time (s) of the phrase onset and rest dimensions.
 
     Returns
     -------
-    features : np.ndarray [shape=(n_frames, 3), float32]
-        columns :data:`SONG_FEATURES`.
+    features : np.ndarray [shape=(n_frames, 3 or 6), float32]
+        columns :data:`SONG_FEATURES` (+ :data:`PHRASE_FEATURES`).
     """
     t = start + np.arange(n_frames) / fps
     notes = song.notes
@@ -502,4 +563,6 @@ def song_features(song: SongInfo, n_frames: int, fps: float, *, onset_tau: float
         pos = song.beat_in_bar[k] + frac
         per = song.beats_per_bar[k]
         out[:, 1] = np.mod(pos, per) / per
+    if phrase_gap is not None:
+        out = np.concatenate([out, _phrase_features(song, t, float(phrase_gap), phrase_tau)], axis=1)
     return out.astype(np.float32)

@@ -3,7 +3,7 @@ import mido
 import numpy as np
 import pytest
 
-from kagura.nodes.audio.song import SongInfo, read_midi, song_features, write_midi
+from kagura.nodes.audio.song import PHRASE_FEATURES, SongInfo, read_midi, song_features, song_phrases, write_midi
 from kagura.runner.errors import InputError
 
 
@@ -89,3 +89,31 @@ def test_song_features_in_silence_and_rests():
     np.testing.assert_allclose(f[:, 1], np.mod(t, 2.0) / 2.0, atol=1e-5)
     assert f[30, 2] == pytest.approx(1.0) and f[36, 2] == pytest.approx(np.exp(-0.2 / 0.2), rel=1e-5)
     assert np.all(f[t < 1.0, 2] == 0)
+
+
+def test_phrases_join_notes_across_short_rests():
+    # rests of 0.1 s join; 0.5 s and 0.4 s end a phrase; an overlapping long note
+    # keeps its phrase open past a shorter note's offset
+    notes = np.array([[0.0, 0.4, 60], [0.5, 1.0, 62], [1.5, 3.0, 64], [1.6, 2.0, 65], [3.4, 4.0, 60]], float)
+    np.testing.assert_allclose(song_phrases(notes, 0.3), [[0.0, 1.0], [1.5, 3.0], [3.4, 4.0]])
+    np.testing.assert_allclose(song_phrases(notes, 0.6), [[0.0, 4.0]])
+    assert song_phrases(np.zeros((0, 3)), 0.3).shape == (0, 2)
+
+
+def test_phrase_features():
+    song = SongInfo(notes=np.array([[1.0, 1.5, 60.0], [1.6, 3.0, 67.0], [4.0, 5.0, 62.0]]), beats=np.arange(0, 6.01, 0.5),
+                    beat_in_bar=np.arange(13) % 4, beats_per_bar=np.full(13, 4), tempo_bpm=120.0, duration=6.0)
+    plain = song_features(song, 180, 30.0)
+    f = song_features(song, 180, 30.0, phrase_gap=0.3, phrase_tau=0.5)
+    assert f.shape == (180, 3 + len(PHRASE_FEATURES))
+    np.testing.assert_array_equal(f[:, :3], plain)     # the seed's three dimensions unchanged
+    t = np.arange(180) / 30.0
+    pos, onset, rest = f[:, 3], f[:, 4], f[:, 5]
+    # phrase 1 spans 1.0-3.0 s (the 0.1 s rest joins), phrase 2 4.0-5.0 s
+    assert pos[30] == 0.0 and pos[45] == pytest.approx(0.25) and pos[75] == pytest.approx(0.75)
+    assert pos[135] == pytest.approx(0.5)
+    assert np.all(pos[(t < 1.0) | ((t >= 3.0) & (t < 4.0)) | (t >= 5.0)] == 0)
+    assert np.all(onset[t < 1.0] == 0) and onset[30] == pytest.approx(1.0) and onset[45] == pytest.approx(np.exp(-1.0), rel=1e-5)
+    assert onset[120] == pytest.approx(1.0)            # the second phrase restarts it
+    assert np.all(rest[(t >= 1.0) & (t < 3.0)] == 0) and rest[90] == pytest.approx(1.0)
+    assert rest[105] == pytest.approx(np.exp(-1.0), rel=1e-5) and np.all(rest[t < 1.0] == 0)

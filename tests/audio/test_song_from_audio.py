@@ -4,7 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kagura.nodes.audio.song import song_features, song_from_audio
+from kagura.nodes.audio.song import PHRASE_GAP_S, song_features, song_from_audio, song_phrases
 from kagura.runner.errors import InputError
 from kagura.nodes.face.synthetic import make_accompaniment, make_score, perform, synth_voice
 
@@ -73,3 +73,24 @@ def test_vocadito_melody_against_its_note_annotation():
     # their pitch and onset within 100 ms; the number measured is printed for the docs
     print(f"vocadito_1 notes: precision {p:.2f} recall {r:.2f} F {f:.2f}")
     assert f > 0.3
+
+
+def test_vocadito_phrase_boundaries_against_its_note_annotation():
+    """Phrases (rests of PHRASE_GAP_S or more) from the audio's notes vs from the annotated notes
+    of vocadito_1 (needs ../shared): boundary F-measure within 0.2 s, starts and ends apart."""
+    wav = SHARED / "data" / "audio" / "vocadito_1.wav"
+    if not wav.is_file():
+        pytest.skip("needs ../shared/data/audio/vocadito_1.wav")
+    import mir_eval
+
+    from kagura.nodes.audio.io import load_audio
+
+    y, _ = load_audio(wav, sr=24000)
+    est = song_phrases(song_from_audio(y, 24000, name=wav.name).notes, PHRASE_GAP_S)
+    ref = np.loadtxt(SHARED / "data" / "audio" / "vocadito_1_notesA1.csv", delimiter=",")
+    ref = song_phrases(np.c_[ref[:, 0], ref[:, 0] + ref[:, 2]], PHRASE_GAP_S)
+    f_start = mir_eval.onset.f_measure(ref[:, 0], est[:, 0], window=0.2)[0]
+    f_end = mir_eval.onset.f_measure(ref[:, 1], est[:, 1], window=0.2)[0]
+    print(f"vocadito_1 phrases: {len(ref)} annotated, {len(est)} from audio; F(0.2 s) starts {f_start:.3f} "
+          f"ends {f_end:.3f}")
+    assert len(ref) >= 5 and f_start >= 0.8 and f_end >= 0.8
