@@ -58,6 +58,11 @@ _SUBDIRS = ("entries", "tmp", "corrupt")
 _NAMES = {"entries": re.compile(r"[0-9a-f]{2}"), "tmp": re.compile(r"[0-9a-f]{2,}\.\d+\.[0-9a-f]+"),
           "corrupt": re.compile(r"[0-9a-f]{2,}\.[0-9a-f]+")}
 _ENTRY = re.compile(r"[0-9a-f]{2,}")
+# a node's running marker (the dask executor's): an empty file, not a folder, under tmp/
+_RUNNING = re.compile(r"running-[0-9a-f]{2,}")
+#: a running marker older than this is left by a run that died (a node may run for hours, and
+#: markers are empty files, so there is no hurry)
+RUNNING_MARKER_MAX_AGE_S = 86400.0
 _ENTRY_FILE = re.compile(r"manifest\.json|out-[\w.-]+\.(json|npz)")
 
 
@@ -94,6 +99,19 @@ def _is_real_dir(p: Path) -> bool:
     return p.is_dir() and not p.is_symlink()
 
 
+def _is_running_marker(p: Path) -> bool:
+    return p.parent.name == "tmp" and bool(_RUNNING.fullmatch(p.name)) and p.is_file() and not p.is_symlink()
+
+
+def running_marker(root: str | os.PathLike, key: str) -> str:
+    """The path of the empty file that exists under the cache's tmp/ while node `key` runs.
+
+    A file, not a folder: on ext4 under a farm's write load a mkdir and rmdir pair waits on
+    the journal (9.6 ms measured, against 0.05 ms to create and unlink a file), which was
+    most of the dask executor's cost per task. `Cache.gc` removes those a dead run left."""
+    return os.path.join(root, "tmp", f"running-{key}")
+
+
 def _foreign(root: Path) -> str | None:
     """The first thing under `root` that kagura would not have written (a path relative to
     `root`), or None when all of it has the cache's layout and names. Symlinks are foreign."""
@@ -104,6 +122,8 @@ def _foreign(root: Path) -> str | None:
             return child.name
         for item in sorted(child.iterdir()):
             rel = f"{child.name}/{item.name}"
+            if _is_running_marker(item):
+                continue
             if not _NAMES[child.name].fullmatch(item.name) or not _is_real_dir(item):
                 return rel
             for sub in sorted(item.iterdir()):
@@ -352,7 +372,8 @@ class Cache:
         if not _is_real_dir(top):
             return []
         if sub != "entries":
-            return [p for p in top.iterdir() if _NAMES[sub].fullmatch(p.name) and _is_real_dir(p)]
+            return [p for p in top.iterdir()
+                    if (_NAMES[sub].fullmatch(p.name) and _is_real_dir(p)) or _is_running_marker(p)]
         return [e for d in top.iterdir() if _NAMES["entries"].fullmatch(d.name) and _is_real_dir(d)
                 for e in d.iterdir() if _ENTRY.fullmatch(e.name) and _is_real_dir(e)]
 
@@ -369,8 +390,10 @@ class Cache:
                 freed += e.size
         for sub in ("tmp", "corrupt"):
             for p in self._owned(sub):
-                # a temp dir younger than an hour may belong to a run in progress
-                if sub == "corrupt" or now - p.lstat().st_mtime > 3600:
+                # a temp dir younger than an hour (a running marker than a day) may belong to a
+                # run in progress
+                age = RUNNING_MARKER_MAX_AGE_S if _is_running_marker(p) else 3600
+                if sub == "corrupt" or now - p.lstat().st_mtime > age:
                     _remove_tree(p)
         return n, freed
 

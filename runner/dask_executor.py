@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import types as T
-from .cache import Cache
+from .cache import Cache, running_marker
 from .errors import KaguraError
 from .execute import (RSS_SAMPLER, NodeRecord, RunResult, cached_outputs, compute_keys, error_text, forced_nodes,
                       file_outputs_intact, new_records, run_node)
@@ -280,7 +280,7 @@ def _execute(desc: dict, cache_root, *deps) -> dict:
             inputs[port] = vals if spec["list"] else vals[0]
         inst = NodeInstance(desc["node"], nt, dict(desc["params"]), {}, [], Loc(desc["location"], None))
         if cache_root is not None:
-            marker = _running_marker(cache_root, key)
+            marker = running_marker(cache_root, key)
             os.close(os.open(marker, os.O_CREAT | os.O_WRONLY, 0o644))
         token = current_node.set((Reporter(tty=False), desc["node"]))
         info = current_run_info.set({"graph": desc["graph"], "graph_file": desc["graph_file"], "node": desc["node"],
@@ -343,15 +343,6 @@ def _apply(plan: Plan, task: Task, outcome: dict):
 BYSTANDER_RESUBMITS = 8
 
 
-def _running_marker(root: str, key: str) -> str:
-    """An empty file that exists while a node runs (under the cache's tmp/).
-
-    A file, not a folder: on ext4 under a farm's write load a mkdir and rmdir pair waits on
-    the journal (9.6 ms measured, against 0.05 ms to create and unlink a file), which was
-    most of the dask executor's cost per task."""
-    return os.path.join(root, "tmp", f"running-{key}")
-
-
 def _remove_marker(marker: str) -> None:
     try:
         os.unlink(marker)
@@ -399,7 +390,7 @@ def execute_plan(client, plan: Plan, *, retries: int = 2, on_done=None, on_tick=
 
     def submit(task: Task, suffix: str = ""):
         if root is not None:
-            _remove_marker(_running_marker(root, task.desc["key"]))
+            _remove_marker(running_marker(root, task.desc["key"]))
         fut = client.submit(_execute, task.desc, root, *[futures[d] for d in task.deps],
                             key=f"{task.desc['type']}-{task.key}{suffix}", retries=retries)
         old = futures.get(task.key)
@@ -412,7 +403,7 @@ def execute_plan(client, plan: Plan, *, retries: int = 2, on_done=None, on_tick=
     def bystander(task: Task, exc) -> bool:
         return (isinstance(exc, KilledWorker) and root is not None
                 and resubmits.get(task.key, 0) < BYSTANDER_RESUBMITS
-                and not os.path.lexists(_running_marker(root, task.desc["key"])))
+                and not os.path.lexists(running_marker(root, task.desc["key"])))
 
     try:
         for task in plan.tasks.values():

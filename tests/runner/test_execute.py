@@ -3,6 +3,7 @@ import json
 import textwrap
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -226,6 +227,30 @@ def test_gc_removes_stale_temp_dirs_of_killed_runs(tmp_path, cache_dir):
     fresh.mkdir()
     cache.gc(older_than_s=30 * 86400)
     assert not stale.exists() and fresh.exists()
+
+
+def test_gc_removes_running_markers_a_dead_run_left_and_keeps_a_live_ones(tmp_path, cache_dir):
+    """The dask executor's running markers are empty files under tmp/: a day-old one belongs
+    to a run that died, a fresh one maybe to a node running now; neither makes the cache look
+    foreign, and `clear` removes them with the rest."""
+    import os
+
+    from kagura.runner.cache import RUNNING_MARKER_MAX_AGE_S, running_marker
+
+    cache = Cache(cache_dir)
+    dead = Path(running_marker(cache_dir, "ab12" * 8))
+    live = Path(running_marker(cache_dir, "cd34" * 8))
+    dead.touch()
+    live.touch()
+    old = time.time() - RUNNING_MARKER_MAX_AGE_S - 60
+    os.utime(dead, (old, old))
+    os.utime(live, (time.time() - 7200,) * 2)      # older than a temp dir may be, younger than a day
+    (cache_dir / "CACHEDIR.TAG").unlink()           # an unmarked cache holding markers is still kagura's
+    cache = Cache(cache_dir, adopt=True)
+    cache.gc(older_than_s=30 * 86400)
+    assert not dead.exists() and live.exists()
+    cache.clear()
+    assert not live.exists()
 
 
 def test_cache_key_covers_the_domain_modules_a_node_imports_without_importing_them(tmp_path, monkeypatch):
