@@ -17,14 +17,15 @@ A source is named by a spec string (:func:`open_source`):
     applied), counted from the loop's start, stamped with that time. :attr:`FileSource.exhausted`
     says when all of it has played.
 ``port:NAME``
-    A MIDI input port through python-rtmidi (mido's default backend). Machines without an
-    ALSA sequencer (containers, this build machine) have no ports: the error says so and
-    lists what is there.
+    A MIDI input port through python-rtmidi (mido's default backend), each message stamped
+    as it arrives (rtmidi's callback). Machines without an ALSA sequencer (containers, this
+    build machine) have no ports: the error says so and lists what is there.
 
 Messages from sockets are stamped on arrival: a reader thread per socket source waits on the
 connections and stamps each chunk as it comes (parsing stays in ``poll``, within the frame's
 budget), and ``poll`` puts the stamp on the loop's clock, between the previous poll's ``now``
-and its own. Ports are stamped by the poll that received them. The MIDI delta time a device
+and its own. Ports are stamped on arrival too, in rtmidi's callback (or on a reader thread for
+a mido port without one), and put on the loop's clock the same way. The MIDI delta time a device
 sends is never used: python-rtmidi reports a first delta of 0 and a controller's clock is not
 the loop's.
 """
@@ -39,7 +40,8 @@ from pathlib import Path
 from kagura.runner.errors import InputError
 from kagura.runner.live import loop_time
 
-__all__ = ["open_source", "MidiStream", "SocketSource", "FileSource", "PortSource", "input_port_names", "SPEC_HELP"]
+__all__ = ["open_source", "MidiStream", "SocketSource", "FileSource", "PortSource", "input_port_names", "on_loop_clock",
+           "SPEC_HELP"]
 
 #: how a source is named, for error messages
 SPEC_HELP = "use socket:HOST:PORT (a controller bridge connects), file:PATH.mid (a recording) or port:NAME"
@@ -557,12 +559,7 @@ class SocketSource:
         if rearm:
             self._wake()
         if out:
-            # arrival on the loop's clock: its time now less the message's age, kept within
-            # this poll's interval (a message the budget held back counts from the last poll)
-            wall = loop_time()
-            wall = now if wall is None else wall
-            lo = self._last_now if self._last_now is not None else -float("inf")
-            out = [(min(now, max(lo, wall - (perf - a))), m) for a, m in out]
+            out = on_loop_clock(out, perf, now, self._last_now)
             self.received += len(out)
         self._last_now = now
         return out
@@ -680,37 +677,123 @@ def input_port_names() -> tuple[list[str], str]:
 
 
 class PortSource:
-    """A MIDI input port (python-rtmidi through mido), read without blocking.
+    """A MIDI input port (python-rtmidi through mido), its messages stamped on arrival.
 
     Parameters
     ----------
     name : str
         The port name as ``mido.get_input_names()`` lists it; a unique prefix is enough.
+    port : mido input port, optional
+        An input port already open (any mido backend; ``name`` is then only its label).
+        The source closes it.
+    max_queue : int
+        Messages kept between two polls; beyond it the oldest go (``dropped``): a flood
+        costs bounded memory and the newest moves win, as for sockets.
+    max_messages : int
+        Messages a poll returns at most; the rest wait for the next frames.
+
+    Notes
+    -----
+    Each message is stamped with ``time.perf_counter()`` the moment it reaches Python: in
+    python-rtmidi's callback (mido's ``port.callback``, run on rtmidi's own thread as the
+    message comes in) when the port takes one, else on a reader thread of the source's own
+    blocked in ``port.receive()``. :meth:`poll` puts the stamp on the loop's clock as
+    :class:`SocketSource` does (between the previous poll's ``now`` and its own), so a
+    message that came mid-frame carries that time, not the poll's.
     """
 
-    def __init__(self, name: str):
-        import mido
+    def __init__(self, name: str = "", port=None, max_queue: int = 4096, max_messages: int = 256):
+        import collections
 
-        names, reason = input_port_names()
-        hint = f"available: {', '.join(names) if names else 'none'}" + (f" ({reason})" if reason else "")
-        if not names:
-            raise InputError(f"no MIDI input ports on this machine; {hint}; "
-                             f"use socket:HOST:PORT or file:PATH")
-        match = [n for n in names if n == name] or [n for n in names if n.startswith(name)]
-        if len(match) != 1:
-            what = "no" if not match else "more than one"
-            raise InputError(f"{what} MIDI input port matches {name!r}; {hint}")
-        try:
-            self._port = mido.open_input(match[0])
-        except Exception as e:  # noqa: BLE001 - rtmidi errors are SystemError/OSError
-            raise InputError(f"MIDI port {match[0]!r}: cannot open ({e}); {hint}") from None
-        self.name = match[0]
+        if port is None:
+            port, name = _open_input(name)
+        self._port, self.name = port, name or getattr(port, "name", "") or ""
+        self.max_messages = int(max_messages)
+        self._queue = collections.deque(maxlen=int(max_queue))
+        self.received = self.dropped = 0
+        self._last_now = None
+        self._thread = None
+        if hasattr(type(port), "callback"):  # rtmidi's (and portmidi's) input ports
+            port.callback = self._arrived
+        else:
+            self._thread = threading.Thread(target=self._run, name=f"kagura-midi-port-{self.name}", daemon=True)
+            self._thread.start()
+
+    def _arrived(self, msg) -> None:
+        """One message, now: the callback's or the reader thread's (deque appends are atomic)."""
+        q = self._queue
+        if len(q) == q.maxlen:
+            self.dropped += 1
+        q.append((time.perf_counter(), msg))
+
+    def _run(self) -> None:
+        port = self._port
+        while port is not None and not port.closed:
+            try:
+                msg = port.receive()
+            except (OSError, ValueError, EOFError):  # closed under it: the source is closing
+                return
+            if msg is not None:
+                self._arrived(msg)
 
     def poll(self, now: float) -> list:
-        """Pending messages, stamped ``now``."""
-        return [(now, m) for m in self._port.iter_pending()]
+        """Messages that arrived since the last poll (at most ``max_messages``), each stamped
+        with its arrival in loop seconds, between the previous poll's ``now`` and this one's."""
+        q, got = self._queue, []
+        for _ in range(min(len(q), self.max_messages)):
+            got.append(q.popleft())
+        if got:
+            got = on_loop_clock(got, time.perf_counter(), now, self._last_now)
+            self.received += len(got)
+        self._last_now = now
+        return got
+
+    def stats(self) -> dict:
+        """``received`` and ``dropped`` messages (the queue was full)."""
+        return {"received": self.received, "dropped": self.dropped}
 
     def close(self) -> None:
-        if self._port is not None:
-            self._port.close()
-            self._port = None
+        """Stop the callback or the reader thread and close the port (idempotent)."""
+        port, self._port = self._port, None
+        if port is None:
+            return
+        if self._thread is None:
+            port.callback = None
+        port.close()
+        if self._thread is not None:
+            self._thread.join(2.0)
+
+    def __repr__(self):
+        return f"PortSource({self.name!r}{'' if self._port else ', closed'})"
+
+
+def _open_input(name: str):
+    """Open the mido input port named `name` (or a unique prefix): (port, its full name)."""
+    import mido
+
+    names, reason = input_port_names()
+    hint = f"available: {', '.join(names) if names else 'none'}" + (f" ({reason})" if reason else "")
+    if not names:
+        raise InputError(f"no MIDI input ports on this machine; {hint}; "
+                         f"use socket:HOST:PORT or file:PATH")
+    match = [n for n in names if n == name] or [n for n in names if n.startswith(name)]
+    if len(match) != 1:
+        what = "no" if not match else "more than one"
+        raise InputError(f"{what} MIDI input port matches {name!r}; {hint}")
+    try:
+        return mido.open_input(match[0]), match[0]
+    except Exception as e:  # noqa: BLE001 - rtmidi errors are SystemError/OSError
+        raise InputError(f"MIDI port {match[0]!r}: cannot open ({e}); {hint}") from None
+
+
+def on_loop_clock(stamped: list, perf: float, now: float, last_now: float | None) -> list:
+    """``[(perf_counter arrival, message)]`` -> ``[(loop seconds, message)]``.
+
+    The loop's clock now (:func:`kagura.runner.live.loop_time`; ``now`` outside a loop) less
+    each message's age at ``perf``, kept between the previous poll's time ``last_now`` and
+    this poll's ``now``: a message the budget held back counts from the last poll.
+    """
+    wall = loop_time()
+    wall = now if wall is None else wall
+    lo = last_now if last_now is not None else -float("inf")
+    return [(min(now, max(lo, wall - (perf - a))), m) for a, m in stamped]

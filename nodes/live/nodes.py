@@ -63,8 +63,10 @@ class MidiIn:
         self.src.close()
         if stats is not None:
             s = stats()
-            lost = {k: s[k] for k in ("bytes_dropped", "sysex_dropped", "stray", "evicted", "refused") if s[k]}
-            note(f"{s['received']} MIDI messages; {s['connected']} connection(s), {s['disconnected']} lost"
+            lost = {k: s[k] for k in ("bytes_dropped", "sysex_dropped", "stray", "evicted", "refused", "dropped")
+                    if s.get(k)}
+            links = f"; {s['connected']} connection(s), {s['disconnected']} lost" if "connected" in s else ""
+            note(f"{s['received']} MIDI messages{links}"
                  + ("; " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in lost.items()) if lost else ""))
 
 

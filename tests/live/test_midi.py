@@ -218,3 +218,67 @@ def test_a_client_is_read_at_most_max_read_bytes_between_polls(reader):
         c.close()
     finally:
         src.close()
+
+
+def _tcp_input_port():
+    """A real mido input port without ALSA: mido.sockets' server side of a TCP connection
+    (a SocketPort, read by mido's own receive loop), and the client that writes to it."""
+    server = mido.sockets.PortServer("127.0.0.1", 0)
+    client = mido.sockets.connect("127.0.0.1", server._socket.getsockname()[1])
+    port = server.accept()
+    return server, client, port
+
+
+def test_a_port_message_that_arrives_mid_frame_carries_its_arrival_time():
+    # This machine has no ALSA sequencer (/dev/snd/seq), so rtmidi can open no port, virtual
+    # or not: the closest real part is a mido input port over TCP, which PortSource reads on
+    # its reader thread (an rtmidi port calls the same stamping from its callback)
+    from kagura.nodes.live.midi import PortSource
+
+    server, client, port = _tcp_input_port()
+    src = PortSource("tcp", port=port)
+    try:
+        frame = 0.05
+        p0 = time.perf_counter()
+        assert src.poll(0.0) == []
+        sent = []
+        for k in range(3):   # one message a frame, at a fifth of it
+            while time.perf_counter() < p0 + (k + 0.2) * frame:
+                time.sleep(0.001)
+            sent.append(time.perf_counter() - p0)
+            client.send(mido.Message("control_change", control=31, value=k + 1, channel=6))
+            while time.perf_counter() < p0 + (k + 1) * frame:
+                time.sleep(0.001)
+            got = src.poll(time.perf_counter() - p0)
+            assert [m.value for _, m in got] == [k + 1]
+            t = got[0][0]
+            # stamped when it came, a fifth into the frame, not when the frame polled
+            assert sent[k] <= t <= sent[k] + 0.4 * frame, (k, t, sent[k])
+        assert src.stats() == {"received": 3, "dropped": 0}
+    finally:
+        src.close()
+        client.close()
+        server.close()
+    assert port.closed
+    assert not any(th.name.startswith("kagura-midi-port") and th.is_alive() for th in threading.enumerate())
+
+
+def test_a_port_flood_keeps_the_newest_messages_in_bounded_memory():
+    from kagura.nodes.live.midi import PortSource
+
+    server, client, port = _tcp_input_port()
+    src = PortSource("tcp", port=port, max_queue=100, max_messages=40)
+    try:
+        for k in range(1000):
+            client.send(mido.Message("control_change", control=31, value=k % 128, channel=6))
+        t_end = time.monotonic() + 10.0
+        while src.dropped + len(src._queue) < 1000 and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert src.dropped == 900
+        polls = [src.poll(k / 60) for k in range(1, 5)]
+        assert [len(p) for p in polls] == [40, 40, 20, 0]       # the budget per poll, then the rest
+        assert [m.value for p in polls for _, m in p] == [k % 128 for k in range(900, 1000)]
+    finally:
+        src.close()
+        client.close()
+        server.close()
