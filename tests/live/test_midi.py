@@ -1,4 +1,5 @@
 """MIDI sources: a real mido socket client over 127.0.0.1, recorded files, ports; errors."""
+import os
 import socket
 import threading
 import time
@@ -282,3 +283,67 @@ def test_a_port_flood_keeps_the_newest_messages_in_bounded_memory():
         src.close()
         client.close()
         server.close()
+
+
+@pytest.fixture
+def jack_backend(monkeypatch, tmp_path):
+    """mido's rtmidi backend on a JACK server of the test's own (the dummy driver: no sound
+    card), where rtmidi makes virtual ports; skipped without jackd. ALSA's sequencer, rtmidi's
+    default, needs /dev/snd/seq, which containers lack."""
+    import shutil
+    import subprocess
+
+    jackd = shutil.which("jackd")
+    if jackd is None:
+        pytest.skip("no jackd (Debian: jackd2) for a virtual MIDI port")
+    name = f"kagura-test-{os.getpid()}"
+    monkeypatch.setenv("JACK_DEFAULT_SERVER", name)
+    monkeypatch.setenv("JACK_NO_AUDIO_RESERVATION", "1")
+    log = open(tmp_path / "jackd.log", "w")
+    server = subprocess.Popen([jackd, "-n", name, "-r", "-d", "dummy", "-r", "48000", "-p", "64"],
+                              stdout=log, stderr=subprocess.STDOUT)
+    backend = mido.Backend("mido.backends.rtmidi/UNIX_JACK", load=True)
+    try:
+        t_end = time.monotonic() + 10.0
+        while True:   # the server is up once a client can open
+            try:
+                backend.get_input_names()
+                break
+            except Exception:  # noqa: BLE001 - rtmidi's SystemError while the server starts
+                if server.poll() is not None or time.monotonic() > t_end:
+                    pytest.skip(f"jackd did not start: {(tmp_path / 'jackd.log').read_text()[-300:]}")
+                time.sleep(0.1)
+        previous = mido.backend
+        mido.set_backend(backend)
+        yield backend
+        mido.set_backend(previous)
+    finally:
+        server.terminate()
+        server.wait(10)
+        log.close()
+
+
+def test_a_virtual_port_message_is_stamped_when_it_arrives_mid_frame(jack_backend):
+    # the whole path a hardware controller takes: port:NAME through mido's default backend
+    # (here rtmidi on JACK), rtmidi's callback stamping each message as it comes
+    out = jack_backend.open_output("kagura-controller", virtual=True)
+    src = open_source("port:" + next(n for n in mido.get_input_names() if "kagura-controller" in n))
+    try:
+        assert src._thread is None        # rtmidi's callback, not a reader thread
+        frame = 0.05
+        p0 = time.perf_counter()
+        assert src.poll(0.0) == []
+        for k in range(3):   # one message a frame, at a fifth of it
+            while time.perf_counter() < p0 + (k + 0.2) * frame:
+                time.sleep(0.001)
+            sent = time.perf_counter() - p0
+            out.send(mido.Message("control_change", control=31, value=k + 1, channel=6))
+            while time.perf_counter() < p0 + (k + 1) * frame:
+                time.sleep(0.001)
+            got = src.poll(time.perf_counter() - p0)
+            assert [m.value for _, m in got] == [k + 1]
+            # JACK hands MIDI over once a period (64 frames at 48 kHz: 1.3 ms)
+            assert sent <= got[0][0] <= sent + 0.4 * frame, (k, got[0][0], sent)
+    finally:
+        src.close()
+        out.close()
