@@ -135,14 +135,19 @@ def write_run_report(result: RunResult, out_dir: Path) -> Path:
     record per node (status, seconds, cache key, peak memory)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "run.json"
-    doc = {"graph": result.graph.name, "file": result.graph.file, "params": result.graph.params,
-           "ok": result.ok, "counts": result.counts(), "seconds": round(getattr(result, "seconds", 0.0), 4),
-           "cache": str(result.cache.root) if result.cache.enabled else None,
-           "nodes": [r.to_json() for r in result.records.values()]}
-    text = json.dumps(doc, indent=1, default=str)
-    with atomic_path(path) as tmp:
+    head = {"graph": result.graph.name, "file": result.graph.file, "params": result.graph.params,
+            "ok": result.ok, "counts": result.counts(), "seconds": round(getattr(result, "seconds", 0.0), 4),
+            "cache": str(result.cache.root) if result.cache.enabled else None}
+    # one call of json's C encoder, a node a line: `indent=` falls back to the pure-Python
+    # encoder, which made writing this file 40 % of a cached rerun of a 1,000-node graph. The
+    # newline goes only between records: inside a JSON string the quotes of '{"node": ' are
+    # escaped, so the split cannot land in a value (and whitespace keeps the JSON valid anyway)
+    records = json.dumps([r.to_json() for r in result.records.values()], default=str)
+    records = records.replace('}, {"node": ', '},\n {"node": ')
+    text = f'{json.dumps(head, default=str)[:-1]},\n "nodes": {records}}}\n'
+    with atomic_path(path, durable=False) as tmp:
         tmp.write_text(text)
     # several graphs may share one output folder (make demo does): each also keeps its own copy
-    with atomic_path(out_dir / "runs" / f"{report_stem(result.graph.name)}.json") as tmp:
+    with atomic_path(out_dir / "runs" / f"{report_stem(result.graph.name)}.json", durable=False) as tmp:
         tmp.write_text(text)
     return path

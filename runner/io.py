@@ -66,19 +66,23 @@ def read_regular(path) -> bytes:
 
 
 @contextlib.contextmanager
-def atomic_path(path):
+def atomic_path(path, *, durable: bool = True):
     """Yield a temporary path beside `path`; rename it onto `path` only if the block succeeds.
 
     The temporary name keeps the suffix, so writers that pick a format by extension (USD's
-    ``.usda``/``.usdc``, matplotlib's ``.png``) still do the right thing.
+    ``.usda``/``.usdc``, matplotlib's ``.png``) still do the right thing. ``durable=False``
+    skips the fsync before the rename: readers still see the old file or the new one whole,
+    but a power cut may lose the new one; for files remade by every run (the run report),
+    where the fsync was a third of a cached rerun.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}-{uuid.uuid4().hex[:6]}{path.suffix}")
     try:
         yield tmp
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
+        if durable:
+            with open(tmp, "rb+") as f:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     finally:
         if tmp.exists():
