@@ -270,15 +270,17 @@ class Durations:
 
     :attr:`recent` is an ``array('d')`` the loop appends to (as cheap as a list's append, 8
     bytes a value). :meth:`fold` moves it, once it holds ``keep`` values, into a histogram of
-    log-spaced bins (1 % wide from 100 ns to 1000 s), so a three-hour show keeps under 150 KB
-    per node instead of growing by 1 MB a minute (a list of floats). The summary is exact
-    until the first fold (a run of 4.5 minutes at 60 fps); after it, percentiles are exact to
-    a bin (1 %), the count, mean and max stay exact.
+    log-spaced bins (1 % wide from 100 ns to 1000 s), so a three-hour show keeps under 30 KB
+    per node instead of growing by 1 MB a minute (a list of floats). ``keep`` is the loop's
+    fold cadence (1,024 frames, 17 s at 60 fps): a larger buffer is a sawtooth a soak measures
+    as growth (16,384 values: 0.27 MB a minute for the 4.5 minutes before each fold). The
+    summary is exact until the first fold; after it, percentiles are exact to a bin (1 %),
+    the count, mean and max stay exact.
     """
 
     _EDGES = np.geomspace(1e-7, 1e3, int(np.log(1e10) / np.log(1.01)) + 1)
 
-    def __init__(self, keep: int = 1 << 14):
+    def __init__(self, keep: int = 1 << 10):
         self.keep = int(keep)
         self.recent = array("d")
         self._hist = None

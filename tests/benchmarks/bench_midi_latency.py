@@ -21,7 +21,6 @@ poll, the frame woken by a sleep alone), keys prefixed ``pollread_``, in the sam
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import subprocess
@@ -303,11 +302,13 @@ def main(argv=None) -> int:
                     help="also run the loop this way (source reader, frame wake-up), repeatable")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    sys.path.insert(0, str(REPO))
+    sys.path[:0] = [str(REPO), str(Path(__file__).resolve().parent)]
+    from benchfig import end_figures, machine_text, start_figures, write_json
+
     os.environ["KAGURA_PLUGINS"] = ",".join(filter(None, [os.environ.get("KAGURA_PLUGINS", ""), "tests.live.probe"]))
     import tests.live.probe  # noqa: F401
 
-    f = {"loadavg_1min_at_start": os.getloadavg()[0], "cpus": os.cpu_count()}
+    f = start_figures()
     f.update(bench_transport(args.messages, args.rate))
     with tempfile.TemporaryDirectory(prefix="kagura-bench-midi-") as d:
         f.update(bench_loop(Path(d) / "a", args.messages, args.rate))
@@ -321,9 +322,8 @@ def main(argv=None) -> int:
             f.update({f"{key}_{k}": one[k] for k in one if k.startswith(("midi_to_frame", "loop_wake_late"))})
             print(f"  variant {v}: send -> applied frame median {one['midi_to_frame_ms_median']:.2f}, p99 "
                   f"{one['midi_to_frame_ms_p99']:.2f}, max {one['midi_to_frame_ms_max']:.2f} ms")
-    f["loadavg_1min_at_end"] = os.getloadavg()[0]
-    print(f"MIDI latency ({f['cpus']} CPUs, load average {f['loadavg_1min_at_start']:.2f} -> "
-          f"{f['loadavg_1min_at_end']:.2f}): {f['messages_sent']} crossfader messages at {args.rate:g}/s over 127.0.0.1\n")
+    end_figures(f)
+    print(f"MIDI latency ({machine_text(f)}): {f['messages_sent']} crossfader messages at {args.rate:g}/s over 127.0.0.1\n")
     print(f"  {'path':<52}{'median ms':>11}{'p99 ms':>9}{'max ms':>9}{'measured':>10}")
     rows = [("socket alone (send -> poll sees it)", "socket_alone"),
             ("kagura live, 60 fps (send -> mixer frame)", "midi_to_frame")]
@@ -350,9 +350,7 @@ def main(argv=None) -> int:
         print("    ticks (median / p99 / max ms): " + ", ".join(
             f"{k[len(pre) + 5:-10]} {f[k]:.2f}/{f[k[:-7] + '_p99']:.2f}/{f[k[:-7] + '_max']:.2f}" for k in tk))
         print(f"    loop: {f[pre + 'loop_dropped_frames']} dropped, {f[pre + 'loop_late_frames']} late frames")
-    if args.json:
-        Path(args.json).write_text(json.dumps(f, indent=1))
-        print(f"\nwrote {args.json}")
+    write_json(f, args.json)
     return 0
 
 
