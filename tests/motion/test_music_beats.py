@@ -64,15 +64,17 @@ def test_guitarset_tempo():
     assert r["bpm"] == pytest.approx(60.0 / np.diff(truth).mean(), rel=0.005)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 13, open: the bossa-nova comping's off-beats (and the "
-                   "anticipated 'and of 4') are its strongest onsets; the tracker keeps 129 BPM but on the off-beat")
+@pytest.mark.xfail(strict=True, reason="issue 13, open: the bossa-nova comping's off-beats (and the anticipated "
+                   "'and of 4') are its strongest onsets; the grid keeps 129 BPM on the off-beat, and the bass band "
+                   "does not mark the beat either (0.93x the off-beats' bass onsets, no shift); half a period "
+                   "later F = 0.97")
 def test_guitarset_f_measure():
     r, truth = _guitarset()
     assert mir_eval.beat.f_measure(truth, r["beats"]) >= 0.9
 
 
-@pytest.mark.xfail(strict=True, reason="issue 13, open: the 2.8 s madmom sample reads as 117 BPM (4/3 of 87.5)")
 def test_madmom_sample_tempo():
+    # it read as 117 BPM (4/3 of 87.5) while the comb counted lag multiples beyond half the excerpt
     y, sr = librosa.load(_shared("beats/madmom_sample/sample.wav"), sr=None)
     bpm = track_beats(y, sr)["bpm"]
     assert min(abs(bpm / 87.5 - 1), abs(bpm / 175.0 - 1)) < 0.04, bpm
