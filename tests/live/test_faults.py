@@ -1,6 +1,7 @@
 """Faults of a live show, each through graphs/dance_live.yaml in real time over a 127.0.0.1
 MIDI socket: the controller drops out and comes back, a 50,000-message burst, a fuzzing flood
-at full socket speed for 10 s (from its own process), an endless sysex."""
+at full socket speed for 10 s (from its own process), an endless sysex; and a long show
+(--fast, without the recorder) whose Python heap holds nothing more frame after frame."""
 import io
 import json
 import re
@@ -260,3 +261,60 @@ def test_an_endless_sysex_grows_no_memory(ready):
     src = s.source()  # the sysex's bytes were thrown away, as dropped backlog or strays after its lost start
     assert src["bytes_dropped"] + src["stray"] + 4096 * src.get("sysex_dropped", 0) > 0.9 * int(out[0])
     assert r.frames >= 0.9 * 7 * 60
+
+
+#: the Python heap (tracemalloc) at the frames the heap probe was asked for
+HEAP: dict = {}
+
+
+def _heap_probe():
+    from kagura.runner import node
+    from kagura.runner.nodes import get_node_type
+
+    if get_node_type("testfaults.heap") is not None:
+        return
+
+    @node("testfaults.heap", version=1, output="n")
+    class Heap:
+        """Test only: the traced Python heap at frames 2,049 and 4,097 (just after the loop's
+        bookkeeping folds, every 1,024 frames)."""
+
+        def __init__(self):
+            HEAP.clear()
+            self.k = 0
+
+        def tick(self, t: float, events: list, frame: dict) -> int:
+            import tracemalloc
+
+            self.k += 1
+            if self.k in (2049, 4097):
+                HEAP[self.k] = tracemalloc.get_traced_memory()[0]
+            return self.k
+
+
+@pytest.mark.timeout(180)
+def test_a_long_show_keeps_no_memory_frame_after_frame(ready, tmp_path):
+    # the soak's residual growth (bench_live_soak.py) was bookkeeping kept per frame: tick
+    # times held 16,384 values before folding, 134 KB over these 2,048 frames. Without the
+    # recorder (it keeps every frame by design) nothing of the loop may grow by a float a frame
+    import tracemalloc
+
+    d, cache = ready
+    _heap_probe()
+    doc = yaml.safe_load(DANCE_LIVE.read_text().replace("${graph_dir}", str(DANCE_LIVE.parent)))
+    for n in ("record", "check"):
+        del doc["nodes"][n]
+    doc.pop("outputs")
+    doc["nodes"]["heap"] = {"type": "testfaults.heap", "inputs": {"frame": "mixer.frame"}}
+    g = tmp_path / "no_record.yaml"
+    g.write_text(yaml.safe_dump(doc, sort_keys=False))
+    tracemalloc.start()
+    try:   # a socket nobody connects to: the loop runs to its frame limit
+        r = run_live(load_graph(g, {"midi": "socket:127.0.0.1:0", "view_port": 0}, out_dir=tmp_path / "out"), cache,
+                     frames=4100, realtime=False)
+    finally:
+        tracemalloc.stop()
+    assert r.ok, (r.error, r.traceback)
+    grown = HEAP[4097] - HEAP[2049]
+    print(f"\nPython heap over frames 2,049 -> 4,097: {grown / 1024:+.2f} KB")
+    assert grown < 8 * 2048
