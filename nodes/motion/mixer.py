@@ -466,6 +466,8 @@ class Mixer:
         self.crossfader = 0.0
         self._ramp = None
         self._pace = self._pace_prev = self._pace_next = None
+        #: a paced fade's mix trails its blend (:meth:`_follow`): the fade is not over yet
+        self._lagging = False
         self.t = 0.0
         self.w1, self.w2 = 0.5, 0.5
         self.last_root = None
@@ -564,6 +566,7 @@ class Mixer:
             paced = bool(action.get("paced", self.fade == "paced")) and over > 0
             self._ramp = (self.t, self.crossfader, self.t + over, x, paced) if over > 0 else None
             self._pace_prev = self._pace_state() if paced else None
+            self._lagging = self._lagging and paced
             if over <= 0:
                 self.crossfader = x
         elif act == "weights":
@@ -610,15 +613,17 @@ class Mixer:
                 x, left = self.crossfader, t0 + self.fade_stretch * (t1 - t0) - (self.t - dt)
                 step = rate * dt
                 # (the tolerances keep rounding from adding a last sliver of a frame)
-                least = x1 - x if left <= dt * (1.0 + 1e-9) else (x1 - x) * dt / left
+                last = left <= dt * (1.0 + 1e-9)
+                least = x1 - x if last else (x1 - x) * dt / left
                 hi = x1 if abs(x1 - x) <= abs(step) * (1.0 + 1e-9) else x + step
                 lo = x + least if abs(least) < abs(hi - x) else hi
-                self._pace = (x, lo, hi)
+                # the follower closes at least this part of its lag: it is gone by the deadline
+                self._pace = (x, lo, hi, 1.0 if last else dt / left)
                 self.crossfader = hi
         self._pace_next = None
         root, rot = self.pose()
         if self._ramp is not None and self._ramp[4]:
-            if self.crossfader == self._ramp[3]:
+            if self.crossfader == self._ramp[3] and not self._lagging:
                 self._ramp = self._pace_prev = None
             else:
                 self._pace_prev = self._pace_next if self._pace_next is not None else self._pace_state()
@@ -641,7 +646,7 @@ class Mixer:
         if mix is None:
             return None
         return (mix, [self._fk.positions(d.local_translations(), *d.world_pose()) for d in decks],
-                [d.epoch for d in decks])
+                [d.epoch for d in decks], (self._cache[0], self._cache[1], self.translations))
 
     def pose(self):
         """The mixed pose now (see :meth:`tick`), refitting silent decks' anchors."""
@@ -663,6 +668,9 @@ class Mixer:
         pace = self._pace
         if pace is not None and (0.0 < pace[0] < 1.0 or 0.0 < pace[2] < 1.0):
             root, rot, pos = self._paced_blend(*pace)
+        elif pace is not None and self._lagging:
+            # the crossfader has arrived; the mix catches up with the deck it arrived at
+            root, rot, pos = self._catch_up(pace[3])
         elif x <= 0.0 or x >= 1.0:
             solo = self.decks["A"] if x <= 0.0 else self.decks["B"]
             if np.any(self._lock_offset):
@@ -758,10 +766,12 @@ class Mixer:
         root, pos, lock = self._plant(root, rot, tr)
         return root, rot, tr, pos, lock
 
-    def _paced_blend(self, x0, lo, hi):
+    def _paced_blend(self, x0, lo, hi, least):
         """The mix of a paced fade's frame: the crossfader moves from ``x0`` by as much of the
         step to ``hi`` as keeps every joint within the speed cap (:func:`fade_step`), and at
-        least to ``lo``. Sets :attr:`crossfader` and the foot lock's state.
+        least to ``lo``; where even that outruns the cap, the mix follows the blend at the
+        cap's speed (:meth:`_follow`, closing at least ``least`` of the gap). Sets
+        :attr:`crossfader` and the foot lock's state.
 
         The step is found on the straight line between the mix at ``x0`` and at ``hi``, then
         once more between ``x0`` and that first answer: a long step bends (a hand swinging
@@ -769,14 +779,13 @@ class Mixer:
         its aim (0.999 of the cap) where the first overshot by 4 %."""
         decks = self._deck_poses()
         ra, qa, ta, rb, qb, tb = decks
-        prev = self._pace_prev
         epochs = [self.decks["A"].epoch, self.decks["B"].epoch]
         pa, pb = self._fk.positions(ta, ra, qa), self._fk.positions(tb, rb, qb)
+        limit = self._speed_limit(pa, pb, epochs)
         got = self._blend(hi, *decks)
         x = hi
-        if prev is not None and prev[2] == epochs:  # else: nothing to compare with (after a jump)
-            mix_prev, (pa_prev, pb_prev), _ = prev
-            limit = self.fade_speed_cap * max(_max_step(pa, pa_prev), _max_step(pb, pb_prev))
+        if limit is not None:  # else: nothing to compare with (after a jump)
+            mix_prev = self._pace_prev[0]
             d0 = self._positions_of(self._blend(x0, *decks)) - mix_prev
             for _ in range(2):
                 d1 = self._positions_of(got) - mix_prev
@@ -787,13 +796,69 @@ class Mixer:
                 if abs(x - x0) < abs(lo - x0):
                     x = lo
                 got = self._blend(x, *decks)
-        root, rot, self.translations, pos, lock = got
+        root, rot, tr, pos, lock = got
         if lock is not None:
             self._lock_offset, self._lock_foot, self._lock_prev = lock
         pos = self._positions_of(got)
         self.crossfader = float(x)
-        self._pace_next = (pos, [pa, pb], epochs)
+        root, rot, self.translations, pos = self._follow(root, rot, tr, pos, limit, least)
+        self._pace_next = (pos, [pa, pb], epochs, (root, rot, self.translations))
         return root, rot, pos
+
+    def _catch_up(self, least):
+        """A paced fade's frame after the crossfader arrived while the mix still lags: deck B
+        alone (its anchor with the foot lock's correction), followed at the speed cap."""
+        solo = self.decks["B" if self.crossfader >= 1.0 else "A"]
+        if np.any(self._lock_offset):
+            solo.shift_anchor(self._lock_offset)
+            self._lock_offset = np.zeros(3)
+        self._lock_foot = self._lock_prev = None
+        epochs = [self.decks["A"].epoch, self.decks["B"].epoch]
+        pa, pb = (self._fk.positions(d.local_translations(), *d.world_pose()) for d in self.decks.values())
+        root, rot = solo.world_pose()
+        tr = solo.local_translations()
+        pos = self._fk.positions(tr, root, rot)
+        root, rot, self.translations, pos = self._follow(root, rot, tr, pos, self._speed_limit(pa, pb, epochs), least)
+        self._pace_next = (pos, [pa, pb], epochs, (root, rot, self.translations))
+        return root, rot, pos
+
+    def _speed_limit(self, pa, pb, epochs):
+        """The longest joint move a paced fade allows this frame: ``fade_speed_cap`` times the
+        faster deck's fastest joint since the last frame (``pa``, ``pb`` [shape=(J, 3)]: the
+        decks' joint positions now); None after a deck's jump (nothing to compare with)."""
+        prev = self._pace_prev
+        if prev is None or prev[2] != epochs:
+            return None
+        return self.fade_speed_cap * max(_max_step(pa, prev[1][0]), _max_step(pb, prev[1][1]))
+
+    def _follow(self, root, rot, tr, pos, limit, least):
+        """The mix's pose this frame: the blend (``root``, ``rot``, ``tr``, ``pos``) where it is
+        within ``limit`` of the last frame's mix, else the last mix moved toward it as far as
+        the limit allows (each joint's rotation on its shorter arc, root and translations on a
+        line, all by one fraction ``s``, at least ``least``). Sets :attr:`_lagging`.
+
+        A blend at a crossfader that stands still can itself outrun both decks: per-joint
+        blending of local rotations breaks the decks' cancelling twists (a CMU upper arm
+        twisting 21 degrees a frame against its hand's 19) and moves a finger 4x faster than
+        either deck moves anything. Following it at the cap bounds every frame by
+        construction; the lag is taken up as soon as the blend moves slower than the cap, and
+        the fade does not end before it is. ``s`` is found on the line between the last mix and
+        the candidate (:func:`fade_step`), up to four times: the joints move on arcs."""
+        if limit is None or _max_step(pos, self._pace_prev[0]) <= limit:
+            self._lagging = False
+            return root, rot, tr, pos
+        mix_prev, _, _, (r0, q0, t0) = self._pace_prev
+        q = _same_side(rot, q0)
+        zero = np.zeros_like(pos)
+        s = 1.0
+        for _ in range(4):
+            s = max(s * fade_step(zero, pos - mix_prev, limit * 0.995), least)
+            cand = (r0 + s * (root - r0), slerp_along(q0, q, s), t0 + s * (tr - t0))
+            pos = self._fk.positions(cand[2], cand[0], cand[1])
+            if s <= least or _max_step(pos, mix_prev) <= limit:
+                break
+        self._lagging = s < 1.0
+        return (*cand, pos)
 
     def _positions_of(self, blend) -> np.ndarray:
         """Joint positions of a :meth:`_blend` result (computed by the foot lock, or here)."""

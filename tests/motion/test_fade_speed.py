@@ -91,6 +91,43 @@ def test_a_paced_fade_ends_by_its_longest(demo_clips):
     assert n == 90 and m.crossfader == 1.0
 
 
+def _twisting_pair(twist_deg_s=600.0, speed_cm_s=40.0, T=600):
+    """An arm whose upper bone twists one way while the hand twists back (deck A: the finger
+    stays put, as CMU's distributed twist does) and the same arm bent and still (deck B), both
+    carried across the floor at ``speed_cm_s``: any blend of the two twists moves the finger,
+    at a crossfader that stands still, much faster than either deck moves anything."""
+    from kagura.nodes.core.types import MotionClip
+
+    names = ["root", "upper", "hand", "finger"]
+    parents = np.array([-1, 0, 1, 2])
+    offsets = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 30.0], [0.0, 0.0, 30.0], [10.0, 0.0, 0.0]])
+    t = np.arange(T) / 60.0
+    root = np.c_[speed_cm_s * t, np.full(T, 100.0), np.zeros(T)]
+    twist = quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), np.radians(twist_deg_s) * t)
+    qa = np.tile(quat.identity(), (T, 4, 1))
+    qa[:, 1], qa[:, 2] = twist, quat.conj(twist)
+    qb = np.tile(quat.identity(), (T, 4, 1))
+    qb[:, 1] = quat.from_axis_angle(np.array([0.0, 1.0, 0.0]), np.radians(100.0))
+    qb[:, 2] = quat.from_axis_angle(np.array([1.0, 0.0, 0.0]), np.radians(80.0))
+    return [MotionClip(name=n, joint_names=names, parents=parents, offsets=offsets, root_translation=root.copy(),
+                       rotations=q, fps=60.0, meta={}) for n, q in (("A", qa), ("B", qb))]
+
+
+def test_a_blend_that_outruns_both_decks_is_followed_at_the_cap():
+    a, b = _twisting_pair()
+    linear, n_linear, _ = _fade(a, b, 0.5, fade="linear")
+    assert linear.max() > 5.0
+    # a crossfader held still cannot help here: the blend at any x between 0 and 1 outruns the
+    # decks (the pacing of the crossfader alone reached 2.18 on this pair); the mix follows it
+    paced, n_paced, m = _fade(a, b, 0.5)
+    assert paced.max() <= 1.5, f"paced fade: a joint at {paced.max():.4f}x the decks"
+    # the fade is over only when the mix has caught up: it is deck B's pose then
+    assert m.crossfader == 1.0 and not m._lagging and n_linear < n_paced <= 4 * 30
+    r, q = m.tick(DT)
+    deck_b = pose_positions(m.parents, m.decks["B"].local_translations(), *m.decks["B"].world_pose())
+    np.testing.assert_allclose(m.positions(r, q), deck_b, atol=1e-9)
+
+
 def test_paced_false_keeps_the_linear_ramp(demo_clips):
     a, b = _walking_pair(demo_clips)
     m = Mixer(a, MasterClock(120.0), foot_lock=False)
@@ -155,7 +192,7 @@ def test_paced_fades_on_real_cmu_clips_are_slower_to_outrun_the_decks():
     # 30 transitions: foot slide is a mean over fades, too noisy over fewer (8: 19.8 cm/s)
     got = {p: transition_quality(lib, tab, n_trials=30, seed=0, paced=p) for p in (True, False)}
     paced, linear = got[True]["methods"]["e_trans"], got[False]["methods"]["e_trans"]
-    # (200 transitions in bench_dance: 13.5 -> 4.26; the cap itself is not met on CMU, see the docs)
-    assert paced["fade_speed_ratio_max"] < 0.5 * linear["fade_speed_ratio_max"]
+    # (200 transitions in bench_dance: linear 13.5, paced 1.50)
+    assert paced["fade_speed_ratio_max"] <= 1.5 < 2.0 < linear["fade_speed_ratio_max"]
     assert paced["foot_slide_mean"] <= min(got[True]["source_foot_slide"], linear["foot_slide_mean"])
     assert 1.0 <= paced["fade_stretch_mean"] and paced["fade_stretch_max"] <= 4.0 + 1e-9
