@@ -22,8 +22,19 @@ file keeps counting), ``song_t`` its time in the song (restarts when a file loop
 delta look-ahead and half an analysis window: 0.155 s at 30 fps and 24 kHz) plus up to one
 loop frame of block quantisation. Before the first frame the dict is the neutral face with
 ``index``, ``t`` and ``latency_s`` set to None.
+
+At once: a block that offers ``attach`` (the page microphone's, :mod:`kagura.nodes.view.mic`)
+gets the predictor attached to its source after it, and from then on the source pushes its
+samples into :meth:`LiveFacePredictor.arrive` as they come, on its own thread: a face frame
+is computed the moment its audio is complete, not at the next loop frame (up to 16.7 ms
+later at 60 Hz), and handed at once to the subscribers (:meth:`LiveFacePredictor.subscribe`: the
+view, which sends it to the pages). The loop's ticks still output every frame, once, in
+order (for the recorder); the audio and the frames are the same, only when they are
+computed changes. The tick's dict carries ``subscribe`` for that.
 """
 from __future__ import annotations
+
+import threading
 
 import numpy as np
 
@@ -101,6 +112,12 @@ class LiveFacePredictor:
         self._last_block = -1
         self._ended = False
         self.latest = neutral_frame(self.channels, self.fps)
+        # arrive() runs on the source's thread, push() on the loop's
+        self._lock = threading.Lock()
+        self._outbox: list[dict] = []     # frames made by arrive() that no tick has output yet
+        self._listeners: list = []
+        self._attached = False
+        self._error: BaseException | None = None
 
     @property
     def latency_s(self) -> float:
@@ -108,13 +125,59 @@ class LiveFacePredictor:
         return self._stream.latency_s
 
     def push(self, block: dict, t: float) -> dict:
-        """Feed one audio block at loop time `t` (s); returns the newest face frame (module doc).
+        """Feed one audio block at loop time `t` (s); returns the newest face frame (module doc)
+        with every frame made since the last call, :meth:`arrive`'s included.
 
         A block already seen (same ``index``) adds nothing, so a source that repeats its last
-        output does not double the audio.
+        output does not double the audio. A block with ``attach`` attaches :meth:`arrive` to
+        its source (module doc, "At once"). An error in :meth:`arrive` is raised here.
         """
+        with self._lock:
+            if self._error is not None:
+                e, self._error = self._error, None
+                raise e
+            out = self._outbox + self._feed(block, t)
+            self._outbox = []
+            if out:
+                self.latest = {**out[-1], "frames": out}
+            face = {**self.latest, "frames": out, "subscribe": self.subscribe}
+            attach = None if block is None or self._attached else block.get("attach")
+            self._attached = self._attached or attach is not None
+        if attach is not None:
+            attach(self.arrive)
+        return face
+
+    def arrive(self, block: dict) -> None:
+        """Feed a block the moment its samples came (``block["arrived"]``, loop s), from any
+        thread; the frames it completes go to the subscribers at once and to the next
+        :meth:`push`'s output. Raises nothing: an error waits for the next :meth:`push`."""
+        with self._lock:
+            if self._error is not None:
+                return
+            try:
+                out = self._feed(block, float(block.get("arrived", 0.0)))
+            except Exception as e:  # noqa: BLE001 - raised in the loop, which names the node
+                self._error = e
+                return
+            if not out:
+                return
+            self._outbox += out
+            self.latest = face = {**out[-1], "frames": out}
+            listeners = list(self._listeners)
+        for fn in listeners:
+            fn(face)
+
+    def subscribe(self, fn) -> None:
+        """Call `fn(frame)` with the newest face frame (its ``frames`` the new ones) each time
+        :meth:`arrive` completes frames, on the thread that delivered the audio."""
+        with self._lock:
+            if fn not in self._listeners:
+                self._listeners.append(fn)
+
+    def _feed(self, block: dict, t: float) -> list[dict]:
+        """The frames one block completes (the caller holds the lock)."""
         if block is None or block.get("index", 0) <= self._last_block or self._ended:
-            return {**self.latest, "frames": []}
+            return []
         self._last_block = int(block.get("index", self._last_block + 1))
         sr = int(block.get("sr", self.sr))
         if sr != self.sr:
@@ -135,26 +198,25 @@ class LiveFacePredictor:
         if block.get("end"):
             out += self._frames(*self._stream.flush(), t)
             self._ended = True
-        if out:
-            self.latest = {**out[-1], "frames": out}
-            return self.latest
-        return {**self.latest, "frames": []}
+        return out
 
     def finish(self, t: float) -> dict:
         """End the performance at loop time `t`: flush the stream's look-ahead.
 
         The last frames (about the stream's latency) come from the audio heard so far, as at
         the end of a file, instead of being lost when a show stops by duration or Ctrl-C.
-        Returns the frame dict with those frames (``frames`` empty when already ended).
+        Returns the frame dict with those frames and those :meth:`arrive` made since the last
+        :meth:`push` (``frames`` empty when already ended); later arrivals add nothing.
         """
-        if self._ended:
+        with self._lock:
+            out, self._outbox = self._outbox, []
+            if not self._ended:
+                self._ended = True
+                out += self._frames(*self._stream.flush(), t)
+            if out:
+                self.latest = {**out[-1], "frames": out}
+                return self.latest
             return {**self.latest, "frames": []}
-        self._ended = True
-        out = self._frames(*self._stream.flush(), t)
-        if out:
-            self.latest = {**out[-1], "frames": out}
-            return self.latest
-        return {**self.latest, "frames": []}
 
     def _frames(self, first: int, values: np.ndarray, t: float) -> list[dict]:
         if not len(values):

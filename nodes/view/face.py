@@ -4,7 +4,9 @@ The pages draw the face next to the dancer (static/face.js): with a blendshape r
 front projection with the frame's weights applied (``v = n + sum_k w_k d_k``, the
 blendshape model of seed eq. 3.1) and the head rotated by yaw, pitch and roll; without one,
 bars of the ARKit weights. The rig goes to each page once (:func:`rig_message`); per frame
-only the weights (1/1000 steps), the head angles and timing are sent (:func:`face_message`).
+only the weights (1/1000 steps), the head angles and timing are sent (:func:`face_message`),
+by :class:`FaceOut`: at each loop frame, and at once from a predictor that computes its frames
+as the microphone's audio arrives (kagura.nodes.face.live, "At once").
 """
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import json
 
 import numpy as np
 
-__all__ = ["face_channels", "face_message", "rig_message"]
+__all__ = ["FaceOut", "face_channels", "face_message", "rig_message"]
 
 
 def face_channels(face: dict) -> list[str]:
@@ -50,6 +52,51 @@ def face_message(face: dict, channels: list[str], *, mic: bool | None = None, pa
     return {"i": face.get("index"), "t": None if face.get("t") is None else round(float(face["t"]), 4),
             "w": ws, "head": hd, "mic": mic, "cap": None if page_ms is None else round(page_ms, 2),
             "lat": None if lat is None else round(float(lat), 4)}
+
+
+class FaceOut:
+    """The live face to the pages of one view server (the ``view.dance`` node's face).
+
+    :meth:`tick` takes the loop frame's face: it sends the channels and rig when they change
+    and returns the frame's message; a face that offers ``subscribe`` (the live predictor's)
+    is subscribed to, so each frame it makes between two loop frames goes out at once
+    (:meth:`publish`, on the thread that delivered the audio). The server keeps the newest:
+    a tick's face never undoes a newer one.
+
+    Parameters
+    ----------
+    server : ViewServer
+    """
+
+    def __init__(self, server):
+        self.server = server
+        self.channels: list[str] = []
+        self._key = None
+        self._subscribed = None
+
+    def tick(self, face: dict, rig=None) -> dict:
+        """The message of the loop frame's `face` (:func:`face_message`); `rig`: its Rig or None."""
+        channels = face_channels(face)
+        if self._key != (channels, id(rig)):
+            self._key, self.channels = (channels, id(rig)), channels
+            self.server.set_face(channels, rig_message(rig, channels) if rig is not None else None)
+        sub = face.get("subscribe")
+        if sub is not None and sub != self._subscribed:
+            self._subscribed = sub
+            sub(self.publish)
+        return self.message(face)
+
+    def message(self, face: dict) -> dict:
+        """:func:`face_message` with the microphone's state: the neutral face while it is off,
+        and the page time of the frame's audio (``cap``) while it is on."""
+        mic = self.server.mic
+        on = None if mic is None else mic.on
+        page_ms = None if mic is None or face.get("t") is None else mic.page_ms(face["t"])
+        return face_message(face, self.channels, mic=on, page_ms=page_ms, neutral=on is False)
+
+    def publish(self, face: dict) -> None:
+        """Send `face` to the pages now (a subscriber of the live predictor)."""
+        self.server.publish_face(self.message(face))
 
 
 def rig_message(rig, channels: list[str], *, max_triangles: int = 6000) -> str:

@@ -18,6 +18,13 @@ never sees a gap: while no microphone is on (none yet, the track ended, the page
 no samples for ``stall_s``), silence fills the clock up to the loop's time, and a microphone
 that comes back continues from there.
 
+At once: a consumer (the live singing predictor) attached with :meth:`MicInput.attach` gets
+every sample as a block of its own the moment it is on the clock (a page's message on the
+server's thread, silence in the loop's :meth:`MicInput.take`), instead of waiting for the next
+loop frame: a face frame then leaves as soon as its audio is complete (docs/live_view.md,
+"Latency"). Each sample reaches the consumer once, in clock order: the loop's blocks after
+the attach carry the index of the last block the consumer had, which the consumer skips.
+
 Bounds (a page is a client like any other): a message is at most
 :data:`kagura.nodes.view.server.MAX_MESSAGE` bytes (the server's ``max_size``); one page is
 the microphone at a time (the last to say "on"); the bytes accepted per second are bounded
@@ -74,10 +81,15 @@ class MicInput:
         push them later on the clock. A page that stops says so at once.
     max_rate : float
         bytes accepted per second, as a multiple of real time at the announced rate.
+    at_once : bool
+        offer :meth:`attach` in the blocks (``"attach"``), so the consumer takes the samples as
+        they arrive; False: the blocks of :meth:`take` alone, at the loop's frames.
     """
 
-    def __init__(self, sr: int = 24000, *, max_buffer_s: float = 2.0, stall_s: float = 1.0, max_rate: float = 2.0):
+    def __init__(self, sr: int = 24000, *, max_buffer_s: float = 2.0, stall_s: float = 1.0, max_rate: float = 2.0,
+                 at_once: bool = True):
         self.sr, self.max_buffer_s, self.stall_s, self.max_rate = int(sr), float(max_buffer_s), float(stall_s), float(max_rate)
+        self.at_once = bool(at_once)
         self._lock = threading.Lock()
         self._owner = None          # the client id that is the microphone now
         self._in_sr = None
@@ -90,6 +102,9 @@ class MicInput:
         self._sent = 0              # samples handed to the loop (the stream's sample clock)
         self._marks: deque = deque(maxlen=2048)  # (first, end sample on the clock, page ms) per received block
         self._index = 0
+        self._consumer = None       # attach(): fed every sample as it reaches the clock
+        self._feed = threading.Lock()  # the consumer's blocks in clock order, across threads
+        self._loop_offset = 0.0     # perf_counter() - loop time, as of the last take
         self.counts = {"blocks": 0, "bytes": 0, "dropped_rate": 0, "dropped_buffer": 0, "bad": 0,
                        "silence_samples": 0, "starts": 0, "stops": 0}
 
@@ -115,6 +130,13 @@ class MicInput:
     # ------------------------------------------------------------------ the server's side
     def receive(self, client, msg) -> bool:
         """Take one WebSocket message from a page; returns whether that page is the microphone."""
+        with self._feed:
+            ours, block = self._receive(client, msg)
+            if block is not None:
+                self._consumer(block)
+        return ours
+
+    def _receive(self, client, msg):
         now = time.monotonic()
         with self._lock:
             if isinstance(msg, str):
@@ -127,38 +149,40 @@ class MicInput:
                     sr = d.get("sr")
                     if not isinstance(sr, (int, float)) or not RATES[0] <= sr <= RATES[1]:
                         self.counts["bad"] += 1
-                        return self._owner == client
+                        return self._owner == client, None
                     self._start(client, int(sr), now)
                 elif state == "off" and self._owner == client:
                     self._stop()
                 elif state is None:
                     self.counts["bad"] += 1
-                return self._owner == client
+                return self._owner == client, None
             if self._owner != client:
-                return False
+                return False, None
             if len(msg) < HEADER.size or (len(msg) - HEADER.size) % 2:
                 self.counts["bad"] += 1
-                return True
+                return True, None
             # token bucket: a page sending faster than max_rate x real time loses the excess
             self._tokens = min(self._tokens + (now - self._tokens_t) * self.max_rate * 2 * self._in_sr,
                                self.max_rate * 2 * self._in_sr)
             self._tokens_t = now
             if len(msg) > self._tokens:
                 self.counts["dropped_rate"] += 1
-                return True
+                return True, None
             self._tokens -= len(msg)
             _, page_ms = HEADER.unpack_from(msg)
-            y = np.frombuffer(msg, dtype="<i2", offset=HEADER.size).astype(np.float32) / np.float32(32768.0)
+            y = np.frombuffer(msg, dtype="<i2", offset=HEADER.size).astype(np.float32)
+            y *= np.float32(1 / 32768)   # a power of two: the same values as a division, no second array
             if self._resampler is not None:
                 y = self._resampler.resample_chunk(y)
             self.counts["blocks"] += 1
             self.counts["bytes"] += len(msg)
             self._last_rx = now
-            if len(y):
-                start = self._sent + self._n_pending
-                self._append(y)
-                self._marks.append((start, start + len(y), float(page_ms)))
-            return True
+            if not len(y):
+                return True, None
+            start = self._sent + self._n_pending
+            self._append(y)
+            self._marks.append((start, start + len(y), float(page_ms)))
+            return True, self._block_for_consumer(y, start, time.perf_counter() - self._loop_offset)
 
     def _start(self, client, sr: int, now: float) -> None:
         self._owner, self._in_sr = client, sr
@@ -190,12 +214,46 @@ class MicInput:
         self._n_pending += len(y)
         limit = int(self.max_buffer_s * self.sr)
         while self._n_pending > limit and len(self._pending) > 1:
-            # lost, not delayed: the loop stalled; the later samples move up on the clock, so
-            # the page times marked on it no longer hold
             old = self._pending.popleft()
             self._n_pending -= len(old)
             self.counts["dropped_buffer"] += len(old)
-            self._marks.clear()
+            if self._consumer is None:
+                # lost, not delayed: the loop stalled; the later samples move up on the clock,
+                # so the page times marked on it no longer hold
+                self._marks.clear()
+            else:
+                # the consumer had them: they stay on the clock, only the loop's blocks (the
+                # take's WAV) lose them
+                self._sent += len(old)
+
+    def _block_for_consumer(self, y: np.ndarray, start: int, arrived: float) -> dict | None:
+        if self._consumer is None:
+            return None
+        block = {"samples": y, "sr": self.sr, "t0": start / self.sr, "index": self._index, "wrap_at": None,
+                 "end": False, "source": "microphone", "arrived": arrived}
+        self._index += 1
+        return block
+
+    def attach(self, consumer) -> None:
+        """Feed `consumer(block)` every sample as it reaches the clock (module doc, "At once").
+
+        Call it once the consumer has had the block of the last :meth:`take`: the samples that
+        arrived since go to it at once, then each page message's on the server's thread and the
+        silence :meth:`take` fills in on the loop's. A block dict is that of :meth:`take` plus
+        ``arrived``, the loop time (s) at which its samples came. `consumer` must not raise
+        (it runs on the server's thread) and must not keep the samples' array to write into.
+        None detaches.
+        """
+        with self._feed:
+            with self._lock:
+                self._consumer = consumer
+                y = None
+                if consumer is not None and self._n_pending:
+                    y = np.concatenate(self._pending) if len(self._pending) > 1 else self._pending[0]
+                block = None if y is None else self._block_for_consumer(
+                    y, self._sent, time.perf_counter() - self._loop_offset)
+            if block is not None:
+                consumer(block)
 
     # ------------------------------------------------------------------ the loop's side
     def take(self, now: float) -> dict:
@@ -207,21 +265,35 @@ class MicInput:
             the loop's time (s): while no microphone is on, silence fills the sample clock
             up to it.
         """
-        with self._lock:
-            if not self._live(time.monotonic()):
-                gap = int(round(now * self.sr)) - (self._sent + self._n_pending)
-                if gap > 0:
-                    self._append(np.zeros(gap, dtype=np.float32))
-                    self.counts["silence_samples"] += gap
-            y = np.concatenate(self._pending) if len(self._pending) > 1 else (
-                self._pending[0] if self._pending else np.zeros(0, dtype=np.float32))
-            self._pending.clear()
-            self._n_pending = 0
-            t0 = self._sent / self.sr
-            self._sent += len(y)
-            block = {"samples": y, "sr": self.sr, "t0": t0, "index": self._index, "wrap_at": None,
-                     "end": False, "source": "microphone"}
-            self._index += 1
+        with self._feed:
+            with self._lock:
+                self._loop_offset = time.perf_counter() - now
+                silence = None
+                if not self._live(time.monotonic()):
+                    start = self._sent + self._n_pending
+                    gap = int(round(now * self.sr)) - start
+                    if gap > 0:
+                        z = np.zeros(gap, dtype=np.float32)
+                        self._append(z)
+                        self.counts["silence_samples"] += gap
+                        silence = self._block_for_consumer(z, start, now)
+                y = np.concatenate(self._pending) if len(self._pending) > 1 else (
+                    self._pending[0] if self._pending else np.zeros(0, dtype=np.float32))
+                self._pending.clear()
+                self._n_pending = 0
+                t0 = self._sent / self.sr
+                self._sent += len(y)
+                if self._consumer is None:
+                    index = self._index
+                    self._index += 1
+                else:
+                    index = self._index - 1   # the consumer's last block: it has these samples
+                block = {"samples": y, "sr": self.sr, "t0": t0, "index": index, "wrap_at": None,
+                         "end": False, "source": "microphone"}
+                if self.at_once:
+                    block["attach"] = self.attach
+            if silence is not None:
+                self._consumer(silence)
             return block
 
     def page_ms(self, t: float) -> float | None:

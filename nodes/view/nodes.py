@@ -30,7 +30,7 @@ class DanceView:
                  character: Annotated[str | None, InputFile("skinned glTF (.glb) drawn on the 3D stage")] = None):
         self.host, self.port, self.open_browser, self.character = host, port, open_browser, character
         self.server = None
-        self._face_key = None
+        self.faces = None
 
     def tick(self, t: float, events: list, frame: dict, face: dict | None = None, rig: Rig | None = None) -> int:
         if self.server is None:
@@ -47,17 +47,11 @@ class DanceView:
                 webbrowser.open(url)
         msg = None
         if face is not None:
-            from .face import face_channels, face_message, rig_message
+            if self.faces is None:
+                from .face import FaceOut
 
-            channels = face_channels(face)
-            if self._face_key != (channels, id(rig)):
-                self._face_key = (channels, id(rig))
-                self._channels = channels
-                self.server.set_face(channels, rig_message(rig, channels) if rig is not None else None)
-            mic = self.server.mic
-            on = None if mic is None else mic.on
-            page_ms = None if mic is None or face.get("t") is None else mic.page_ms(face["t"])
-            msg = face_message(face, self._channels, mic=on, page_ms=page_ms, neutral=on is False)
+                self.faces = FaceOut(self.server)
+            msg = self.faces.tick(face, rig)
         self.server.publish(frame, face=msg)
         return self.server.clients
 
@@ -88,7 +82,9 @@ class Microphone:
     are dropped and counted (printed when the loop ends). Browsers allow the microphone on
     http://127.0.0.1 or localhost (a secure context), not on a LAN address without HTTPS.
     With `record`, the blocks the loop received are written as they come (float WAV, silence
-    included): the take, to re-render the show offline or to train on.
+    included): the take, to re-render the show offline or to train on. With `at_once` (the
+    default) face.live_predict takes the samples the moment they arrive and its face frames go
+    to the pages at once, not at the next loop frame (docs/live_view.md, "Latency").
     """
 
     def __init__(self, *, host: Annotated[str, Param("interface of the page's server (view.dance's)")] = "127.0.0.1",
@@ -96,11 +92,13 @@ class Microphone:
                  sr: Annotated[int, Param("sample rate of the blocks (Hz): the model's, 24 kHz by default", gt=0)] = 24000,
                  buffer_s: Annotated[float, Param("seconds of audio kept for the loop at most", gt=0)] = 2.0,
                  max_rate: Annotated[float, Param("bytes per second accepted, as a multiple of real time", gt=1)] = 2.0,
+                 at_once: Annotated[bool, Param("the predictor takes the audio as it arrives, not at the next "
+                                                "frame (face frames leave sooner)")] = True,
                  record: Annotated[str | None, OutputFile("WAV file the received audio is written to (optional)")] = None):
         from .mic import MicInput
         from .server import shared_server
 
-        self.mic = MicInput(sr, max_buffer_s=buffer_s, max_rate=max_rate)
+        self.mic = MicInput(sr, max_buffer_s=buffer_s, max_rate=max_rate, at_once=at_once)
         self.take_file = None
         if record:
             from pathlib import Path
@@ -135,6 +133,7 @@ class Microphone:
             os.replace(f"{self.record_path}.part", self.record_path)
             note(f"microphone take written to {self.record_path}")
         s = self.mic.stats()
+        self.mic.attach(None)
         self.server.mic = None
         release_server(self.server)
         note(f"microphone: {s['blocks']} blocks ({s['bytes'] / 1e6:.2f} MB), {s['starts']} start(s), "

@@ -24,7 +24,8 @@ makes no progress for ``write_timeout`` seconds aborts that browser's connection
 JSON-encoded once, by the first sender that needs them. The skeleton, the face's channel
 names and rig, and each deck's timeline go out only when they change; per frame only
 numbers are sent: positions as integer millimetres. One message per frame, a JSON object
-whose keys say what it carries (``skeleton``, ``timelines``, ``log``, ``face_rig``, ``frame``).
+whose keys say what it carries (``skeleton``, ``timelines``, ``log``, ``face_meta``, ``frame``,
+``face``: the newest face, sent when it changes, between frames too).
 
 :meth:`ViewServer.close` waits on no client: every transport is aborted (nothing is
 flushed to a peer that does not read), then the loop thread is joined.
@@ -164,9 +165,8 @@ def encode_frame(frame: dict, seq: int) -> str:
     json : str
         ``{"seq", "t", "fps", "x" (crossfader), "master": {"bpm", "beat"}, "mix": [3J ints, mm],
         "decks": {"A": {"pos": [3J ints] or null, clip, title, duration_s, bpm, beat, n_beats,
-        playing, synced, speed, weight}, "B": ...}, "best": {"A", "B"}, "actions", "errors",
-        "face": null or {"t", "w": [weights in the face channels' order, 1/1000], "head": [yaw,
-        pitch, roll deg], "mic": bool or null, "lat": audio-to-face latency s}}``.
+        playing, synced, speed, weight}, "B": ...}, "best": {"A", "B"}, "actions", "errors"}``.
+        The face is not in it: it travels in the message's own ``face`` key (:meth:`ViewServer.publish_face`).
     """
     decks = {}
     for name, d in frame["decks"].items():
@@ -183,8 +183,7 @@ def encode_frame(frame: dict, seq: int) -> str:
                    "x": _num(frame.get("crossfader")),
                    "master": {"bpm": _num(master.get("bpm"), 2), "beat": _num(master.get("beat"))},
                    "mix": _mm(frame["mix"]), "decks": decks, "best": frame.get("best_cue") or {},
-                   "actions": list(frame.get("actions") or []), "errors": [str(e) for e in frame.get("errors") or []],
-                   "face": frame.get("_face")})
+                   "actions": list(frame.get("actions") or []), "errors": [str(e) for e in frame.get("errors") or []]})
 
 
 class _Client:
@@ -291,6 +290,7 @@ class ViewServer:
         self._tl_memo = {}  # (deck, version) -> json
         self._memo = (0, "")
         self._face_meta = (0, None, "null")  # version, (channels, rig id), json
+        self._face = (0, None, None)         # version, frame index, json of the newest face
         self._character = None            # (path, glb bytes, {"url", "name", "profile"})
         # (seq, json) of recent frames that carried actions or errors: a browser that skips
         # such a frame still gets its log, so no rejected action goes unflashed
@@ -497,7 +497,7 @@ class ViewServer:
             The live mixer's frame (keys in :data:`FRAME_KEYS`; see docs/live_view.md).
         face : dict or None
             The face as :func:`kagura.nodes.view.face.face_message` encodes it (weights in the
-            order of :meth:`set_face` channels), or None for no face.
+            order of :meth:`set_face` channels), or None for no face: :meth:`publish_face`.
 
         Returns
         -------
@@ -511,7 +511,8 @@ class ViewServer:
         """
         check_frame(frame)
         snap = _snapshot(frame)
-        snap["_face"] = face
+        if face is not None:
+            self.publish_face(face)
         with self._lock:
             joints, parents = frame["joints"], frame["parents"]
             v, j0, p0, _ = self._skel
@@ -535,6 +536,23 @@ class ViewServer:
         if self._clients:
             self._wake()
         return seq
+
+    def publish_face(self, face: dict) -> bool:
+        """Hand the newest face (:func:`kagura.nodes.view.face.face_message`) to every browser at
+        once, frame or no frame: a predictor that runs as the microphone's audio arrives
+        publishes from the server's thread. A face older (lower ``i``) than the one published
+        is ignored, so a tick's face never undoes a newer one; the same face again sends
+        nothing. Returns whether it was taken."""
+        js = _dumps(face)
+        i = face.get("i")
+        with self._lock:
+            v, i0, js0 = self._face
+            if js == js0 or (i is not None and i0 is not None and i < i0):
+                return False
+            self._face = (v + 1, i, js)
+        if self._clients:
+            self._wake()
+        return True
 
     def _skel_json(self, joints, parents) -> str:
         # the roles (skeleton profiles) let the page pose a skinned character by bone directions
@@ -668,16 +686,16 @@ class ViewServer:
                 cc["dropped"] += client.dropped
 
     async def _send_frames(self, client: _Client, hello: str) -> None:
-        ws, last, skel_v, face_v, tl_v = client.ws, None, 0, 0, {}
+        ws, last, skel_v, face_v, tl_v, fv = client.ws, None, 0, 0, {}, 0
         try:
             await asyncio.wait_for(ws.send(hello), self.write_timeout)
             while not self._stop:
-                if self._seq == (last or 0) and self._face_meta[0] == face_v:
+                if self._seq == (last or 0) and self._face_meta[0] == face_v and self._face[0] == fv:
                     await self._wake_ev.wait()
                     continue
                 with self._lock:
                     seq, frame = self._seq, self._frame
-                    skel, tls, face = self._skel, dict(self._tl), self._face_meta
+                    skel, tls, face, newest = self._skel, dict(self._tl), self._face_meta, self._face
                     logs = [js for s, js in self._log if last is not None and last < s < seq] \
                         if last is not None and seq - last > 1 and self._log else []
                 parts = []
@@ -703,6 +721,9 @@ class ViewServer:
                         client.dropped += seq - last - 1
                     client.sent += 1
                     last = seq
+                if newest[0] != fv:
+                    parts.append(f'"face":{newest[2]}')
+                    fv = newest[0]
                 if parts:
                     # waits while the connection's write buffer is full: that is when this
                     # browser skips frames; no progress for write_timeout drops the browser

@@ -132,3 +132,51 @@ outputs:
     assert res.ok, {k: r.status for k, r in res.records.items()}
     cfg = res.outputs_of("train")["model"].config
     assert cfg["features"]["delta_look_ahead"] == 0 and cfg["base"]["kind"] == "ridge"
+
+
+def test_audio_pushed_as_it_arrives_gives_each_frame_at_once_and_the_offline_prediction(causal_model, aiko_takes):
+    """LiveFacePredictor.arrive (the page microphone's path): a frame leaves with the block that
+    completes its window, to the subscribers at once; the loop's push outputs every frame once,
+    in order; the frames are the offline prediction. An error there is raised at the next push."""
+    from kagura.nodes.face.live import FaceRecording, LiveFacePredictor
+
+    tk = aiko_takes["song_b"]
+    y = tk.audio[:int(4 * tk.sr)].astype(np.float32)
+    ch, off = predict_singing(causal_model, y, tk.sr, tk.song, threads=1)
+    attached = []
+    p, rec = LiveFacePredictor(causal_model, tk.song), FaceRecording()
+    first = {"samples": y[:1000], "sr": SR, "t0": 0.0, "index": 0, "source": "mic", "attach": attached.append}
+    f0 = p.push(first, 0.05)
+    assert attached == [p.arrive] and f0["subscribe"] == p.subscribe
+    rec.add(f0)
+    heard = []
+    p.subscribe(lambda f: heard.append((f["frames"], n_heard)))
+    n_heard, k, tick = 1000, 1, 1
+    while n_heard < len(y):
+        b = y[n_heard:n_heard + 128]
+        n_heard += len(b)
+        p.arrive({"samples": b, "sr": SR, "t0": (n_heard - len(b)) / SR, "index": k, "arrived": n_heard / SR})
+        k += 1
+        if n_heard >= tick * 400 + 1000:     # the loop's frames, every 400 samples
+            # the loop's block: the samples the predictor had already (the source's last index)
+            seen = {"samples": y[:0], "sr": SR, "index": k - 1}
+            f = p.push(seen, n_heard / SR)
+            assert p.push(seen, n_heard / SR)["frames"] == []       # each frame once
+            rec.add(f)
+            tick += 1
+    rec.add(p.finish(len(y) / SR))
+    np.testing.assert_allclose(rec.values(), off, atol=2e-4)
+    # each frame went to the subscriber with the very block that completed its window
+    out = [(f["index"], n) for frames, n in heard for f in frames]
+    assert len(out) > 100 and [i for i, _ in out] == list(range(out[0][0], out[0][0] + len(out)))
+    for i, n in out:
+        need = int(round(i * SR / tk.fps)) + 512        # the last sample frame i's window reads
+        assert need <= n < need + 128 + 1, (i, n)
+    # latency_s: when the block came minus the frame's time, the half window plus under one block
+    lat = np.array([f["latency_s"] for frames, _ in heard for f in frames])
+    assert lat.min() >= 512 / SR - 1e-9 and lat.max() <= (512 + 129) / SR
+    # a wrong block on the source's thread is not raised there but at the loop's next push
+    q = LiveFacePredictor(causal_model, tk.song)
+    q.arrive({"samples": np.zeros(441, np.float32), "sr": 44100, "index": 0, "source": "mic", "arrived": 0.0})
+    with pytest.raises(InputError, match="block 0 from mic is at 44100 Hz"):
+        q.push(None, 0.1)

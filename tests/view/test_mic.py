@@ -10,6 +10,7 @@ take of the seeded generator. Run as a script to print the measurements:
 """
 from __future__ import annotations
 
+import json
 import sys
 import textwrap
 import threading
@@ -93,6 +94,42 @@ def test_mic_input_blocks_bounds_and_silence():
     mic.detach(1)
     b = mic.take(5.0)
     assert not mic.on and b["t0"] + len(b["samples"]) / SR == pytest.approx(5.0)
+
+
+def test_an_attached_consumer_gets_every_sample_once_as_it_arrives():
+    """At once: after attach, each page message reaches the consumer on the receiving thread
+    (here: this one) before any take; silence filled in too; the loop's blocks carry the same
+    samples with the index the consumer had, and without attach nothing changes."""
+    mic = MicInput(SR, stall_s=0.25)
+    fed = []
+    b0 = mic.take(0.01)                                 # 240 samples of silence, no consumer yet
+    assert b0["index"] == 0 and b0["attach"] == mic.attach and len(b0["samples"]) == 240
+    mic.receive(1, '{"mic": "on", "sr": 24000}')
+    rng = np.random.default_rng(0)
+    y = [rng.uniform(-0.5, 0.5, 128) for _ in range(30)]
+    mic.receive(1, encode_block(0, 1000.0, y[0]))       # before the attach: waits for the consumer
+    assert fed == []
+    mic.attach(fed.append)
+    assert len(fed) == 1 and fed[0]["t0"] == pytest.approx(240 / SR) and fed[0]["index"] == 1
+    for k in range(1, 30):
+        mic.receive(1, encode_block(k, 1000.0 + k * 128 / 24, y[k]))
+        assert len(fed) == k + 1 and fed[-1]["arrived"] is not None    # at once, not at the take
+    b1 = mic.take(0.2)
+    assert b1["index"] == fed[-1]["index"] == 30       # the consumer's last block: it skips this one
+    np.testing.assert_array_equal(b1["samples"], np.concatenate([f["samples"] for f in fed]))
+    np.testing.assert_allclose(b1["samples"], np.concatenate(y), atol=1 / 32767)
+    assert [f["t0"] for f in fed] == pytest.approx([(240 + 128 * k) / SR for k in range(30)])
+    assert mic.page_ms(fed[5]["t0"] + 127 / SR) == pytest.approx(1000.0 + 5 * 128 / 24)
+    # the microphone stops: the silence take fills in reaches the consumer, in clock order
+    mic.receive(1, '{"mic": "off"}')
+    b2 = mic.take(0.5)
+    assert fed[-1]["index"] == b2["index"] == 31 and not fed[-1]["samples"].any()
+    assert fed[-1]["t0"] == pytest.approx((240 + 30 * 128) / SR) and fed[-1]["arrived"] == 0.5
+    assert b2["t0"] + len(b2["samples"]) / SR == pytest.approx(0.5)
+    # detached, or a microphone made with at_once=False: the loop's blocks alone, one index each
+    mic.attach(None)
+    assert mic.take(0.6)["index"] == 32 and len(fed) == 31
+    assert "attach" not in MicInput(SR, at_once=False).take(0.1)
 
 
 def test_mic_input_resamples_a_page_at_its_own_rate():
@@ -181,9 +218,10 @@ def browser_factory(playwright):
     return lambda args: launch(playwright, args)
 
 
-def mic_graph(tmp: Path, port: int, model, song) -> Path:
+def mic_graph(tmp: Path, port: int, model, song, *, at_once: bool = True) -> Path:
     """The live graph: demo dance frames and the face on the page, the page's microphone into
-    the live singing predictor, the face recorded to a validated stage, the take to a WAV."""
+    the live singing predictor, the face recorded to a validated stage, the take to a WAV.
+    `at_once`: the microphone node's (False: the predictor waits for the loop's frames)."""
     from kagura.nodes.audio.song import write_midi
     from kagura.nodes.face.modelio import save_model
 
@@ -197,7 +235,7 @@ def mic_graph(tmp: Path, port: int, model, song) -> Path:
           score:  {{type: audio.read_midi, params: {{path: "{tmp / 'score.mid'}"}}}}
           rig:    {{type: face.demo_rig}}
           mix:    {{type: test_view.demo_frames}}
-          mic:    {{type: view.microphone, params: {{port: {port}, record: take.wav}}}}
+          mic:    {{type: view.microphone, params: {{port: {port}, record: take.wav, at_once: {str(at_once).lower()}}}}}
           face:   {{type: face.live_predict, inputs: {{model: model.model, block: mic.block, song: score.song}}}}
           view:   {{type: view.dance, inputs: {{frame: mix.frame, face: face.frame, rig: rig.rig}}, params: {{port: {port}}}}}
           record: {{type: face.record_live, inputs: {{frame: face.frame, rig: rig.rig, song: score.song}},
@@ -220,7 +258,7 @@ def wait_listening(port: int, timeout: float) -> None:
     raise AssertionError(f"the show's server did not listen on {port} within {timeout} s")
 
 
-def start_show(tmp: Path, port: int, model, song, cache_dir):
+def start_show(tmp: Path, port: int, model, song, cache_dir, *, at_once: bool = True, fps: float = 60.0):
     """Start :func:`mic_graph`'s show in real time on a thread, until ``livenodes.STOP`` is set.
     Returns (the thread, a dict that gets the live result as "r")."""
     from kagura.runner.cache import Cache
@@ -229,14 +267,62 @@ def start_show(tmp: Path, port: int, model, song, cache_dir):
 
     from . import livenodes  # registers test_view.demo_frames and test_view.until_stopped
 
-    graph_file = mic_graph(tmp, port, model, song)
+    graph_file = mic_graph(tmp, port, model, song, at_once=at_once)
     graph_file.write_text(graph_file.read_text() + "  until:  {type: test_view.until_stopped}\n")
     graph = load_graph(graph_file, {}, out_dir=tmp / "out")
     livenodes.STOP.clear()
     box = {}
-    show = threading.Thread(target=lambda: box.update(r=run_live(graph, Cache(cache_dir), realtime=True)))
+    show = threading.Thread(target=lambda: box.update(r=run_live(graph, Cache(cache_dir), fps=fps, realtime=True)))
     show.start()
     return show, box
+
+
+def python_page(port: int, y: np.ndarray, seconds: float, block: int = 128) -> dict:
+    """Send `y` (looped) in real time as the page does, once the show's loop runs (its first
+    frame came); collect each face frame's latency.
+
+    Returns {"lat": ms per face frame, "faces": (index, cap ms, arrival ms) per face frame,
+    "blocks": blocks sent}; the page's clock is ``time.perf_counter()`` in ms."""
+    from websockets.sync.client import connect
+
+    lat, faces, seen, done, running = [], [], set(), threading.Event(), threading.Event()
+    with connect(f"ws://127.0.0.1:{port}/ws", open_timeout=30) as ws:
+        def receive():
+            while not done.is_set():
+                try:
+                    m = json.loads(ws.recv(timeout=0.5))
+                except TimeoutError:
+                    continue
+                except Exception:  # noqa: BLE001 - the show ended
+                    return
+                if "frame" in m:
+                    running.set()
+                f = m.get("face")
+                now = time.perf_counter() * 1000
+                if f and f.get("cap") is not None and f["i"] not in seen:
+                    seen.add(f["i"])
+                    lat.append(now - f["cap"])
+                    faces.append((f["i"], f["cap"], now))
+
+        rx = threading.Thread(target=receive)
+        rx.start()
+        if not running.wait(120):
+            done.set()
+            raise AssertionError("the show sent no frame within 120 s")
+        ws.send(json.dumps({"mic": "on", "sr": SR}))
+        start, k = time.perf_counter(), 0
+        while time.perf_counter() - start < seconds:
+            # the block's last sample is "captured" at start + (k + 1) * block / SR
+            due = start + (k + 1) * block / SR
+            time.sleep(max(0.0, due - time.perf_counter()))
+            i0 = (k * block) % (len(y) - block)
+            ws.send(encode_block(k, due * 1000, y[i0:i0 + block]))
+            k += 1
+        ws.send(json.dumps({"mic": "off"}))
+        time.sleep(0.5)
+        done.set()
+        rx.join()
+    return {"lat": np.array(lat), "faces": faces, "blocks": k}
 
 
 def run_show(browser_factory, voice, model, tmp_path, cache_dir, *, sing_s: float, after_s: float, png=None):
@@ -380,6 +466,56 @@ def heard_runs(take: np.ndarray, sr: int, *, min_s: float = 2.0, gap_s: float = 
         else:
             runs.append([s0, e0])
     return [(int(a), int(b)) for a, b in runs if b - a >= min_s * sr]
+
+
+def test_the_face_leaves_as_its_audio_arrives_not_at_the_next_frame(voice, tmp_path, cache_dir):
+    """A page (a Python client) sings 3 s into a show whose loop ticks at only 4 fps, with the
+    causal model: with the predictor at once (view.microphone's default) every face frame (30 a
+    second) comes back about the model's half window plus a block after its audio, not at the
+    250-ms ticks, and the recorded stage is the offline prediction of the take; with
+    ``at_once: false`` the frames wait for the ticks, and the pages get each tick's newest alone."""
+    import soundfile as sf
+
+    from kagura.nodes.audio.song import read_midi
+    from kagura.nodes.face.capture import read_usd_weights
+    from kagura.nodes.face.singing import predict_singing
+    from tests.live.probe import free_port
+
+    from . import livenodes
+
+    from kagura.nodes.face.singing import StreamingSingingPredictor, train_singing
+    from kagura.nodes.face.synthetic import demo_takes
+
+    takes = {t.meta["song"]: t for t in demo_takes(singers=["aiko"], tempo_test=False)}
+    model = train_singing([takes["song_a"]], epochs=2, hidden=16, layers=2, threads=1, look_ahead_s=0)
+    _, y, song, _ = voice
+    window_ms = StreamingSingingPredictor(model, song).latency_s * 1000     # 21.3
+    got = {}
+    for at_once in (True, False):
+        tmp = tmp_path / str(at_once)
+        tmp.mkdir()
+        port = free_port()
+        show, box = start_show(tmp, port, model, song, cache_dir, at_once=at_once, fps=4.0)
+        try:
+            wait_listening(port, 120)
+            lat = python_page(port, y, 3.0)["lat"]
+        finally:
+            livenodes.STOP.set()
+            show.join()
+        assert box["r"].ok, box["r"].error
+        got[at_once] = lat
+        if at_once:
+            take, sr = sf.read(tmp / "out" / "take.wav", dtype="float32")
+            ch, off = predict_singing(model, take, sr, read_midi(tmp / "score.mid"), threads=1)
+            _, names, live, _ = read_usd_weights(tmp / "out" / "face.usda")
+            n = min(len(live), len(off))
+            assert n > 3 * 30
+            np.testing.assert_allclose(live[:n], off[:n, [ch.index(c) for c in names]], atol=ATOL)
+    # at once: 21.3 ms of window, under 5.3 ms of block, about a millisecond of work (27 ms
+    # measured at load 7); at the ticks a frame would wait up to 250 ms, and 7 of every 8 frames
+    # never reach the page (the tick sends its newest)
+    assert len(got[True]) > 75 and np.median(got[True]) < window_ms + 40, (len(got[True]), np.median(got[True]))
+    assert len(got[False]) <= 3.5 * 4 + 2, len(got[False])
 
 
 def test_the_page_microphone_animates_the_face_and_its_stop_leaves_the_show_on(browser_factory, voice, model,

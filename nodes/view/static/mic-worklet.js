@@ -1,25 +1,29 @@
-// kagura: the microphone's samples off the audio thread, in blocks of about 10 ms (mic.js sends them).
+// kagura: the microphone's samples off the audio thread, one message per render quantum (mic.js sends them).
 "use strict";
 class KaguraMic extends AudioWorkletProcessor {
   constructor() {
     super();
-    // a whole number of 128-sample render quanta, about 10 ms: the latency the block adds
-    this.size = Math.max(128, Math.round(sampleRate / 100 / 128) * 128);
-    this.buf = new Float32Array(this.size);
+    // one 128-sample render quantum (5.3 ms at 24 kHz), the least the audio thread hands over:
+    // what a block adds to the latency is the wait for its last sample
+    this.size = 128;
+    this.newMessage();
+  }
+  newMessage() {
+    // the whole WebSocket message, built here: 12 header bytes (mic.js stamps them), then int16
+    // PCM, so the page sends this very buffer (transferred, not copied)
+    this.buf = new ArrayBuffer(12 + 2 * this.size);
+    this.pcm = new Int16Array(this.buf, 12);
     this.n = 0;
   }
   process(inputs) {
     const ch = inputs[0] && inputs[0][0];
     if (ch) {
-      let i = 0;
-      while (i < ch.length) {
-        const k = Math.min(ch.length - i, this.size - this.n);
-        this.buf.set(ch.subarray(i, i + k), this.n);
-        this.n += k; i += k;
+      for (let i = 0; i < ch.length; i++) {
+        const v = ch[i] > 1 ? 1 : ch[i] < -1 ? -1 : ch[i];
+        this.pcm[this.n++] = Math.round(v * 32767);
         if (this.n === this.size) {
-          this.port.postMessage(this.buf, [this.buf.buffer]);
-          this.buf = new Float32Array(this.size);
-          this.n = 0;
+          this.port.postMessage(this.buf, [this.buf]);
+          this.newMessage();
         }
       }
     }

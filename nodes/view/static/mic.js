@@ -1,8 +1,9 @@
 // kagura: the singer's microphone at the performer's page (kagura.nodes.view.mic).
 // getUserMedia -> an AudioContext at the model's rate when the browser allows it (Chromium
 // resamples the device; otherwise the page's own rate is announced and the server resamples)
-// -> an AudioWorklet that posts ~10 ms blocks -> int16 PCM with a 12-byte header (block number
-// uint32, page time of the block's last sample float64 ms) up the page's WebSocket. The
+// -> an AudioWorklet that posts each 128-sample render quantum (5.3 ms at 24 kHz) as int16 PCM
+// behind a 12-byte header this script stamps (block number uint32, page time of the block's
+// last sample float64 ms), sent up the page's WebSocket as it comes. The
 // track ending, the MIC button or the page closing stops it: the server then fills silence
 // and the pages show the neutral face.
 "use strict";
@@ -38,17 +39,11 @@
     else if (auto && M.wanted && M.stats.state === "idle") start();
   });
 
-  function onBlock(f32) {
+  function onBlock(buf) {
     if (M.stats.state !== "on") return;
-    const now = performance.now(), n = f32.length;
-    const buf = new ArrayBuffer(12 + 2 * n), dv = new DataView(buf);
+    const now = performance.now(), n = (buf.byteLength - 12) / 2, dv = new DataView(buf, 0, 12);
     dv.setUint32(0, M.seq++ >>> 0, true);
     dv.setFloat64(4, now, true);
-    const pcm = new Int16Array(buf, 12);
-    for (let i = 0; i < n; i++) {
-      const v = Math.max(-1, Math.min(1, f32[i]));
-      pcm[i] = Math.round(v * 32767);
-    }
     const ws = V.socket();
     if (!ws || ws.readyState !== 1 || ws.bufferedAmount > MAX_BUFFERED) { M.stats.dropped++; return; }
     ws.send(buf);

@@ -284,7 +284,7 @@
 
   // ------------------------------------------------------------------ stream
   // One WebSocket (/ws): each message is a JSON object whose keys say what it carries, in
-  // this order: skeleton, face_meta, timelines, log, frame. It reconnects by itself (the
+  // this order: skeleton, face_meta, timelines, log, frame, face. It reconnects by itself (the
   // loop restarting, a network blip). The microphone (mic.js) sends up the same socket.
   function onMessage(e) {
     if (typeof e.data !== "string") return;
@@ -303,8 +303,9 @@
       s.lastSeq = f.seq; s.received++;
       S.frame = f; S.dirty = true;
       if (f.actions.length || f.errors.length) takeLog(f.actions, f.errors);
-      if (f.face && window.kaguraFace) window.kaguraFace.onFace(f.face);
     }
+    // the face in its own key: a predictor that runs as the microphone's audio arrives sends it between frames
+    if (m.face && window.kaguraFace) window.kaguraFace.onFace(m.face);
   }
 
   function connect() {
