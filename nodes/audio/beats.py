@@ -251,6 +251,14 @@ def trim_beats(frames: np.ndarray, env: np.ndarray, period: float) -> np.ndarray
     return frames[strong[0]:strong[-1] + 1] if len(strong) else frames[:0]
 
 
+def _local_max(x: np.ndarray, idx: np.ndarray, reach: int):
+    """Largest ``x`` within ``reach`` frames of each of ``idx``: (values, frames), each [shape=(len(idx),)]."""
+    idx = np.clip(np.asarray(idx, dtype=int), 0, len(x) - 1)
+    win = np.clip(idx[:, None] + np.arange(-reach, reach + 1)[None, :], 0, len(x) - 1)
+    at = win[np.arange(len(idx)), np.argmax(x[win], axis=1)]
+    return x[at], at
+
+
 def bass_phase(bass: np.ndarray, frames: np.ndarray, alpha: float = 0.05, reach: int = 2) -> dict:
     """Whether the beat is half a period after the grid: the bass's verdict (module docstring).
 
@@ -269,22 +277,22 @@ def bass_phase(bass: np.ndarray, frames: np.ndarray, alpha: float = 0.05, reach:
     -------
     result : dict
         ``shift`` (bool), ``p_value``, ``bass_ratio`` (mean bass onset on the moved grid over
-        that on the grid), ``n`` (beat pairs compared).
+        that on the grid), ``n`` (beat pairs compared), ``moved`` [shape=(B',)]: the grid half
+        a period later (one more beat before the first where it fits).
     """
     from scipy.stats import wilcoxon
 
-    frames = np.asarray(frames)
+    frames = np.asarray(frames, dtype=int)
     if len(frames) < 6:
-        return {"shift": False, "p_value": 1.0, "bass_ratio": float("nan"), "n": max(len(frames) - 1, 0)}
-    mid = np.round((frames[:-1] + frames[1:]) / 2.0).astype(int)
-
-    def strength(idx):
-        return np.array([bass[max(i - reach, 0):i + reach + 1].max() for i in idx])
-
-    on, off = strength(frames[:-1]), strength(mid)
+        return {"shift": False, "p_value": 1.0, "bass_ratio": float("nan"), "n": max(len(frames) - 1, 0),
+                "moved": frames}
+    on, _ = _local_max(bass, frames[:-1], reach)
+    mid = np.concatenate([[frames[0] - (frames[1] - frames[0]) / 2.0], (frames[:-1] + frames[1:]) / 2.0])
+    moved = np.round(mid[mid >= 0]).astype(int)
+    off = _local_max(bass, moved, reach)[0][-len(on):]
     p = float(wilcoxon(off, on, alternative="greater").pvalue) if np.any(off != on) else 1.0
     ratio = float(off.mean() / on.mean()) if on.mean() > 0 else float("inf")
-    return {"shift": p < alpha, "p_value": p, "bass_ratio": ratio, "n": len(on)}
+    return {"shift": p < alpha, "p_value": p, "bass_ratio": ratio, "n": len(on), "moved": moved}
 
 
 def track_beats(y: np.ndarray, sr: int, bpm_range=(60.0, 200.0), tightness: float = 100.0) -> dict:
@@ -319,11 +327,12 @@ def track_beats(y: np.ndarray, sr: int, bpm_range=(60.0, 200.0), tightness: floa
     period = 60.0 * fps / tempo["bpm"]
     frames = trim_beats(viterbi_beats(act - act.mean(), period, tightness=tightness), env, period)
     phase = bass_phase(bass_onset_envelope(x, ANALYSIS_SR)[:len(env)], frames)
+    moved = phase.pop("moved")
+    if phase["shift"]:
+        # each moved beat on the onset it marks (the full band times onsets more sharply than
+        # the bass band's long window)
+        frames = _local_max(env, moved, 2)[1]
     beats = frames / fps
-    if phase["shift"] and len(beats) >= 2:
-        half = np.diff(beats) / 2.0
-        beats = np.concatenate([beats[:1] - half[0], beats[:-1] + half, beats[-1:] + half[-1]])
-        beats = beats[(beats >= 0.0) & (beats <= (len(env) - 1) / fps)]
     if len(beats) < 4:
         raise InputError(f"beat tracking found {len(beats)} beats; at least 4 are needed")
     k = np.arange(len(beats))
