@@ -55,11 +55,11 @@ def read_notes(beats: SongInfo | None = None, *,
     return read_notes_csv(path, layout=layout, beats=beats, beats_per_bar=beats_per_bar)
 
 
-@node("audio.song_from_audio", version=1, output="song")
+@node("audio.song_from_audio", version=2, output="song")
 def song_from_audio(audio: Audio, voice: Audio | None = None, *,
                     beats_per_bar: Annotated[int, Param("meter to assume for the downbeats", ge=1)] = 4,
                     ) -> SongInfo:
-    """Estimate song information from audio when there is no score (librosa beat tracking, YIN melody).
+    """Estimate song information from audio when there is no score (kagura.nodes.audio.beats, YIN melody).
 
     `audio` is the song (a mix or the accompaniment) for the beat grid; `voice`, when given,
     is the sung voice for the melody (default: `audio` itself).

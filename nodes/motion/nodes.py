@@ -125,10 +125,10 @@ def demo_music(*, bpm: Annotated[float, Param("tempo", gt=0)] = 120.0,
     return Audio(samples=y, sr=sr, name="set_music", meta=meta)
 
 
-@node("motion.beat_track", version=1, output="songs")
+@node("motion.beat_track", version=2, output="songs")
 def beat_track(audio: list[Audio], *,
                beats_per_bar: Annotated[int, Param("meter for the downbeats", ge=1)] = 4) -> list[SongInfo]:
-    """Beat grid of each music track (librosa beat tracking, via audio.song_from_audio's estimator)."""
+    """Beat grid of each music track (kagura.nodes.audio.beats, via audio.song_from_audio's estimator)."""
     from .library import track_music
 
     return [track_music(a.samples, a.sr, name=a.name, beats_per_bar=beats_per_bar) for a in audio]
