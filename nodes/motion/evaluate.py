@@ -16,7 +16,7 @@ import numpy as np
 
 from kagura.runner.errors import InputError
 from . import analysis
-from .library import clip_index, e_trans_block
+from .library import best_transition, clip_index, e_trans_block
 from .mixer import MasterClock, Mixer
 from .skeleton import clip_positions, floor_contact_height, foot_joints, pose_positions
 
@@ -107,7 +107,7 @@ def foot_sliding(positions: np.ndarray, fps: float, feet, contact_height: float)
 
 def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 1.0, seed: int = 0,
                        w1: float = 0.5, w2: float = 0.5, feet=None, min_tail_beats: int = 4,
-                       foot_lock: bool = True, paced: bool = True) -> dict:
+                       foot_lock: bool = True, paced: bool = True, wait_beats: int = 0, methods=None) -> dict:
     """Render transitions with the mixer and measure pose jump and foot sliding.
 
     Parameters
@@ -129,6 +129,13 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
     paced : bool
         Paced fades (the mixer's default: the crossfader slows where the blend would outrun
         the decks, up to 4x the asked length); False: linear fades of the asked length.
+    wait_beats : int
+        The ranked methods may let deck A play on for up to this many beats before the cut
+        (:func:`library.best_transition`; the fade then starts from the beat they chose, as if
+        A had played there). Random cues cut at the trial's beat: waiting for no reason
+        changes nothing about a random target.
+    methods : sequence of str or None
+        Which of "e_trans", "e_pose", "random" to render (all when None).
 
     Returns
     -------
@@ -137,7 +144,8 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
         "foot_slide_std", "stance_jump_mean", "stance_jump_std", "fade_speed_ratio_max",
         "fade_speed_ratio_p99", "fade_stretch_mean", "fade_stretch_max"}} (see :func:`_render_transition`); ``source_foot_slide`` (the same measure on the untouched clips,
         the floor the transitions are compared with); ``n_trials``, ``fade_beats``,
-        ``contact_height``; ``trials`` (per trial numbers).
+        ``contact_height``; ``trials`` (per trial numbers); the ranked methods also give
+        ``wait_s_mean`` (how long deck A played on before the cut).
     """
     rng = np.random.default_rng(seed)
     C = len(library.clips)
@@ -152,8 +160,9 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
         a, b = rng.choice(C, 2, replace=False)
         i = int(rng.integers(1, max(nbeats[a] - min_tail_beats - int(np.ceil(fade_beats)) - 1, 2)))
         triples.append((int(a), int(b), i, int(rng.integers(0, 1 << 30))))
-    methods = {"e_trans": (w1, w2), "e_pose": (0.0, 1.0), "random": None}
-    keys = ("pose_jump", "foot_slide", "stance_jump", "fade_speed_ratio", "fade_stretch")
+    methods = {m: w for m, w in {"e_trans": (w1, w2), "e_pose": (0.0, 1.0), "random": None}.items()
+               if methods is None or m in methods}
+    keys = ("pose_jump", "foot_slide", "stance_jump", "fade_speed_ratio", "fade_stretch", "wait_s")
     out = {m: {k: [] for k in keys} for m in methods}
     trials = []
     for a, b, i, r in triples:
@@ -161,22 +170,24 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
         row = {"a": library.clips[a].name, "b": library.clips[b].name, "i": i}
         for m, w in methods.items():
             if w is None:
-                j = int(np.random.default_rng(r).integers(0, max(nb - min_tail_beats, 1)))
+                src, j = i, int(np.random.default_rng(r).integers(0, max(nb - min_tail_beats, 1)))
             else:
-                e = e_trans_block(table, a, b, w[0], w[1], rows=[i])[0]
-                e[max(nb - min_tail_beats, 1):] = np.inf
-                j = int(np.argmin(e))
-            got = _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fps, foot_lock, paced)
+                best = best_transition(table, a, i, b, wait_beats, w[0], w[1], min_tail_beats,
+                                       int(np.ceil(fade_beats)))
+                src, j = best["source_beat"], best["beat"]
+            got = _render_transition(library, table, a, src, b, j, fade_beats, feet, contact, fps, foot_lock, paced)
+            got["wait_s"] = float(library.beat_times[a][src] - library.beat_times[a][i])
             for k in keys:
                 out[m][k].append(got[k])
-            row[m] = {"j": j, **got}
+            row[m] = {"j": j, "source_beat": src, **got}
         trials.append(row)
     src = [foot_sliding(clip_positions(c), fps, feet, contact) for c in library.clips]
     return {"methods": {m: {**{f"{k}_{s}": float(f(v[k])) for k in keys[:3] for s, f in (("mean", np.mean), ("std", np.std))},
                             "fade_speed_ratio_max": float(np.max(v["fade_speed_ratio"])),
                             "fade_speed_ratio_p99": float(np.percentile(v["fade_speed_ratio"], 99)),
                             "fade_stretch_mean": float(np.mean(v["fade_stretch"])),
-                            "fade_stretch_max": float(np.max(v["fade_stretch"]))}
+                            "fade_stretch_max": float(np.max(v["fade_stretch"])),
+                            "wait_s_mean": float(np.mean(v["wait_s"]))}
                         for m, v in out.items()},
             "source_foot_slide": float(np.mean(src)), "n_trials": n_trials, "fade_beats": fade_beats,
             "contact_height": contact, "trials": trials}

@@ -29,7 +29,7 @@ from .skeleton import (check_clip, clip_positions, floor_contact_height, foot_jo
 STANCE_WEIGHT = 0.0
 
 __all__ = ["STANCE_WEIGHT", "song_music", "clip_music", "regular_bpm", "track_music", "build_library", "transition_table", "e_trans_block", "candidates",
-           "timeline", "clip_index"]
+           "best_transition", "timeline", "clip_index"]
 
 
 def song_music(song) -> dict | None:
@@ -427,6 +427,48 @@ def candidates(table, a: int, i: int, b: int, k: int = 5, w1: float = 0.5, w2: f
     bt = table.beat_times[rb]
     return [{"beat": int(j), "time": float(bt[j]), "e_trans": float(cj), "e_beat": float(e_b[j]),
              "e_pose": float(e_p[j])} for j, cj in zip(idx, c)]
+
+
+def best_transition(table, a: int, i: int, b: int, wait_beats: int = 0, w1: float = 0.5, w2: float = 0.5,
+                    min_tail_beats: int = 4, fade_beats: int = 1, w3: float = STANCE_WEIGHT) -> dict:
+    """The best transition from clip ``a`` into clip ``b`` when deck A may play on for up to
+    ``wait_beats`` beats from beat ``i`` first (a DJ waits for a better moment, to the bar).
+
+    Parameters
+    ----------
+    table : TransitionTable-like
+    a, i, b : int
+        Source clip, the beat it is at (or next reaches), target clip.
+    wait_beats : int
+        Source beats ``i .. i + wait_beats`` are considered (0: :func:`candidates`' best).
+    w1, w2, w3 : float
+        Eq. 5.1 weights and the stance term's (:func:`e_trans_block`).
+    min_tail_beats : int
+        Targets need this many beats of ``b`` after them.
+    fade_beats : int
+        Source beats need this many beats of ``a`` after them, and one more (the fade plays
+        deck A on).
+
+    Returns
+    -------
+    best : dict
+        ``{"source_beat": i', "wait_beats": i' - i, "beat": j, "e_trans"}``: the lowest E_trans
+        over the source beats in the wait and every allowed target (on ties the earliest).
+    """
+    na = int(table.offsets[a + 1] - table.offsets[a])
+    nb = int(table.offsets[b + 1] - table.offsets[b])
+    if not 0 <= i < na:
+        raise InputError(f"beat {i} is outside clip {table.clip_names[a]!r} (it has {na} beats)")
+    if wait_beats < 0:
+        raise InputError(f"wait_beats must be 0 or more, got {wait_beats}")
+    rows = np.arange(i, max(min(i + int(wait_beats), na - 1 - fade_beats - 1), i) + 1)
+    e = e_trans_block(table, a, b, w1, w2, rows=rows, w3=w3)
+    e[:, max(nb - min_tail_beats, 1):] = np.inf
+    if a == b:
+        # jumping to the beat one is on is no transition
+        e[rows[:, None] == np.arange(nb)[None, :]] = np.inf
+    u, j = np.unravel_index(int(np.argmin(e)), e.shape)
+    return {"source_beat": int(rows[u]), "wait_beats": int(rows[u] - i), "beat": int(j), "e_trans": float(e[u, j])}
 
 
 def timeline(table, a: int, b: int, w1: float = 0.5, w2: float = 0.5) -> np.ndarray:

@@ -162,14 +162,21 @@ REAL_LIBRARIES = {"cmu": ["cmu_005_02", "cmu_005_05", "cmu_005_09"],
                              "bandai/dataset-2_walk_normal_001"]}
 
 
-def ranking_bounds(lib, trials, min_tail_beats: int = 4) -> dict:
+#: how long deck A may play on for a better cut in the "wait" figures: one bar of four beats
+#: (cue points, 0.5 s each, on free-play clips), a DJ's unit, chosen before measuring
+WAIT_BAR_BEATS = 4
+
+
+def ranking_bounds(lib, trials, min_tail_beats: int = 4, wait_beats: int = 0, fade_beats: int = 1) -> dict:
     """How low the ranked pose jump can go on a library, from transition_quality's trials.
 
     The jump at a cut is the single-frame RMS joint distance after the mixer's floor alignment
     (Kovar's closed form on one frame), so the best target any ranking could pick is found
     without rendering: over B's allowed cues (``best_cue``), and over every frame up to the
-    last allowed cue (``best_frame``: targets between cues, which the mixer cannot CUE to today).
-    Returned over the random cues' mean jump, as the ranked one is."""
+    last allowed cue (``best_frame``: targets between cues, which the mixer cannot CUE to today),
+    from the trial's beat of A or any of the ``wait_beats`` after it (the source beats
+    :func:`library.best_transition` considers). Returned over the random cues' mean jump, as
+    the ranked one is."""
     fps = lib.meta["fps"]
     names = [c.name for c in lib.clips]
     pos = [clip_positions(c) for c in lib.clips]
@@ -178,11 +185,13 @@ def ranking_bounds(lib, trials, min_tail_beats: int = 4) -> dict:
         a, b, i = names.index(t["a"]), names.index(t["b"]), t["i"]
         beats_b = np.asarray(lib.beat_times[b])
         allowed = np.round(beats_b[:max(len(beats_b) - min_tail_beats, 1)] * fps).astype(int)
-        xa, ya, w = analysis.pose_windows(pos[a], np.round([lib.beat_times[a][i] * fps]).astype(int), 1, 1)
+        na = len(lib.beat_times[a])
+        src = np.asarray(lib.beat_times[a])[i:max(min(i + wait_beats, na - 1 - fade_beats - 1), i) + 1]
+        xa, ya, w = analysis.pose_windows(pos[a], np.round(src * fps).astype(int), 1, 1)
         every = np.arange(0, allowed[-1] + 1)
         xb, yb, _ = analysis.pose_windows(pos[b], every, 1, 1)
-        d = analysis.pose_distance(xa, ya, xb, yb, w, dtype=np.complex128)[0]
-        cue.append(d[np.minimum(allowed, len(d) - 1)].min())
+        d = analysis.pose_distance(xa, ya, xb, yb, w, dtype=np.complex128)
+        cue.append(d[:, np.minimum(allowed, d.shape[1] - 1)].min())
         frame.append(d.min())
         rnd.append(t["random"]["pose_jump"])
     return {"best_cue_over_random_pose_jump_ratio": round(float(np.mean(cue) / np.mean(rnd)), 3),
@@ -196,7 +205,10 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
     :func:`analysis.motion_periodicity` trusts them, else free play: cue points every 0.5 s), ``n_trials`` transitions rendered by the mixer (1-beat paced fades, foot lock on; again with linear fades, the baseline) from the
     same random (source clip, beat) for ranked (E_trans) and random cues: pose jump, stance-foot
     jump, foot slide in the fade against the source clips', and the fastest joint of each fade
-    frame over the faster deck's fastest joint then. The headline keys are the CMU library's."""
+    frame over the faster deck's fastest joint then. Again with deck A allowed to play on for up
+    to a bar (``WAIT_BAR_BEATS``) for a better cut, ranked by the default table and by a table
+    of the cut's frame alone (``..._cut_ranked_wait_bar_...``), beside the best any ranking could
+    reach in that bar (``..._best_cue_wait_bar_...``). The headline keys are the CMU library's."""
     from kagura.nodes.motion.bvh import read_bvh
     from kagura.nodes.motion.evaluate import transition_quality
     from kagura.runner.errors import InputError
@@ -220,7 +232,25 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
         m = q["methods"]
         # the baseline: the same transitions with linear fades of the asked length
         lin = transition_quality(lib, tab, n_trials=n_trials, seed=seed, paced=False)["methods"]
+        # deck A may play on for up to a bar for a better cut (random cues cut where they are):
+        # ranked by the seed's window, and by the cut's own frame (the jump the figure measures)
+        cut_tab = TransitionTable(**transition_table(lib, window_s=1.0 / lib.meta["fps"], samples=1))
+        wait = {name: transition_quality(lib, t, n_trials=n_trials, seed=seed, wait_beats=WAIT_BAR_BEATS,
+                                         methods=("e_trans",))["methods"]["e_trans"]
+                for name, t in (("", tab), ("cut_", cut_tab))}
         k = f"real_{lib_name}_"
+        bounds_bar = ranking_bounds(lib, q["trials"], wait_beats=WAIT_BAR_BEATS)
+        waited = {}
+        for name, w in wait.items():
+            kw = f"{k}{name}ranked_wait_bar_"
+            waited.update({kw + "over_random_pose_jump_ratio": round(w["pose_jump_mean"] / m["random"]["pose_jump_mean"], 3),
+                           kw + "pose_jump_cm": round(w["pose_jump_mean"], 2),
+                           kw + "stance_jump_cm": round(w["stance_jump_mean"], 2),
+                           kw + "fade_foot_slide_cm_s": round(w["foot_slide_mean"], 2),
+                           kw + "fade_max_speed_over_deck_ratio": round(w["fade_speed_ratio_max"], 3),
+                           kw + "mean_wait_s": round(w["wait_s_mean"], 3)})
+        waited.update({f"{k}best_cue_wait_bar_over_random_pose_jump_ratio": bounds_bar["best_cue_over_random_pose_jump_ratio"],
+                       f"{k}best_frame_wait_bar_over_random_pose_jump_ratio": bounds_bar["best_frame_over_random_pose_jump_ratio"]})
         out.update({
             k + "transitions": n_trials,
             k + "ranked_pose_jump_cm": round(m["e_trans"]["pose_jump_mean"], 2),
@@ -239,6 +269,7 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
             k + "linear_fade_foot_slide_cm_s": round(lin["e_trans"]["foot_slide_mean"], 2),
             k + "source_foot_slide_cm_s": round(q["source_foot_slide"], 2),
             **{k + key: v for key, v in ranking_bounds(lib, q["trials"]).items()},
+            **waited,
             k + "beat_source": ",".join(lib.meta["beat_source"]),
             k + "beat_confidence": lib.meta["beat_confidence"],
             k + "s": round(time.perf_counter() - t0, 1),
@@ -247,6 +278,9 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
         out["real_ranked_over_random_pose_jump_ratio"] = out["real_cmu_ranked_over_random_pose_jump_ratio"]
         out["real_fade_max_speed_over_deck_ratio"] = out["real_cmu_fade_max_speed_over_deck_ratio"]
         out["real_linear_fade_max_speed_over_deck_ratio"] = out["real_cmu_linear_fade_max_speed_over_deck_ratio"]
+        out["real_ranked_wait_bar_over_random_pose_jump_ratio"] = out["real_cmu_ranked_wait_bar_over_random_pose_jump_ratio"]
+        out["real_cut_ranked_wait_bar_over_random_pose_jump_ratio"] = \
+            out["real_cmu_cut_ranked_wait_bar_over_random_pose_jump_ratio"]
     return out
 
 
@@ -399,6 +433,10 @@ def main(argv=None):
     if "real_fade_max_speed_over_deck_ratio" in res:
         targets.append(("real fades: no joint above 1.5x the faster deck (issue 13)",
                         res["real_fade_max_speed_over_deck_ratio"] <= 1.5))
+        targets.append(("real ranked cues <= 0.5x random pose jump, cutting at once (issue 13)",
+                        res["real_ranked_over_random_pose_jump_ratio"] <= 0.5))
+        targets.append(("same, deck A playing on up to a bar, ranked by the cut's frame",
+                        res["real_cut_ranked_wait_bar_over_random_pose_jump_ratio"] <= 0.5))
     for label, ok in targets:
         print(f"  {'PASS' if ok else 'FAIL'}  {label}")
     if a.json:
