@@ -66,6 +66,9 @@ def dask_setup(worker):  # noqa: ARG001 - dask's preload hook signature
         pass  # not the main thread of the worker process: nothing to protect
     # a task the client cancelled is logged as a warning with a stack; the client reports it
     logging.getLogger("distributed.worker.state_machine").setLevel(logging.ERROR)
+    # the worker's task threads import node libraries lazily (see kagura.runner.nodes._preload)
+    from .nodes import preload_for_threads
+    preload_for_threads()
 
 
 @contextlib.contextmanager

@@ -33,6 +33,7 @@ from . import types as T
 from .cache import Cache
 from .errors import InputError
 from .io import regular_file
+from .nodes import preload_for_threads
 from .progress import Reporter, current_node, current_run_info
 from .spec import Graph, NodeInstance, Ref
 
@@ -448,6 +449,9 @@ def run_local(graph: Graph, cache: Cache, *, jobs: int = 1, force=(), reporter: 
     pending = [n for n in order if n in run_set]
     waiting_on = {n: {u for u in graph.nodes[n].upstream() if u in run_set} for n in pending}
     running = {}
+    if pending:
+        for problem in preload_for_threads():   # before the pool's threads import lazily
+            reporter.line(f"warning: {problem}")
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
         while pending or running:
             for n in list(pending):

@@ -598,14 +598,35 @@ def _load_builtin_and_plugins() -> list[str]:
             loaded.append(importlib.import_module(modname))
         except Exception as e:
             problems.append(f"KAGURA_PLUGINS module {modname}: {type(e).__name__}: {e}")
-    problems += _preload(loaded)
     _load_builtin_and_plugins.problems = problems
+    _load_builtin_and_plugins.modules = loaded
     return problems
 
 
+def preload_for_threads() -> list[str]:
+    """Import every module a node module names in its ``PRELOAD`` tuple, once, on the calling
+    thread; executors call it before they start the threads that run nodes. Returns problems
+    (also added to :func:`load_problems`).
+
+    Not at registry load: pxr alone costs about 0.4 s, which every command that runs nothing
+    (``kagura nodes``, ``validate``, ``inspect``, ``cache``) would pay.
+    """
+    global _PRELOADED
+    _load_builtin_and_plugins()
+    if _PRELOADED:
+        return []
+    _PRELOADED = True
+    problems = _preload(getattr(_load_builtin_and_plugins, "modules", []))
+    _load_builtin_and_plugins.problems = load_problems() + problems
+    return problems
+
+
+_PRELOADED = False
+
+
 def _preload(modules) -> list[str]:
-    """Import every module a node module names in its ``PRELOAD`` tuple, here, on the thread that
-    loads the registry (the main one, before any executor starts its threads).
+    """Import the ``PRELOAD`` modules of `modules` here, on the thread that calls it (the main
+    one, before any executor starts its threads).
 
     Some extension modules must not initialise while another thread imports an extension: USD's
     ``pxr`` deadlocks a concurrent first import of scipy in about half of the tries (both threads
