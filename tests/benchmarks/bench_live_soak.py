@@ -306,8 +306,9 @@ def soak(tmp: Path, seconds: float, rate: float, warmup_s: float, record: bool, 
 ROWS = [("RSS at start (MB, after the warm-up)", "rss_start_mb", ".1f"), ("RSS at end (MB)", "rss_end_mb", ".1f"),
         ("RSS growth (MB)", "rss_growth_mb", ".2f"), ("RSS slope (MB per minute)", "rss_slope_mb_per_min", ".3f"),
         ("RSS at end after malloc_trim(0) (MB)", "rss_end_after_malloc_trim_mb", ".1f"),
-        ("RSS peak in the loop (MB)", "rss_peak_mb_in_loop", ".1f"),
-        ("RSS peak, the stage written after (MB)", "rss_peak_mb", ".1f"),
+        ("RSS peak between the marks (MB)", "rss_peak_mb_in_loop", ".1f"),
+        ("RSS peak of the whole run (batch part, after part) (MB)", "rss_peak_mb", ".1f"),
+        ("  its time after the end mark (s)", "rss_peak_at_s_after_end_mark", ".1f"),
         ("recording held at the end (MB, estimate)", "recording_mb", ".1f"),
         ("RSS growth less the recording (MB)", "rss_growth_less_recording_mb", ".2f"),
         ("Python heap at start (MB, tracemalloc)", "heap_start_mb", ".2f"),
@@ -337,19 +338,27 @@ def main(argv=None) -> int:
                     help="trace the Python heap with tracemalloc, this many frames per trace (0: off; "
                          "tracing costs CPU: 1 frame took the process from 15 to 26 %% of a core)")
     ap.add_argument("--sites", type=int, default=0, help="with tracing: the N allocation sites that grew most")
+    ap.add_argument("--tick-buffer", type=int, default=None,
+                    help="values the loop's tick-time buffers keep before folding (runner.live.Durations; "
+                         "16384: as before the soak's fix, a baseline)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     sys.path[:0] = [str(REPO), str(BRIDGE.parent)]
+    from kagura.runner.live import Durations
+
+    if args.tick_buffer is not None:
+        Durations.__init__.__defaults__ = (int(args.tick_buffer),)
     from benchfig import end_figures, machine_text, print_rows, start_figures, write_json
 
     f = start_figures()
+    f["tick_buffer_values"] = Durations.__init__.__defaults__[0]
     with tempfile.TemporaryDirectory(prefix="kagura-bench-soak-") as d:
         f.update(soak(Path(d), args.soak_s, args.rate, args.warmup_s, not args.no_record, args.trace_frames,
                       args.sites))
     end_figures(f)
     print(f"live soak ({machine_text(f)}): dance_live{'' if f['record'] else ' without the recorder'} at 60 fps "
           f"for {f['soak_s']:g} s, {f['rate_per_s']:g} crossfader messages/s; measured from {f['warmup_s']:g} s "
-          f"after the first frame for {f['measured_s']:.0f} s"
+          f"after the first frame for {f['measured_s']:.0f} s; tick buffers fold at {f['tick_buffer_values']} values"
           f"{', traced by tracemalloc (its cost in the CPU figures)' if f['trace_frames'] else ''}\n")
     print_rows(f, [row for row in ROWS if not (isinstance(f.get(row[1]), float) and np.isnan(f[row[1]]))])
     print("  ticks (median / p99 ms): " + ", ".join(
