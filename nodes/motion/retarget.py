@@ -25,7 +25,7 @@ from kagura.nodes.core import quat
 from .skeleton import clip_positions, forward_kinematics
 
 __all__ = ["PROFILE_DIR", "BONES", "load_profile", "profiles", "spelled_for", "with_prefix", "detect_profile", "swing", "leg_length",
-           "lowest_foot_height", "retarget", "bone_direction_error"]
+           "lowest_foot_height", "resolve_profiles", "retarget", "bone_direction_error"]
 
 PROFILE_DIR = Path(__file__).with_name("profiles")
 
@@ -182,6 +182,40 @@ def _indices(prof: dict, joint_names, what: str) -> dict:
     return {r: names.index(n) for r, n in prof["joints"].items()}
 
 
+def resolve_profiles(clip, target, source_profile=None, target_profile=None) -> tuple[dict, dict]:
+    """The source and target skeleton profiles of a retargeting: each given one (a profile, or
+    a name or path spelled for the clip's joints, :func:`spelled_for`), else detected.
+
+    Parameters
+    ----------
+    clip, target : MotionClip-like
+        The source dance and a clip on the target skeleton.
+    source_profile, target_profile : dict, str, Path or None
+
+    Returns
+    -------
+    source, target : dict
+
+    Raises
+    ------
+    InputError
+        No profile fits one of the skeletons: names the clip, its first joints and the shipped
+        profiles.
+    """
+    profs = []
+    for prof, c, what in ((source_profile, clip, "source"), (target_profile, target, "target")):
+        if prof is None:
+            prof = detect_profile(c.joint_names)
+            if prof is None:
+                raise InputError(f"clip {c.name!r} ({what}): no skeleton profile fits its joints "
+                                 f"({', '.join(list(c.joint_names)[:6])} ...); profiles: {', '.join(profiles())}; "
+                                 f"give one (nodes/motion/profiles/*.yaml)")
+        elif isinstance(prof, (str, Path)):
+            prof = spelled_for(load_profile(prof), c.joint_names)
+        profs.append(prof)
+    return profs[0], profs[1]
+
+
 def retarget(clip, target, source_profile=None, target_profile=None, floor_height: float | None = None,
              scale: float | None = None):
     """Put ``clip``'s motion on ``target``'s skeleton by bone directions.
@@ -213,18 +247,7 @@ def retarget(clip, target, source_profile=None, target_profile=None, floor_heigh
         No profile fits one of the skeletons (naming it and the shipped profiles), or a given
         profile's joints are missing.
     """
-    profs = []
-    for prof, c, what in ((source_profile, clip, "source"), (target_profile, target, "target")):
-        if prof is None:
-            prof = detect_profile(c.joint_names)
-            if prof is None:
-                raise InputError(f"clip {c.name!r} ({what}): no skeleton profile fits its joints "
-                                 f"({', '.join(list(c.joint_names)[:6])} ...); profiles: {', '.join(profiles())}; "
-                                 f"give one (nodes/motion/profiles/*.yaml)")
-        elif isinstance(prof, (str, Path)):
-            prof = spelled_for(load_profile(prof), c.joint_names)
-        profs.append(prof)
-    sp, tp = profs
+    sp, tp = resolve_profiles(clip, target, source_profile, target_profile)
     si = _indices(sp, clip.joint_names, f"clip {clip.name!r}")
     ti = _indices(tp, target.joint_names, f"clip {target.name!r}")
     src = clip_positions(clip)                                   # (T, Js, 3)

@@ -419,15 +419,7 @@ def retarget_onto(clip, character, *, source_profile=None, target_profile=None, 
     from kagura.nodes.motion.skeleton import clip_positions
 
     rest = rest_clip(character)
-    profs = []
-    for prof, c, what in ((source_profile, clip, "source"), (target_profile, rest, "target")):
-        if isinstance(prof, (str, Path)):
-            prof = rt.load_profile(prof)
-        elif prof is None and (prof := rt.detect_profile(c.joint_names)) is None:
-            raise InputError(f"clip {c.name!r} ({what}): no skeleton profile fits its joints "
-                             f"({', '.join(list(c.joint_names)[:6])} ...); profiles: {', '.join(rt.profiles())}")
-        profs.append(prof)
-    sp, tp = profs
+    sp, tp = rt.resolve_profiles(clip, rest, source_profile, target_profile)
     names = list(character.joint_names)
     feet = [names.index(n) for n in tp["feet"] + tp["toes"]]
     if floor_height is None:
