@@ -172,7 +172,7 @@ def viterbi_beats(act: np.ndarray, period: float, band: float = 0.12, tightness:
 
     Maximises ``sum act[beats] - sum_k tightness (log(P_k / period))^2
     - change_weight (log(P_k / P_{k-1}))^2`` over beat sequences whose intervals ``P_k``
-    (integer frames) lie within ``band`` of ``period``: Ellis 2007's objective (eq. 2, with his
+    (integer frames) lie within ``band`` of ``period``: Ellis 2007's objective (with his
     tightness) on madmom's tempo-phase state space (Krebs et al. 2015), the period carried from
     beat to beat.
 
