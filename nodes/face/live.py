@@ -150,7 +150,8 @@ class LiveFacePredictor:
     def arrive(self, block: dict) -> None:
         """Feed a block the moment its samples came (``block["arrived"]``, loop s), from any
         thread; the frames it completes go to the subscribers at once and to the next
-        :meth:`push`'s output. Raises nothing: an error waits for the next :meth:`push`."""
+        :meth:`push`'s output. Raises nothing: an error (its own or a subscriber's) waits for
+        the next :meth:`push`."""
         with self._lock:
             if self._error is not None:
                 return
@@ -165,7 +166,11 @@ class LiveFacePredictor:
             self.latest = face = {**out[-1], "frames": out}
             listeners = list(self._listeners)
         for fn in listeners:
-            fn(face)
+            try:
+                fn(face)
+            except Exception as e:  # noqa: BLE001 - the source's thread must go on; the loop raises it
+                with self._lock:
+                    self._error = self._error or e
 
     def subscribe(self, fn) -> None:
         """Call `fn(frame)` with the newest face frame (its ``frames`` the new ones) each time

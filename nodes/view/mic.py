@@ -102,7 +102,7 @@ class MicInput:
         self._sent = 0              # samples handed to the loop (the stream's sample clock)
         self._marks: deque = deque(maxlen=2048)  # (first, end sample on the clock, page ms) per received block
         self._index = 0
-        self._consumer = None       # attach(): fed every sample as it reaches the clock
+        self._consumers: list = []  # attach(): fed every sample as it reaches the clock
         self._feed = threading.Lock()  # the consumer's blocks in clock order, across threads
         self._loop_offset = 0.0     # perf_counter() - loop time, as of the last take
         self.counts = {"blocks": 0, "bytes": 0, "dropped_rate": 0, "dropped_buffer": 0, "bad": 0,
@@ -133,7 +133,8 @@ class MicInput:
         with self._feed:
             ours, block = self._receive(client, msg)
             if block is not None:
-                self._consumer(block)
+                for fn in self._consumers:
+                    fn(block)
         return ours
 
     def _receive(self, client, msg):
@@ -217,7 +218,7 @@ class MicInput:
             old = self._pending.popleft()
             self._n_pending -= len(old)
             self.counts["dropped_buffer"] += len(old)
-            if self._consumer is None:
+            if not self._consumers:
                 # lost, not delayed: the loop stalled; the later samples move up on the clock,
                 # so the page times marked on it no longer hold
                 self._marks.clear()
@@ -227,7 +228,7 @@ class MicInput:
                 self._sent += len(old)
 
     def _block_for_consumer(self, y: np.ndarray, start: int, arrived: float) -> dict | None:
-        if self._consumer is None:
+        if not self._consumers:
             return None
         block = {"samples": y, "sr": self.sr, "t0": start / self.sr, "index": self._index, "wrap_at": None,
                  "end": False, "source": "microphone", "arrived": arrived}
@@ -241,17 +242,27 @@ class MicInput:
         arrived since go to it at once, then each page message's on the server's thread and the
         silence :meth:`take` fills in on the loop's. A block dict is that of :meth:`take` plus
         ``arrived``, the loop time (s) at which its samples came. `consumer` must not raise
-        (it runs on the server's thread) and must not keep the samples' array to write into.
-        None detaches.
+        (it runs on the server's thread) and must not write into the samples' array. Several
+        consumers may attach (each one once); None detaches them all.
         """
         with self._feed:
             with self._lock:
-                self._consumer = consumer
+                if consumer is None:
+                    self._consumers = []
+                    return
+                if consumer in self._consumers:
+                    return
                 y = None
-                if consumer is not None and self._n_pending:
+                if self._n_pending:
                     y = np.concatenate(self._pending) if len(self._pending) > 1 else self._pending[0]
-                block = None if y is None else self._block_for_consumer(
-                    y, self._sent, time.perf_counter() - self._loop_offset)
+                # the index of a block only the newcomer gets: the others skip nothing they lack
+                block = None if y is None else {"samples": y, "sr": self.sr, "t0": self._sent / self.sr,
+                                                "index": self._index - 1 if self._consumers else self._index,
+                                                "wrap_at": None, "end": False, "source": "microphone",
+                                                "arrived": time.perf_counter() - self._loop_offset}
+                if block is not None and not self._consumers:
+                    self._index += 1
+                self._consumers.append(consumer)
             if block is not None:
                 consumer(block)
 
@@ -283,17 +294,18 @@ class MicInput:
                 self._n_pending = 0
                 t0 = self._sent / self.sr
                 self._sent += len(y)
-                if self._consumer is None:
+                if not self._consumers:
                     index = self._index
                     self._index += 1
                 else:
-                    index = self._index - 1   # the consumer's last block: it has these samples
+                    index = self._index - 1   # the consumers' last block: they have these samples
                 block = {"samples": y, "sr": self.sr, "t0": t0, "index": index, "wrap_at": None,
                          "end": False, "source": "microphone"}
                 if self.at_once:
                     block["attach"] = self.attach
             if silence is not None:
-                self._consumer(silence)
+                for fn in self._consumers:
+                    fn(silence)
             return block
 
     def page_ms(self, t: float) -> float | None:

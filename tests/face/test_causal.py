@@ -180,3 +180,9 @@ def test_audio_pushed_as_it_arrives_gives_each_frame_at_once_and_the_offline_pre
     q.arrive({"samples": np.zeros(441, np.float32), "sr": 44100, "index": 0, "source": "mic", "arrived": 0.0})
     with pytest.raises(InputError, match="block 0 from mic is at 44100 Hz"):
         q.push(None, 0.1)
+    # so is a subscriber's error
+    r = LiveFacePredictor(causal_model, tk.song)
+    r.subscribe(lambda f: 1 / 0)
+    r.arrive({"samples": y[:2000], "sr": SR, "index": 0, "arrived": 2000 / SR})
+    with pytest.raises(ZeroDivisionError):
+        r.push(None, 0.1)

@@ -120,15 +120,24 @@ def test_an_attached_consumer_gets_every_sample_once_as_it_arrives():
     np.testing.assert_allclose(b1["samples"], np.concatenate(y), atol=1 / 32767)
     assert [f["t0"] for f in fed] == pytest.approx([(240 + 128 * k) / SR for k in range(30)])
     assert mic.page_ms(fed[5]["t0"] + 127 / SR) == pytest.approx(1000.0 + 5 * 128 / 24)
+    # a second consumer that had b1 attaches after one more message: it gets that one (an index
+    # past b1's), and both get the next; the first is not fed twice
+    mic.receive(1, encode_block(30, 2000.0, y[0]))
+    fed2 = []
+    mic.attach(fed2.append)
+    mic.receive(1, encode_block(31, 2000.0 + 128 / 24, y[1]))
+    assert [f["index"] for f in fed2] == [31, 32] and [f["index"] for f in fed[-2:]] == [31, 32]
+    assert fed2[0]["t0"] == fed[-2]["t0"] and len(fed) == 32
+    np.testing.assert_array_equal(mic.take(0.3)["samples"], np.concatenate([f["samples"] for f in fed2]))
     # the microphone stops: the silence take fills in reaches the consumer, in clock order
     mic.receive(1, '{"mic": "off"}')
     b2 = mic.take(0.5)
-    assert fed[-1]["index"] == b2["index"] == 31 and not fed[-1]["samples"].any()
-    assert fed[-1]["t0"] == pytest.approx((240 + 30 * 128) / SR) and fed[-1]["arrived"] == 0.5
+    assert fed[-1]["index"] == fed2[-1]["index"] == b2["index"] == 33 and not fed[-1]["samples"].any()
+    assert fed[-1]["t0"] == pytest.approx((240 + 32 * 128) / SR) and fed[-1]["arrived"] == 0.5
     assert b2["t0"] + len(b2["samples"]) / SR == pytest.approx(0.5)
     # detached, or a microphone made with at_once=False: the loop's blocks alone, one index each
     mic.attach(None)
-    assert mic.take(0.6)["index"] == 32 and len(fed) == 31
+    assert mic.take(0.6)["index"] == 34 and len(fed) == 33
     assert "attach" not in MicInput(SR, at_once=False).take(0.1)
 
 
