@@ -275,6 +275,10 @@ class MicInput:
         now : float
             the loop's time (s): while no microphone is on, silence fills the sample clock
             up to it.
+
+        With consumers attached, the silence goes to them first and the block's ``index`` is
+        that of their last block (they have its samples); without, each call has its own index.
+        With ``at_once`` the block carries ``attach``.
         """
         with self._feed:
             with self._lock:
