@@ -49,7 +49,9 @@ ACTIONS = {
     "speed": "deck, value (playback rate, 1 = the dance's own tempo)",
     "sync": "deck, value (true/false; default true)",
     "scrub": "deck, value (frames, may be negative): the turntable",
-    "cue": "deck, target (beat index or 'best': the best E_trans target from the other deck)",
+    "cue": "deck, target (beat index or 'best': the best E_trans target from the other deck), "
+           "within (optional, beats, with 'best': the other deck may play on that many beats for a "
+           "better cut; the cue, and a crossfade asked meanwhile, wait for it)",
     "crossfader": "value in [0, 1] (0 = deck A, 1 = deck B), over (seconds, optional ramp), "
                   "paced (optional, default true: the ramp slows where the blend would outrun the decks)",
     "weights": "w1, w2 of E_trans (the pinch fader)",
@@ -60,7 +62,7 @@ ACTIONS = {
 ACTION_ARGS = {
     "load": (("deck", "clip"), ("target",)), "play": (("deck",), ()), "pause": (("deck",), ()),
     "toggle": (("deck",), ()), "speed": (("deck", "value"), ()), "sync": (("deck",), ("value",)),
-    "scrub": (("deck", "value"), ()), "cue": (("deck",), ("target", "value")),
+    "scrub": (("deck", "value"), ()), "cue": (("deck",), ("target", "value", "within")),
     "crossfader": (("value",), ("over", "paced")), "weights": (("w1", "w2"), ()), "master_bpm": (("value",), ()),
     "master_phase": (("beat",), ("at",)),
 }
@@ -468,6 +470,8 @@ class Mixer:
         self._pace = self._pace_prev = self._pace_next = None
         #: a paced fade's mix trails its blend (:meth:`_follow`): the fade is not over yet
         self._lagging = False
+        # a ``cue ... within`` waiting for the other deck's beat: {"deck", "from", "at", "beat", "fade"}
+        self._pending = None
         self.t = 0.0
         self.w1, self.w2 = 0.5, 0.5
         self.last_root = None
@@ -508,6 +512,38 @@ class Mixer:
         e = e_trans_block(self.table, c, c, self.w1, self.w2, rows=ends)[:, :k]
         i, j = np.unravel_index(int(np.argmin(e)), e.shape)
         return int(ends[i]), int(j)
+
+    def _wait_for_cut(self, deck: str, within: int) -> None:
+        """CUE ``best`` that lets the other deck play on up to ``within`` beats for a better cut
+        (:func:`library.best_transition`): the deck is cued when the other one reaches the
+        chosen beat, and a timed crossfade asked meanwhile starts then."""
+        from .library import best_transition
+
+        other = "B" if deck == "A" else "A"
+        a, me = self.decks[other], self.deck(deck)
+        if self.table is None or a.clip_index is None or me.clip_index is None:
+            raise InputError("cue 'best' needs a transition table and library clips on both decks")
+        best = best_transition(self.table, a.clip_index, a.current_beat(), me.clip_index, within, self.w1, self.w2)
+        if best["wait_beats"] == 0:
+            me.cue(best["beat"])
+            return
+        self._pending = {"deck": deck, "from": other, "at": float(best["source_beat"]), "beat": best["beat"],
+                         "fade": None}
+
+    def _cut(self) -> None:
+        """The waiting cue's moment (the other deck reached its beat): cue, place the deck on the
+        mix as a CUE does, then start the crossfade that waited for it."""
+        p, self._pending = self._pending, None
+        self.decks[p["deck"]].cue(p["beat"])
+        self._pace = None   # (the last frame's paced step is spent)
+        self.pose()
+        if p["fade"] is not None:
+            self.apply(p["fade"])
+
+    @property
+    def waiting(self) -> bool:
+        """A ``cue ... within`` waits for its cut."""
+        return self._pending is not None
 
     def weight(self, name: str) -> float:
         """Crossfader weight of a deck (0 when it has no clip)."""
@@ -557,12 +593,24 @@ class Mixer:
             beat = action.get("target", val)
             if beat is None:
                 raise InputError("a cue action needs a target (a beat index or 'best')")
-            self.deck(deck).cue(self.best_cue(deck) if beat == "best" else int(beat))
+            within = int(action.get("within", 0))
+            if within and beat != "best":
+                raise InputError(f"a cue 'within' {within} beats needs target 'best', got {beat!r}")
+            self._pending = None
+            if within:
+                self._wait_for_cut(deck, within)
+            else:
+                self.deck(deck).cue(self.best_cue(deck) if beat == "best" else int(beat))
         elif act == "crossfader":
             x = float(val)
             if not 0.0 <= x <= 1.0:
                 raise InputError(f"crossfader must be in [0, 1], got {x}")
             over = float(action.get("over", 0.0))
+            if self._pending is not None and over > 0:
+                # a timed fade asked while a cue waits for its cut starts at the cut
+                self._pending["fade"] = dict(action)
+                self.log.append({"t": self.t, **action})
+                return
             paced = bool(action.get("paced", self.fade == "paced")) and over > 0
             self._ramp = (self.t, self.crossfader, self.t + over, x, paced) if over > 0 else None
             self._pace_prev = self._pace_state() if paced else None
@@ -592,6 +640,9 @@ class Mixer:
         rotations : np.ndarray [shape=(J, 4)]
             Local rotations, root rotation first.
         """
+        if self._pending is not None and \
+                self.decks[self._pending["from"]].beat() >= self._pending["at"] - 1e-9:
+            self._cut()
         # decks advance from the step's start: SYNC compares the playhead with the master
         # beat at the same instant, then both move by dt
         fading = self._ramp is not None or 0.0 < self.crossfader < 1.0

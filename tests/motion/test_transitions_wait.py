@@ -46,3 +46,37 @@ def test_transition_quality_waits_only_for_ranked_cues(demo_lib, demo_table):
         a = names.index(t["a"])
         assert t["e_pose"]["wait_s"] == pytest.approx(bt[a][src] - bt[a][t["i"]])
     assert q["methods"]["e_pose"]["pose_jump_mean"] < q["methods"]["random"]["pose_jump_mean"]
+
+
+def test_a_cue_within_a_bar_waits_for_its_cut_and_brings_the_fade_with_it(demo_lib, demo_table):
+    from kagura.nodes.motion.mixer import MasterClock, Mixer, check_action
+
+    check_action({"do": "cue", "deck": "B", "target": "best", "within": 4})
+    m = Mixer(demo_lib.clips[0], MasterClock(demo_lib.bpm[0]), demo_lib, demo_table)
+    for act in ({"do": "load", "deck": "A", "clip": 0, "target": 2}, {"do": "load", "deck": "B", "clip": 3},
+                {"do": "play", "deck": "A"}, {"do": "play", "deck": "B"}):
+        m.apply(act)
+    m.pose()
+    a, b = m.deck("A"), m.deck("B")
+    # the best cut within 4 beats of A's next beat, found here by the library's query; the
+    # demo has one that is not the next beat (else this test would check nothing)
+    want = [best_transition(demo_table, 0, i, 3, 4) for i in range(a.current_beat(), 12)]
+    want = next(w for w in want if w["wait_beats"] > 0)
+    while a.current_beat() < want["source_beat"] - want["wait_beats"]:
+        m.tick(1 / 60)
+    m.apply({"do": "cue", "deck": "B", "target": "best", "within": 4})
+    m.apply({"do": "crossfader", "value": 1.0, "over": 0.5})
+    assert m.waiting and not m.fading and m._pending["beat"] == want["beat"]
+    epoch = b.epoch
+    while m.waiting:
+        m.tick(1 / 60)
+        assert m.crossfader == 0.0 or not m.waiting
+    # the cut came when A reached the chosen beat, B at its target, and the fade started then
+    assert want["source_beat"] <= a.beat() < want["source_beat"] + 0.1
+    assert b.epoch == epoch + 1 and m.fading
+    assert b.beat() < want["beat"] + 0.1
+    while m.fading:
+        m.tick(1 / 60)
+    assert m.crossfader == 1.0
+    with pytest.raises(InputError, match="needs target 'best'"):
+        m.apply({"do": "cue", "deck": "A", "target": 3, "within": 2})
