@@ -10,7 +10,9 @@ definition (``torch.nn.LSTM``, gate order i, f, g, o)::
     i, f, o = sigmoid(z_i, z_f, z_o);  g = tanh(z_g)
     c' = f * c + i * g;  h' = o * tanh(c')
 
-and the head is ``tanh(W h' + b)`` on the last layer's ``h'``. A test checks it against
+and the head is ``tanh(W h' + b)`` on the last layer's ``h'``, or ``W h' + b + S x + s``
+without tanh for a network with a linear skip path (``skip.weight``, ``skip.bias``: the
+frame's inputs ``x``). A test checks it against
 torch to 1e-6. Arithmetic is float32 like torch's.
 """
 from __future__ import annotations
@@ -28,7 +30,8 @@ class LSTMCell:
     state : dict of np.ndarray
         ``lstm.weight_ih_l{k}`` [shape=(4H, D_k)], ``lstm.weight_hh_l{k}`` [shape=(4H, H)],
         ``lstm.bias_ih_l{k}``, ``lstm.bias_hh_l{k}`` [shape=(4H,)], ``head.weight``
-        [shape=(K, H)], ``head.bias`` [shape=(K,)] (:func:`kagura.nodes.face.lstm.build_network`).
+        [shape=(K, H)], ``head.bias`` [shape=(K,)] (:func:`kagura.nodes.face.lstm.build_network`);
+        ``skip.weight`` [shape=(K, D)], ``skip.bias`` [shape=(K,)] when it has a skip path.
     layers : int
 
     Attributes
@@ -44,6 +47,7 @@ class LSTMCell:
                                                        axis=1).T) for k in range(layers)]
         self._b = [f32(f"lstm.bias_ih_l{k}") + f32(f"lstm.bias_hh_l{k}") for k in range(layers)]
         self._head_w, self._head_b = np.ascontiguousarray(f32("head.weight").T), f32("head.bias")
+        self._skip = (np.ascontiguousarray(f32("skip.weight").T), f32("skip.bias")) if "skip.weight" in state else None
         self.layers, self.hidden = int(layers), int(self._b[0].shape[0] // 4)
         H = self.hidden
         # sigmoid(z) = (tanh(z / 2) + 1) / 2: one tanh over all four gates
@@ -76,6 +80,8 @@ class LSTMCell:
             c += a[:H] * a[2 * H:3 * H]
             inp = self.h[k]
             np.multiply(a[3 * H:], np.tanh(c), out=inp)
+        if self._skip is not None:
+            return inp @ self._head_w + self._head_b + np.asarray(x, dtype=np.float32) @ self._skip[0] + self._skip[1]
         return np.tanh(inp @ self._head_w + self._head_b)
 
     def run(self, x: np.ndarray) -> np.ndarray:

@@ -35,7 +35,7 @@ import numpy as np
 from .arkit import HEAD_CHANNELS
 from .singing import predict_singing, stretch_take, train_singing
 
-__all__ = ["STATEFUL_ROW", "face_mse", "ABLATIONS", "evaluate_singers", "plot_curves", "mean_pose_mse", "nmf_floor_mse", "overall",
+__all__ = ["STATEFUL_ROW", "SEED_NETWORK", "face_mse", "ABLATIONS", "evaluate_singers", "plot_curves", "mean_pose_mse", "nmf_floor_mse", "overall",
            "fit_ridge", "predict_ridge", "ridge_mse", "CHANNEL_GROUPS", "group_mse", "split_take",
            "evaluate_real_voice"]
 
@@ -49,9 +49,12 @@ ABLATIONS = [
     ("Sing+Song, NMF", ("sing", "song"), 7),
     ("Sing, NMF", ("sing",), 7),
 ]
-#: the full model with kagura's default network (truncated BPTT over whole takes), beside the
-#: seed's windowed rows of Table 4.1 when those use the seed's recipe
+#: the full model with kagura's default network (truncated BPTT over whole takes, stacked inputs,
+#: the skip path, phrase inputs), beside the seed's windowed rows of Table 4.1 when those use
+#: the seed's recipe
 STATEFUL_ROW = "Sing+Song+Mouth, NMF, stateful network"
+#: train_singing settings of the seed's rows of Table 4.1 (the caller's ``lstm`` overrides them)
+SEED_NETWORK = {"mode": "windowed", "phrase_gap": None}
 
 
 def _scale(names):
@@ -210,9 +213,10 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
         augmentation factor ``s`` (training take at 1/s, 1 and s times its duration).
     epochs, threads, lstm :
         training settings (``lstm``: other :func:`train_singing` hyper-parameters). Table 4.1
-        is the seed's experiment, so its rows train the seed's windowed network unless
-        ``lstm["mode"]`` says otherwise; with the windowed rows, :data:`STATEFUL_ROW` is the
-        full model with kagura's default stateful network, trained the same way.
+        is the seed's experiment, so its rows train the seed's windowed network on the seed's
+        song dimensions (:data:`SEED_NETWORK`) unless ``lstm`` says otherwise; with the
+        windowed rows, :data:`STATEFUL_ROW` is the full model with kagura's default network
+        (``lstm`` without the seed's settings), trained the same way.
     seeds : sequence of int
         training seeds; Table 4.1 and the individuality check average over them (one seed's
         ranking of close rows is noise), the tempo test uses the first.
@@ -228,8 +232,9 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
         ``table`` (rows of Table 4.1 per singer and over all), ``individuality``, ``tempo``,
         ``curves`` (one singer's predictions for :func:`plot_curves`), ``singers``.
     """
-    lstm = dict(lstm or {})
-    lstm.setdefault("mode", "windowed")
+    user = dict(lstm or {})
+    # the seed's rows: its windowed network on its three song dimensions (no phrases)
+    lstm = {**SEED_NETWORK, **user}
     seeds = list(seeds)
     singers = sorted({t.singer for t in dataset.takes})
     done = [0]
@@ -278,7 +283,7 @@ def evaluate_singers(dataset, *, train_song: str, test_song: str, tempo_song: st
             errs = []
             for sd in seeds:
                 m = train_singing([train], inputs=inputs, nmf_k=k, epochs=epochs, threads=threads, seed=sd,
-                                  **{**lstm, "mode": "stateful"})
+                                  **{**user, "mouth_takes": lstm["mouth_takes"], "mode": "stateful"})
                 errs.append(score(m, test)[2])
                 tick()
             rows[STATEFUL_ROW][s] = _mean_errors(errs)

@@ -20,8 +20,9 @@ import threading
 
 import numpy as np
 
-__all__ = ["windows", "train_lstm", "predict_lstm", "build_network", "torch_settings",
-           "LSTMRunner", "CellRunner", "resolve_threads", "MODES", "training_runs"]
+__all__ = ["windows", "train_lstm", "predict_lstm", "build_network", "has_skip", "torch_settings",
+           "LSTMRunner", "CellRunner", "resolve_threads", "MODES", "training_runs", "reservoir_state",
+           "reservoir_features", "fit_readout"]
 
 #: how the network reads the past: ``"windowed"``, the seed's many-to-one pass over the last
 #: `look_back` frames from a zero state; ``"stateful"``, one pass over the whole take whose
@@ -108,8 +109,14 @@ def torch_settings(threads: int, deterministic: bool | None = True):
                 torch.use_deterministic_algorithms(old_det)
 
 
-def build_network(n_in: int, n_out: int, hidden: int = 64, layers: int = 3, dropout: float = 0.0):
-    """LSTM (batch first) -> linear -> tanh, as a torch module (`dropout` between LSTM layers)."""
+def build_network(n_in: int, n_out: int, hidden: int = 64, layers: int = 3, dropout: float = 0.0,
+                  skip: bool = False):
+    """LSTM (batch first) -> linear -> tanh, as a torch module (`dropout` between LSTM layers).
+
+    With `skip` the output is ``skip(x_t) + head(h_t)``, no tanh: a linear map of the frame's
+    inputs plus the LSTM's correction, trained together (:func:`train_lstm`'s ``skip_init``
+    starts it at a ridge fit with a zero correction). The windowed pass has no skip path.
+    """
     import torch
     from torch import nn
 
@@ -119,17 +126,27 @@ def build_network(n_in: int, n_out: int, hidden: int = 64, layers: int = 3, drop
             self.lstm = nn.LSTM(n_in, hidden, num_layers=layers, batch_first=True,
                                 dropout=dropout if layers > 1 else 0.0)
             self.head = nn.Linear(hidden, n_out)
+            self.skip = nn.Linear(n_in, n_out) if skip else None
 
         def forward(self, x):
+            if self.skip is not None:
+                raise ValueError("a network with a skip path runs stateful (sequence), not windowed")
             y, _ = self.lstm(x)
             return torch.tanh(self.head(y[:, -1]))
 
         def sequence(self, x, state=None):
             """Outputs at every step [shape=(B, T, n_out)] and the final (h, c)."""
             y, state = self.lstm(x, state)
+            if self.skip is not None:
+                return self.skip(x) + self.head(y), state
             return torch.tanh(self.head(y)), state
 
     return SingingLSTM()
+
+
+def has_skip(state: dict) -> bool:
+    """Whether a state dict is of a network with a linear skip path (:func:`build_network`)."""
+    return "skip.weight" in state
 
 
 def _to_numpy_state(net) -> dict:
@@ -163,7 +180,8 @@ def _stateful_pieces(runs, length: int, offset: int, burn_in: int):
 def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers: int = 3,
                batch: int = 200, epochs: int = 200, lr: float = 1e-3, weight_decay: float = 0.0,
                dropout: float = 0.0, seed: int = 0, threads="auto", held_out=None, patience: int = 20,
-               mode: str = "windowed", on_progress=None) -> tuple[dict, dict]:
+               mode: str = "windowed", skip_init=None, skip_lr: float = 0.1, monitor=None,
+               on_progress=None) -> tuple[dict, dict]:
     """Train the network on one or more takes.
 
     Parameters
@@ -199,6 +217,19 @@ def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers
         frames back, the seed's look-back, while each frame is computed once. The
         held-out loss is that of the whole takes run from their first frame, as
         :class:`LSTMRunner` predicts them.
+    skip_init : (np.ndarray [shape=(D + 1, K)]) or None
+        a linear fit ``[x 1] coef ~= y`` (e.g. ridge on the training frames): the network gets
+        a linear skip path (:func:`build_network`) started at it, with the LSTM's head at zero,
+        so training starts from the linear fit's predictions; with `held_out`, that start is
+        epoch 0 of the early stopping (``best_epoch`` 0: the linear fit alone was best).
+        Stateful mode only.
+    skip_lr : float
+        the skip path's learning rate as a fraction of `lr`: Adam moves every weight by about
+        its learning rate per step whatever its gradient, and the skip path's D x K weights
+        moving at the LSTM's rate undo the linear fit in a few steps (0 keeps it fixed).
+    monitor : callable(net) -> float, or None
+        evaluated (no gradients, eval mode) after each epoch, e.g. the loss on a test take, for
+        learning curves; recorded in ``history["monitor"]``, it does not steer training.
     on_progress : callable(done) or None
         called after each epoch.
 
@@ -208,7 +239,7 @@ def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers
         the network's state dict.
     history : dict
         ``loss`` per epoch [list], ``val_loss`` per epoch [list] (empty without
-        `held_out`), ``best_epoch`` (1-based), ``seconds``.
+        `held_out`; with `skip_init` its first entry is epoch 0, the linear start), ``best_epoch`` (1-based), ``seconds``.
     """
     import time
 
@@ -225,15 +256,34 @@ def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers
     with torch_settings(threads) as torch:
         torch.manual_seed(seed)
         gen = torch.Generator().manual_seed(seed)
-        net = build_network(xs[0].shape[1], ys[0].shape[1], hidden, layers, dropout)
-        opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
+        net = build_network(xs[0].shape[1], ys[0].shape[1], hidden, layers, dropout, skip=skip_init is not None)
+        if skip_init is not None:
+            if mode != "stateful":
+                raise ValueError("skip_init: the skip path needs mode='stateful'")
+            coef = np.asarray(skip_init, dtype=np.float32)
+            with torch.no_grad():
+                net.skip.weight.copy_(torch.from_numpy(np.ascontiguousarray(coef[:-1].T)))
+                net.skip.bias.copy_(torch.from_numpy(coef[-1]))
+                net.head.weight.zero_()
+                net.head.bias.zero_()
+        if skip_init is None:
+            opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
+        else:
+            rest = [p for n, p in net.named_parameters() if not n.startswith("skip.")]
+            opt = torch.optim.Adam([{"params": rest}, {"params": list(net.skip.parameters()), "lr": lr * skip_lr,
+                                                        "weight_decay": 0.0}], lr=lr, weight_decay=weight_decay)
         if mode == "windowed":
             run_epoch, val_loss = _windowed_epoch(torch, net, opt, xs, ys, val, look_back, batch, gen)
         else:
             run_epoch, val_loss = _stateful_epoch(torch, net, opt, xs, ys, masks, look_back, batch, gen)
-        losses, val_losses = [], []
+        losses, val_losses, monitored = [], [], []
         best, best_epoch = None, epochs
         t0 = time.perf_counter()
+        if skip_init is not None and val.any():
+            net.eval()
+            with torch.no_grad():
+                val_losses.append(val_loss())
+            best, best_epoch = _to_numpy_state(net), 0
         for epoch in range(epochs):
             net.train()
             losses.append(run_epoch())
@@ -243,12 +293,16 @@ def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers
                     val_losses.append(val_loss())
                 if best is None or val_losses[-1] < min(val_losses[:-1]):
                     best, best_epoch = _to_numpy_state(net), epoch + 1
+            if monitor is not None:
+                net.eval()
+                with torch.no_grad():
+                    monitored.append(float(monitor(net)))
             if on_progress is not None:
                 on_progress(epoch + 1)
             if val.any() and epoch + 1 - best_epoch >= patience:
                 break
         state = best if best is not None else _to_numpy_state(net)
-        return state, {"loss": losses, "val_loss": val_losses, "best_epoch": best_epoch,
+        return state, {"loss": losses, "val_loss": val_losses, "monitor": monitored, "best_epoch": best_epoch,
                        "seconds": time.perf_counter() - t0}
 
 
@@ -341,7 +395,8 @@ class LSTMRunner:
         if mode not in MODES:
             raise ValueError(f"mode: one of {list(MODES)}, got {mode!r}")
         self.threads, self.mode = threads, mode
-        self.net = build_network(n_in, n_out, hidden, layers)
+        n_in = int(np.shape(state["lstm.weight_ih_l0"])[1])     # a stacked-input network's own width
+        self.net = build_network(n_in, n_out, hidden, layers, skip=has_skip(state))
         self.net.load_state_dict({k: torch.from_numpy(np.asarray(v)) for k, v in state.items()})
         self.net.eval()
 
@@ -386,3 +441,106 @@ def predict_lstm(state: dict, inputs: np.ndarray, n_out: int, *, look_back: int 
     """Outputs [shape=(T, n_out)] for a whole normalised input sequence [shape=(T, D)]."""
     run = LSTMRunner(state, inputs.shape[1], n_out, hidden=hidden, layers=layers, threads=threads, mode=mode)
     return run(windows(np.asarray(inputs, dtype=np.float32), look_back))
+
+
+def reservoir_state(n_in: int, n_out: int, *, hidden: int = 256, seed: int = 0, fps: float = 30.0,
+                    timescales_s=(0.05, 2.0), input_scale: float = 1.0, recurrent_scale: float = 0.5) -> dict:
+    """A one-layer LSTM with fixed random weights made to remember (an echo-state reservoir), as a
+    state dict of :func:`build_network` with a skip path (head and skip at zero).
+
+    Each unit is a leaky integrator of a random nonlinear mix of the inputs: its forget gate's bias
+    makes it forget with a time constant ``tau`` (log-spaced over `timescales_s`, at `fps`) and its
+    input gate's bias lets in about ``1 / tau`` of the new value per frame, so the cell is a moving
+    average over about ``tau`` whose gates still depend on the inputs (products of features, as a
+    loud note's start). The readout (:func:`fit_readout`) is then a ridge regression: on a minute
+    of data, where a network trained end to end learns the training take by heart, only the
+    readout's ``(D + H + 1) x K`` weights are fitted, in closed form.
+
+    Parameters
+    ----------
+    n_in, n_out : int
+        inputs (the network's, e.g. stacked frames) and outputs.
+    hidden : int
+        units.
+    seed : int
+        seeds the random weights.
+    fps : float
+        frame rate, for the time constants.
+    timescales_s : (float, float)
+        shortest and longest memory (s).
+    input_scale, recurrent_scale : float
+        standard deviation of the input weights times ``sqrt(n_in)``, of the recurrent weights
+        times ``sqrt(hidden)``.
+
+    Returns
+    -------
+    state : dict of np.ndarray [float32]
+        ``lstm.weight_ih_l0`` [shape=(4H, n_in)], ``lstm.weight_hh_l0`` [shape=(4H, H)], biases,
+        ``head.*``, ``skip.*``.
+    """
+    rng = np.random.default_rng([int(seed), 0x5e5e])
+    H = int(hidden)
+    tau = np.exp(rng.permutation(np.linspace(np.log(timescales_s[0] * fps), np.log(timescales_s[1] * fps), H)))
+    tau = np.maximum(tau, 1.0 + 1e-3)
+    logit = lambda p: np.log(p / (1.0 - p))  # noqa: E731
+    b = np.zeros(4 * H)                                  # torch's gate order: i, f, g, o
+    b[:H] = logit(np.clip(1.0 / tau, 1e-4, 1 - 1e-4))
+    b[H:2 * H] = logit(np.clip(1.0 - 1.0 / tau, 1e-4, 1 - 1e-4))
+    b[2 * H:3 * H] = rng.normal(0.0, 0.5, H)
+    b[3 * H:] = 2.0
+    w_ih = rng.normal(0.0, input_scale / np.sqrt(max(n_in, 1)), (4 * H, n_in))
+    w_hh = rng.normal(0.0, recurrent_scale / np.sqrt(H), (4 * H, H))
+    f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
+    return {"lstm.weight_ih_l0": f32(w_ih), "lstm.weight_hh_l0": f32(w_hh), "lstm.bias_ih_l0": f32(b),
+            "lstm.bias_hh_l0": f32(np.zeros(4 * H)), "head.weight": f32(np.zeros((n_out, H))),
+            "head.bias": f32(np.zeros(n_out)), "skip.weight": f32(np.zeros((n_out, n_in))),
+            "skip.bias": f32(np.zeros(n_out))}
+
+
+def reservoir_features(state: dict, xs) -> list:
+    """The LSTM's hidden states [shape=(T_i, H)] of each take [shape=(T_i, D)] run from the zero state."""
+    import torch
+
+    run = LSTMRunner(state, 0, len(state["head.bias"]), hidden=int(np.shape(state["lstm.weight_hh_l0"])[1]),
+                     layers=1, threads=1, mode="stateful")
+    out = []
+    with torch_settings(1, deterministic=None), torch.inference_mode():
+        for x in xs:
+            h, _ = run.net.lstm(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))[None])
+            out.append(h[0].numpy().astype(np.float64))
+    return out
+
+
+def fit_readout(state: dict, xs, ys, masks, alphas) -> tuple[dict, list, float]:
+    """The reservoir's readout: ridge from ``[x_t, h_t]`` to the targets (:func:`reservoir_state`).
+
+    Each output gets the penalty with the lowest error on the `masks` frames (fitted on the
+    others): a channel the inputs predict well (a brow that follows the pitch) wants little
+    penalty, one that is mostly chance (blinks) a large one. Then every output is refitted on
+    every frame with its penalty. Returns the state with ``head`` and ``skip`` set, the penalty
+    per output [list] and the held-out MSE with those penalties.
+    """
+    from .mouth import ridge_solve
+
+    hs = reservoir_features(state, xs)
+    A = [np.hstack([np.asarray(x, dtype=np.float64), h]) for x, h in zip(xs, hs)]
+    Y = [np.asarray(y, dtype=np.float64) for y in ys]
+    Yv = np.concatenate([y[m] for y, m in zip(Y, masks)])
+    errs = []
+    for a in alphas:
+        c = ridge_solve([a_[~m] for a_, m in zip(A, masks)], [y[~m] for y, m in zip(Y, masks)], a)
+        pv = np.concatenate([a_[m] @ c[:-1] + c[-1] for a_, m in zip(A, masks)])
+        errs.append(np.mean((pv - Yv) ** 2, axis=0))
+    errs = np.array(errs)                               # [alphas, K]
+    pick = np.argmin(errs, axis=0)
+    coef = np.zeros((A[0].shape[1] + 1, Yv.shape[1]))
+    for j in np.unique(pick):
+        cols = pick == j
+        coef[:, cols] = ridge_solve(A, [y[:, cols] for y in Y], alphas[j])
+    D = np.shape(xs[0])[1]
+    out = dict(state)
+    out["skip.weight"] = np.ascontiguousarray(coef[:D].T, dtype=np.float32)
+    out["head.weight"] = np.ascontiguousarray(coef[D:-1].T, dtype=np.float32)
+    out["skip.bias"] = np.asarray(coef[-1], dtype=np.float32)
+    out["head.bias"] = np.zeros_like(out["skip.bias"])
+    return out, [float(alphas[j]) for j in pick], float(errs[pick, np.arange(len(pick))].mean())

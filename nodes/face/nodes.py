@@ -151,7 +151,7 @@ def select_takes(dataset: SingerDataset, *,
         raise InputError(str(exc.args[0])) from None
 
 
-@node("face.train_singing", version=1, output="model")
+@node("face.train_singing", version=2, output="model")
 def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | None = None, *,
                   inputs: Annotated[list[Literal["sing", "song", "mouth"]],
                                     Param("input groups (Table 4.1's ablation); 'mouth' needs 'sing'")] =
@@ -192,6 +192,14 @@ def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | Non
                                   Param("stateful: truncated backpropagation through whole takes, one LSTM step a "
                                         "frame live (the default: 3-4x faster to train, 20x cheaper to stream); "
                                         "windowed: the seed's overlapping look-back windows")] = "stateful",
+                  phrase_gap: Annotated[float | None, Param("rest (s) that ends a phrase for the phrase inputs "
+                                                            "(position in the phrase, since its start, the "
+                                                            "breath); empty: the seed's three song inputs",
+                                                            gt=0)] = 0.3,
+                  skip: Annotated[bool | None, Param("a linear skip path beside the LSTM on stacked inputs (t, "
+                                                     "t-2, t-4), started at their ridge fit, refitted on every "
+                                                     "frame for the epochs the held-out end chose; empty: on "
+                                                     "for a stateful network without the ridge base")] = None,
                   ) -> Model:
     """Train the singing-face model (seed ch. 4): mouth model, normalisers, NMF basis and LSTM.
 
@@ -209,7 +217,8 @@ def train_singing(takes: list[SingingTake], mouth_takes: list[SingingTake] | Non
                layers=layers, batch=batch, epochs=epochs, recipe=recipe, held_out=held_out, patience=patience,
                lr=lr, weight_decay=weight_decay, seed=seed, threads=threads, min_duration=min_duration,
                want_duration=want_duration, mouth_takes=list(mouth_takes or []),
-               base=None if base == "lstm" else base, look_ahead_s=look_ahead_s, mode=mode, on_progress=bar)
+               base=None if base == "lstm" else base, look_ahead_s=look_ahead_s, mode=mode,
+               phrase_gap=phrase_gap, skip=skip, on_progress=bar)
     return Model(kind=m["kind"], config=m["config"], arrays=m["arrays"])
 
 
@@ -386,7 +395,7 @@ class SingingEvaluation(NamedTuple):
     figure: File
 
 
-@node("face.evaluate_singing", version=1)
+@node("face.evaluate_singing", version=2)
 def evaluate_singing(dataset: SingerDataset, *,
                      train_song: Annotated[str, Param("song every singer's model is trained on")] = "song_a",
                      test_song: Annotated[str, Param("song it is tested on")] = "song_b",

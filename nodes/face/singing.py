@@ -22,17 +22,17 @@ import numpy as np
 
 from ..audio.features import FeatureConfig, VoiceFeatureStream, feature_names, voice_features
 from ..audio.normalize import apply_minmax, fit_minmax, invert_minmax
-from ..audio.song import SONG_FEATURES, SongInfo, song_features
+from ..audio.song import PHRASE_FEATURES, PHRASE_GAP_S, SONG_FEATURES, SongInfo, song_features
 from kagura.runner.errors import InputError
 from . import lstm as _lstm
 from .arkit import EYE_CHANNELS, HEAD_CHANNELS, MOUTH_PREFIXES, split_mouth
-from .mouth import fit_mouth, predict_mouth, ridge_solve
+from .mouth import fit_mouth, predict_mouth, ridge_solve, stack_context
 from .nmf import nmf_decode, nmf_encode, nmf_fit
 
 __all__ = ["SingingTake", "MODEL_KIND", "LOOK_BACK_S", "LSTM_MODE", "WANT_DURATION_S", "ShortTrainingWarning",
            "held_out_mask", "calibrate", "INPUT_GROUPS", "check_take", "stretch_take",
            "train_singing", "predict_singing", "singing_inputs", "lstm_activations", "decode_activations",
-           "StreamingSingingPredictor", "model_parts", "output_channels", "activation_channels",
+           "StreamingSingingPredictor", "net_input", "model_parts", "output_channels", "activation_channels",
            "check_channels"]
 
 MODEL_KIND = "kagura.singing_face"
@@ -45,6 +45,10 @@ LSTM_MODE = "stateful"
 #: the ridge base's frame offsets (past and present: causal like the network) and penalties
 BASE_OFFSETS = (0, -2, -4)
 BASE_ALPHAS = (0.01, 0.1, 1.0, 10.0, 100.0)
+#: the reservoir readout's penalties (fit="reservoir": more inputs than the ridge base, so wider)
+FIT_ALPHAS = (0.01, 0.1, 1.0, 10.0, 100.0, 1000.0)
+#: how train_singing fits the network
+FITS = ("backprop", "reservoir")
 #: training data below which train_singing warns (s): a few minutes of singing is what the
 #: seed trained on; under a minute a 3 x 64 LSTM sees each face habit only a few times
 WANT_DURATION_S = 60.0
@@ -173,7 +177,9 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
                   mouth_alpha: float = 1.0, onset_tau: float = 0.2, min_duration: float = 2.0,
                   want_duration: float = WANT_DURATION_S, features: dict | None = None,
                   mouth_takes=None, base: str | None = None, base_offsets=BASE_OFFSETS,
-                  base_alphas=BASE_ALPHAS, look_ahead_s: float | None = None, on_progress=None) -> dict:
+                  base_alphas=BASE_ALPHAS, look_ahead_s: float | None = None, phrase_gap: float | None = PHRASE_GAP_S,
+                  skip: bool | None = None, skip_lr: float = 0.0, stack_offsets="auto", fit: str = "backprop",
+                  fit_alphas=FIT_ALPHAS, refit: bool | None = None, on_progress=None) -> dict:
     """Train the singing-face model on one or more takes (seed section 4.3).
 
     Parameters
@@ -239,6 +245,31 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         The ridge base is an option, not the default: on the real-voice evaluation it
         brings full / ridge from 1.086 to 1.022, but on the demo set it erases the gain of
         the mouth input (Table 4.1, 3 seeds: Sing+Song+Mouth 39.16 vs Sing+Song 38.46).
+    phrase_gap : float or None
+        with a gap (s; :data:`kagura.nodes.audio.song.PHRASE_GAP_S`, a breath, by default), the
+        song input gains the phrase dimensions (:data:`kagura.nodes.audio.song.PHRASE_FEATURES`:
+        position in the phrase, time since its start, the breath after it) of phrases split
+        at rests of that length. None: the seed's three song dimensions.
+    stack_offsets : sequence of int, None or "auto"
+        the network reads the inputs of frames ``t + o`` side by side (offsets <= 0, within
+        the look-back), as the ridge baseline does. None: frame ``t``'s alone (the seed's).
+        ``"auto"``: the ridge baseline's :data:`BASE_OFFSETS` with `skip`, else None.
+        Stateful mode only.
+    skip : bool or None
+        None: on for a stateful network without `base` (kagura's default), off otherwise.
+        True: a linear skip path from the network's inputs to its outputs beside the LSTM
+        (:func:`kagura.nodes.face.lstm.build_network`), trained with it; it starts at the
+        ridge fit of the training frames (penalty from `base_alphas` chosen on the held-out
+        end) with a zero LSTM correction, and the early stopping's epoch 0 is that start, so
+        on the held-out frames the model is never worse than its linear part. Stateful mode
+        only; not with `base`.
+    skip_lr : float
+        the skip path's learning rate as a fraction of `lr`
+        (:func:`kagura.nodes.face.lstm.train_lstm`).
+    refit : bool or None
+        None: on with `skip` and ``recipe="held_out"``. With ``recipe="held_out"``: once the held-out end has chosen the number of epochs, train
+        again from the start on every frame for that many (no shrinking towards the mean: no
+        frame is left to fit it on).
     mouth_takes : list of SingingTake or None
         more takes (other singers, other songs) for the audio-to-mouth model only, the way
         the seed's VisemeNet was trained on other people's speech: mouth shapes follow
@@ -298,7 +329,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     mouth_true = [tk.capture[:n, [tk.channels.index(c) for c in mouth_names]]
                   for tk, n in zip(takes + mouth_takes, lengths + mouth_lengths)]
     mouth_params = fit_mouth(voice_all, mouth_true, offsets=mouth_offsets, alpha=mouth_alpha)
-    song_cfg = {"onset_tau": onset_tau}
+    song_cfg = {"onset_tau": onset_tau, **({"phrase_gap": float(phrase_gap)} if phrase_gap is not None else {})}
     raw = [_raw_inputs(v, tk.song, n, fps, inputs, mouth_params, song_cfg)
            for v, tk, n in zip(voice_n, takes, lengths)]
     in_lo, in_hi = fit_minmax(np.concatenate(raw))
@@ -325,6 +356,33 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     if base not in ("ridge", None):
         raise InputError(f"base: 'ridge' or None, got {base!r}")
     net_targets, base_cfg = targets, None
+    # kagura's default network (stateful): stacked inputs, the skip path, refitted on every frame;
+    # a windowed network is the seed's (docs/singing_face.md, "Real-voice evaluation")
+    stateful = mode == "stateful" and not base
+    skip = (stateful and fit == "backprop") if skip is None else bool(skip)
+    stack_offsets = (BASE_OFFSETS if skip else None) if isinstance(stack_offsets, str) else stack_offsets
+    refit = (skip and recipe == "held_out") if refit is None else bool(refit)
+    stack = None if stack_offsets is None else [int(o) for o in stack_offsets]
+    if (skip or stack) and mode != "stateful":
+        raise InputError(f"skip / stack_offsets need mode='stateful' (got mode={mode!r})")
+    if skip and base:
+        raise InputError("skip and base: choose one linear part (the skip path is trained with the network)")
+    if stack and not all(-look_back < o <= 0 for o in stack):
+        raise InputError(f"stack_offsets {stack}: each must be <= 0 and within the look-back ({look_back} frames)")
+    X_net = X if not stack else [stack_context(x, stack) for x in X]
+    skip_init = None
+    fit_how = fit        # `fit` names the fitted frames below
+    if fit_how not in FITS:
+        raise InputError(f"fit: one of {list(FITS)}, got {fit_how!r}")
+    if fit_how == "reservoir":
+        if mode != "stateful" or base:
+            raise InputError("fit='reservoir' needs mode='stateful' and no base")
+        skip, layers = True, 1
+    if skip and fit_how == "backprop":
+        sel = masks or [held_out_mask(n, held_out, look_back) for n in lengths]
+        skip_alpha = min(base_alphas, key=lambda a: _ridge_err(X_net, targets, sel, a))
+        fit = [~m for m in masks] if masks is not None else [np.ones(n, bool) for n in lengths]
+        skip_init = ridge_solve([x[f] for x, f in zip(X_net, fit)], [t[f] for t, f in zip(targets, fit)], skip_alpha)
     if base == "ridge":
         ctx = [base_context(_lstm.windows(x.astype(np.float32), look_back), base_offsets) for x in X]
         # the penalty is chosen on the held-out end even in the seed recipe, then refitted on
@@ -335,13 +393,38 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         arrays["base_coef"] = ridge_solve([c[f] for c, f in zip(ctx, fit)], [t[f] for t, f in zip(targets, fit)], alpha)
         net_targets = [t - _ridge_apply(c, arrays["base_coef"]) for t, c in zip(targets, ctx)]
         base_cfg = {"kind": "ridge", "offsets": [int(o) for o in base_offsets], "alpha": float(alpha)}
-    state, hist = _lstm.train_lstm(X, net_targets, look_back=look_back, hidden=hidden, layers=layers,
-                                   batch=batch, epochs=epochs, lr=lr, weight_decay=weight_decay,
-                                   dropout=dropout, seed=seed, threads=threads, held_out=masks,
-                                   patience=patience, mode=mode, on_progress=on_progress)
+    if fit_how == "reservoir":
+        import time
+
+        t0 = time.perf_counter()
+        sel = masks or [held_out_mask(n, held_out, look_back) for n in lengths]
+        state = _lstm.reservoir_state(X_net[0].shape[1], targets[0].shape[1], hidden=hidden, seed=seed, fps=fps)
+        state, skip_alpha, val = _lstm.fit_readout(state, X_net, targets, sel, fit_alphas)
+        hist = {"loss": [], "val_loss": [val], "best_epoch": 0, "seconds": time.perf_counter() - t0}
+        # the readout is refitted on every frame, the held-out ones too: nothing is left to calibrate on
+        masks = None
+    else:
+        state, hist = _lstm.train_lstm(X_net, net_targets, look_back=look_back, hidden=hidden, layers=layers,
+                                       batch=batch, epochs=epochs, lr=lr, weight_decay=weight_decay,
+                                       dropout=dropout, seed=seed, threads=threads, held_out=masks,
+                                       patience=patience, mode=mode, skip_init=skip_init, skip_lr=skip_lr,
+                                       on_progress=on_progress)
+        if refit and masks is not None:
+            # the epochs chosen on the held-out end, now on every frame (the end is the part of a
+            # take nearest to what follows it); the skip path starts at the ridge fit of all frames
+            if skip:
+                skip_init = ridge_solve(X_net, targets, skip_alpha)
+            first = hist
+            state, hist = _lstm.train_lstm(X_net, net_targets, look_back=look_back, hidden=hidden, layers=layers,
+                                           batch=batch, epochs=int(first["best_epoch"]), lr=lr,
+                                           weight_decay=weight_decay, dropout=dropout, seed=seed, threads=threads,
+                                           held_out=None, mode=mode, skip_init=skip_init, skip_lr=skip_lr)
+            hist = {**first, "refit_epochs": len(hist["loss"]), "seconds": first["seconds"] + hist["seconds"]}
+            masks = None
     arrays.update({f"lstm.{k}": v for k, v in state.items()})
     input_names = ((feature_names(cfg["n_mfcc"]) if "sing" in inputs else []) +
-                   (list(SONG_FEATURES) if "song" in inputs else []) +
+                   (list(SONG_FEATURES) + (list(PHRASE_FEATURES) if phrase_gap is not None else [])
+                    if "song" in inputs else []) +
                    ([f"mouth:{m}" for m in mouth_names] if "mouth" in inputs else []))
     config = {
         "fps": fps, "features": dict(cfg), "inputs": list(inputs), "input_names": input_names,
@@ -349,14 +432,16 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         "targets": target_names, "nmf_k": int(nmf_k) if nmf_k else None, "base": base_cfg,
         "lstm": {"look_back": look_back, "look_back_s": look_back / fps, "hidden": hidden, "layers": layers,
                  "batch": batch, "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "dropout": dropout,
-                 "seed": seed, "mode": mode},
+                 "seed": seed, "mode": mode, "stack": stack, "skip": bool(skip), "fit": fit_how,
+                 "skip_alpha": (skip_alpha if fit_how == "reservoir" else float(skip_alpha)) if skip else None, "skip_lr": float(skip_lr) if skip else None},
         "train": {"takes": [tk.name for tk in takes], "frames": int(sum(lengths)), "seconds_of_data": total_s,
                   "mouth_takes": [tk.name for tk in mouth_takes], "recipe": recipe,
                   "held_out": held_out if recipe == "held_out" else 0.0,
                   "epochs_run": len(hist["loss"]), "best_epoch": int(hist["best_epoch"]),
                   "final_loss": float(hist["loss"][-1]) if hist["loss"] else None,
                   "best_val_loss": float(min(hist["val_loss"])) if hist["val_loss"] else None,
-                  "seconds": float(hist["seconds"]), "nmf_recon_mse": float(recon), "warnings": notes},
+                  "seconds": float(hist["seconds"]), "nmf_recon_mse": float(recon), "warnings": notes,
+                  "refit_epochs": hist.get("refit_epochs")},
     }
     model = {"kind": MODEL_KIND, "config": config, "arrays": arrays}
     if masks is not None:
@@ -367,7 +452,8 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         full = [_lstm.windows(x.astype(np.float32), look_back) for x in X]
         wins = [w[m] for w, m in zip(full, masks)]
         # a stateful network reads a take from its first frame; a windowed one each window alone
-        outs = ([run(w)[m] for w, m in zip(full, masks)] if mode == "stateful" else [run(w) for w in wins])
+        outs = ([run(net_input(config, w))[m] for w, m in zip(full, masks)] if mode == "stateful"
+                else [run(w) for w in wins])
         if base == "ridge":
             net = np.concatenate(outs)
             lin = np.concatenate([base_context(w, base_offsets) for w in wins])
@@ -431,11 +517,22 @@ def network_outputs(config, arrays, run, win: np.ndarray, y: np.ndarray | None =
     (`run`, an :class:`~kagura.nodes.face.lstm.LSTMRunner`), added to the ridge base's prediction with
     its held-out gain for a model that has one (:func:`train_singing`'s ``base``); `y`: the LSTM's outputs
     for `win` when already computed."""
-    y = run(win) if y is None else y
+    y = run(net_input(config, win)) if y is None else y
     if config.get("base"):
         lin = _ridge_apply(base_context(win, config["base"]["offsets"]), arrays["base_coef"])
         y = lin + arrays.get("base_gain", 1.0) * y
     return y
+
+
+def net_input(config, win: np.ndarray) -> np.ndarray:
+    """What the network reads from look-back windows [shape=(N, L, D)]: the windows, or for a model
+    with ``stack_offsets`` the stacked frames ``t + o`` of each window [shape=(N, 1, D * len(offsets))]
+    (a stateful network reads the last frame of each window; at a take's start the window repeats
+    frame 0, as :func:`kagura.nodes.face.mouth.stack_context` does)."""
+    stack = config["lstm"].get("stack")
+    if not stack:
+        return win
+    return base_context(win, stack).astype(np.float32)[:, None, :]
 
 
 def _lstm_state(arrays):
@@ -671,7 +768,8 @@ class StreamingSingingPredictor:
         n_out = len(activation_channels(self.config))
         # a stateful model's frame is one numpy LSTM step per layer, its state carried (a call
         # into torch costs more than the step); the window of the ridge base is still kept
-        self._cell_only = _lstm_mode(self.config) == "stateful" and not self.config.get("base")
+        self._cell_only = (_lstm_mode(self.config) == "stateful" and not self.config.get("base")
+                           and not L.get("stack"))
         if _lstm_mode(self.config) == "stateful":
             self._net = _lstm.CellRunner(_lstm_state(self.arrays), layers=L["layers"])
         else:

@@ -16,7 +16,8 @@ Measures, in one run on this machine:
   time: time per frame (median, 99th percentile) against the frame period, the network's
   share, and its latency in frames; the unsuffixed keys are the default mode's;
 - with ../shared (real voices): the pitch tracker's raw pitch accuracy on vocadito_1 against
-  its reference f0 (mir_eval, 50 cents) and its time per 3-minute song (warm), and the
+  its reference f0 (mir_eval, 50 cents) and its time per 3-minute song (warm), phrase
+  boundaries from the audio against those of the annotated notes (F within 0.2 s), and the
   real-voice evaluation (:func:`kagura.nodes.face.evaluate.evaluate_real_voice`): vocadito_1,
   _10 and _14 given faces in three styles by kagura.nodes.face.voicefaces (pitch from the
   reference f0 for vocadito_1, from librosa's pYIN for the others; onsets from the note
@@ -83,7 +84,22 @@ def pitch_figures() -> dict:
     rv, rc, ev, ec = mir_eval.melody.to_cent_voicing(ref[:, 0], ref[:, 1], tr["times"], est)
     return {"raw_pitch_accuracy_vocadito_1": round(float(mir_eval.melody.raw_pitch_accuracy(rv, rc, ev, ec)), 4),
             "voicing_recall_vocadito_1": round(float(mir_eval.melody.voicing_measures(rv, ev)[0]), 4),
-            "pitch_track_warm_s_per_3min": round(dt * 180.0 / (len(y) / 24000), 3)}
+            "pitch_track_warm_s_per_3min": round(dt * 180.0 / (len(y) / 24000), 3), **phrase_figures(y)}
+
+
+def phrase_figures(y) -> dict:
+    """Phrase boundaries (rests of PHRASE_GAP_S or more) from the audio's notes against those of
+    vocadito_1's annotated notes: F-measure of starts and of ends within 0.2 s."""
+    import mir_eval
+
+    from kagura.nodes.audio.song import PHRASE_GAP_S, song_from_audio, song_phrases
+
+    est = song_phrases(song_from_audio(y, 24000).notes, PHRASE_GAP_S)
+    ref = np.loadtxt(AUDIO / "vocadito_1_notesA1.csv", delimiter=",")
+    ref = song_phrases(np.c_[ref[:, 0], ref[:, 0] + ref[:, 2]], PHRASE_GAP_S)
+    return {"phrases_vocadito_1_annotated": len(ref), "phrases_vocadito_1_from_audio": len(est),
+            "phrase_start_f_0_2s_vocadito_1": round(float(mir_eval.onset.f_measure(ref[:, 0], est[:, 0], window=0.2)[0]), 4),
+            "phrase_end_f_0_2s_vocadito_1": round(float(mir_eval.onset.f_measure(ref[:, 1], est[:, 1], window=0.2)[0]), 4)}
 
 
 def real_voices() -> list[dict]:

@@ -7,10 +7,10 @@ from kagura.nodes.face.cell import LSTMCell
 from kagura.nodes.face.lstm import LSTMRunner, _to_numpy_state, build_network
 
 
-@pytest.mark.parametrize("layers,hidden", [(3, 64), (1, 8), (2, 16)])
-def test_cell_equals_torch_to_1e6(layers, hidden):
+@pytest.mark.parametrize("layers,hidden,skip", [(3, 64, False), (1, 8, False), (2, 16, False), (2, 16, True)])
+def test_cell_equals_torch_to_1e6(layers, hidden, skip):
     torch.manual_seed(layers)
-    net = build_network(11, 5, hidden=hidden, layers=layers)
+    net = build_network(11, 5, hidden=hidden, layers=layers, skip=skip)
     # trained weights are larger than the initial ones: spread them so every gate saturates somewhere
     with torch.no_grad():
         for p in net.parameters():

@@ -31,8 +31,9 @@ def test_training_is_deterministic(aiko_takes):
 def test_model_contents(small_model):
     cfg, arr = small_model["config"], small_model["arrays"]
     assert cfg["targets"][-3:] == HEAD_CHANNELS and len(cfg["targets"]) == 27
-    assert len(cfg["mouth_channels"]) == 28 and len(cfg["input_names"]) == 42 + 3 + 28
-    assert arr["nmf_W"].shape == (27, 7) and arr["in_lo"].shape == (73,)
+    # the voice, the song with its phrase inputs (kagura's default), the mouth
+    assert len(cfg["mouth_channels"]) == 28 and len(cfg["input_names"]) == 42 + 6 + 28
+    assert arr["nmf_W"].shape == (27, 7) and arr["in_lo"].shape == (76,)
     assert all(isinstance(v, np.ndarray) and v.dtype != object for v in arr.values())
 
 
@@ -110,13 +111,15 @@ def test_threads_auto_follows_the_machine():
 
 
 def test_held_out_training_stops_early_and_never_shrinks_past_the_mean(aiko_takes):
-    """The default recipe: early stopping on the end of each take, then per-activation shrinking
-    towards the mean fitted there; without NMF an activation is a face parameter, and on
-    those frames none is worse than its mean."""
+    """The held-out recipe of the network alone: early stopping on the end of each take, then
+    per-activation shrinking towards the mean fitted there; without NMF an activation is a face
+    parameter, and on those frames none is worse than its mean. (The default skip network is
+    refitted on every frame after the early stopping: nothing is left to shrink on.)"""
     from kagura.nodes.face.singing import held_out_mask
 
     tk = _cut(aiko_takes["song_a"], 24.0)
-    m = train_singing([tk], nmf_k=None, epochs=60, patience=5, hidden=16, layers=1, threads=1, want_duration=0)
+    m = train_singing([tk], nmf_k=None, epochs=60, patience=5, hidden=16, layers=1, threads=1, want_duration=0,
+                      skip=False)
     tr, arr = m["config"]["train"], m["arrays"]
     assert tr["recipe"] == "held_out" and tr["epochs_run"] <= 60 and tr["best_epoch"] <= tr["epochs_run"]
     if tr["epochs_run"] < 60:

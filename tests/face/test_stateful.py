@@ -46,8 +46,10 @@ def test_stateful_stream_equals_offline(stateful_model, aiko_takes):
     x, _ = singing_inputs(stateful_model, tk.audio, tk.sr, tk.song)
     h = lstm_activations(stateful_model, x, threads=1)
     cell = StreamingSingingPredictor(stateful_model, tk.song)._net
-    from kagura.nodes.face.singing import _activations
-    h_cell = _activations(stateful_model["config"], stateful_model["arrays"], cell(x[:, None, :]))
+    from kagura.nodes.face.lstm import windows
+    from kagura.nodes.face.singing import _activations, net_input
+    cfg = stateful_model["config"]
+    h_cell = _activations(cfg, stateful_model["arrays"], cell(net_input(cfg, windows(x, cfg["lstm"]["look_back"]))))
     np.testing.assert_allclose(h_cell, h, atol=1e-6, rtol=0)
     np.testing.assert_allclose(on, off, atol=2e-4)
 
@@ -94,7 +96,9 @@ def test_saved_stateful_model_and_old_models_without_a_mode(stateful_model, aiko
     np.testing.assert_array_equal(predict_singing(back, tk.audio, tk.sr, tk.song, threads=1)[1],
                                   predict_singing(stateful_model, tk.audio, tk.sr, tk.song, threads=1)[1])
     # a model written before modes existed has no key: it is windowed
-    old = {**small_model, "config": {**small_model["config"], "lstm": dict(small_model["config"]["lstm"])}}
+    windowed = train_singing([_cut(aiko_takes["song_a"], 25.0)], epochs=1, hidden=8, layers=1, threads=1,
+                             mode="windowed")
+    old = {**windowed, "config": {**windowed["config"], "lstm": dict(windowed["config"]["lstm"])}}
     old["config"]["lstm"]["mode"] = "windowed"
     want = predict_singing(old, tk.audio, tk.sr, tk.song, threads=1)[1]
     del old["config"]["lstm"]["mode"]
