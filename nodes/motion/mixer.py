@@ -24,8 +24,11 @@ crossfader advances at most as fast as asked, and no faster than keeps the mix's
 within ``fade_speed_cap`` (1.5) times the faster deck's fastest joint in that frame
 (:func:`fade_step`), so the blend hides inside the dancers' own motion. A fade stretches to at
 most ``fade_stretch`` (4) times its asked length; past that it goes at the rate that ends it
-then (the cap gives way). ``paced: false`` on the action (or ``Mixer(fade="linear")``) keeps
-the plain linear fade of the asked length.
+then (the cap gives way). Where the blend itself outruns the cap at a crossfader that hardly
+moves (per-joint blending breaks the decks' cancelling twists), the mix follows the blend at
+the cap's speed and the fade ends when it has caught up (:meth:`Mixer._follow`). ``paced:
+false`` on the action (or ``Mixer(fade="linear")``) keeps the plain linear fade of the asked
+length.
 """
 from __future__ import annotations
 
