@@ -197,9 +197,10 @@ class MidiClock:
             # stamping moves a pulse by less than a frame: a tempo change is more than that
             self.follower.change_s = max(self._step, 0.004)
         self._last_t = t
-        # Sockets and ports stamp a message with the frame that polled it (t), but it arrived
-        # at some time since the previous poll: n messages of a steady clock are spread
-        # evenly over that interval, message i at (i + 1/2) / n of it. A frame the loop runs
+        # A pulse arrived at some time since the previous poll: this follower does not read
+        # the sources' arrival stamps (event.t; a file source's are its file times), it
+        # spreads n messages of a steady clock evenly over that interval, message i at
+        # (i + 1/2) / n of it. A frame the loop runs
         # late polls later than t (and after a skip the interval spans several frames), so
         # the polls are taken on the loop's clock (kagura.runner.loop_time): t plus how late
         # this tick is against the earliest one. In --fast runs, and outside a loop, no tick
