@@ -163,7 +163,7 @@ REAL_LIBRARIES = {"cmu": ["cmu_005_02", "cmu_005_05", "cmu_005_09"],
 
 
 #: how long deck A may play on for a better cut in the "wait" figures: one bar of four beats
-#: (cue points, 0.5 s each, on free-play clips), a DJ's unit, chosen before measuring
+#: (cue points, 0.5 s each, on free-play clips), the DJ's unit (docs/dance_dj.md has the whole curve)
 WAIT_BAR_BEATS = 4
 
 
