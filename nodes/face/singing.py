@@ -241,8 +241,9 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         (:func:`calibrate` about the ridge's prediction), so on those frames the model is
         never worse than the linear fit; on little data (a minute of singing) the linear
         part carries what the voice tells linearly and the LSTM only what it adds.
-        None (the default): the network predicts the activations alone (the seed's model).
-        The ridge base is an option, not the default: on the real-voice evaluation it
+        None (the default): no fixed base; the network predicts the activations, through its
+        own linear skip path when `skip` is on (kagura's default, stateful), alone otherwise
+        (the seed's model). The ridge base is an option, not the default: on the real-voice evaluation it
         brings full / ridge from 1.086 to 1.022, but on the demo set it erases the gain of
         the mouth input (Table 4.1, 3 seeds: Sing+Song+Mouth 39.16 vs Sing+Song 38.46).
     phrase_gap : float or None

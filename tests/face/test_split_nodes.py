@@ -48,7 +48,8 @@ def test_the_stages_give_the_composite(which, small_model, no_nmf_model, aiko_ta
     assert split.values.shape == (SECONDS * 30, 55)
     np.testing.assert_array_equal(split.values, whole.values)
     cfg = model.config
-    assert feats.features.channels == cfg["input_names"] and feats.features.values.shape == (SECONDS * 30, 73)
+    # voice 42, song 3 + 3 phrase inputs (the default), mouth 28
+    assert feats.features.channels == cfg["input_names"] and feats.features.values.shape == (SECONDS * 30, 76)
     assert feats.mouth.channels == cfg["mouth_channels"] and split.channels[:28] == cfg["mouth_channels"]
     if which == "nmf":
         assert acts.channels == [f"nmf:{k}" for k in range(7)] and np.all(acts.values >= 0)
@@ -89,7 +90,7 @@ def test_mismatched_tracks_are_input_errors(small_model, no_nmf_model, aiko_take
     with pytest.raises(InputError, match=r"mouth: 115 frames at 30 fps for 120 frames"):
         nmf_decode(model, acts, short)
     cut = Track(fps=30.0, channels=feats.features.channels[:42], values=feats.features.values[:, :42])
-    with pytest.raises(InputError, match=r"features: channel 42 is missing .*\(42 channels, the model's 73\)"):
+    with pytest.raises(InputError, match=r"features: channel 42 is missing .*\(42 channels, the model's 76\)"):
         lstm_predict(model, cut)
 
 
