@@ -21,7 +21,8 @@ thread's; the frames ticked, dropped and late.
 (every Python object and numpy's array data; the heap's growth and slope are reported),
 and ``--sites K`` diffs two snapshots taken at the marks and prints the K allocation sites
 that grew most. Tracing costs CPU (the process's 15 % of a core became 26 % with one frame
-per trace) and the snapshots a frame or two: a diagnostic run, not the CPU figure's.
+per trace) and the snapshots a frame or two, and the start's snapshot stays in memory to the
+end (in that run's RSS and object counts): a diagnostic run, not the figures'.
 
 The recorder keeps every frame of the show by design (it writes the stage when the show
 ends): its share of the growth is estimated from the recording (one root and one rotation
