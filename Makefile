@@ -11,8 +11,10 @@ KAGURA := $(VENV)/bin/kagura
 # torch first, pinned: the local CPU wheel; any other spec pulls a multi-GB CUDA build
 TORCH_SPEC ?= torch==2.13.0
 BPY_SPEC ?= bpy==5.0.1
+# chromium: the browser tests; iproute2: the Link test's loopback-only network; jackd2: a real
+# virtual MIDI port for the port tests (this machine kind has no ALSA sequencer device)
 APT_PACKAGES := python3-venv libgl1 libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 \
-                libsm6 libice6 libxext6 libxcb1 chromium iproute2
+                libsm6 libice6 libxext6 libxcb1 chromium iproute2 jackd2
 DEMO_GRAPHS ?= graphs/hello.yaml graphs/character_transfer.yaml graphs/singing_train.yaml graphs/singing_predict.yaml graphs/dance_mix.yaml
 # live graphs, rendered --fast from recorded input (a performer runs them without --fast)
 DEMO_LIVE_GRAPHS ?= graphs/singing_live.yaml graphs/dance_live.yaml
