@@ -81,6 +81,8 @@ __all__ = [
     "solve_blended",
     "character_transfer",
     "training_indices",
+    "vertex_maps",
+    "pool_smooth",
 ]
 
 
@@ -501,12 +503,7 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
             weights = region_weights(rough_offsets, rough_ex, members, ridge=ridge, confidence=confidence)
     # a training expression as input: its own example, exactly (the bounded ridge fit gives
     # 1 - O(ridge)); solve_blended then puts the sculpt itself in the rig
-    example_of = np.full(K, -1, dtype=np.int64)
-    for k in range(K):
-        for m in range(M):
-            if np.array_equal(rough_offsets[k], rough_ex[m]):
-                example_of[k] = m
-                break
+    example_of = _example_of(rough_offsets, rough_ex)
     weights = np.array(weights, dtype=np.float64)
     for k in np.flatnonzero(example_of >= 0):
         if weights.shape[1:] == (R, M):
@@ -700,7 +697,7 @@ def _solve_all(solver, rough_offsets, blended, *, local, examples, example_of, o
 
 def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, *,
                        blend="polar", ridge=1e-4, confidence="explained", weights=None, local=True,
-                       guard=False, on_progress=None):
+                       guard=False, vertex="none", on_progress=None):
     """Refine rough blendshapes with the individuality of a few artist examples.
 
     :func:`blended_mappings` then :func:`solve_blended`, one blendshape at a time (the mappings
@@ -713,6 +710,13 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
     rough_offsets, rough_examples, artist_offsets, labels, blend, ridge, confidence, weights, local :
         As in :func:`blended_mappings`, shapes (K, V, 3), (M, V, 3), (M, V, 3), (F,) and
         (K, R, M) or None; the rest mesh and triangles are the solver's.
+    vertex : {"none", "only", "mean"}
+        The per-vertex maps of :func:`vertex_maps` applied to the rough offsets (beyond the
+        seed): ``"only"`` instead of the blending and the solve (`blend`, `ridge`, `confidence`,
+        `weights`, `local` and `guard` are then unused), ``"mean"`` the mean of that and the
+        gradient-domain result (two estimates whose errors differ: the gradient domain misses
+        the gain's spatial variation, the vertex map carries DT's low-frequency drift),
+        ``"none"`` (default) the gradient domain alone.
     on_progress : callable or None
 
     Returns
@@ -721,10 +725,15 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
         Refined blendshapes as offsets from the rest mesh.
     info : dict
         ``weights`` [shape=(K, R, M)], ``inverted_mappings`` [shape=(K,)] (blended mappings
-        with det <= 0 per blendshape), ``inverted_examples`` (training mappings with det <= 0).
+        with det <= 0 per blendshape), ``inverted_examples`` (training mappings with det <= 0);
+        with `vertex`, ``vertex_maps`` (the info of :func:`vertex_maps`; with ``"only"`` alone).
     """
     if not isinstance(solver, GradientSolver):
         raise TypeError("solver must be a GradientSolver factorised on the target")
+    if vertex not in ("none", "only", "mean"):
+        raise InputError(f"vertex must be 'none', 'only' or 'mean', got {vertex!r}")
+    if vertex == "only":
+        return _vertex_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, on_progress)
     f, parts, weights, labels, A, example_of, W = _learn(
         solver.rest, solver.triangles, rough_offsets, rough_examples, artist_offsets, labels, blend=blend,
         ridge=ridge, confidence=confidence, weights=weights, local=local, guard=guard)
@@ -746,7 +755,12 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
         out[k] = artist_offsets[example_of[k]] if example_of[k] >= 0 else solver.solve_soa(G) - solver.rest
         if on_progress is not None:
             on_progress(k + 1)
-    return out, {"weights": weights, "inverted_mappings": inverted, "inverted_examples": _n_inverted(f)}
+    info = {"weights": weights, "inverted_mappings": inverted, "inverted_examples": _n_inverted(f)}
+    if vertex == "mean":                                  # a training shape: the sculpt in both, so in the mean
+        by_vertex, vinfo = _vertex_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels)
+        out = 0.5 * (out + by_vertex)
+        info.update(vinfo)
+    return out, info
 
 
 #: triangles per block of :func:`_shape_gradients`: its ~20 SoA rows of 8-byte numbers stay in
@@ -792,3 +806,188 @@ def _shape_gradients(rest, tri, W, local, change, f, parts, triangle_weights, of
             J[:, :, act] = mul3(Fa, np.take(J, act, axis=-1))
         G[:, :, sl] = J
     return G, n_inv
+
+
+#: candidates of the vertex map's hyperparameters (several: the pair of least leave-one-out error
+#: over the examples is taken): the ridge (times the examples' mean squared displacement gradient) and the radius
+#: over which the isotropic gain is pooled (times the rest mesh's bounding-box diagonal; 0: none)
+#: (one pair by default: with the examples one per part of the face, leave-one-out prefers the
+#: smallest ridge, which does worse on the shapes held out; see docs/character_transfer.md)
+VERTEX_RIDGES = (0.1,)
+VERTEX_RADII = (1.0 / 32,)
+
+
+def pool_smooth(points, values, radius):
+    """Values averaged over a neighbourhood of about `radius`: splatted to a grid of that cell
+    size with trilinear weights and gathered back the same way (a tent kernel of half-width
+    about one cell), O(N) whatever the radius.
+
+    Parameters
+    ----------
+    points : np.ndarray [shape=(N, 3)]
+    values : np.ndarray [shape=(K, N)]
+    radius : float, > 0
+
+    Returns
+    -------
+    np.ndarray [shape=(K, N)]
+    """
+    u = (points - points.min(axis=0)) / radius
+    base = np.floor(u).astype(np.int64)
+    frac = u - base
+    dims = base.max(axis=0) + 2
+    cells, weights = [], []
+    for corner in itertools.product((0, 1), repeat=3):
+        c = np.asarray(corner)
+        cells.append(np.ravel_multi_index((base + c).T, dims))
+        weights.append(np.prod(np.where(c, frac, 1.0 - frac), axis=1))
+    n = int(np.prod(dims))
+    grid = np.zeros((len(values) + 1, n))
+    for cell, w in zip(cells, weights):
+        for k, v in enumerate(values):
+            grid[k] += np.bincount(cell, w * v, minlength=n)
+        grid[-1] += np.bincount(cell, w, minlength=n)
+    out = sum(grid[:, cell] * w for cell, w in zip(cells, weights))
+    return out[:-1] / np.maximum(out[-1], 1e-300)
+
+
+def vertex_maps(rest, triangles, rough_examples, artist_offsets, labels=None, *, ridges=VERTEX_RIDGES,
+                radii=VERTEX_RADII, gradients=None):
+    """A per-vertex 3x3 individuality map learnt in the gradient domain, to apply to offsets.
+
+    Per triangle, ridge regression of the artist's displacement gradients on the rough ones
+    (as :func:`local_mappings`), but toward an isotropic gain instead of the identity:
+
+        A_i = argmin sum_m ||A D_mi - E_mi||^2 + lam ||A - g_i I||^2
+            = (C_i + G_i + lam g_i I)(G_i + lam I)^-1,
+        g_i = 1 + tr(C)_i / (tr(G)_i + lam),
+
+    ``G = sum_m D D^T``, ``C = sum_m (E - D) D^T``, the traces pooled over a neighbourhood of
+    the triangle (:func:`pool_smooth`): one example's motion says how much this part of the
+    face exaggerates whatever the motion's direction, the full map only along the directions the
+    examples move. The triangles' maps are averaged at the vertices and applied to the rough
+    offsets, ``x_v -> A_v x_v``: a gain that varies over the face reshapes the offsets (the
+    gradient of ``s(p) d(p)`` has the term ``d grad(s)``, which a map of gradients misses).
+    Per region the map is trusted as far as it predicts an example left out of its fit
+    (``A_v <- I + alpha_r (A_v - I)``, the least-squares scale of the leave-one-out change over
+    DT in [0, 1]; a region no left-out change reaches keeps ``alpha = 1``), and the ridge and the
+    pooling radius are the candidates' pair of least leave-one-out error.
+
+    Parameters
+    ----------
+    rest : np.ndarray [shape=(V, 3)]
+    triangles : np.ndarray [shape=(F, 3), int]
+    rough_examples, artist_offsets : np.ndarray [shape=(M, V, 3)], offsets from `rest`
+    labels : np.ndarray [shape=(F,), int] or None, regions of the trust (None: one region)
+    ridges, radii : sequences of float, the candidates (see :data:`VERTEX_RIDGES`, :data:`VERTEX_RADII`)
+    gradients : as in :func:`local_mappings`
+
+    Returns
+    -------
+    maps : np.ndarray [shape=(V, 3, 3)]
+    info : dict, ``ridge``, ``radius`` (the chosen candidates, radius in mesh units), ``loo``
+        [shape=(len(ridges), len(radii))] (the leave-one-out squared error of each pair, over
+        DT's), ``alpha`` [shape=(R,)]
+    """
+    rest = np.asarray(rest, dtype=np.float64)
+    tri = np.asarray(triangles, dtype=np.int64)
+    X = np.asarray(rough_examples, dtype=np.float64)
+    T = np.asarray(artist_offsets, dtype=np.float64)
+    M, V, F = len(X), len(rest), len(tri)
+    if gradients is None:
+        gradients = _example_gradients(rest, tri, _rest_inverse_soa(rest, tri), X, T)
+    D, E = gradients[0].copy(), gradients[1].copy()
+    for Y in (D, E):
+        Y[:, [0, 1, 2], [0, 1, 2]] -= 1.0
+    DD = np.stack([sym_full(gram3(d.transpose(1, 0, 2))) for d in D])    # D D^T [shape=(M, 3, 3, F)]
+    RD = np.stack([mul3(e - d, d.transpose(1, 0, 2)) for d, e in zip(D, E)])
+    trG, trC = np.einsum("miif->mf", DD), np.einsum("miif->mf", RD)
+    c = float(trG.sum(axis=0).mean())
+    labels = np.zeros(F, dtype=np.int64) if labels is None else np.asarray(labels, dtype=np.int64)
+    R = int(labels.max()) + 1
+    # vertices: the mean of their triangles' maps; a vertex's region is its first triangle's
+    to_vertex = sp.csr_matrix((np.ones(3 * F), (tri.ravel(), np.repeat(np.arange(F), 3))), shape=(V, F))
+    to_vertex = sp.diags(1.0 / np.maximum(np.asarray(to_vertex.sum(axis=1)).ravel(), 1.0)) @ to_vertex
+    vlabel = np.zeros(V, dtype=np.int64)
+    vlabel[tri[::-1].ravel()] = np.repeat(labels[::-1], 3)
+    centroids = rest[tri].mean(axis=1)
+    diag = float(np.linalg.norm(np.ptp(rest, axis=0))) if V else 0.0
+    identity = {"ridge": 0.0, "radius": 0.0, "loo": np.zeros((len(ridges), len(radii))), "alpha": np.zeros(R)}
+    if not c > 0 or M == 0:
+        return np.broadcast_to(np.eye(3), (V, 3, 3)).copy(), identity
+
+    def change(keep, lam, radius):                        # A_v - I at the vertices [shape=(V, 3, 3)]
+        G, C = DD[keep].sum(axis=0), RD[keep].sum(axis=0)
+        g, h = trG[keep].sum(axis=0), trC[keep].sum(axis=0)
+        if radius > 0:
+            g, h = pool_smooth(centroids, np.stack([g, h]), radius)
+        gain = h / (g + lam)
+        Gl, Cl = G.copy(), C.copy()
+        for i in range(3):
+            Gl[i, i] += lam
+            Cl[i, i] += lam * gain
+        ch = mul3(Cl, inv3(Gl)[0])
+        return (to_vertex @ from_soa(ch).reshape(F, 9)).reshape(V, 3, 3)
+
+    def trust(lam, radius):                               # alpha per region, LOO error over DT's
+        num, den, err0 = np.zeros(R), np.zeros(R), np.zeros(R)
+        if M < 2:
+            return np.ones(R), 1.0
+        deltas = []
+        for m in range(M):
+            delta = np.einsum("vij,vj->vi", change([j for j in range(M) if j != m], lam, radius), X[m])
+            resid = X[m] - T[m]
+            num += np.bincount(vlabel, (resid * delta).sum(axis=1), minlength=R)
+            den += np.bincount(vlabel, (delta ** 2).sum(axis=1), minlength=R)
+            err0 += np.bincount(vlabel, (resid ** 2).sum(axis=1), minlength=R)
+            deltas.append(delta)
+        checked = den > 1e-6 * np.maximum(err0, 1e-300)
+        alpha = np.where(checked, np.clip(-num / np.where(checked, den, 1.0), 0.0, 1.0), 1.0)
+        loo = sum((((X[m] - T[m]) + alpha[vlabel][:, None] * deltas[m]) ** 2).sum() for m in range(M))
+        return alpha, loo / max(err0.sum(), 1e-300)
+
+    loo = np.full((len(ridges), len(radii)), np.inf)
+    alphas = {}
+    for a, r in itertools.product(range(len(ridges)), range(len(radii))):
+        alphas[a, r], loo[a, r] = trust(ridges[a] * c, radii[r] * diag)
+    a, r = np.unravel_index(np.argmin(loo), loo.shape)
+    lam, radius = ridges[a] * c, radii[r] * diag
+    alpha = alphas[a, r]
+    maps = np.eye(3) + alpha[vlabel][:, None, None] * change(list(range(M)), lam, radius)
+    return maps, {"ridge": float(ridges[a]), "radius": float(radius), "loo": loo, "alpha": alpha}
+
+
+def _vertex_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, on_progress=None):
+    """:func:`character_transfer` with ``vertex=True``: ``A_v x_v`` for every rough shape, the
+    artist's sculpt for a shape that is a training example."""
+    rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
+    rough_ex = np.asarray(rough_examples, dtype=np.float64)
+    artist = np.asarray(artist_offsets, dtype=np.float64)
+    rest, tri = solver.rest, solver.triangles
+    labels = np.asarray(labels, dtype=np.int64)
+    M = len(rough_ex)
+    for name, X in (("rough", rough_ex), ("artist", artist)):
+        if X.shape != (M,) + rest.shape:
+            raise InputError(f"expected {M} {name} examples of shape {rest.shape}, got {X.shape}")
+    if labels.shape != (len(tri),):
+        raise InputError(f"regions label {labels.shape[0] if labels.ndim else 0} triangles but the "
+                         f"target has {len(tri)}")
+    maps, info = vertex_maps(rest, tri, rough_ex, artist, labels)
+    out = np.einsum("vij,kvj->kvi", maps, rough_offsets)
+    for k, m in enumerate(_example_of(rough_offsets, rough_ex)):
+        if m >= 0:
+            out[k] = artist[m]
+        if on_progress is not None:
+            on_progress(k + 1)
+    return out, {"vertex_maps": info}
+
+
+def _example_of(rough_offsets, rough_examples):
+    """The training example each rough shape is (its offsets equal the example's), or -1 [shape=(K,)]."""
+    example_of = np.full(len(rough_offsets), -1, dtype=np.int64)
+    for k in range(len(rough_offsets)):
+        for m in range(len(rough_examples)):
+            if np.array_equal(rough_offsets[k], rough_examples[m]):
+                example_of[k] = m
+                break
+    return example_of

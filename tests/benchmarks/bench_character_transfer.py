@@ -12,10 +12,11 @@ Measures on the demo assets (kagura.nodes.mesh.demo):
   factorisation, DT and CT per shape, and held-out RMSE ratios CT/DT with 4 and 8 examples and
   CT over the per-vertex 3x3 linear map baseline (fitted to the examples, ridge toward the
   identity, applied to the DT offsets), means over the individuality kinds and both target
-  topologies; the worst held-out shape's CT/DT; the training examples' largest error.
+  topologies; the worst held-out shape's CT/DT; the training examples' largest error
+  (``--vertex only|mean``: character_transfer's per-vertex maps, alone or averaged with CT).
 
     python tests/benchmarks/bench_character_transfer.py [--json out.json] [--repeat 3]
-        [--skip-100k] [--skip-real-face] [--only-real-face]
+        [--skip-100k] [--skip-real-face] [--only-real-face] [--guard] [--vertex none|only|mean]
 
 Timings depend on the machine's load (other processes share its cores): say so when quoting.
 """
@@ -178,7 +179,7 @@ def _rmse(a, b):
     return float(np.sqrt(((a - b) ** 2).sum(-1).mean()))
 
 
-def bench_real_face(*, on_case=print, guard=False):
+def bench_real_face(*, on_case=print, guard=False, vertex="none"):
     """CT vs DT vs the vertex map on every real-face case; returns the figures and per-case rows."""
     rows, times = [], {"factorize": [], "dt": [], "ct": []}
     for case in real_face.cases():
@@ -197,7 +198,8 @@ def bench_real_face(*, on_case=print, guard=False):
             held = [k for k in range(len(names)) if k not in idx]
             t = time.perf_counter()
             labels = hierarchical_segmentation(tp, tt, truth[idx])
-            out, _ = character_transfer(solver, rough, rough[idx], truth[idx], labels, guard=guard)
+            out, _ = character_transfer(solver, rough, rough[idx], truth[idx], labels, guard=guard,
+                                        vertex=vertex)
             times["ct"].append((time.perf_counter() - t) / len(so))
             vm = vertex_map(rough, rough[idx], truth[idx])
             dt_e = np.array([_rmse(rough[k], truth[k]) for k in held])
@@ -220,6 +222,7 @@ def bench_real_face(*, on_case=print, guard=False):
         res[f"real_face_ct_over_dt_rmse_ratio_{n_ex}ex"] = float(np.mean([r["ct_over_dt"] for r in sel]))
         res[f"real_face_ct_over_vertex_map_rmse_ratio_{n_ex}ex"] = float(np.mean([r["ct_over_vertex_map"] for r in sel]))
         res[f"real_face_worst_shape_ct_over_dt_{n_ex}ex"] = max(r["worst_ct_over_dt"] for r in sel)
+        res[f"real_face_shapes_over_1p02_dt_{n_ex}ex"] = sum(r["shapes_over_1.02_dt"] for r in sel)
     res["real_face_training_error_over_size"] = max(r["training_error_over_size"] for r in rows)
     return res, rows
 
@@ -232,6 +235,8 @@ def main(argv=None):
     ap.add_argument("--only-real-face", action="store_true", help="only the real-face part")
     ap.add_argument("--skip-real-face", action="store_true", help="no real-face part (the speed figures only)")
     ap.add_argument("--guard", action="store_true", help="real face: fit the local map per input (likeness guard)")
+    ap.add_argument("--vertex", choices=("none", "only", "mean"), default="none",
+                    help="real face: character_transfer's vertex (the per-vertex maps alone, or their mean with CT)")
     args = ap.parse_args(argv)
     res = {}
     if not args.only_real_face:
@@ -243,7 +248,9 @@ def main(argv=None):
         pass
     elif real_face.available():
         res.update(bench_real_face(on_case=lambda r: print("  " + ", ".join(
-            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items())), guard=args.guard)[0])
+            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items())), guard=args.guard,
+            vertex=args.vertex)[0])
+        res["real_face_vertex"] = args.vertex
     else:
         print(f"real face skipped: needs {real_face.DATA} (the project's ../shared real-data folder)")
     width = max(map(len, res))

@@ -248,3 +248,40 @@ def test_the_guard_leaves_a_motion_no_example_is_like_to_dt():
     assert np.abs(character.apply_local(A, J) - J).max() > 1e-3
     A["guard"] = False
     assert np.abs(character.apply_local(A, J, side) - J).max() > 1e-3
+
+
+def test_pool_smooth_keeps_a_constant_and_a_linear_field_and_averages_noise_away():
+    from kagura.nodes.mesh.character import pool_smooth
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0.0, 10.0, (4000, 3))
+    const = np.full(len(p), 2.5)
+    lin = p @ np.array([0.3, -0.2, 0.1])
+    noise = rng.standard_normal(len(p))
+    out = pool_smooth(p, np.stack([const, lin, noise]), 1.0)
+    assert np.allclose(out[0], 2.5, rtol=0, atol=1e-12)
+    inner = (p > 2.0).all(axis=1) & (p < 8.0).all(axis=1)
+    # a tent kernel is symmetric: a linear field survives inside, up to the points' unevenness
+    assert np.abs(out[1] - lin)[inner].max() < 0.15
+    assert out[2][inner].std() < 0.5 * noise.std()
+
+
+def test_vertex_maps_carry_an_exaggeration_to_a_direction_no_example_moves():
+    from kagura.nodes.mesh.character import character_transfer
+    from kagura.nodes.mesh.solver import GradientSolver
+    u, v = np.meshgrid(np.linspace(-1, 1, 25), np.linspace(-1, 1, 25))
+    rest = np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], axis=1)
+    tri = Delaunay(rest[:, :2]).simplices
+    bump = np.exp(-(rest[:, :2] ** 2).sum(axis=1) / 0.2)[:, None]
+    up = bump * [0.0, 0.0, 0.3]                         # the one example: the middle rises
+    side = bump * [0.2, 0.0, 0.0]                       # held out: the middle moves sideways
+    solver = GradientSolver(rest, tri)
+    rough = np.stack([up, side])
+    truth = 1.5 * rough                                 # the character exaggerates every motion by half
+    out, info = character_transfer(solver, rough, up[None], truth[:1], np.zeros(len(tri), dtype=np.int64),
+                                   vertex="only")
+    assert np.array_equal(out[0], truth[0])
+    dt_err = np.linalg.norm(rough[1] - truth[1])
+    # measured 0.14 of DT's error; the gradient-domain map, pulled toward the identity, 0.69
+    grad, _ = character_transfer(solver, rough, up[None], truth[:1], np.zeros(len(tri), dtype=np.int64))
+    assert np.linalg.norm(out[1] - truth[1]) < 0.3 * dt_err < 0.5 * np.linalg.norm(grad[1] - truth[1])
+    assert info["vertex_maps"]["radius"] > 0

@@ -19,8 +19,9 @@ def rmse(a, b):
     return float(np.sqrt(((a - b) ** 2).sum(-1).mean()))
 
 
-def test_ct_learns_a_spatially_varying_exaggeration_of_a_real_face_from_four_examples():
-    case = next(real_face.cases(retopologised=[False], kinds=["exaggeration"]))
+def same_topology_case(kind):
+    """DT of one same-topology case, its 4 examples and their automatic regions."""
+    case = next(real_face.cases(retopologised=[False], kinds=[kind]))
     sp_, st, so = case["source"]
     tp, tt = case["target"]
     names, truth = case["names"], case["truth"]
@@ -28,7 +29,11 @@ def test_ct_learns_a_spatially_varying_exaggeration_of_a_real_face_from_four_exa
     solver = GradientSolver(tp, tt, pin_scores=pin_scores(tt, len(tp), sp_, so, st, M, matched))
     rough = deformation_transfer(sp_, so, st, solver, case["pairs"])
     idx = [names.index(n) for n in real_face.TRAINING[4]]
-    labels = hierarchical_segmentation(tp, tt, truth[idx])
+    return solver, rough, truth, names, idx, hierarchical_segmentation(tp, tt, truth[idx])
+
+
+def test_ct_learns_a_spatially_varying_exaggeration_of_a_real_face_from_four_examples():
+    solver, rough, truth, names, idx, labels = same_topology_case("exaggeration")
     out, _ = character_transfer(solver, rough, rough[idx], truth[idx], labels)
     assert np.array_equal(out[idx], truth[idx])
     held = [k for k in range(len(names)) if k not in idx]
@@ -36,3 +41,19 @@ def test_ct_learns_a_spatially_varying_exaggeration_of_a_real_face_from_four_exa
     ct = np.mean([rmse(out[k], truth[k]) for k in held])
     # measured 0.714 (DT 0.0703 cm, CT 0.0502 cm)
     assert ct < 0.75 * dt, (ct, dt)
+
+
+def test_vertex_maps_averaged_with_ct_beat_ct_and_the_vertex_map_and_keep_the_sculpts():
+    from tests.benchmarks.bench_character_transfer import vertex_map
+    solver, rough, truth, names, idx, labels = same_topology_case("asymmetry")
+    held = [k for k in range(len(names)) if k not in idx]
+    err = {}
+    for vertex in ("none", "mean"):
+        out, info = character_transfer(solver, rough, rough[idx], truth[idx], labels, vertex=vertex)
+        assert np.array_equal(out[idx], truth[idx])
+        err[vertex] = np.mean([rmse(out[k], truth[k]) for k in held])
+    vm = vertex_map(rough, rough[idx], truth[idx])
+    err["map"] = np.mean([rmse(vm[k], truth[k]) for k in held])
+    assert info["vertex_maps"]["alpha"].min() >= 0.0
+    # measured (same topology, 4 examples): CT 0.0343, mean 0.0314, vertex map 0.0333 cm
+    assert err["mean"] < 0.95 * err["none"] and err["mean"] < err["map"], err
