@@ -26,7 +26,7 @@ Measures, in one run on this machine:
   rows: full model, ridge baseline, mean pose, per channel group.
 
 Usage: python tests/benchmarks/bench_singing.py [--epochs N] [--threads N] [--json PATH]
-       [--real-voice-only] [--seeds 0 1 2]
+       [--real-voice-only] [--seeds 0 1 2] [--real-voice-train JSON] [--curves EPOCHS]
 """
 from __future__ import annotations
 
@@ -50,12 +50,20 @@ def main(argv=None):
     ap.add_argument("--json", help="write the figures as one flat JSON object")
     ap.add_argument("--real-voice-only", action="store_true", help="only the pitch and real-voice figures")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds of the real-voice rows")
+    ap.add_argument("--real-voice-train", default="{}",
+                    help="train_singing options of the real-voice full model, as JSON (a variant's row), "
+                         "e.g. '{\"nmf_k\": null}'")
+    ap.add_argument("--curves", type=int, metavar="EPOCHS",
+                    help="only the real-voice learning curves: train / held-out / test loss per epoch of the "
+                         "3 x 64 stateful network alone (no NMF) over EPOCHS epochs, against the ridge")
     args = ap.parse_args(argv)
     out = {}
-    if AUDIO.is_dir():
+    if args.curves:
+        out.update(learning_curves(args.curves))
+    elif AUDIO.is_dir():
         out.update(pitch_figures())
-        out.update(real_voice_figures(args.seeds, threads=args.threads))
-    if not args.real_voice_only:
+        out.update(real_voice_figures(args.seeds, threads=args.threads, train=json.loads(args.real_voice_train)))
+    if not args.real_voice_only and not args.curves:
         out.update(synthetic_figures(args))
     width = max(map(len, out))
     for k, v in out.items():
@@ -150,7 +158,61 @@ def real_voice_takes() -> dict:
     return by_style
 
 
-def real_voice_figures(seeds, threads=1) -> dict:
+def learning_curves(epochs: int) -> dict:
+    """Why the network does not beat the ridge: per style, the 3 x 64 stateful network on frame t's
+    inputs (no NMF, phrase inputs, seed 0) trained `epochs` epochs without early stopping; its loss
+    on the normalised face parameters of the training frames, the held-out end and the test part
+    per epoch, against the ridge on t, t-2, t-4 (penalty chosen on the held-out end)."""
+    import warnings
+
+    import torch
+
+    from kagura.nodes.audio.normalize import apply_minmax
+    from kagura.nodes.face.evaluate import split_take
+    from kagura.nodes.face.lstm import train_lstm
+    from kagura.nodes.face.mouth import ridge_solve, stack_context
+    from kagura.nodes.face.singing import held_out_mask, singing_inputs, train_singing
+
+    out = {}
+    for st, tks in real_voice_takes().items():
+        parts = [split_take(t, 0.6) for t in tks]
+        tr, te = [p[0] for p in parts], [p[1] for p in parts]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            m = train_singing(tr, epochs=1, hidden=4, layers=1, threads=1, nmf_k=None, skip=False)  # its normalisers
+        a, tg = m["arrays"], m["config"]["targets"]
+        X = lambda tks: [singing_inputs(m, t.audio, t.sr, t.song, n_frames=t.n_frames)[0] for t in tks]  # noqa: E731
+        Y = lambda tks: [apply_minmax(t.capture[:, [t.channels.index(c) for c in tg]].astype(np.float64),  # noqa: E731
+                                      a["out_lo"], a["out_hi"]).astype(np.float32) for t in tks]
+        xtr, ytr, xte, yte = X(tr), Y(tr), X(te), Y(te)
+        masks = [held_out_mask(len(x), 0.2, m["config"]["lstm"]["look_back"]) for x in xtr]
+
+        def test_loss(net):
+            return float(np.mean(np.concatenate([((net.sequence(torch.from_numpy(x)[None])[0][0].numpy() - y) ** 2).ravel()
+                                                 for x, y in zip(xte, yte)])))
+
+        _, h = train_lstm(xtr, ytr, look_back=m["config"]["lstm"]["look_back"], epochs=epochs, seed=0, threads=1,
+                          held_out=masks, patience=10 ** 6, mode="stateful", monitor=test_loss)
+        S = lambda xs: [stack_context(x.astype(np.float64), (0, -2, -4)) for x in xs]  # noqa: E731
+        mse = lambda c, xs, ys, sel=None: float(np.mean(np.concatenate(  # noqa: E731
+            [((s @ c[:-1] + c[-1] - y)[k if sel else slice(None)]) ** 2
+             for s, y, k in zip(S(xs), ys, sel or [None] * len(xs))])))
+        fit = lambda al, sel: ridge_solve([s[~k] for s, k in zip(S(xtr), sel)], [y[~k] for y, k in zip(ytr, sel)], al)  # noqa: E731
+        alpha = min((0.01, 0.1, 1.0, 10.0, 100.0), key=lambda al: mse(fit(al, masks), xtr, ytr, masks))
+        c = ridge_solve(S(xtr), ytr, alpha)
+        for e in (5, 10, 20, 40, 80, 120, 160, 200):
+            if e <= epochs:
+                out[f"curves_{st}_epoch{e}_train_held_out_test"] = [round(h["loss"][e - 1], 5),
+                                                                   round(h["val_loss"][e - 1], 5),
+                                                                   round(h["monitor"][e - 1], 5)]
+        out[f"curves_{st}_best_held_out"] = [round(min(h["val_loss"]), 5), int(np.argmin(h["val_loss"]) + 1)]
+        out[f"curves_{st}_best_test"] = [round(min(h["monitor"]), 5), int(np.argmin(h["monitor"]) + 1)]
+        out[f"curves_{st}_ridge_held_out"] = round(mse(fit(alpha, masks), xtr, ytr, masks), 5)
+        out[f"curves_{st}_ridge_train_test"] = [round(mse(c, xtr, ytr), 5), round(mse(c, xte, yte), 5)]
+    return out
+
+
+def real_voice_figures(seeds, threads=1, train=None) -> dict:
     import warnings
 
     from kagura.nodes.face.evaluate import CHANNEL_GROUPS, evaluate_real_voice
@@ -161,7 +223,7 @@ def real_voice_figures(seeds, threads=1) -> dict:
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ShortTrainingWarning)   # 32 s per style: the warning is expected
-        res = evaluate_real_voice(by_style, seeds=seeds, train={"threads": threads})
+        res = evaluate_real_voice(by_style, seeds=seeds, train={"threads": threads, **(train or {})})
     o = res["overall"]
     out = {"real_voice_seeds": list(seeds), "real_voice_train_s": round(time.perf_counter() - t0, 1)}
     for label, r in o.items():
