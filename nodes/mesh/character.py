@@ -710,13 +710,14 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
     rough_offsets, rough_examples, artist_offsets, labels, blend, ridge, confidence, weights, local :
         As in :func:`blended_mappings`, shapes (K, V, 3), (M, V, 3), (M, V, 3), (F,) and
         (K, R, M) or None; the rest mesh and triangles are the solver's.
-    vertex : {"none", "only", "mean"}
+    vertex : {"none", "only", "mean", "agree"}
         The per-vertex maps of :func:`vertex_maps` applied to the rough offsets (beyond the
         seed): ``"only"`` instead of the blending and the solve (`blend`, `ridge`, `confidence`,
         `weights`, `local` and `guard` are then unused), ``"mean"`` the mean of that and the
         gradient-domain result (two estimates whose errors differ: the gradient domain misses
         the gain's spatial variation, the vertex map carries DT's low-frequency drift),
-        ``"none"`` (default) the gradient domain alone.
+        ``"agree"`` that mean with its change over DT scaled by how far the two agree
+        (:func:`_agreed`), ``"none"`` (default) the gradient domain alone.
     on_progress : callable or None
 
     Returns
@@ -730,8 +731,8 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
     """
     if not isinstance(solver, GradientSolver):
         raise TypeError("solver must be a GradientSolver factorised on the target")
-    if vertex not in ("none", "only", "mean"):
-        raise InputError(f"vertex must be 'none', 'only' or 'mean', got {vertex!r}")
+    if vertex not in ("none", "only", "mean", "agree"):
+        raise InputError(f"vertex must be 'none', 'only', 'mean' or 'agree', got {vertex!r}")
     if vertex == "only":
         return _vertex_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, on_progress)
     f, parts, weights, labels, A, example_of, W = _learn(
@@ -756,11 +757,36 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
         if on_progress is not None:
             on_progress(k + 1)
     info = {"weights": weights, "inverted_mappings": inverted, "inverted_examples": _n_inverted(f)}
-    if vertex == "mean":                                  # a training shape: the sculpt in both, so in the mean
+    if vertex in ("mean", "agree"):                       # a training shape: the sculpt in both, so in the mean
         by_vertex, vinfo = _vertex_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels)
-        out = 0.5 * (out + by_vertex)
+        if vertex == "agree":
+            out = _agreed(solver.rest, rough_offsets, out, by_vertex, vinfo["vertex_maps"]["radius"],
+                          _example_of(rough_offsets, rough_examples))
+        else:
+            out = 0.5 * (out + by_vertex)
         info.update(vinfo)
     return out, info
+
+
+def _agreed(rest, rough_offsets, a, b, radius, example_of):
+    """The mean of two refinements `a`, `b` [shape=(K, V, 3)] of `rough_offsets`, its change
+    over DT scaled per vertex by how far the two changes agree, ``(1 + cos) / 2`` with the
+    cosine of the changes over a neighbourhood of `radius` (:func:`pool_smooth`; 0: per vertex):
+    where the gradient domain and the vertex maps move a part of the face different ways,
+    neither is evidence enough and the result stays nearer DT. A training shape (`example_of`
+    >= 0) is the sculpt in both and stays it."""
+    out = np.empty_like(a)
+    for k in range(len(a)):
+        if example_of[k] >= 0:
+            out[k] = a[k]
+            continue
+        da, db = a[k] - rough_offsets[k], b[k] - rough_offsets[k]
+        stats = np.stack([(da * db).sum(axis=1), (da ** 2).sum(axis=1), (db ** 2).sum(axis=1)])
+        if radius > 0:
+            stats = pool_smooth(rest, stats, radius)
+        cos = np.clip(stats[0] / np.sqrt(np.maximum(stats[1] * stats[2], 1e-300)), -1.0, 1.0)
+        out[k] = rough_offsets[k] + (0.25 * (1.0 + cos))[:, None] * (da + db)
+    return out
 
 
 #: triangles per block of :func:`_shape_gradients`: its ~20 SoA rows of 8-byte numbers stay in

@@ -13,10 +13,11 @@ Measures on the demo assets (kagura.nodes.mesh.demo):
   CT over the per-vertex 3x3 linear map baseline (fitted to the examples, ridge toward the
   identity, applied to the DT offsets), means over the individuality kinds and both target
   topologies; the worst held-out shape's CT/DT; the training examples' largest error
-  (``--vertex only|mean``: character_transfer's per-vertex maps, alone or averaged with CT).
+  (``--vertex only|mean|agree``: character_transfer's per-vertex maps, alone, averaged with CT,
+  or averaged and shrunk toward DT where the two disagree).
 
     python tests/benchmarks/bench_character_transfer.py [--json out.json] [--repeat 3]
-        [--skip-100k] [--skip-real-face] [--only-real-face] [--guard] [--vertex none|only|mean]
+        [--skip-100k] [--skip-real-face] [--only-real-face] [--guard] [--vertex none|only|mean|agree]
 
 Timings depend on the machine's load (other processes share its cores): say so when quoting.
 """
@@ -235,8 +236,9 @@ def main(argv=None):
     ap.add_argument("--only-real-face", action="store_true", help="only the real-face part")
     ap.add_argument("--skip-real-face", action="store_true", help="no real-face part (the speed figures only)")
     ap.add_argument("--guard", action="store_true", help="real face: fit the local map per input (likeness guard)")
-    ap.add_argument("--vertex", choices=("none", "only", "mean"), default="none",
-                    help="real face: character_transfer's vertex (the per-vertex maps alone, or their mean with CT)")
+    ap.add_argument("--vertex", choices=("none", "only", "mean", "agree"), default="none",
+                    help="real face: character_transfer's vertex (the per-vertex maps alone, their mean with CT, "
+                         "or that mean shrunk where the two disagree)")
     args = ap.parse_args(argv)
     res = {}
     if not args.only_real_face:

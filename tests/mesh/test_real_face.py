@@ -43,17 +43,22 @@ def test_ct_learns_a_spatially_varying_exaggeration_of_a_real_face_from_four_exa
     assert ct < 0.75 * dt, (ct, dt)
 
 
-def test_vertex_maps_averaged_with_ct_beat_ct_and_the_vertex_map_and_keep_the_sculpts():
+def test_vertex_maps_with_ct_beat_ct_and_the_vertex_map_keep_the_sculpts_and_agree_on_no_worse_shape():
     from tests.benchmarks.bench_character_transfer import vertex_map
     solver, rough, truth, names, idx, labels = same_topology_case("asymmetry")
     held = [k for k in range(len(names)) if k not in idx]
-    err = {}
-    for vertex in ("none", "mean"):
+    err, worst = {}, {}
+    dt = np.array([rmse(rough[k], truth[k]) for k in held])
+    for vertex in ("none", "mean", "agree"):
         out, info = character_transfer(solver, rough, rough[idx], truth[idx], labels, vertex=vertex)
         assert np.array_equal(out[idx], truth[idx])
-        err[vertex] = np.mean([rmse(out[k], truth[k]) for k in held])
+        e = np.array([rmse(out[k], truth[k]) for k in held])
+        err[vertex], worst[vertex] = e.mean(), (e / dt).max()
     vm = vertex_map(rough, rough[idx], truth[idx])
     err["map"] = np.mean([rmse(vm[k], truth[k]) for k in held])
     assert info["vertex_maps"]["alpha"].min() >= 0.0
-    # measured (same topology, 4 examples): CT 0.0343, mean 0.0314, vertex map 0.0333 cm
+    # measured (same topology, 4 examples): CT 0.0343, mean 0.0314, agree 0.0316, vertex map
+    # 0.0333 cm; worst shape over DT: CT 1.25 (jawRight), mean 1.14, agree 0.97
     assert err["mean"] < 0.95 * err["none"] and err["mean"] < err["map"], err
+    assert err["agree"] < 0.95 * err["none"] and err["agree"] < err["map"], err
+    assert worst["agree"] < 1.02 < worst["mean"] < worst["none"], worst
