@@ -318,6 +318,10 @@ Ridge = Annotated[float, Param("ridge weight of the region fits", ge=0)]
 Local = Annotated[bool, Param("learn a per-triangle linear individuality map from all examples first, trusted "
                               "per region as far as it predicts a left-out example (beyond the seed); false: "
                               "the seed's method alone")]
+Vertex = Annotated[Literal["none", "only", "mean", "agree"],
+                   Param("per-vertex individuality maps on DT's offsets (beyond the seed): none (the gradient "
+                         "domain alone), only, mean (with the gradient domain's result) or agree (that mean, "
+                         "pulled back to DT where the two disagree); see docs/character_transfer.md")]
 
 
 def _training(training, examples: Rig) -> list:
@@ -372,9 +376,13 @@ def _check_regions(regions: Regions, target: Mesh) -> Regions:
 def _ct_rig(dt: Rig, offsets, *, training, blend, confidence, info, solver, t_dt, t_ct) -> Rig:
     """The refined rig, with the meta mesh.evaluate and the USD writer read."""
     meta = {"method": "character_transfer", "training": list(training), "blend": blend, "confidence": confidence,
-            "weights": info["weights"], "inverted_mappings": info["inverted_mappings"],
-            "inverted_examples": int(info["inverted_examples"]), "pins": solver.pins.tolist(),
-            "backend": solver.backend, "seconds_dt": t_dt, "seconds_ct": t_ct}
+            "pins": solver.pins.tolist(), "backend": solver.backend, "seconds_dt": t_dt, "seconds_ct": t_ct}
+    # vertex="only" neither blends nor solves: no region weights, no blended mappings to count
+    for k in ("weights", "inverted_mappings"):
+        if k in info:
+            meta[k] = info[k]
+    if "inverted_examples" in info:
+        meta["inverted_examples"] = int(info["inverted_examples"])
     return Rig(neutral=dt.neutral, names=list(dt.names), offsets=offsets, meta=meta)
 
 
@@ -462,7 +470,7 @@ class CharacterTransferResult(NamedTuple):
 def character_transfer(rig: Rig, target: Mesh, examples: Rig, correspondence: Correspondence | None = None,
                        regions: Regions | None = None, *, training: Training = None, blend: Blend = "polar",
                        depth: Depth = 4, level_weights: LevelWeights = None, confidence: Confidence = "explained",
-                       ridge: Ridge = 1e-4, local: Local = True,
+                       ridge: Ridge = 1e-4, local: Local = True, vertex: Vertex = "none",
                        pins: Annotated[list[int] | None, Param("target vertices held at rest")] = None
                        ) -> CharacterTransferResult:
     """Character Transfer: refine Deformation-Transferred blendshapes with the individuality of
@@ -472,7 +480,8 @@ def character_transfer(rig: Rig, target: Mesh, examples: Rig, correspondence: Co
     shapes); `regions` (optional) replaces the automatic segmentation with hand-made regions.
     The stages as nodes: mesh.deformation_transfer, mesh.segment, mesh.blend_map,
     mesh.solve_transfer (this node blends and solves one blendshape at a time, so it never
-    holds every blended mapping at once).
+    holds every blended mapping at once). `vertex` (the per-vertex maps) exists on this node
+    only: the split stages carry gradient-domain mappings.
     """
     from . import character as ct
     from .meshio import check_mesh
@@ -489,9 +498,10 @@ def character_transfer(rig: Rig, target: Mesh, examples: Rig, correspondence: Co
     bar = progress.callback("character transfer", len(rig.names))
     t1 = time.perf_counter()
     offsets, info = ct.character_transfer(solver, rough, rough[src_idx], artist, seg.labels, blend=blend,
-                                          ridge=ridge, confidence=confidence, local=local, on_progress=bar)
+                                          ridge=ridge, confidence=confidence, local=local, vertex=vertex,
+                                          on_progress=bar)
     t_ct = time.perf_counter() - t1
-    note(f"character transfer ({blend}, {seg.n_regions} regions, {len(names)} examples): "
+    note(f"character transfer ({blend}{'' if vertex == 'none' else f', vertex maps {vertex}'}, {seg.n_regions} regions, {len(names)} examples): "
          f"DT {t_dt:.2f} s, CT {t_ct:.2f} s for {len(rig.names)} shapes")
     dt_rig = Rig(neutral=target, names=list(rig.names), offsets=rough,
                  meta={"method": "deformation_transfer", "pins": solver.pins.tolist()})
