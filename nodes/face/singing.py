@@ -30,7 +30,7 @@ from .mouth import fit_mouth, predict_mouth, ridge_solve, stack_context
 from .nmf import nmf_decode, nmf_encode, nmf_fit
 
 __all__ = ["SingingTake", "MODEL_KIND", "LOOK_BACK_S", "LSTM_MODE", "WANT_DURATION_S", "ShortTrainingWarning",
-           "held_out_mask", "calibrate", "INPUT_GROUPS", "check_take", "stretch_take",
+           "held_out_mask", "calibrate", "INPUT_GROUPS", "check_take", "stretch_take", "shift_take",
            "train_singing", "predict_singing", "singing_inputs", "lstm_activations", "decode_activations",
            "StreamingSingingPredictor", "net_input", "model_parts", "output_channels", "activation_channels",
            "check_channels"]
@@ -118,6 +118,23 @@ def check_take(take: SingingTake, *, min_duration: float = 0.0, max_mismatch_s: 
     return n
 
 
+def shift_take(take: SingingTake, semitones: float) -> SingingTake:
+    """The take sung `semitones` higher (pitch-shift augmentation): the voice pitch-shifted (same
+    duration), the song's notes moved with it, the capture unchanged: a face that follows where
+    a note lies in the singer's range, not its absolute pitch."""
+    import librosa
+
+    audio = librosa.effects.pitch_shift(np.asarray(take.audio, dtype=np.float32), sr=take.sr, n_steps=float(semitones))
+    s = take.song
+    notes = s.notes.copy()
+    notes[:, 2] += semitones
+    song = SongInfo(notes=notes, beats=s.beats, beat_in_bar=s.beat_in_bar, beats_per_bar=s.beats_per_bar,
+                    tempo_bpm=s.tempo_bpm, duration=s.duration, source=s.source, meta={**s.meta, "shift": semitones})
+    return SingingTake(name=f"{take.name}@{semitones:+g}st", audio=audio.astype(np.float32), sr=take.sr, fps=take.fps,
+                       channels=list(take.channels), capture=take.capture, song=song, singer=take.singer,
+                       meta={**take.meta, "pitch_shift": semitones})
+
+
 def stretch_take(take: SingingTake, factor: float) -> SingingTake:
     """The take performed `factor` times slower: time-stretched voice (phase vocoder, same
     pitch), capture resampled in time, song times scaled (tempo-robustness augmentation)."""
@@ -179,7 +196,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
                   mouth_takes=None, base: str | None = None, base_offsets=BASE_OFFSETS,
                   base_alphas=BASE_ALPHAS, look_ahead_s: float | None = None, phrase_gap: float | None = PHRASE_GAP_S,
                   skip: bool | None = None, skip_lr: float = 0.0, stack_offsets="auto", fit: str = "backprop",
-                  fit_alphas=FIT_ALPHAS, refit: bool | None = None, on_progress=None) -> dict:
+                  fit_alphas=FIT_ALPHAS, refit: bool | None = None, augment_pitch=(), on_progress=None) -> dict:
     """Train the singing-face model on one or more takes (seed section 4.3).
 
     Parameters
@@ -267,6 +284,9 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     skip_lr : float
         the skip path's learning rate as a fraction of `lr`
         (:func:`kagura.nodes.face.lstm.train_lstm`).
+    augment_pitch : sequence of float
+        semitone shifts: each take is also trained on sung that much higher or lower
+        (:func:`shift_take`: voice and score notes shifted, face unchanged). Empty: none.
     refit : bool or None
         None: on with `skip` and ``recipe="held_out"``. With ``recipe="held_out"``: once the held-out end has chosen the number of epochs, train
         again from the start on every frame for that many (no shrinking towards the mean: no
@@ -282,6 +302,10 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     model : dict
         ``{"kind", "config", "arrays"}``.
     """
+    n_sung = len(takes)        # the takes sung; the augmented copies add no singing
+    if augment_pitch and takes:
+        # copies sung higher and lower (shift_take) beside the originals
+        takes = list(takes) + [shift_take(tk, st) for st in augment_pitch for tk in takes]
     inputs = tuple(inputs)
     if not inputs or set(inputs) - set(INPUT_GROUPS):
         raise InputError(f"inputs: must be a non-empty subset of {list(INPUT_GROUPS)}, got {list(inputs)}")
@@ -305,7 +329,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         raise InputError(f"mode: one of {list(_lstm.MODES)}, got {mode!r}")
     if look_back is None:
         look_back = max(1, int(round(look_back_s * fps)))
-    total_s = sum(lengths) / fps
+    total_s = sum(lengths[:n_sung]) / fps
     notes = []
     if total_s < want_duration:
         notes.append(f"{total_s:.1f} s of training data ({', '.join(tk.name for tk in takes)}); the model wants "

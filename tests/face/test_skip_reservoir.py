@@ -90,3 +90,17 @@ def test_the_default_network_is_refitted_on_every_frame(aiko_takes):
                       mode="windowed", phrase_gap=None)
     assert not w["config"]["lstm"]["skip"] and w["config"]["lstm"]["stack"] is None
     assert w["config"]["train"]["refit_epochs"] is None and "calib_gain" in w["arrays"]
+
+
+def test_pitch_shift_augmentation(aiko_takes):
+    from kagura.nodes.face.singing import shift_take
+
+    tk = _cut(aiko_takes["song_a"], 24.0)
+    up = shift_take(tk, 2.0)
+    assert len(up.audio) == len(tk.audio) and up.capture is tk.capture
+    np.testing.assert_array_equal(up.song.notes[:, 2], tk.song.notes[:, 2] + 2)
+    np.testing.assert_array_equal(up.song.notes[:, :2], tk.song.notes[:, :2])
+    m = train_singing([tk], epochs=1, hidden=4, layers=1, threads=1, want_duration=0, augment_pitch=(-1.0, 1.0))
+    assert m["config"]["train"]["takes"] == [tk.name, f"{tk.name}@-1st", f"{tk.name}@+1st"]
+    # the copies add frames, not singing: the short-take warning counts the 24 s sung
+    assert m["config"]["train"]["seconds_of_data"] == pytest.approx(24.0) and m["config"]["train"]["frames"] == 3 * 720
