@@ -207,6 +207,8 @@ def main(argv=None) -> int:
     ap.add_argument("--compare", action="store_true",
                     help="first the previous path in the same run: the predictor at the loop's frames, 256-sample blocks")
     ap.add_argument("--browser", action="store_true", help="headless Chromium with the fake microphone as the page")
+    ap.add_argument("--audience", action="store_true",
+                    help="with --browser: an audience page beside the performer's, in the same Chromium")
     ap.add_argument("--png", default=None, help="with --browser: a screenshot of the performer page, microphone on")
     ap.add_argument("--look-ahead-s", type=float, default=0.0,
                     help="the model's look-ahead (0: causal, what the live graphs use; -1: the seed's centred deltas)")
@@ -252,7 +254,8 @@ def main(argv=None) -> int:
         with sync_playwright() as p:
             factory = lambda args: launch(p, args)  # noqa: E731
             r, _, page, _ = run_show(factory, (tmp / "voice48k.wav", y, song, voice), model, tmp, tmp / "cache",
-                                     sing_s=a.seconds, after_s=0.5, png=a.png)
+                                     sing_s=a.seconds, after_s=0.5, png=a.png,
+                                     audience=a.audience)
         lat = np.array(page["lat"])
         blocks = page["mic_on"]
         run = {"lat": lat, "r": r, "block": blocks["samples"] // max(blocks["blocks"], 1), "at_once": True}

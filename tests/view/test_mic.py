@@ -334,13 +334,16 @@ def python_page(port: int, y: np.ndarray, seconds: float, block: int = 128) -> d
     return {"lat": np.array(lat), "faces": faces, "blocks": k}
 
 
-def run_show(browser_factory, voice, model, tmp_path, cache_dir, *, sing_s: float, after_s: float, png=None):
+def run_show(browser_factory, voice, model, tmp_path, cache_dir, *, sing_s: float, after_s: float, png=None,
+             audience: bool = True):
     """A real-time show with the performer's page on the fake microphone and an audience page:
     the microphone runs `sing_s` seconds once the face moves, then stops; the show goes on
     `after_s` seconds more and the test ends it (a loaded machine may take long to get there).
-    `png`: a screenshot of the performer page while the microphone is on.
+    `png`: a screenshot of the performer page while the microphone is on. `audience=False`
+    opens the performer's page alone (the audience's screen is another machine at a show).
 
-    Returns (live result, out dir, performer page measurements, audience page measurements)."""
+    Returns (live result, out dir, performer page measurements, audience page measurements or
+    None)."""
     from tests.live.probe import free_port
 
     from . import livenodes
@@ -352,9 +355,10 @@ def run_show(browser_factory, voice, model, tmp_path, cache_dir, *, sing_s: floa
     try:
         wait_listening(port, 120)
         url = f"http://127.0.0.1:{port}/?stage=2d"
-        perf, aud = (b.new_page(viewport={"width": 1280, "height": 720}) for _ in range(2))
+        perf, *aud = (b.new_page(viewport={"width": 1280, "height": 720}) for _ in range(1 + audience))
         errors = []
-        for pg, u in ((perf, url), (aud, url + "&audience=1")):
+        aud = aud[0] if aud else None
+        for pg, u in ((perf, url), (aud, url + "&audience=1"))[:1 + audience]:
             pg.on("pageerror", lambda e: errors.append(str(e)))
             pg.goto(u, timeout=60000)
         perf.wait_for_function("window.kaguraMic && window.kaguraMic.wanted", timeout=60000)
@@ -372,15 +376,19 @@ def run_show(browser_factory, voice, model, tmp_path, cache_dir, *, sing_s: floa
             perf.screenshot(path=str(png))
         mic_on = perf.evaluate("window.kaguraMic.stats")
         perf.evaluate("window.kaguraMic.stop('test: the track ended')")
-        aud.wait_for_function("window.kaguraFace.stats.mic === false && window.kaguraFace.stats.neutral", timeout=30000)
-        at_stop = aud.evaluate("window.kaguraView.stats.received")
+        if aud is not None:
+            aud.wait_for_function("window.kaguraFace.stats.mic === false && window.kaguraFace.stats.neutral",
+                                  timeout=30000)
+            at_stop = aud.evaluate("window.kaguraView.stats.received")
         time.sleep(after_s)
         page = perf.evaluate("({lat: window.kaguraFace.stats.lat, history: window.kaguraFace.stats.history,"
                              " drawn: window.kaguraFace.stats.drawn})")
-        audience = aud.evaluate("({drawn: window.kaguraFace.stats.drawn, mic: window.kaguraFace.stats.mic,"
-                                " neutral: window.kaguraFace.stats.neutral, received: window.kaguraView.stats.received,"
-                                " box: document.getElementById('facebox').getBoundingClientRect().width})")
-        audience["after_stop"] = audience["received"] - at_stop
+        audience = None
+        if aud is not None:
+            audience = aud.evaluate("({drawn: window.kaguraFace.stats.drawn, mic: window.kaguraFace.stats.mic,"
+                                    " neutral: window.kaguraFace.stats.neutral, received: window.kaguraView.stats.received,"
+                                    " box: document.getElementById('facebox').getBoundingClientRect().width})")
+            audience["after_stop"] = audience["received"] - at_stop
         page.update(shots=shots, errors=errors, mic_on=mic_on)
     finally:
         livenodes.STOP.set()
