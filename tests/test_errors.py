@@ -25,6 +25,8 @@ PROGRAMMING_ERRORS = {
     ("audio/normalize.py", "fit_minmax"): "train_singing refuses an empty take set first",
     ("face/modelio.py", "save_model"): "a reserved array name chosen by code, not by the user",
     ("face/lstm.py", "train_lstm"): "frame counts and held-out masks come from train_singing",
+    ("face/lstm.py", "forward"): "train_singing builds a skip-path network for the stateful mode only",
+    ("face/lstm.py", "build_network"): "its one raise is the nested forward's (the line above)",
     ("face/lstm.py", "__init__"): "LSTMRunner's mode comes from train_singing or a model file modelio.load_model checked",
     ("face/capture.py", "parse_timecode"): "its callers re-raise as InputError with the CSV line",
     ("face/usdface.py", "write_face_usd"): "values and channels come from one Track",
