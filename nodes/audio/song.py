@@ -507,8 +507,17 @@ def song_phrases(notes: np.ndarray, gap: float = PHRASE_GAP_S) -> np.ndarray:
     return np.c_[notes[first, 0], end[last]]
 
 
+#: the last (notes, gap, phrases): the live predictor asks for one frame's features at a time, of
+#: one song whose notes never change, and the phrases were most of that frame's song features
+_LAST_PHRASES: tuple = (None, None, None)
+
+
 def _phrase_features(song, t, gap, tau):
-    ph = song_phrases(song.notes, gap)
+    global _LAST_PHRASES
+    notes, last_gap, ph = _LAST_PHRASES
+    if notes is not song.notes or last_gap != gap:
+        ph = song_phrases(song.notes, gap)
+        _LAST_PHRASES = (song.notes, gap, ph)
     out = np.zeros((len(t), 3))
     if not len(ph):
         return out
