@@ -451,16 +451,18 @@ def song_from_audio(y: np.ndarray, sr: int, *, melody: np.ndarray | None = None,
     InputError
         fewer than 4 beats found, or no voiced frame for the melody.
     """
-    from .beats import ANALYSIS_SR, HOP, downbeat_phase, track_beats
+    from .beats import ANALYSIS_SR, HOP, analysis_signal, downbeat_phase, track_beats
 
     # one beat tracker for every caller (kagura.nodes.audio.beats): the same grid at any sample
-    # rate, the competing tempo octave reported in meta["tempo"]
+    # rate, the competing tempo octave reported in meta["tempo"]; the signal is brought to the
+    # analysis rate once for the beats and the downbeat
+    x = analysis_signal(y, sr)
     try:
-        tracked = track_beats(y, sr)
+        tracked = track_beats(x, ANALYSIS_SR)
     except InputError as e:
         raise InputError(f"{name}: {e} to place the beat grid (give a MIDI score instead)") from None
     beats = tracked["beats"]
-    phase = downbeat_phase(y, sr, beats, beats_per_bar)
+    phase = downbeat_phase(x, ANALYSIS_SR, beats, beats_per_bar)
     in_bar = (np.arange(len(beats)) - phase) % beats_per_bar
     env = tracked["envelope"]
     at_beats = env[np.clip(np.round(beats * ANALYSIS_SR / HOP).astype(int), 0, len(env) - 1)]
