@@ -471,19 +471,14 @@ def blend_mappings(mappings, weights, *, blend="polar", decomposed=None):
     return from_soa(blend_polar_soa(parts, weights))
 
 
-def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, *, blend, ridge,
-           confidence, weights, local, guard=False):
-    """What every blended mapping needs: the learnt mappings (eq. 3.10) [shape=(M, 3, 3, F)], SoA,
-    their polar parts and the region weights (eq. 3.16-3.17), after checking the arrays' shapes."""
-    rest = np.asarray(rest, dtype=np.float64)
-    tri = np.asarray(triangles, dtype=np.int64)
-    rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
+def _checked_examples(rest, tri, rough_examples, artist_offsets, labels):
+    """The examples and region labels as float64 / int64 arrays, their shapes checked against the
+    rest mesh [shape=(V, 3)] and triangles [shape=(F, 3)]: (rough [shape=(M, V, 3)], artist
+    [shape=(M, V, 3)], labels [shape=(F,)])."""
+    rough_ex = np.asarray(rough_examples, dtype=np.float64)
     artist_offsets = np.asarray(artist_offsets, dtype=np.float64)
     labels = np.asarray(labels, dtype=np.int64)
-    rough_ex = np.asarray(rough_examples, dtype=np.float64)
-    K, M = len(rough_offsets), len(rough_ex)
-    if blend not in ("polar", "linear"):
-        raise InputError(f"blend must be 'polar' or 'linear', got {blend!r}")
+    M = len(rough_ex)
     if rough_ex.shape != (M,) + rest.shape:
         raise InputError(f"expected {M} rough examples of shape {rest.shape}, got {rough_ex.shape}")
     if artist_offsets.shape != (M,) + rest.shape:
@@ -491,6 +486,20 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
     if labels.shape != (len(tri),):
         raise InputError(f"regions label {labels.shape[0] if labels.ndim else 0} triangles but the "
                          f"target has {len(tri)}")
+    return rough_ex, artist_offsets, labels
+
+
+def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, *, blend, ridge,
+           confidence, weights, local, guard=False):
+    """What every blended mapping needs: the learnt mappings (eq. 3.10) [shape=(M, 3, 3, F)], SoA,
+    their polar parts and the region weights (eq. 3.16-3.17), after checking the arrays' shapes."""
+    rest = np.asarray(rest, dtype=np.float64)
+    tri = np.asarray(triangles, dtype=np.int64)
+    rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
+    if blend not in ("polar", "linear"):
+        raise InputError(f"blend must be 'polar' or 'linear', got {blend!r}")
+    rough_ex, artist_offsets, labels = _checked_examples(rest, tri, rough_examples, artist_offsets, labels)
+    K, M = len(rough_offsets), len(rough_ex)
     W = _rest_inverse_soa(rest, tri)
     grads = _example_gradients(rest, tri, W, rough_ex, artist_offsets)
     A = local_mappings(rest, tri, rough_ex, artist_offsets, labels, guard=guard, gradients=grads)[0] if local else None
@@ -987,17 +996,8 @@ def _vertex_transfer(solver, rough_offsets, rough_examples, artist_offsets, labe
     """:func:`character_transfer` with ``vertex=True``: ``A_v x_v`` for every rough shape, the
     artist's sculpt for a shape that is a training example."""
     rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
-    rough_ex = np.asarray(rough_examples, dtype=np.float64)
-    artist = np.asarray(artist_offsets, dtype=np.float64)
     rest, tri = solver.rest, solver.triangles
-    labels = np.asarray(labels, dtype=np.int64)
-    M = len(rough_ex)
-    for name, X in (("rough", rough_ex), ("artist", artist)):
-        if X.shape != (M,) + rest.shape:
-            raise InputError(f"expected {M} {name} examples of shape {rest.shape}, got {X.shape}")
-    if labels.shape != (len(tri),):
-        raise InputError(f"regions label {labels.shape[0] if labels.ndim else 0} triangles but the "
-                         f"target has {len(tri)}")
+    rough_ex, artist, labels = _checked_examples(rest, tri, rough_examples, artist_offsets, labels)
     maps, info = vertex_maps(rest, tri, rough_ex, artist, labels)
     out = np.einsum("vij,kvj->kvi", maps, rough_offsets)
     for k, m in enumerate(_example_of(rough_offsets, rough_ex)):
