@@ -7,12 +7,13 @@ import time
 
 from websockets.sync.client import connect
 
-EVENT_KEYS = ("hello", "skeleton", "face_meta", "timelines", "log", "frame")
+EVENT_KEYS = ("hello", "skeleton", "face_meta", "timelines", "log", "frame", "face")
 
 
 class Page:
     """What the page's script receives, as (event, data) pairs in order: one message carries
-    ``skeleton``, ``face_meta``, each timeline, each log entry and the ``frame``, in that order."""
+    ``skeleton``, ``face_meta``, each timeline, each log entry, the ``frame`` and the newest
+    ``face``, in that order."""
 
     def __init__(self, port: int, host: str = "127.0.0.1", **kw):
         # max_queue=None: the connection's thread takes every message off the socket as it
