@@ -174,6 +174,12 @@ class Table:
     rows: list
     notes: str = ""
 
+    def __post_init__(self):
+        # the JSON's records are keyed by column: two columns of one name would lose one
+        seen = [c for i, c in enumerate(self.columns) if c in self.columns[:i]]
+        if seen:
+            raise ValueError(f"table {self.title!r}: column names must be unique, repeated: {seen}")
+
     def to_text(self, floatfmt: str = ".4g") -> str:
         cells = [[f"{c:{floatfmt}}" if isinstance(c, float) else str(c) for c in r] for r in self.rows]
         widths = [max(len(str(h)), *(len(r[i]) for r in cells)) if cells else len(str(h))

@@ -251,7 +251,7 @@ def evaluate(library: MotionLibrary, table: TransitionTable, *,
              f"sliding {q['source_foot_slide']:.2f} cm/s (contact below {q['contact_height']:.1f} cm). "
              + beat_note + (f"; music beat tracking F mean {np.mean(music_f):.3f}" if music_f else "") + ". " + used_note)
     tab = Table(title="DanceDJ transition quality (pose jump in cm, foot sliding in cm/s)",
-                columns=["picked by", "pose jump", "± std", "foot slide", "± std", "slide, no foot lock"],
+                columns=["picked by", "pose jump", "pose jump std", "foot slide", "foot slide std", "slide, no foot lock"],
                 rows=rows, notes=notes)
     doc = {"beat_accuracy": beats, "beats_used": used, "transition_quality": {k: v for k, v in q.items() if k != "trials"},
            "transition_quality_no_foot_lock": {k: v for k, v in q_nolock.items() if k != "trials"},
