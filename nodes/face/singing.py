@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..audio.features import FeatureConfig, VoiceFeatureStream, feature_names, voice_features
-from ..audio.normalize import apply_minmax, fit_minmax, invert_minmax
+from ..audio.normalize import _EPS as _MINMAX_EPS, apply_minmax, fit_minmax, invert_minmax
 from ..audio.song import PHRASE_FEATURES, PHRASE_GAP_S, SONG_FEATURES, SongInfo, song_features
 from kagura.runner.errors import InputError
 from . import lstm as _lstm
@@ -807,6 +807,9 @@ class StreamingSingingPredictor:
         self._x_start = 0
         self._n_out = 0
         self.channels = output_channels(self.config)
+        # a stateful model without a ridge base: each frame through preallocated buffers
+        self._frames = (_CellFrames(self.config, self.arrays, self._net.cell, song, self.start)
+                        if _lstm_mode(self.config) == "stateful" and not self.config.get("base") else None)
 
     @property
     def latency_frames(self) -> int:
@@ -818,11 +821,15 @@ class StreamingSingingPredictor:
 
     def push(self, block: np.ndarray) -> tuple[int, np.ndarray]:
         """Feed audio samples [shape=(n,)]; returns (index of the first new frame, frames [shape=(k, C)])."""
+        if self._frames is not None:
+            return self._frames.push(self._features.push(block))
         self._add_voice(self._features.push(block))
         return self._emit(self._n_voice - self._future)
 
     def flush(self, n_frames: int | None = None) -> tuple[int, np.ndarray]:
         """End of stream: the remaining frames (up to `n_frames` in total)."""
+        if self._frames is not None:
+            return self._frames.push(self._features.flush(n_frames), final=True)
         self._add_voice(self._features.flush(n_frames))
         return self._emit(self._n_voice, final=True)
 
@@ -882,3 +889,117 @@ class StreamingSingingPredictor:
         if keep_v > self._voice_start:
             cut = keep_v - self._voice_start
             self._voice, self._voice_start = self._voice[cut:], keep_v
+
+
+class _CellFrames:
+    """The frames of a stateful model without a ridge base (:class:`StreamingSingingPredictor`'s
+    fast path), the numbers of the offline stages (:func:`singing_inputs`, :func:`lstm_activations`,
+    :func:`decode_activations`) to float rounding.
+
+    Voice frames go into a ring of the mouth context's frames, the network's inputs into a ring of
+    the stacked offsets' frames, written straight into the cell's input (no look-back window); the
+    song inputs of a stretch of frames are computed and normalised at once (the song is known
+    ahead); the decoder (``H W^T``, the held-out shrinking, the min-max normaliser) is one affine
+    map of the network's outputs. A frame is then a fixed, small set of numpy calls.
+    """
+
+    def __init__(self, config, arrays, cell, song, start):
+        self.config, self.cell, self.song, self.start = config, cell, song, float(start)
+        self.fps = float(config["fps"])
+        offs = [int(o) for o in config["mouth_offsets"]]
+        self._offs = offs
+        self._future = max(0, max(offs))
+        self._rv = max(0, -min(offs)) + self._future + 1        # voice frames a mouth frame reads
+        nv = len(arrays["voice_lo"])
+        self._voice_lo, self._voice_span = arrays["voice_lo"], _span(arrays["voice_lo"], arrays["voice_hi"])
+        self._voice = np.zeros((self._rv, nv))                   # normalised voice (float32 values)
+        coef = np.asarray(arrays["mouth_coef"], dtype=np.float64)
+        self._mouth_w, self._mouth_b = coef[:-1], coef[-1]
+        lo, span = np.asarray(arrays["in_lo"], np.float64), _span(arrays["in_lo"], arrays["in_hi"])
+        groups, c = config["inputs"], 0
+        self._cols = {}
+        for g, n in (("sing", nv), ("song", None), ("mouth", len(config["mouth_channels"]))):
+            if g in groups:
+                n = n if n is not None else len(SONG_FEATURES) + (len(PHRASE_FEATURES) if "phrase_gap" in config["song"]
+                                                                   else 0)
+                self._cols[g] = (slice(c, c + n), lo[c:c + n], span[c:c + n])
+                c += n
+        self._stack = [int(o) for o in (config["lstm"].get("stack") or [0])]
+        self._rx = max(-o for o in self._stack) + 1
+        self._x = np.zeros((self._rx, len(lo)), np.float32)
+        self._in = cell.input.reshape(len(self._stack), len(lo))
+        self._song_rows, self._song_first = np.zeros((0, 0), np.float32), 0
+        self._relu, self._dec_w, self._dec_b = _decode_affine(config, arrays)
+        self._n_mouth = len(config["mouth_channels"])
+        self._n_weights = len(output_channels(config)) - len(HEAD_CHANNELS)
+        self._n_voice = self._n_out = 0
+
+    def push(self, voice: np.ndarray, final: bool = False) -> tuple[int, np.ndarray]:
+        """Feature frames [shape=(k, 42)] in; (first index, the frames that became ready) out."""
+        first = self._n_out
+        rows = []
+        if len(voice):
+            vn = ((np.asarray(voice, dtype=np.float64) - self._voice_lo) / self._voice_span).astype(np.float32)
+            for v in vn:
+                self._voice[self._n_voice % self._rv] = v
+                self._n_voice += 1
+                if self._n_voice - self._future > self._n_out:
+                    rows.append(self._frame(self._n_out))
+        while final and self._n_out < self._n_voice:
+            rows.append(self._frame(self._n_out))
+        out = np.array(rows, dtype=np.float32) if rows else np.zeros((0, self._n_weights + 3), np.float32)
+        return first, out
+
+    def _frame(self, i: int) -> np.ndarray:
+        top = self._n_voice - 1
+        rv = self._rv
+        ctx = self._voice[[min(max(i + o, 0), top) % rv for o in self._offs]].reshape(-1)
+        mouth = np.clip(ctx @ self._mouth_w + self._mouth_b, 0.0, 1.0).astype(np.float32)
+        x = self._x[i % self._rx]
+        for g, (cols, lo, span) in self._cols.items():
+            if g == "sing":
+                x[cols] = (self._voice[i % rv] - lo) / span
+            elif g == "song":
+                x[cols] = self._song(i)
+            else:
+                x[cols] = (mouth - lo) / span
+        np.take(self._x, [max(i + o, 0) % self._rx for o in self._stack], axis=0, out=self._in)
+        y = self.cell.advance()
+        h = np.maximum(y, 0.0) if self._relu else y
+        row = np.concatenate([mouth, h @ self._dec_w + self._dec_b])
+        np.clip(row[:self._n_weights], 0.0, 1.0, out=row[:self._n_weights])
+        self._n_out = i + 1
+        return row
+
+    def _song(self, i: int) -> np.ndarray:
+        """Frame `i`'s normalised song inputs, from a stretch computed ahead (the whole song first:
+        frame times ``start + i / fps`` as the offline pass has them)."""
+        k = i - self._song_first
+        if not 0 <= k < len(self._song_rows):
+            n = 512 if i else max(512, int(np.ceil(float(getattr(self.song, "duration", 0.0)) * self.fps)) + 8)
+            t0 = self.start + i / self.fps if i else self.start
+            cols, lo, span = self._cols["song"]
+            raw = song_features(self.song, n, self.fps, start=t0, **self.config["song"])
+            self._song_rows, self._song_first, k = ((raw - lo) / span).astype(np.float32), i, 0
+        return self._song_rows[k]
+
+
+def _span(lo, hi) -> np.ndarray:
+    """The min-max normaliser's divisor (:func:`kagura.nodes.audio.normalize.apply_minmax`)."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    return np.where(hi - lo > _MINMAX_EPS, hi - lo, 1.0)
+
+
+def _decode_affine(config, arrays) -> tuple[bool, np.ndarray, np.ndarray]:
+    """The decoder (:func:`_activations`, then :func:`_denormalise`) as ``f(y) @ M + b``:
+    (whether f is the cut at 0 of an NMF model's outputs, M [shape=(K, D)], b [shape=(D,)])."""
+    k = len(activation_channels(config))
+    gain = arrays.get("calib_gain", np.ones(k))
+    mean = arrays.get("calib_mean", np.zeros(k))
+    scale = arrays["h_scale"] if config["nmf_k"] else np.ones(k)
+    # h = mean + gain (f(y) scale - mean): diagonal in f(y), so the decoder stays affine
+    basis = np.asarray(arrays["nmf_W"], np.float64).T if config["nmf_k"] else np.eye(k)
+    span = _span(arrays["out_lo"], arrays["out_hi"])
+    M = (gain * scale)[:, None] * basis * span
+    b = ((1.0 - gain) * mean) @ basis * span + arrays["out_lo"]
+    return bool(config["nmf_k"]), M, b
