@@ -142,6 +142,23 @@ def base_features(padded: np.ndarray, offsets: np.ndarray, cfg: FeatureConfig) -
     return out
 
 
+def _one_base(padded: np.ndarray, offset: int, cfg: FeatureConfig) -> np.ndarray:
+    """:func:`base_features` of the one frame starting at `offset` [shape=(1, n_mfcc + 1)], the
+    same operations on a slice (a stream's frame; the batch path's bookkeeping is most of its cost)."""
+    from scipy.fft import dct, rfft
+
+    n_fft = cfg["n_fft"]
+    mel_t, window = _bases(cfg["sr"], n_fft, cfg["n_mels"], cfg["fmin"], cfg["fmax"])
+    frame = padded[None, offset:offset + n_fft]
+    X = rfft(frame * window, axis=1)
+    logmel = 10.0 * np.log10(np.maximum((X.real ** 2 + X.imag ** 2) @ mel_t, cfg["amin"]))
+    out = np.empty((1, cfg["n_mfcc"] + 1))
+    out[:, :-1] = dct(logmel, type=2, norm="ortho", axis=1)[:, :cfg["n_mfcc"]]
+    f = frame[0].astype(np.float64)
+    out[0, -1] = 10.0 * np.log10(f @ f / n_fft + cfg["amin"])
+    return out
+
+
 @functools.lru_cache(maxsize=8)
 def _delta_kernels(width, ahead):
     from scipy.signal import savgol_coeffs
@@ -285,6 +302,14 @@ class VoiceFeatureStream:
     def _compute_base(self, upto: int):
         if upto <= self._n_base:
             return
+        if upto == self._n_base + 1:
+            # a live stream's common case: one frame; base_features' batch bookkeeping costs more
+            # than the frame's arithmetic
+            new = _one_base(self._audio, round(self._n_base * (self.cfg["sr"] / self.cfg["fps"])) - self._audio_start,
+                            self.cfg)
+            self._base = np.concatenate([self._base, new])
+            self._n_base = upto
+            return
         c = frame_centers(self._n_base, upto, self.cfg["sr"], self.cfg["fps"]) - self._audio_start
         new = base_features(self._audio, c, self.cfg)
         self._base = np.concatenate([self._base, new])
@@ -301,7 +326,13 @@ class VoiceFeatureStream:
         seg = self._base[lo - self._base_start:hi - self._base_start]
         left = self._n_out - lo
         right = hi - upto
-        out = add_deltas(seg, self.cfg["delta_width"], left, right, self._h)
+        if upto == self._n_out + 1 and len(seg) == self.cfg["delta_width"]:
+            # one frame with its whole window (add_deltas' padding and strides cost more than it)
+            k1, k2 = _delta_kernels(self.cfg["delta_width"], self._h)
+            core, d1, d2 = seg[left], k1 @ seg, k2 @ seg
+            out = np.concatenate([core[:-1], d1[:-1], d2[:-1], core[-1:], d1[-1:], d2[-1:]])[None].astype(np.float32)
+        else:
+            out = add_deltas(seg, self.cfg["delta_width"], left, right, self._h)
         self._n_out = upto
         self._trim()
         return out
