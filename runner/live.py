@@ -72,11 +72,17 @@ def loop_time() -> float | None:
 
 @dataclass(frozen=True)
 class LiveEvent:
-    """One event from a source node: when it arrived (loop seconds), which node, what."""
+    """One event from a source node: when it arrived (loop seconds), which node, what.
+
+    ``stamped`` says whether the source gave the arrival itself (a ``(t, payload)`` pair from
+    its ``poll``: a socket's or port's reader stamps on arrival, a file its file times); else
+    ``t`` is the frame that polled it, up to a frame period after it arrived.
+    """
 
     t: float
     source: str
     message: object
+    stamped: bool = False
 
 
 class StopLive(Exception):
@@ -426,7 +432,7 @@ class _Loop:
             for item in got:
                 # a source may stamp its own arrival time: (t, payload)
                 if isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], (int, float)):
-                    events.append(LiveEvent(float(item[0]), n, item[1]))
+                    events.append(LiveEvent(float(item[0]), n, item[1], True))
                 else:
                     events.append(LiveEvent(t, n, item))
         events.sort(key=lambda e: e.t)

@@ -8,9 +8,11 @@ each, sent while stopped). The MIDI 1.0 spec puts the song position of a (re)sta
 *first clock after* ``start``/``continue``: that pulse is beat 0 after a start, beat
 ``songpos / 4`` after a song position and a continue.
 
-Tempo. The live loop stamps a socket's or port's messages with the frame that polled them
-(16.7 ms at 60 fps) while pulses are 20.8 ms apart at 120 BPM: the interval between two
-pulses reads 0, 16.7 or 33.3 ms and says nothing about the tempo. :class:`MidiClockFollower`
+Tempo. Sockets and ports stamp each message on arrival (their reader threads, to a fraction
+of a millisecond) and ``live.midi_clock`` feeds those stamps. A source that does not stamp
+leaves only the frame that polled a message (16.7 ms at 60 fps) while pulses are 20.8 ms apart
+at 120 BPM: the interval between two pulses then reads 0, 16.7 or 33.3 ms and says nothing
+about the tempo. For either, :class:`MidiClockFollower`
 fits a line to pulse index against arrival time over the last ``window_beats`` beats of
 pulses (least squares from running sums: O(1) per pulse), so the frame quantisation averages
 out over up to 96 pulses. Stamping alone moves a pulse by less than a frame. A pulse more than
@@ -71,8 +73,9 @@ class MidiClockFollower:
     Notes
     -----
     The DJ software's tempo and beat of seed section 5.3 (there: Ableton Link). Feed ``t`` as
-    the best guess of the arrival time: the node passes the middle of the two polls that
-    bracket it, on the wall clock, not the frame that stamped it.
+    the best guess of the arrival time: the node passes the source's arrival stamp, or for a
+    source without one the middle of the two polls that bracket it, on the wall clock, not
+    the frame that polled it.
     """
 
     def __init__(self, window_beats: float = 4.0, min_pulses: int = 12, gap_s: float = 0.5,

@@ -197,14 +197,16 @@ class MidiClock:
             # stamping moves a pulse by less than a frame: a tempo change is more than that
             self.follower.change_s = max(self._step, 0.004)
         self._last_t = t
-        # A pulse arrived at some time since the previous poll: this follower does not read
-        # the sources' arrival stamps (event.t; a file source's are its file times), it
-        # spreads n messages of a steady clock evenly over that interval, message i at
-        # (i + 1/2) / n of it. A frame the loop runs
-        # late polls later than t (and after a skip the interval spans several frames), so
-        # the polls are taken on the loop's clock (kagura.runner.loop_time): t plus how late
-        # this tick is against the earliest one. In --fast runs, and outside a loop, no tick
-        # is late by this measure: one message is stamped half a frame before t.
+        # Sources that stamp on arrival (a socket's or port's reader thread; a file's own
+        # times) give each pulse its time to a fraction of a millisecond: those stamps are fed
+        # as they are. Frame stamps say only "since the previous poll" (16.7 ms at 60 fps,
+        # where pulses are 20.8 ms apart at 120 BPM), so the messages of sources that do not
+        # stamp are spread evenly over the interval between the two polls, message i at
+        # (i + 1/2) / n of it; so are stamps at the frame's own t, which a source clips there
+        # when the message came while this frame ran late. The polls are taken on the loop's
+        # clock (kagura.runner.loop_time): t plus how late this tick is against the earliest
+        # one, the stamps' clock less the same earliest lateness. In --fast runs, and outside
+        # a loop, no tick is late by this measure: one unstamped message is half a frame before t.
         wall = loop_time()      # the loop's clock: t itself in --fast runs (deterministic)
         off = 0.0 if wall is None else wall - t
         if self._wall0 is None or off < self._wall0:
@@ -213,11 +215,17 @@ class MidiClock:
         prev = now if self._prev_now is None else self._prev_now
         self._prev_now = now
         f = self.follower
-        mine = [e.message for e in events
+        mine = [e for e in events
                 if (not self.source or e.source == self.source) and getattr(e.message, "type", None) in self.types]
         seen = bool(mine)
-        for i, msg in enumerate(mine):
-            f.feed(prev + (now - prev) * (i + 0.5) / len(mine), msg)
+        timed = [e for e in mine if e.stamped and e.t < t]
+        rest = [e for e in mine if not (e.stamped and e.t < t)]
+        for e in timed:
+            f.feed(e.t - self._wall0, e.message)
+        if rest:
+            lo = max(prev, timed[-1].t - self._wall0) if timed and rest[0].stamped else prev
+            for i, e in enumerate(rest):
+                f.feed(lo + (now - lo) * (i + 0.5) / len(rest), e.message)
         for a in actions:  # a performer's own tempo change: the master keeps its beat, new tempo
             if a.get("do") == "master_bpm" and self.model is not None:
                 self.model = (self._master_beat(t), t)

@@ -434,3 +434,39 @@ def test_a_window_of_no_beats_is_an_input_error():
 
     with pytest.raises(InputError, match=r"MIDI clock: window_beats must be positive, got 0"):
         MidiClockFollower(window_beats=0)
+
+
+def _node_over(sent, stamped, fps=FPS):
+    """live.midi_clock fed a clock frame by frame: each pulse with its arrival (``stamped``,
+    as a socket's or port's reader stamps it) or only with the frame that polled it; the
+    worst tempo and beat error from 2 s after the first pulse, and the tempo changes seen."""
+    frames = _framed(sent, fps=fps)
+    node = MidiClock(source="midi")
+    worst_bpm = worst_beat = 0.0
+    for k in range(int(sent[-1] * fps)):
+        t = k / fps
+        ev = [LiveEvent(t, "midi", START)] if k == 3 else []
+        ev += [LiveEvent(s if stamped else t, "midi", CLOCK, stamped) for s in frames.get(k, [])]
+        clock = node.tick(t, ev, [])["clock"]
+        if t > sent[0] + 2.0:
+            worst_bpm = max(worst_bpm, abs(clock["bpm"] - BPM_OF[id(sent)]))
+            worst_beat = max(worst_beat, abs(clock["beat"] - _truth_beat(sent, t)))
+    return worst_bpm, worst_beat, node.follower.changes
+
+
+BPM_OF = {}
+
+
+@pytest.mark.parametrize("bpm", [97.3, 128.0, 147.53, 151.2])
+def test_arrival_stamps_give_the_tempo_where_frame_stamps_alias(bpm):
+    # 150 BPM pulses at 60 Hz alias with 60 fps frames: frame stamps leave the tempo up to
+    # 2.5 BPM off (test above); a source that stamps on arrival gives each pulse its time
+    sent = _pulses([(bpm, 8.0)], t0=0.2031, jitter_s=0.0005, seed=3)
+    BPM_OF[id(sent)] = bpm
+    framed = _node_over(sent, stamped=False)
+    timed = _node_over(sent, stamped=True)
+    print(f"\n{bpm} BPM, 0.5 ms jitter: frame-stamped {framed[0]:.3f} BPM / {framed[1]:.4f} beat, "
+          f"arrival-stamped {timed[0]:.4f} BPM / {timed[1]:.5f} beat")
+    assert timed[2] == 0
+    assert timed[0] < 0.05 and timed[1] < 0.002       # sub-millisecond stamps: a 0.03 % tempo
+    assert timed[0] < framed[0] / 3
