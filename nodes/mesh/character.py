@@ -99,7 +99,7 @@ def training_indices(names, training_names, *, where="rig"):
 
 
 def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None, *, ridge=LOCAL_RIDGE,
-                   rest_inverse=None, guard=False, gradients=None):
+                   rest_inverse=None, guard=False, gradients=None, displacements=None):
     """Per-triangle linear individuality map learnt from every example (beyond the seed).
 
     Per triangle ``i``, ridge regression toward the identity,
@@ -130,6 +130,7 @@ def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None,
     gradients : (np.ndarray [shape=(M, 3, 3, F)], np.ndarray [shape=(M, 3, 3, F)]) or None
         The rough and artist examples' gradients as SoA (:func:`_example_gradients`) when the
         caller has them.
+    displacements : the :func:`_displacements` of `gradients` when the caller has them
 
     Returns
     -------
@@ -146,14 +147,12 @@ def local_mappings(rest, triangles, rough_examples, artist_offsets, labels=None,
     F = len(tri)
     rough_examples = np.asarray(rough_examples, dtype=np.float64)
     # SoA throughout (blending's module notes): D, E [shape=(M, 3, 3, F)]
-    if gradients is None:
-        gradients = _example_gradients(rest, tri, _rest_inverse_soa(rest, tri, rest_inverse), rough_examples,
-                                       artist_offsets)
-    D, E = gradients[0].copy(), gradients[1].copy()
-    for X in (D, E):
-        X[:, [0, 1, 2], [0, 1, 2]] -= 1.0
-    DD = np.stack([gram3(d.transpose(1, 0, 2)) for d in D])   # D D^T as 6 entries (M, 6, F)
-    RD = np.stack([mul3(e - d, d.transpose(1, 0, 2)) for d, e in zip(D, E)])   # (E - D) D^T
+    if displacements is None:
+        if gradients is None:
+            gradients = _example_gradients(rest, tri, _rest_inverse_soa(rest, tri, rest_inverse), rough_examples,
+                                           artist_offsets)
+        displacements = _displacements(gradients)
+    D, E, DD, RD = displacements
     G, C = DD.sum(axis=0), RD.sum(axis=0)
     c = float((G[0] + G[1] + G[2]).mean())
     local = {"norms": np.sqrt((D ** 2).sum(axis=(1, 2))), "trust": np.zeros(F), "lam": 0.0,
@@ -199,6 +198,19 @@ def _example_gradients(rest, tri, W, rough_examples, artist_offsets):
     [shape=(M, 3, 3, F)] each, `W` the rest frames' inverse [shape=(3, 3, F)]."""
     return tuple(np.stack([_gradients_soa(rest + x, tri, W) for x in np.asarray(X, dtype=np.float64)])
                  for X in (rough_examples, artist_offsets))
+
+
+def _displacements(gradients):
+    """What the per-triangle maps learn from, of the examples' gradients ``(s, t)``
+    (:func:`_example_gradients`): the displacement gradients ``D = s - I``, ``E = t - I``
+    [shape=(M, 3, 3, F)], ``D D^T``'s 6 entries [shape=(M, 6, F)] and ``(E - D) D^T``
+    [shape=(M, 3, 3, F)], all SoA; shared by :func:`local_mappings` and :func:`vertex_maps`."""
+    D, E = gradients[0].copy(), gradients[1].copy()
+    for X in (D, E):
+        X[:, [0, 1, 2], [0, 1, 2]] -= 1.0
+    DD = np.stack([gram3(d.transpose(1, 0, 2)) for d in D])
+    RD = np.stack([mul3(e - d, d.transpose(1, 0, 2)) for d, e in zip(D, E)])
+    return D, E, DD, RD
 
 
 def _rest_inverse_soa(rest, tri, rest_inverse=None):
@@ -492,7 +504,9 @@ def _checked_examples(rest, tri, rough_examples, artist_offsets, labels):
 def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, *, blend, ridge,
            confidence, weights, local, guard=False):
     """What every blended mapping needs: the learnt mappings (eq. 3.10) [shape=(M, 3, 3, F)], SoA,
-    their polar parts and the region weights (eq. 3.16-3.17), after checking the arrays' shapes."""
+    their polar parts and the region weights (eq. 3.16-3.17), after checking the arrays' shapes;
+    last, the examples' gradients (:func:`_example_gradients`) and, with `local`, their
+    :func:`_displacements`, which the vertex maps reuse."""
     rest = np.asarray(rest, dtype=np.float64)
     tri = np.asarray(triangles, dtype=np.int64)
     rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
@@ -502,7 +516,8 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
     K, M = len(rough_offsets), len(rough_ex)
     W = _rest_inverse_soa(rest, tri)
     grads = _example_gradients(rest, tri, W, rough_ex, artist_offsets)
-    A = local_mappings(rest, tri, rough_ex, artist_offsets, labels, guard=guard, gradients=grads)[0] if local else None
+    disp = _displacements(grads) if local else None
+    A = local_mappings(rest, tri, rough_ex, artist_offsets, labels, guard=guard, displacements=disp)[0] if local else None
     f, _ = _mappings_soa(*grads, A)
     parts = _polar_parts_soa(f) if blend == "polar" else None
     members = region_vertices(labels, tri, len(rest))
@@ -520,7 +535,7 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
             weights[k, :, example_of[k]] = 1.0
     if weights.shape != (K, R, M):
         raise InputError(f"blending weights have shape {weights.shape}, expected {(K, R, M)}")
-    return f, parts, weights, labels, A, example_of, W
+    return f, parts, weights, labels, A, example_of, W, grads, disp
 
 
 def _polar_parts_soa(f):
@@ -618,7 +633,7 @@ def blended_mappings(rest, triangles, rough_offsets, rough_examples, artist_offs
         ``local`` [shape=(F, 3, 3)] or None (the local map, which :func:`solve_blended` needs),
         ``example_of`` [shape=(K,)] (the training example each blendshape is, or -1).
     """
-    f, parts, weights, labels, A, example_of, _ = _learn(
+    f, parts, weights, labels, A, example_of, _, _, _ = _learn(
         rest, triangles, rough_offsets, rough_examples, artist_offsets, labels, blend=blend, ridge=ridge,
         confidence=confidence, weights=weights, local=local, guard=guard)
     K = len(weights)
@@ -744,7 +759,7 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
         raise InputError(f"vertex must be 'none', 'only', 'mean' or 'agree', got {vertex!r}")
     if vertex == "only":
         return _vertex_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, on_progress)
-    f, parts, weights, labels, A, example_of, W = _learn(
+    f, parts, weights, labels, A, example_of, W, grads, disp = _learn(
         solver.rest, solver.triangles, rough_offsets, rough_examples, artist_offsets, labels, blend=blend,
         ridge=ridge, confidence=confidence, weights=weights, local=local, guard=guard)
     rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
@@ -755,47 +770,57 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
         IC = C.copy()
         IC[[0, 1, 2], [0, 1, 2]] += 1.0
         change = (IC, C)
+    maps = pool = None
+    info = {"weights": weights, "inverted_examples": _n_inverted(f)}
+    if vertex in ("mean", "agree"):                       # learnt before the shapes, combined shape by shape
+        maps, vinfo = vertex_maps(solver.rest, solver.triangles, np.asarray(rough_examples, dtype=np.float64),
+                                  artist_offsets, labels, gradients=grads, displacements=disp)
+        info["vertex_maps"] = vinfo
+        if vertex == "agree" and vinfo["radius"] > 0:
+            pool = pool_operator(solver.rest, vinfo["radius"])
     inverted = np.zeros(len(weights), dtype=np.int64)
     out = np.empty_like(rough_offsets)
     for k in range(len(weights)):
-        G, inverted[k] = _shape_gradients(solver.rest, solver.triangles, W, A, change, f, parts,
-                                          weights[k][labels], rough_offsets[k], blend)
-        # one solve per shape: SuperLU's solve with 3K right-hand sides is no faster than K
-        # solves with 3 (measured), and K right-hand sides of a 100K-vertex face are 125 MB
-        out[k] = artist_offsets[example_of[k]] if example_of[k] >= 0 else solver.solve_soa(G) - solver.rest
+        if example_of[k] >= 0:
+            # the sculpt itself, in every mode; polar blending inverts nothing, so only a linear
+            # blend's mapping (the example's own) is still counted
+            out[k] = artist_offsets[example_of[k]]
+            if parts is None:
+                inverted[k] = _shape_gradients(solver.rest, solver.triangles, W, A, change, f, parts,
+                                               weights[k][labels], rough_offsets[k], blend)[1]
+        else:
+            G, inverted[k] = _shape_gradients(solver.rest, solver.triangles, W, A, change, f, parts,
+                                              weights[k][labels], rough_offsets[k], blend)
+            # one solve per shape: SuperLU's solve with 3K right-hand sides is no faster than K
+            # solves with 3 (measured), and K right-hand sides of a 100K-vertex face are 125 MB
+            out[k] = solver.solve_soa(G) - solver.rest
+            if maps is not None:
+                by_vertex = _apply_vertex_maps(maps, rough_offsets[k][None])[0]
+                if vertex == "agree":
+                    out[k] = _agreed(rough_offsets[k], out[k], by_vertex, pool)
+                else:
+                    out[k] = 0.5 * (out[k] + by_vertex)
         if on_progress is not None:
             on_progress(k + 1)
-    info = {"weights": weights, "inverted_mappings": inverted, "inverted_examples": _n_inverted(f)}
-    if vertex in ("mean", "agree"):                       # a training shape: the sculpt in both, so in the mean
-        by_vertex, vinfo = _vertex_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels)
-        if vertex == "agree":
-            out = _agreed(solver.rest, rough_offsets, out, by_vertex, vinfo["vertex_maps"]["radius"],
-                          _example_of(rough_offsets, rough_examples))
-        else:
-            out = 0.5 * (out + by_vertex)
-        info.update(vinfo)
+    info["inverted_mappings"] = inverted
     return out, info
 
 
-def _agreed(rest, rough_offsets, a, b, radius, example_of):
-    """The mean of two refinements `a`, `b` [shape=(K, V, 3)] of `rough_offsets`, its change
-    over DT scaled per vertex by how far the two changes agree, ``(1 + cos) / 2`` with the
-    cosine of the changes over a neighbourhood of `radius` (:func:`pool_smooth`; 0: per vertex):
-    where the gradient domain and the vertex maps move a part of the face different ways,
-    neither is evidence enough and the result stays nearer DT. A training shape (`example_of`
-    >= 0) is the sculpt in both and stays it."""
-    out = np.empty_like(a)
-    for k in range(len(a)):
-        if example_of[k] >= 0:
-            out[k] = a[k]
-            continue
-        da, db = a[k] - rough_offsets[k], b[k] - rough_offsets[k]
-        stats = np.stack([(da * db).sum(axis=1), (da ** 2).sum(axis=1), (db ** 2).sum(axis=1)])
-        if radius > 0:
-            stats = pool_smooth(rest, stats, radius)
-        cos = np.clip(stats[0] / np.sqrt(np.maximum(stats[1] * stats[2], 1e-300)), -1.0, 1.0)
-        out[k] = rough_offsets[k] + (0.25 * (1.0 + cos))[:, None] * (da + db)
-    return out
+def _agreed(rough, a, b, pool=None):
+    """The mean of two refinements `a`, `b` [shape=(V, 3)] of one rough shape `rough`, its
+    change over DT scaled per vertex by how far the two changes agree, ``(1 + cos) / 2`` with
+    the cosine of the changes over a neighbourhood (`pool`, a :func:`pool_operator` of the
+    vertex map's radius; None: per vertex): where the gradient domain and the vertex maps move
+    a part of the face different ways, neither is evidence enough and the result stays nearer DT."""
+    da, db = a - rough, b - rough
+    stats = np.stack([np.einsum("vi,vi->v", x, y) for x, y in ((da, db), (da, da), (db, db))])
+    if pool is not None:
+        stats = pool(stats)
+    cos = np.clip(stats[0] / np.sqrt(np.maximum(stats[1] * stats[2], 1e-300)), -1.0, 1.0)
+    da += db
+    da *= (0.25 * (1.0 + cos))[:, None]
+    da += rough
+    return da
 
 
 #: triangles per block of :func:`_shape_gradients`: its ~20 SoA rows of 8-byte numbers stay in
@@ -855,7 +880,7 @@ VERTEX_RADII = (1.0 / 32,)
 def pool_smooth(points, values, radius):
     """Values averaged over a neighbourhood of about `radius`: splatted to a grid of that cell
     size with trilinear weights and gathered back the same way (a tent kernel of half-width
-    about one cell), O(N) whatever the radius.
+    about one cell), O(N) whatever the radius (:func:`pool_operator` once, applied to `values`).
 
     Parameters
     ----------
@@ -867,27 +892,56 @@ def pool_smooth(points, values, radius):
     -------
     np.ndarray [shape=(K, N)]
     """
+    return pool_operator(points, radius)(values)
+
+
+def pool_operator(points, radius):
+    """:func:`pool_smooth` over fixed `points` [shape=(N, 3)], built once: the splat is a sparse
+    matrix ``S`` (occupied cells x N, 8 trilinear weights a point), so pooling K rows of values
+    is two sparse products, ``S^T (S v) / S^T (S 1)``, whatever K (a whole rig's per-shape
+    statistics at once).
+
+    Returns
+    -------
+    pool : callable, values [shape=(K, N)] -> pooled [shape=(K, N)]; ``pool.columns`` takes and
+        gives them as columns [shape=(N, K)] (what the sparse products read without a copy)
+    """
+    points = np.asarray(points, dtype=np.float64)
+    N = len(points)
     u = (points - points.min(axis=0)) / radius
     base = np.floor(u).astype(np.int64)
     frac = u - base
     dims = base.max(axis=0) + 2
-    cells, weights = [], []
-    for corner in itertools.product((0, 1), repeat=3):
-        c = np.asarray(corner)
-        cells.append(np.ravel_multi_index((base + c).T, dims))
-        weights.append(np.prod(np.where(c, frac, 1.0 - frac), axis=1))
+    corners = np.array(list(itertools.product((0, 1), repeat=3)))          # (8, 3)
+    cells = np.stack([np.ravel_multi_index((base + c).T, dims) for c in corners], axis=1)   # (N, 8)
+    weights = np.stack([np.prod(np.where(c, frac, 1.0 - frac), axis=1) for c in corners], axis=1)
     n = int(np.prod(dims))
-    grid = np.zeros((len(values) + 1, n))
-    for cell, w in zip(cells, weights):
-        for k, v in enumerate(values):
-            grid[k] += np.bincount(cell, w * v, minlength=n)
-        grid[-1] += np.bincount(cell, w, minlength=n)
-    out = sum(grid[:, cell] * w for cell, w in zip(cells, weights))
-    return out[:-1] / np.maximum(out[-1], 1e-300)
+    if n <= 64 * max(N, 1):                               # number the occupied cells without a sort
+        used = np.zeros(n, dtype=bool)
+        used[cells] = True
+        index = (np.cumsum(used) - 1)[cells]
+        n = int(used.sum())
+    else:
+        occupied, index = np.unique(cells.ravel(), return_inverse=True)
+        n = len(occupied)
+    splat = sp.csc_matrix((weights.ravel(), index.ravel(), np.arange(0, 8 * N + 1, 8)), shape=(n, N))
+    gather = splat.T.tocsr()
+    inv_norm = 1.0 / np.maximum(gather @ (splat @ np.ones(N)), 1e-300)
+
+    def columns(v):
+        out = gather @ (splat @ np.asarray(v, dtype=np.float64))
+        out *= inv_norm[:, None]
+        return out
+
+    def pool(values):
+        return columns(np.ascontiguousarray(np.asarray(values, dtype=np.float64).T)).T
+
+    pool.columns = columns
+    return pool
 
 
 def vertex_maps(rest, triangles, rough_examples, artist_offsets, labels=None, *, ridges=VERTEX_RIDGES,
-                radii=VERTEX_RADII, gradients=None):
+                radii=VERTEX_RADII, gradients=None, displacements=None):
     """A per-vertex 3x3 individuality map learnt in the gradient domain, to apply to offsets.
 
     Per triangle, ridge regression of the artist's displacement gradients on the rough ones
@@ -915,7 +969,7 @@ def vertex_maps(rest, triangles, rough_examples, artist_offsets, labels=None, *,
     rough_examples, artist_offsets : np.ndarray [shape=(M, V, 3)], offsets from `rest`
     labels : np.ndarray [shape=(F,), int] or None, regions of the trust (None: one region)
     ridges, radii : sequences of float, the candidates (see :data:`VERTEX_RIDGES`, :data:`VERTEX_RADII`)
-    gradients : as in :func:`local_mappings`
+    gradients, displacements : as in :func:`local_mappings`
 
     Returns
     -------
@@ -929,14 +983,12 @@ def vertex_maps(rest, triangles, rough_examples, artist_offsets, labels=None, *,
     X = np.asarray(rough_examples, dtype=np.float64)
     T = np.asarray(artist_offsets, dtype=np.float64)
     M, V, F = len(X), len(rest), len(tri)
-    if gradients is None:
-        gradients = _example_gradients(rest, tri, _rest_inverse_soa(rest, tri), X, T)
-    D, E = gradients[0].copy(), gradients[1].copy()
-    for Y in (D, E):
-        Y[:, [0, 1, 2], [0, 1, 2]] -= 1.0
-    DD = np.stack([sym_full(gram3(d.transpose(1, 0, 2))) for d in D])    # D D^T [shape=(M, 3, 3, F)]
-    RD = np.stack([mul3(e - d, d.transpose(1, 0, 2)) for d, e in zip(D, E)])
-    trG, trC = np.einsum("miif->mf", DD), np.einsum("miif->mf", RD)
+    if displacements is None:
+        if gradients is None:
+            gradients = _example_gradients(rest, tri, _rest_inverse_soa(rest, tri), X, T)
+        displacements = _displacements(gradients)
+    DD, RD = displacements[2:]
+    trG, trC = DD[:, 0] + DD[:, 1] + DD[:, 2], np.einsum("miif->mf", RD)
     c = float(trG.sum(axis=0).mean())
     labels = np.zeros(F, dtype=np.int64) if labels is None else np.asarray(labels, dtype=np.int64)
     R = int(labels.max()) + 1
@@ -951,18 +1003,33 @@ def vertex_maps(rest, triangles, rough_examples, artist_offsets, labels=None, *,
     if not c > 0 or M == 0:
         return np.broadcast_to(np.eye(3), (V, 3, 3)).copy(), identity
 
-    def change(keep, lam, radius):                        # A_v - I at the vertices [shape=(V, 3, 3)]
-        G, C = DD[keep].sum(axis=0), RD[keep].sum(axis=0)
-        g, h = trG[keep].sum(axis=0), trC[keep].sum(axis=0)
-        if radius > 0:
-            g, h = pool_smooth(centroids, np.stack([g, h]), radius)
+    # the examples each fit uses: every leave-one-out set, then all of them
+    keeps = [[j for j in range(M) if j != m] for m in range(M)] + [list(range(M))]
+    pooled = {}
+
+    def traces(i, radius):                                # tr(G), tr(C) of fit `i`, pooled [shape=(2, F)]
+        if radius not in pooled:                          # every fit's traces in one pooling
+            gh = np.stack([np.stack([trG[k].sum(axis=0), trC[k].sum(axis=0)]) for k in keeps])
+            if radius > 0:
+                gh = pool_operator(centroids, radius)(gh.reshape(-1, F)).reshape(len(keeps), 2, F)
+            pooled[radius] = gh
+        return pooled[radius][i]
+
+    def summed(X, keep):                                  # X[keep].sum(axis=0) without the gathered copy
+        out = X[keep[0]].copy() if keep else np.zeros(X.shape[1:])
+        for j in keep[1:]:
+            out += X[j]
+        return out
+
+    def change(i, lam, radius):                           # A_v - I at the vertices of fit `i` [shape=(V, 3, 3)]
+        Gl, Cl = summed(DD, keeps[i]), summed(RD, keeps[i])
+        g, h = traces(i, radius)
         gain = h / (g + lam)
-        Gl, Cl = G.copy(), C.copy()
-        for i in range(3):
-            Gl[i, i] += lam
-            Cl[i, i] += lam * gain
-        ch = mul3(Cl, inv3(Gl)[0])
-        return (to_vertex @ from_soa(ch).reshape(F, 9)).reshape(V, 3, 3)
+        Gl[:3] += lam
+        for j in range(3):
+            Cl[j, j] += lam * gain
+        ch = mul3(Cl, inv3(sym_full(Gl))[0])
+        return (to_vertex @ ch.reshape(9, F).T).reshape(V, 3, 3)
 
     def trust(lam, radius):                               # alpha per region, LOO error over DT's
         num, den, err0 = np.zeros(R), np.zeros(R), np.zeros(R)
@@ -970,11 +1037,11 @@ def vertex_maps(rest, triangles, rough_examples, artist_offsets, labels=None, *,
             return np.ones(R), 1.0
         deltas = []
         for m in range(M):
-            delta = np.einsum("vij,vj->vi", change([j for j in range(M) if j != m], lam, radius), X[m])
+            delta = np.einsum("vij,vj->vi", change(m, lam, radius), X[m])
             resid = X[m] - T[m]
-            num += np.bincount(vlabel, (resid * delta).sum(axis=1), minlength=R)
-            den += np.bincount(vlabel, (delta ** 2).sum(axis=1), minlength=R)
-            err0 += np.bincount(vlabel, (resid ** 2).sum(axis=1), minlength=R)
+            num += np.bincount(vlabel, np.einsum("vi,vi->v", resid, delta), minlength=R)
+            den += np.bincount(vlabel, np.einsum("vi,vi->v", delta, delta), minlength=R)
+            err0 += np.bincount(vlabel, np.einsum("vi,vi->v", resid, resid), minlength=R)
             deltas.append(delta)
         checked = den > 1e-6 * np.maximum(err0, 1e-300)
         alpha = np.where(checked, np.clip(-num / np.where(checked, den, 1.0), 0.0, 1.0), 1.0)
@@ -988,24 +1055,40 @@ def vertex_maps(rest, triangles, rough_examples, artist_offsets, labels=None, *,
     a, r = np.unravel_index(np.argmin(loo), loo.shape)
     lam, radius = ridges[a] * c, radii[r] * diag
     alpha = alphas[a, r]
-    maps = np.eye(3) + alpha[vlabel][:, None, None] * change(list(range(M)), lam, radius)
+    maps = np.eye(3) + alpha[vlabel][:, None, None] * change(M, lam, radius)
     return maps, {"ridge": float(ridges[a]), "radius": float(radius), "loo": loo, "alpha": alpha}
 
 
-def _vertex_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, on_progress=None):
-    """:func:`character_transfer` with ``vertex=True``: ``A_v x_v`` for every rough shape, the
-    artist's sculpt for a shape that is a training example."""
+def _vertex_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, on_progress=None, *,
+                     gradients=None, example_of=None):
+    """:func:`character_transfer` with ``vertex="only"``: ``A_v x_v`` for every rough shape, the
+    artist's sculpt for a shape that is a training example (`example_of`, :func:`_example_of`,
+    and the examples' `gradients` when the caller has them)."""
     rough_offsets = np.asarray(rough_offsets, dtype=np.float64)
     rest, tri = solver.rest, solver.triangles
     rough_ex, artist, labels = _checked_examples(rest, tri, rough_examples, artist_offsets, labels)
-    maps, info = vertex_maps(rest, tri, rough_ex, artist, labels)
-    out = np.einsum("vij,kvj->kvi", maps, rough_offsets)
-    for k, m in enumerate(_example_of(rough_offsets, rough_ex)):
+    maps, info = vertex_maps(rest, tri, rough_ex, artist, labels, gradients=gradients)
+    out = _apply_vertex_maps(maps, rough_offsets)
+    if example_of is None:
+        example_of = _example_of(rough_offsets, rough_ex)
+    for k, m in enumerate(example_of):
         if m >= 0:
             out[k] = artist[m]
         if on_progress is not None:
             on_progress(k + 1)
     return out, {"vertex_maps": info}
+
+
+def _apply_vertex_maps(maps, offsets):
+    """``A_v x_kv`` [shape=(K, V, 3)] of maps [shape=(V, 3, 3)] and offsets [shape=(K, V, 3)], as
+    rows (an einsum over K V 3 3 terms runs its loops in Python-visible order, ~5x slower)."""
+    out = np.empty_like(offsets)
+    for i in range(3):
+        o = out[:, :, i]
+        np.multiply(maps[:, i, 0], offsets[:, :, 0], out=o)
+        o += maps[:, i, 1] * offsets[:, :, 1]
+        o += maps[:, i, 2] * offsets[:, :, 2]
+    return out
 
 
 def _example_of(rough_offsets, rough_examples):

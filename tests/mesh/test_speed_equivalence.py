@@ -153,3 +153,74 @@ def test_batched_region_weights_equal_the_dense_fit(M):
         assert close(region_weights(v[k], B, members), ref)
     assert not w[3].any()                                  # nothing moves: identity
     assert (w[:, :, 2][:, [0]] == 0).all()                 # example 2 does not move region 0
+
+
+def pool_smooth_reference(points, values, radius):
+    """The per-row splat and gather (bincount per corner) that pool_operator's sparse products replaced."""
+    import itertools
+    u = (points - points.min(axis=0)) / radius
+    base = np.floor(u).astype(np.int64)
+    frac = u - base
+    dims = base.max(axis=0) + 2
+    cells, weights = [], []
+    for corner in itertools.product((0, 1), repeat=3):
+        c = np.asarray(corner)
+        cells.append(np.ravel_multi_index((base + c).T, dims))
+        weights.append(np.prod(np.where(c, frac, 1.0 - frac), axis=1))
+    n = int(np.prod(dims))
+    grid = np.zeros((len(values) + 1, n))
+    for cell, w in zip(cells, weights):
+        for k, v in enumerate(values):
+            grid[k] += np.bincount(cell, w * v, minlength=n)
+        grid[-1] += np.bincount(cell, w, minlength=n)
+    out = sum(grid[:, cell] * w for cell, w in zip(cells, weights))
+    return out[:-1] / np.maximum(out[-1], 1e-300)
+
+
+@pytest.mark.parametrize("radius", [0.05, 0.7, 3.0])
+def test_pool_operator_equals_the_per_row_splat_and_gather(radius):
+    from kagura.nodes.mesh.character import pool_operator, pool_smooth
+    rng = np.random.default_rng(11)
+    p = rng.normal(size=(3000, 3)) * [4.0, 3.0, 1.0]
+    v = rng.normal(size=(5, len(p)))
+    ref = pool_smooth_reference(p, v, radius)
+    assert close(pool_smooth(p, v, radius), ref)
+    pool = pool_operator(p, radius)                     # built once, any number of rows
+    assert close(pool(v[:2]), ref[:2])
+    assert close(pool.columns(np.ascontiguousarray(v.T)).T, ref)
+
+
+def test_vertex_agree_equals_the_agreement_of_the_gradient_domain_and_the_vertex_maps_shape_by_shape():
+    """vertex='agree' (vertex maps learnt once, combined inside the shape loop, pooled by the
+    sparse operator) against its definition composed of the plain modes: CT ('none') and the
+    vertex maps alone ('only'), their changes over DT averaged and scaled per vertex by
+    (1 + cos) / 2 of the changes pooled with the reference splat and gather."""
+    from kagura.nodes.mesh import demo
+    from kagura.nodes.mesh.character import character_transfer
+    from kagura.nodes.mesh.segmentation import hierarchical_segmentation
+    from kagura.nodes.mesh.solver import GradientSolver
+    from kagura.nodes.mesh.transfer import deformation_transfer
+    d = demo.make_demo(seed=0)
+    tp, tt = d["target_points"], d["target_triangles"]
+    solver = GradientSolver(tp, tt)
+    pairs = np.stack([np.arange(len(tt))] * 2, axis=1)   # any correspondence does: the same for every mode
+    rough = deformation_transfer(tp, d["artist_offsets"] * 0.8, tt, solver, pairs)
+    train = [d["names"].index(n) for n in demo.DEFAULT_TRAINING]
+    art = d["artist_offsets"][train]
+    labels = hierarchical_segmentation(tp, tt, art)
+    args = (solver, rough, rough[train], art, labels)
+    ct, _ = character_transfer(*args)
+    vm, vinfo = character_transfer(*args, vertex="only")
+    out, info = character_transfer(*args, vertex="agree")
+    mean, _ = character_transfer(*args, vertex="mean")
+    radius = info["vertex_maps"]["radius"]
+    assert radius > 0 and radius == vinfo["vertex_maps"]["radius"]
+    for k in range(len(rough)):
+        if k in train:
+            assert np.array_equal(out[k], d["artist_offsets"][k]) and np.array_equal(mean[k], out[k])
+            continue
+        da, db = ct[k] - rough[k], vm[k] - rough[k]
+        stats = pool_smooth_reference(tp, np.stack([(da * db).sum(1), (da ** 2).sum(1), (db ** 2).sum(1)]), radius)
+        cos = np.clip(stats[0] / np.sqrt(np.maximum(stats[1] * stats[2], 1e-300)), -1.0, 1.0)
+        assert close(out[k], rough[k] + (0.25 * (1.0 + cos))[:, None] * (da + db))
+        assert close(mean[k], 0.5 * (ct[k] + vm[k]))
