@@ -53,6 +53,7 @@ __all__ = [
     "sym_full",
     "mul3",
     "inv3",
+    "inv_sym3",
     "det3",
     "gram3",
 ]
@@ -102,13 +103,37 @@ def mul3(a, b):
 
 def gram3(f):
     """``f^T f`` of SoA matrices [shape=(3, 3, N)] as its 6 entries [shape=(6, N)]."""
-    return np.stack([f[0, i] * f[0, j] + f[1, i] * f[1, j] + f[2, i] * f[2, j] for i, j in _UPPER])
+    out = np.empty((6,) + f.shape[2:])                   # rows written in place: no stacked copy
+    for p, (i, j) in enumerate(_UPPER):
+        o = out[p]
+        np.multiply(f[0, i], f[0, j], out=o)
+        o += f[1, i] * f[1, j]
+        o += f[2, i] * f[2, j]
+    return out
 
 
 def _sym_from_eig(V, g):
     """``V diag(g) V^T`` [shape=(6, N)] of SoA eigenvectors [shape=(3, 3, N)] and values [shape=(3, N)]."""
-    return np.stack([V[i, 0] * g[0] * V[j, 0] + V[i, 1] * g[1] * V[j, 1] + V[i, 2] * g[2] * V[j, 2]
-                     for i, j in _UPPER])
+    out = np.empty((6,) + V.shape[2:])
+    for p, (i, j) in enumerate(_UPPER):
+        out[p] = V[i, 0] * g[0] * V[j, 0] + V[i, 1] * g[1] * V[j, 1] + V[i, 2] * g[2] * V[j, 2]
+    return out
+
+
+def inv_sym3(s6):
+    """Inverses of symmetric SoA matrices given as their 6 entries [shape=(6, N)] -> [shape=(6, N)]:
+    :func:`inv3`'s adjugate formula on the 6 distinct cofactors (a symmetric matrix's adjugate is
+    symmetric, and each of its entries is the same two products as inv3's, so the result is
+    inv3's to the last bit) without expanding to 9 entries."""
+    adj = np.empty_like(s6)
+    for p, (i, j) in enumerate(_UPPER):
+        r0, r1 = [k for k in range(3) if k != j]
+        c0, c1 = [k for k in range(3) if k != i]
+        sign = 1.0 if (i + j) % 2 == 0 else -1.0
+        adj[p] = sign * (s6[_SYM[r0, c0]] * s6[_SYM[r1, c1]] - s6[_SYM[r0, c1]] * s6[_SYM[r1, c0]])
+    det = s6[0] * adj[0] + s6[3] * adj[3] + s6[4] * adj[4]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return adj * (1.0 / det)
 
 
 def det3(m):
@@ -429,17 +454,23 @@ def _qmul_soa(a, b):
     """Hamilton product of SoA quaternions [shape=(4, N)] (``b`` first, as quat.mul)."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[0] = aw * bw - ax * bx - ay * by - az * bz
+    out[1] = aw * bx + ax * bw + ay * bz - az * by
+    out[2] = aw * by - ax * bz + ay * bw + az * bx
+    out[3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
 
 
 def _qmatrix_soa(q):
     """Rotation matrices [shape=(3, 3, N)] of SoA unit quaternions [shape=(4, N)] (quat.to_matrix)."""
     w, x, y, z = q
     xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
-    return np.stack([1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-                     2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-                     2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)]).reshape(3, 3, -1)
+    out = np.empty((3, 3) + q.shape[1:])
+    out[0, 0], out[0, 1], out[0, 2] = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
+    out[1, 0], out[1, 1], out[1, 2] = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
+    out[2, 0], out[2, 1], out[2, 2] = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
+    return out.reshape(3, 3, -1)
 
 
 def blend_polar_soa(parts, weights):

@@ -57,8 +57,8 @@ from scipy.optimize import lsq_linear
 
 from kagura.runner.errors import InputError
 
-from .blending import (blend_linear, blend_polar_soa, det3, from_soa, gram3, inv3, mul3, polar_parts, sym_full,
-                       to_soa)
+from .blending import (blend_linear, blend_polar_soa, det3, from_soa, gram3, inv3, inv_sym3, mul3, polar_parts,
+                       sym_full, to_soa)
 from .gradient import triangle_frames_soa
 from .segmentation import region_vertices
 from .solver import GradientSolver, thin_blas
@@ -914,7 +914,10 @@ def pool_operator(points, radius):
     dims = base.max(axis=0) + 2
     corners = np.array(list(itertools.product((0, 1), repeat=3)))          # (8, 3)
     cells = np.stack([np.ravel_multi_index((base + c).T, dims) for c in corners], axis=1)   # (N, 8)
-    weights = np.stack([np.prod(np.where(c, frac, 1.0 - frac), axis=1) for c in corners], axis=1)
+    weights = np.empty((N, 8))
+    for i, c in enumerate(corners):                       # the product of the 3 axes' tent weights
+        t = np.where(c, frac, 1.0 - frac)
+        weights[:, i] = t[:, 0] * t[:, 1] * t[:, 2]
     n = int(np.prod(dims))
     if n <= 64 * max(N, 1):                               # number the occupied cells without a sort
         used = np.zeros(n, dtype=bool)
@@ -997,7 +1000,7 @@ def vertex_maps(rest, triangles, rough_examples, artist_offsets, labels=None, *,
     to_vertex = sp.diags(1.0 / np.maximum(np.asarray(to_vertex.sum(axis=1)).ravel(), 1.0)) @ to_vertex
     vlabel = np.zeros(V, dtype=np.int64)
     vlabel[tri[::-1].ravel()] = np.repeat(labels[::-1], 3)
-    centroids = rest[tri].mean(axis=1)
+    centroids = (rest[tri[:, 0]] + rest[tri[:, 1]] + rest[tri[:, 2]]) / 3.0
     diag = float(np.linalg.norm(np.ptp(rest, axis=0))) if V else 0.0
     identity = {"ridge": 0.0, "radius": 0.0, "loo": np.zeros((len(ridges), len(radii))), "alpha": np.zeros(R)}
     if not c > 0 or M == 0:
@@ -1005,39 +1008,47 @@ def vertex_maps(rest, triangles, rough_examples, artist_offsets, labels=None, *,
 
     # the examples each fit uses: every leave-one-out set, then all of them
     keeps = [[j for j in range(M) if j != m] for m in range(M)] + [list(range(M))]
-    pooled = {}
+    pooled, fitted = {}, {}
 
-    def traces(i, radius):                                # tr(G), tr(C) of fit `i`, pooled [shape=(2, F)]
-        if radius not in pooled:                          # every fit's traces in one pooling
-            gh = np.stack([np.stack([trG[k].sum(axis=0), trC[k].sum(axis=0)]) for k in keeps])
-            if radius > 0:
-                gh = pool_operator(centroids, radius)(gh.reshape(-1, F)).reshape(len(keeps), 2, F)
-            pooled[radius] = gh
-        return pooled[radius][i]
+    n = len(keeps)
 
-    def summed(X, keep):                                  # X[keep].sum(axis=0) without the gathered copy
-        out = X[keep[0]].copy() if keep else np.zeros(X.shape[1:])
-        for j in keep[1:]:
-            out += X[j]
+    def summed(X):                                        # every fit's X[keep].sum(axis=0), side by side
+        out = np.zeros(X.shape[1:-1] + (n, F))
+        for i, keep in enumerate(keeps):
+            if keep:
+                o = out[..., i, :]
+                o[...] = X[keep[0]]
+                for j in keep[1:]:
+                    o += X[j]
         return out
 
-    def change(i, lam, radius):                           # A_v - I at the vertices of fit `i` [shape=(V, 3, 3)]
-        Gl, Cl = summed(DD, keeps[i]), summed(RD, keeps[i])
-        g, h = traces(i, radius)
-        gain = h / (g + lam)
+    def changes(lam, radius):                             # A_v - I at the vertices of every fit [shape=(n, V, 3, 3)]
+        if (lam, radius) in fitted:
+            return fitted[lam, radius]
+        if radius not in pooled:                          # every fit's traces in one pooling
+            gh = np.stack([summed(trG[:, None])[0], summed(trC[:, None])[0]], axis=1)   # (n, 2, F)
+            if radius > 0:
+                gh = pool_operator(centroids, radius)(gh.reshape(-1, F)).reshape(n, 2, F)
+            pooled[radius] = gh
+        g, h = pooled[radius][:, 0], pooled[radius][:, 1]
+        gain = (h / (g + lam)).reshape(-1)
+        Gl, Cl = summed(DD).reshape(6, -1), summed(RD).reshape(3, 3, -1)
         Gl[:3] += lam
         for j in range(3):
             Cl[j, j] += lam * gain
-        ch = mul3(Cl, inv3(sym_full(Gl))[0])
-        return (to_vertex @ ch.reshape(9, F).T).reshape(V, 3, 3)
+        ch = mul3(Cl, inv_sym3(Gl))                       # (3, 3, n F), one product for every fit
+        out = to_vertex @ ch.reshape(9 * n, F).T          # (V, 9 n)
+        fitted[lam, radius] = np.moveaxis(out.reshape(V, 3, 3, n), -1, 0)
+        return fitted[lam, radius]
 
     def trust(lam, radius):                               # alpha per region, LOO error over DT's
         num, den, err0 = np.zeros(R), np.zeros(R), np.zeros(R)
         if M < 2:
             return np.ones(R), 1.0
         deltas = []
+        loo = changes(lam, radius)
         for m in range(M):
-            delta = np.einsum("vij,vj->vi", change(m, lam, radius), X[m])
+            delta = np.einsum("vij,vj->vi", loo[m], X[m])
             resid = X[m] - T[m]
             num += np.bincount(vlabel, np.einsum("vi,vi->v", resid, delta), minlength=R)
             den += np.bincount(vlabel, np.einsum("vi,vi->v", delta, delta), minlength=R)
@@ -1055,7 +1066,7 @@ def vertex_maps(rest, triangles, rough_examples, artist_offsets, labels=None, *,
     a, r = np.unravel_index(np.argmin(loo), loo.shape)
     lam, radius = ridges[a] * c, radii[r] * diag
     alpha = alphas[a, r]
-    maps = np.eye(3) + alpha[vlabel][:, None, None] * change(M, lam, radius)
+    maps = np.eye(3) + alpha[vlabel][:, None, None] * changes(lam, radius)[M]
     return maps, {"ridge": float(ridges[a]), "radius": float(radius), "loo": loo, "alpha": alpha}
 
 
