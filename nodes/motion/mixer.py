@@ -40,7 +40,8 @@ import numpy as np
 
 from kagura.runner.errors import InputError
 from kagura.nodes.core import quat
-from .skeleton import floor_contact_height, foot_joints, frame_at, pose_positions, translations_at
+from .skeleton import (floor_contact_height, foot_contacts, foot_joints, frame_at, leg_chain, pose_positions,
+                       reach_foot, translations_at)
 
 __all__ = ["MasterClock", "Deck", "Mixer", "ACTIONS", "ACTION_ARGS", "check_action", "fade_step", "slerp_along"]
 
@@ -419,6 +420,10 @@ class Mixer:
         Foot joints (default: the library's, else found by name).
     contact_height : float or None
         Height below which a foot is planted (default: from the library's clips).
+    contact_speed : float or None
+        A planted foot also moves slower than this (units per second; default half a leg
+        length per second): contacts come from each deck's data, height and speed
+        (:func:`skeleton.foot_contacts`).
     fade : str
         "paced" (the default): timed crossfades are paced (:func:`fade_step`) unless an action
         says ``paced: false``, and a joint whose decks turn 180 degrees apart is handed over
@@ -433,7 +438,7 @@ class Mixer:
 
     def __init__(self, skeleton, clock: MasterClock, library=None, table=None, foot_lock: bool = True,
                  feet=None, contact_height: float | None = None, fade: str = "paced",
-                 fade_speed_cap: float = 1.5, fade_stretch: float = 4.0):
+                 fade_speed_cap: float = 1.5, fade_stretch: float = 4.0, contact_speed: float | None = None):
         if fade not in ("paced", "linear"):
             raise InputError(f"fade must be 'paced' or 'linear', got {fade!r}")
         if not fade_speed_cap > 1.0:
@@ -453,6 +458,21 @@ class Mixer:
             if contact_height is None:
                 contact_height = floor_contact_height(library.clips if library is not None else [skeleton], self.feet)
             self.contact_height = float(contact_height)
+            try:
+                self._legs = [leg_chain(self.parents, f) for f in self.feet]
+            except InputError:
+                self._legs = None   # a foot without a leg above it: the root-shift lock alone
+            if contact_speed is None and self._legs:
+                _, _, k, f = self._legs[0][:4]
+                leg = sum(np.linalg.norm(self.offsets[j]) for j in (k, f))
+                contact_speed = 0.5 * leg
+            self.contact_speed = float(contact_speed) if contact_speed is not None else np.inf
+        # per clip, its feet's heights and planted frames [shape=(T, F) each], from its data
+        self._contacts = {}
+        # the feet held or eased by IK from a blend (see _hold_feet), or None; a foot let go
+        # eases onto the blend over release_s seconds
+        self._held = None
+        self.release_s = 0.2
         self._lock_offset = np.zeros(3)
         self._lock_foot = None
         self._lock_prev = None
@@ -736,11 +756,15 @@ class Mixer:
             self._frozen = None
             root, rot = solo.world_pose()
             self.translations = solo.local_translations()
+            if self._held is not None:
+                # feet planted in the fade stay until the deck lifts them
+                pos = self._fk.positions(self.translations, root, rot)
+                rot, pos, self._held = self._hold_feet(x, rot, pos)
         else:
             decks = self._deck_poses()
             root, rot, self.translations, pos, lock = self._blend(x, *decks)
             if lock is not None:
-                self._lock_offset, self._lock_foot, self._lock_prev = lock
+                self._lock_offset, self._lock_foot, self._lock_prev, self._held = lock
         self.last_root, self._last_root_rot = root, rot[0]
         silent = [d for d in live if self.weight(d.name) <= 0.0]
         if silent and pos is None:
@@ -817,7 +841,7 @@ class Mixer:
         tr = (1.0 - x) * ta + x * tb
         if not self.foot_lock:
             return root, rot, tr, None, None
-        root, pos, lock = self._plant(root, rot, tr)
+        root, rot, pos, lock = self._plant(x, root, rot, tr)
         return root, rot, tr, pos, lock
 
     def _paced_blend(self, x0, lo, hi, least):
@@ -852,7 +876,7 @@ class Mixer:
                 got = self._blend(x, *decks)
         root, rot, tr, pos, lock = got
         if lock is not None:
-            self._lock_offset, self._lock_foot, self._lock_prev = lock
+            self._lock_offset, self._lock_foot, self._lock_prev, self._held = lock
         pos = self._positions_of(got)
         self.crossfader = float(x)
         root, rot, self.translations, pos = self._follow(root, rot, tr, pos, limit, least)
@@ -872,6 +896,8 @@ class Mixer:
         root, rot = solo.world_pose()
         tr = solo.local_translations()
         pos = self._fk.positions(tr, root, rot)
+        if self._held is not None:
+            rot, pos, self._held = self._hold_feet(self.crossfader, rot, pos)
         root, rot, self.translations, pos = self._follow(root, rot, tr, pos, self._speed_limit(pa, pb, epochs), least)
         self._pace_next = (pos, [pa, pb], epochs, (root, rot, self.translations))
         return root, rot, pos
@@ -912,6 +938,14 @@ class Mixer:
             if s <= least or _max_step(pos, mix_prev) <= limit:
                 break
         self._lagging = s < 1.0
+        if self._held is not None and self._lagging:
+            # a held foot stays where the mix had it (the leg between two poses drifts), and
+            # the hold moves there, so the blend holds it where the mix does
+            for c, st in enumerate(self._held):
+                f = self.feet[c]
+                if st[0]:
+                    reach_foot(cand[1], pos, self._legs[c], mix_prev[f])
+                    self._held[c] = (True, tuple(pos[f].tolist()), st[2], st[3])
         return (*cand, pos)
 
     def _positions_of(self, blend) -> np.ndarray:
@@ -919,27 +953,111 @@ class Mixer:
         root, rot, tr, pos, _ = blend
         return pos if pos is not None else self._fk.positions(tr, root, rot)
 
-    def _plant(self, root, rot, translations):
-        """Keep the stance foot still during a crossfade by shifting the root on the floor.
+    def _plant(self, x, root, rot, translations):
+        """Keep the feet still during a crossfade at ``x``: the stance foot by shifting the
+        root on the floor, every planted foot by leg IK (:meth:`_hold_feet`).
 
         Blending two dances moves the feet even where both dances plant them (their roots
         and legs disagree); the lower foot, while it is below the contact height, is held at
         its previous floor position and the root takes up the difference. Changes nothing:
-        returns root, joint positions and the lock's next ``(offset, foot, foot position)``."""
+        returns root, rotations, joint positions and the lock's next ``(offset, foot, foot
+        position, held feet)``."""
         pos = self._fk.positions(translations, root, rot)
         h = pos[self.feet, 1]
         c = int(np.argmin(h))
         foot = self.feet[c]
         offset = self._lock_offset
         if h[c] >= self.contact_height:
-            return root, pos, (offset, None, None)
-        if self._lock_foot == foot and self._lock_prev is not None:
+            foot = None
+        elif self._lock_foot == foot and self._lock_prev is not None:
             delta = self._lock_prev - pos[foot]
             delta[1] = 0.0
             root = root + delta
             pos = pos + delta
             offset = offset + delta
-        return root, pos, (offset, foot, pos[foot].copy())
+        held = None
+        if self._legs:
+            rot, pos, held = self._hold_feet(x, rot, pos)
+        return root, rot, pos, (offset, foot, None if foot is None else pos[foot].copy(), held)
+
+    def _deck_contacts(self, deck):
+        """A deck's feet now, from its clip's data: heights and planted [shape=(F,) each]."""
+        clip = deck.clip
+        if clip is None:
+            return np.zeros(len(self.feet)), np.zeros(len(self.feet), dtype=bool)
+        got = self._contacts.get(id(clip))
+        if got is None or got[0] is not clip:
+            got = self._contacts[id(clip)] = (clip, *foot_contacts(clip, self.feet, self.contact_height,
+                                                                   self.contact_speed))
+        i = min(max(int(round(deck.position * clip.fps)), 0), len(got[1]) - 1)
+        return got[1][i], got[2][i]
+
+    def _hold_feet(self, x, rot, pos):
+        """Feet of the blend at crossfader ``x``: planted where the decks that plant them carry
+        at least half the fader, held where they were planted and at the height those decks
+        plant them, by leg IK (:func:`skeleton.reach_foot`); a free foot that the blend puts
+        below the contact height raised to the height of the decks that swing it; a foot let
+        go eased onto the blend over ``release_s``.
+
+        Without this, a foot planted in one deck and swinging in the other moves at the swing's
+        speed times the fader and stays low (blended with the planted one), so it skates; and
+        the blend of two legs' angles reaches lower than either leg (a straight leg and one at
+        angle t, averaged, reach ``L (cos(t/2) - (1 + cos t) / 2)`` further down: 2.6 cm for an
+        80 cm leg at 30 degrees). A held foot stays held until the decks lift it off the floor
+        (not when it only shuffles: let go low, its easing would skate), and a hold outlives
+        the fade until the deck left playing lifts the foot (its own next step carries the foot
+        to where that deck puts it). Returns the rotations and positions (copies where a leg
+        moved) and the feet's state, None when nothing is held or eased: per foot ``(held,
+        target, release offset, release start)``."""
+        ha, ca = self._deck_contacts(self.decks["A"])
+        hb, cb = self._deck_contacts(self.decks["B"])
+        prev = self._held
+        low = self.contact_height
+        wa, wb = 1.0 - x, x
+        state, moves = [], []
+        for c, f in enumerate(self.feet):
+            was = prev[c] if prev is not None else (False, None, None, -math.inf)
+            pa, pb = bool(ca[c]), bool(cb[c])
+            if was[0]:
+                pa, pb = pa or ha[c] < low, pb or hb[c] < low
+            # (a foot being let go is not caught again before its easing is over)
+            held = wa * pa + wb * pb >= 0.5 and (was[0] or self.t - was[3] >= self.release_s)
+            # the height of the decks that agree with the blend's contact (half the fader or more)
+            ua, ub = wa * (pa == held), wb * (pb == held)
+            if ua + ub <= 0.0:
+                ua, ub = wa, wb   # (a foot being let go while both decks plant it)
+            height = (ua * ha[c] + ub * hb[c]) / (ua + ub)
+            p = pos[f]
+            rel, since = was[2], was[3]
+            if held:
+                target = (was[1][0], height, was[1][2]) if was[0] else (p[0], height, p[2])
+                since = -math.inf
+            else:
+                if was[0]:
+                    rel, since = (was[1][0] - p[0], 0.0, was[1][2] - p[2]), self.t
+                left = 1.0 - (self.t - since) / self.release_s
+                if left > 0.0:
+                    target = (p[0] + left * rel[0], max(p[1], height), p[2] + left * rel[2])
+                else:
+                    since = -math.inf
+                    # a low free foot is lifted with the decks that swing it
+                    target = (p[0], height, p[2]) if p[1] < min(height, low) else None
+            if target is not None and max(abs(target[0] - p[0]), abs(target[1] - p[1]), abs(target[2] - p[2])) > 1e-3:
+                moves.append((c, target))
+            state.append((held, target, rel, since))
+        if moves:
+            free, rot, pos = pos, rot.copy(), pos.copy()
+            for c, target in moves:
+                if not reach_foot(rot, pos, self._legs[c], np.asarray(target)) and state[c][0]:
+                    # out of the leg's reach the foot cannot stay (dragged, it would skate): it
+                    # is let go from where the leg reached it and eases onto the blend
+                    f = self.feet[c]
+                    state[c] = (False, None, (pos[f, 0] - free[f, 0], 0.0, pos[f, 2] - free[f, 2]), self.t)
+        if not any(st[0] or st[3] > -math.inf for st in state):
+            return rot, pos, None
+        # a held foot's target is where the leg reached it (out of reach, as near as it went)
+        return rot, pos, [(h, tuple(pos[f].tolist()) if h else t, r, since)
+                          for f, (h, t, r, since) in zip(self.feet, state)]
 
     def positions(self, root, rotations) -> np.ndarray:
         """World joint positions [shape=(J, 3)] of a pose (forward kinematics)."""
