@@ -21,7 +21,7 @@ import threading
 import numpy as np
 
 __all__ = ["windows", "train_lstm", "predict_lstm", "build_network", "has_skip", "torch_settings",
-           "LSTMRunner", "CellRunner", "resolve_threads", "MODES", "training_runs", "reservoir_state",
+           "LSTMRunner", "cached_runner", "CellRunner", "resolve_threads", "MODES", "training_runs", "reservoir_state",
            "reservoir_features", "fit_readout"]
 
 #: how the network reads the past: ``"windowed"``, the seed's many-to-one pass over the last
@@ -420,6 +420,28 @@ class LSTMRunner:
         with torch_settings(self.threads, deterministic=None), torch.inference_mode():
             y, _ = self.net.sequence(torch.from_numpy(np.array(x, dtype=np.float32))[None])
         return y[0].numpy()
+
+
+_RUNNERS: dict = {}
+
+
+def cached_runner(state: dict, n_in: int, n_out: int, *, hidden: int, layers: int, threads: int = 1,
+                  mode: str = "windowed") -> "LSTMRunner":
+    """:class:`LSTMRunner` of a state dict, kept for the next call with the same arrays (a
+    prediction rebuilt the torch module and loaded its weights each time: a fifth of an offline
+    3-minute song). Keyed by the arrays' identity, which the cache holds, so a key is never reused
+    for other weights; the last few state dicts are kept."""
+    key = (tuple(sorted((k, id(v)) for k, v in state.items())), n_in, n_out, hidden, layers,
+           resolve_threads(threads), mode)
+    with _TORCH_LOCK:
+        hit = _RUNNERS.pop(key, None)
+        if hit is None:
+            hit = (list(state.values()), LSTMRunner(state, n_in, n_out, hidden=hidden, layers=layers,
+                                                     threads=resolve_threads(threads), mode=mode))
+        _RUNNERS[key] = hit
+        while len(_RUNNERS) > 4:
+            _RUNNERS.pop(next(iter(_RUNNERS)))
+    return hit[1]
 
 
 class CellRunner:

@@ -174,14 +174,16 @@ def _channels(take_channels, mouth_prefixes):
     return mouth, rest + list(HEAD_CHANNELS)
 
 
-def _raw_inputs(voice_norm, song, n, fps, groups, mouth_params, song_cfg):
+def _raw_inputs(voice_norm, song, n, fps, groups, mouth_params, song_cfg, mouth=None):
+    """The network's inputs before their normaliser [shape=(T, D_in)]; `mouth`: the mouth model's
+    prediction when already computed."""
     parts = []
     if "sing" in groups:
         parts.append(voice_norm)
     if "song" in groups:
         parts.append(song_features(song, n, fps, **song_cfg))
     if "mouth" in groups:
-        parts.append(predict_mouth(voice_norm, mouth_params))
+        parts.append(predict_mouth(voice_norm, mouth_params) if mouth is None else mouth)
     return np.concatenate(parts, axis=1)
 
 
@@ -661,7 +663,7 @@ def singing_inputs(model, audio: np.ndarray, sr: int, song: SongInfo, *,
     voice_n = apply_minmax(voice, arrays["voice_lo"], arrays["voice_hi"])
     mouth_params = {"coef": arrays["mouth_coef"], "offsets": np.asarray(config["mouth_offsets"])}
     mouth = predict_mouth(voice_n, mouth_params)
-    raw = _raw_inputs(voice_n, song, n, fps, config["inputs"], mouth_params, config["song"])
+    raw = _raw_inputs(voice_n, song, n, fps, config["inputs"], mouth_params, config["song"], mouth=mouth)
     return apply_minmax(raw, arrays["in_lo"], arrays["in_hi"]), mouth
 
 
@@ -686,9 +688,15 @@ def lstm_activations(model, x: np.ndarray, *, threads="auto") -> np.ndarray:
     if x.ndim != 2 or x.shape[1] != len(arrays["in_lo"]):
         raise InputError(f"network inputs of shape {x.shape}; the model takes {len(arrays['in_lo'])} per frame")
     L = config["lstm"]
-    run = _lstm.LSTMRunner(_lstm_state(arrays), x.shape[1], len(activation_channels(config)),
-                           hidden=L["hidden"], layers=L["layers"], threads=threads, mode=_lstm_mode(config))
-    y = network_outputs(config, arrays, run, _lstm.windows(np.asarray(x, dtype=np.float32), L["look_back"]))
+    run = _lstm.cached_runner(_lstm_state(arrays), x.shape[1], len(activation_channels(config)),
+                              hidden=L["hidden"], layers=L["layers"], threads=threads, mode=_lstm_mode(config))
+    x = np.asarray(x, dtype=np.float32)
+    if _lstm_mode(config) == "stateful" and not config.get("base"):
+        # one pass over the take: the stacked frames straight from the sequence (net_input's of
+        # the look-back windows, the same numbers without building the windows)
+        stack = L.get("stack")
+        return _activations(config, arrays, run.sequence(stack_context(x, stack) if stack else x))
+    y = network_outputs(config, arrays, run, _lstm.windows(x, L["look_back"]))
     return _activations(config, arrays, y)
 
 
@@ -953,8 +961,10 @@ class _CellFrames:
     def _frame(self, i: int) -> np.ndarray:
         top = self._n_voice - 1
         rv = self._rv
-        ctx = self._voice[[min(max(i + o, 0), top) % rv for o in self._offs]].reshape(-1)
-        mouth = np.clip(ctx @ self._mouth_w + self._mouth_b, 0.0, 1.0).astype(np.float32)
+        m = self._voice[[min(max(i + o, 0), top) % rv for o in self._offs]].reshape(-1) @ self._mouth_w
+        m += self._mouth_b
+        # np.clip's dispatch costs more than the two ufuncs (the same numbers)
+        mouth = np.minimum(np.maximum(m, 0.0, out=m), 1.0, out=m).astype(np.float32)
         x = self._x[i % self._rx]
         for g, (cols, lo, span) in self._cols.items():
             if g == "sing":
@@ -965,9 +975,13 @@ class _CellFrames:
                 x[cols] = (mouth - lo) / span
         np.take(self._x, [max(i + o, 0) % self._rx for o in self._stack], axis=0, out=self._in)
         y = self.cell.advance()
-        h = np.maximum(y, 0.0) if self._relu else y
-        row = np.concatenate([mouth, h @ self._dec_w + self._dec_b])
-        np.clip(row[:self._n_weights], 0.0, 1.0, out=row[:self._n_weights])
+        row = np.empty(self._n_mouth + len(self._dec_b), np.float32)
+        row[:self._n_mouth] = mouth
+        dec = (np.maximum(y, 0.0) if self._relu else y) @ self._dec_w
+        dec += self._dec_b
+        row[self._n_mouth:] = dec
+        w = row[:self._n_weights]
+        np.minimum(np.maximum(w, 0.0, out=w), 1.0, out=w)
         self._n_out = i + 1
         return row
 

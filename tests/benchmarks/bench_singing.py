@@ -352,15 +352,21 @@ def _run_figures(model, take, threads=1) -> dict:
 
     stream = StreamingSingingPredictor(model, take.song, threads=1)
     net_times = []
-    run = stream._net
+    # the network's share: a stateful model's cell step (its frame path calls the cell's
+    # advance), a windowed model's per-block network pass
+    cell = stream._frames.cell if stream._frames is not None else None
+    run = cell.advance if cell is not None else stream._net
 
-    def timed(win):
+    def timed(*win):
         t0 = time.perf_counter()
-        y = run(win)
-        net_times.append((time.perf_counter() - t0) / max(len(win), 1))
+        y = run(*win)
+        net_times.append((time.perf_counter() - t0) / max(len(win[0]) if win else 1, 1))
         return y
 
-    stream._net = timed
+    if cell is not None:
+        cell.advance = timed
+    else:
+        stream._net = timed
     hop = int(round(take.sr / fps))
     per_frame = []
     for i in range(0, min(len(take.audio), 60 * take.sr), hop):
