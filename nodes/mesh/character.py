@@ -721,7 +721,7 @@ def _solve_all(solver, rough_offsets, blended, *, local, examples, example_of, o
 
 def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, *,
                        blend="polar", ridge=1e-4, confidence="explained", weights=None, local=True,
-                       guard=False, vertex="none", on_progress=None):
+                       guard=False, vertex="agree", on_progress=None):
     """Refine rough blendshapes with the individuality of a few artist examples.
 
     :func:`blended_mappings` then :func:`solve_blended`, one blendshape at a time (the mappings
@@ -740,8 +740,9 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
         `weights`, `local` and `guard` are then unused), ``"mean"`` the mean of that and the
         gradient-domain result (two estimates whose errors differ: the gradient domain misses
         the gain's spatial variation, the vertex map carries DT's low-frequency drift),
-        ``"agree"`` that mean with its change over DT scaled by how far the two agree
-        (:func:`_agreed`), ``"none"`` (default) the gradient domain alone.
+        ``"agree"`` (default) that mean with its change over DT scaled by how far the two agree
+        (:func:`_agreed`; the best on the real face, docs/character_transfer.md), ``"none"`` the
+        gradient domain alone (what the split stages blend_map / solve_transfer compute).
     on_progress : callable or None
 
     Returns

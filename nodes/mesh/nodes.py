@@ -319,9 +319,10 @@ Local = Annotated[bool, Param("learn a per-triangle linear individuality map fro
                               "per region as far as it predicts a left-out example (beyond the seed); false: "
                               "the seed's method alone")]
 Vertex = Annotated[Literal["none", "only", "mean", "agree"],
-                   Param("per-vertex individuality maps on DT's offsets (beyond the seed): none (the gradient "
-                         "domain alone), only, mean (with the gradient domain's result) or agree (that mean, "
-                         "pulled back to DT where the two disagree); see docs/character_transfer.md")]
+                   Param("per-vertex individuality maps on DT's offsets (beyond the seed): agree (the default: "
+                         "their mean with the gradient domain's result, pulled back to DT where the two "
+                         "disagree), mean, only, or none (the gradient domain alone, as the split stages); see "
+                         "docs/character_transfer.md")]
 
 
 def _training(training, examples: Rig) -> list:
@@ -466,11 +467,11 @@ class CharacterTransferResult(NamedTuple):
     regions: Regions
 
 
-@node("mesh.character_transfer", version=2)
+@node("mesh.character_transfer", version=3)
 def character_transfer(rig: Rig, target: Mesh, examples: Rig, correspondence: Correspondence | None = None,
                        regions: Regions | None = None, *, training: Training = None, blend: Blend = "polar",
                        depth: Depth = 4, level_weights: LevelWeights = None, confidence: Confidence = "explained",
-                       ridge: Ridge = 1e-4, local: Local = True, vertex: Vertex = "none",
+                       ridge: Ridge = 1e-4, local: Local = True, vertex: Vertex = "agree",
                        pins: Annotated[list[int] | None, Param("target vertices held at rest")] = None
                        ) -> CharacterTransferResult:
     """Character Transfer: refine Deformation-Transferred blendshapes with the individuality of

@@ -120,7 +120,9 @@ def evaluate_order(solver, rough_offsets, artist_offsets, training, order, label
     done = [0]
 
     def error(train):
-        out, _ = character_transfer(solver, rough_offsets, rough_offsets[train], artist_offsets[train], labels)
+        # the gradient domain alone, as the demo graph's split stages that the suggestion serves
+        out, _ = character_transfer(solver, rough_offsets, rough_offsets[train], artist_offsets[train], labels,
+                                    vertex="none")
         out[train] = artist_offsets[train]           # sculpted shapes are the artist's own
         done[0] += 1
         if on_progress is not None:

@@ -13,8 +13,9 @@ Measures on the demo assets (kagura.nodes.mesh.demo):
   CT over the per-vertex 3x3 linear map baseline (fitted to the examples, ridge toward the
   identity, applied to the DT offsets), means over the individuality kinds and both target
   topologies; the worst held-out shape's CT/DT; the training examples' largest error
-  (``--vertex only|mean|agree``: character_transfer's per-vertex maps, alone, averaged with CT,
-  or averaged and shrunk toward DT where the two disagree).
+  (``--vertex agree|mean|only|none``: character_transfer's per-vertex maps averaged with CT and
+  shrunk toward DT where the two disagree, the default; averaged; alone; or the gradient domain
+  alone; the 5K and 100K timings use the same mode, and the 5K part times ``none`` beside it).
 
     python tests/benchmarks/bench_character_transfer.py [--json out.json] [--repeat 3]
         [--skip-100k] [--skip-real-face] [--only-real-face] [--guard] [--vertex none|only|mean|agree]
@@ -83,7 +84,7 @@ def setup(d):
     return pairs, unmatched, M, matched, scores
 
 
-def bench_5k(repeat):
+def bench_5k(repeat, vertex="agree"):
     d = demo.make_demo(seed=0)
     V = len(d["target_points"])
     pairs, unmatched, M, matched, scores = setup(d)
@@ -104,12 +105,16 @@ def bench_5k(repeat):
     train = [d["names"].index(n) for n in demo.DEFAULT_TRAINING]
     artist = d["artist_offsets"][train]
     labels = hierarchical_segmentation(tp, tt, artist)
-    ct_t, ct_c = [], []
+    ct_t, ct_c, none_c = [], [], []
     for _ in range(repeat):
         t, c = time.perf_counter(), time.process_time()
-        character_transfer(solver, rough, rough[train], artist, labels)
+        character_transfer(solver, rough, rough[train], artist, labels, vertex=vertex)
         ct_t.append((time.perf_counter() - t) / K)
         ct_c.append((time.process_time() - c) / K)
+        # the gradient domain alone (vertex="none", the split stages' path), in the same run
+        c = time.process_time()
+        character_transfer(solver, rough, rough[train], artist, labels, vertex="none")
+        none_c.append((time.process_time() - c) / K)
     # baseline: build A, A^T A and its factorisation again for every blendshape
     rest_inv = np.linalg.inv(triangle_frames(src, stri))
     t = time.perf_counter()
@@ -124,13 +129,14 @@ def bench_5k(repeat):
         "ct_over_dt_per_blendshape_ratio_5k": min(ct_t) / min(dt_t), "ct_over_dt_time_ratio_5k": min(ct_t) / min(dt_t),
         # CPU time of this process: on a loaded machine the wall clock waits for other processes
         "dt_per_blendshape_cpu_s_5k": min(dt_c), "ct_per_blendshape_cpu_s_5k": min(ct_c),
-        "ct_over_dt_cpu_time_ratio_5k": min(ct_c) / min(dt_c),
+        "ct_over_dt_cpu_time_ratio_5k": min(ct_c) / min(dt_c), "ct_vertex_5k": vertex,
+        "ct_none_per_blendshape_cpu_s_5k": min(none_c), "ct_none_over_dt_cpu_time_ratio_5k": min(none_c) / min(dt_c),
         "refactorize_per_blendshape_s_5k": refac, "refactorize_over_factorized_dt_ratio_5k": refac / min(dt_t),
         "seed_per_blendshape_s": 13.0, "seed_over_kagura_ct_ratio_5k": 13.0 / (min(dt_t) + min(ct_t)),
     }
 
 
-def bench_100k():
+def bench_100k(vertex="agree"):
     t0 = time.perf_counter()
     d = demo.make_demo(seed=0, target_spacing=0.00603)
     t_assets = time.perf_counter() - t0
@@ -154,7 +160,7 @@ def bench_100k():
     labels = hierarchical_segmentation(tp, tt, artist)
     stages["segmentation_s_100k"] = time.perf_counter() - t
     t = time.perf_counter()
-    character_transfer(solver, rough, rough[train], artist, labels)
+    character_transfer(solver, rough, rough[train], artist, labels, vertex=vertex)
     stages["ct_all_52_s_100k"] = time.perf_counter() - t
     total = time.perf_counter() - t_all
     cpu = time.process_time() - cpu_all
@@ -180,7 +186,7 @@ def _rmse(a, b):
     return float(np.sqrt(((a - b) ** 2).sum(-1).mean()))
 
 
-def bench_real_face(*, on_case=print, guard=False, vertex="none"):
+def bench_real_face(*, on_case=print, guard=False, vertex="agree"):
     """CT vs DT vs the vertex map on every real-face case; returns the figures and per-case rows."""
     rows, times = [], {"factorize": [], "dt": [], "ct": []}
     for case in real_face.cases():
@@ -236,16 +242,17 @@ def main(argv=None):
     ap.add_argument("--only-real-face", action="store_true", help="only the real-face part")
     ap.add_argument("--skip-real-face", action="store_true", help="no real-face part (the speed figures only)")
     ap.add_argument("--guard", action="store_true", help="real face: fit the local map per input (likeness guard)")
-    ap.add_argument("--vertex", choices=("none", "only", "mean", "agree"), default="none",
-                    help="real face: character_transfer's vertex (the per-vertex maps alone, their mean with CT, "
-                         "or that mean shrunk where the two disagree)")
+    ap.add_argument("--vertex", choices=("none", "only", "mean", "agree"), default="agree",
+                    help="character_transfer's vertex (the per-vertex maps alone, their mean with CT, that mean "
+                         "shrunk where the two disagree: the default, or none: the gradient domain alone), for "
+                         "the real face and the 5K / 100K timings")
     args = ap.parse_args(argv)
     res = {}
     if not args.only_real_face:
-        res.update(bench_5k(args.repeat))
+        res.update(bench_5k(args.repeat, args.vertex))
         res["peak_rss_mb_5k"] = peak_rss_mb()
         if not args.skip_100k:
-            res.update(bench_100k())
+            res.update(bench_100k(args.vertex))
     if args.skip_real_face:
         pass
     elif real_face.available():

@@ -197,7 +197,7 @@ def test_character_transfer_reproduces_a_training_example_and_zero_weights_give_
     assert np.array_equal(out[:2], artist)                      # the sculpts, as sculpted
     # the seed's method alone: zero weights give DT (but for the training shapes, still the sculpts)
     zero, _ = character.character_transfer(s, rough, rough[:2], artist, labels, weights=np.zeros((3, 1, 2)),
-                                           local=False)
+                                           local=False, vertex="none")
     dt_again = np.stack([s.solve(gradient.deformation_gradients(pts, pts + r, tri)) - pts for r in rough])
     assert np.abs(zero[2] - dt_again[2]).max() < 1e-10 and np.array_equal(zero[:2], artist)
     assert info["weights"].shape == (3, 1, 2) and (info["weights"] >= 0).all() and (info["weights"] <= 1).all()
@@ -282,6 +282,7 @@ def test_vertex_maps_carry_an_exaggeration_to_a_direction_no_example_moves():
     assert np.array_equal(out[0], truth[0])
     dt_err = np.linalg.norm(rough[1] - truth[1])
     # measured 0.14 of DT's error; the gradient-domain map, pulled toward the identity, 0.69
-    grad, _ = character_transfer(solver, rough, up[None], truth[:1], np.zeros(len(tri), dtype=np.int64))
+    grad, _ = character_transfer(solver, rough, up[None], truth[:1], np.zeros(len(tri), dtype=np.int64),
+                                 vertex="none")
     assert np.linalg.norm(out[1] - truth[1]) < 0.3 * dt_err < 0.5 * np.linalg.norm(grad[1] - truth[1])
     assert info["vertex_maps"]["radius"] > 0

@@ -28,8 +28,11 @@ TRAINING = list(demo.DEFAULT_TRAINING)
 def run():
     a = nodes.demo_assets()
     corr = nodes.correspondence(a.source, a.target, a.markers)
-    ct = nodes.character_transfer(a.source, a.target, a.artist, corr, training=TRAINING)
-    lin = nodes.character_transfer(a.source, a.target, a.artist, corr, training=TRAINING, blend="linear")
+    # the gradient domain alone (vertex="none"): the seed's tables on the demo, what the demo graph's
+    # split stages compute; the node's default adds the per-vertex maps (test_vertex_node.py)
+    ct = nodes.character_transfer(a.source, a.target, a.artist, corr, training=TRAINING, vertex="none")
+    lin = nodes.character_transfer(a.source, a.target, a.artist, corr, training=TRAINING, blend="linear",
+                                   vertex="none")
     return {"assets": a, "corr": corr, "ct": ct, "linear": lin}
 
 

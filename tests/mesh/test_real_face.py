@@ -34,13 +34,15 @@ def same_topology_case(kind):
 
 def test_ct_learns_a_spatially_varying_exaggeration_of_a_real_face_from_four_examples():
     solver, rough, truth, names, idx, labels = same_topology_case("exaggeration")
-    out, _ = character_transfer(solver, rough, rough[idx], truth[idx], labels)
-    assert np.array_equal(out[idx], truth[idx])
+    out, _ = character_transfer(solver, rough, rough[idx], truth[idx], labels)     # the default, vertex="agree"
+    grad, _ = character_transfer(solver, rough, rough[idx], truth[idx], labels, vertex="none")
+    assert np.array_equal(out[idx], truth[idx]) and np.array_equal(grad[idx], truth[idx])
     held = [k for k in range(len(names)) if k not in idx]
     dt = np.mean([rmse(rough[k], truth[k]) for k in held])
     ct = np.mean([rmse(out[k], truth[k]) for k in held])
-    # measured 0.714 (DT 0.0703 cm, CT 0.0502 cm)
-    assert ct < 0.75 * dt, (ct, dt)
+    # measured: the default 0.474 of DT (DT 0.0703 cm, CT 0.0333 cm); the gradient domain alone 0.714
+    assert ct < 0.55 * dt, (ct, dt)
+    assert np.mean([rmse(grad[k], truth[k]) for k in held]) < 0.75 * dt
 
 
 def test_vertex_maps_with_ct_beat_ct_and_the_vertex_map_keep_the_sculpts_and_agree_on_no_worse_shape():

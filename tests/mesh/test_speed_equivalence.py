@@ -209,7 +209,7 @@ def test_vertex_agree_equals_the_agreement_of_the_gradient_domain_and_the_vertex
     art = d["artist_offsets"][train]
     labels = hierarchical_segmentation(tp, tt, art)
     args = (solver, rough, rough[train], art, labels)
-    ct, _ = character_transfer(*args)
+    ct, _ = character_transfer(*args, vertex="none")
     vm, vinfo = character_transfer(*args, vertex="only")
     out, info = character_transfer(*args, vertex="agree")
     mean, _ = character_transfer(*args, vertex="mean")

@@ -32,10 +32,11 @@ nodes:
   assets: {type: mesh.demo_assets, params: {target_spacing: %(spacing)s}}
   corr:   {type: mesh.correspondence, inputs: {source: assets.source, target: assets.target, markers: assets.markers}}
   hand:   {type: mesh.read_regions, params: {path: "${regions_file}"}}
-  # the composite node, automatic and hand-made regions
-  ct:      {type: mesh.character_transfer, params: {training: %(training)s},
+  # the composite node, automatic and hand-made regions; the gradient domain alone (vertex: none),
+  # which is what the stages compute (the per-vertex maps exist on the composite only)
+  ct:      {type: mesh.character_transfer, params: {training: %(training)s, vertex: none},
             inputs: {rig: assets.source, target: assets.target, examples: assets.artist, correspondence: corr.correspondence}}
-  ct_hand: {type: mesh.character_transfer, params: {training: %(training)s},
+  ct_hand: {type: mesh.character_transfer, params: {training: %(training)s, vertex: none},
             inputs: {rig: assets.source, target: assets.target, examples: assets.artist,
                      correspondence: corr.correspondence, regions: hand.regions}}
   # the same in stages
