@@ -53,17 +53,22 @@ def main(argv=None):
     ap.add_argument("--real-voice-train", default="{}",
                     help="train_singing options of the real-voice full model, as JSON (a variant's row), "
                          "e.g. '{\"nmf_k\": null}'")
+    ap.add_argument("--inference-only", action="store_true",
+                    help="only the offline and stream rows (infer_*, stream_*), on models of each mode trained "
+                         "--epochs epochs (the network's size, not its training, sets their cost)")
     ap.add_argument("--curves", type=int, metavar="EPOCHS",
                     help="only the real-voice learning curves: train / held-out / test loss per epoch of the "
                          "3 x 64 stateful network alone (no NMF) over EPOCHS epochs, against the ridge")
     args = ap.parse_args(argv)
     out = {}
-    if args.curves:
+    if args.inference_only:
+        out.update(inference_figures(args))
+    elif args.curves:
         out.update(learning_curves(args.curves))
     elif AUDIO.is_dir():
         out.update(pitch_figures())
         out.update(real_voice_figures(args.seeds, threads=args.threads, train=json.loads(args.real_voice_train)))
-    if not args.real_voice_only and not args.curves:
+    if not args.real_voice_only and not args.curves and not args.inference_only:
         out.update(synthetic_figures(args))
     width = max(map(len, out))
     for k, v in out.items():
@@ -246,13 +251,10 @@ def synthetic_figures(args) -> dict:
     from kagura.nodes.audio.song import song_features
     t_import = time.perf_counter() - t0
 
-    from kagura.nodes.face.singing import SingingTake, train_singing
-    from kagura.nodes.face.synthetic import make_take
+    from kagura.nodes.face.singing import train_singing
 
     gen0 = time.perf_counter()
-    st = make_take("aiko", "song_a", bars=args.bars)
-    take = SingingTake(name="aiko_long", audio=st.audio, sr=st.sr, fps=st.fps, channels=st.channels,
-                       capture=st.capture, song=st.score, singer="aiko")
+    take = _long_take(args.bars)
     song_s = len(take.audio) / take.sr
     gen_s = time.perf_counter() - gen0
     fps, n = take.fps, take.n_frames
@@ -304,8 +306,6 @@ def synthetic_figures(args) -> dict:
     }
     # the two network modes by held-out error (early stopping on the last 20 %, at most
     # --epochs epochs), then each model's offline pass and stream
-    from kagura.nodes.face.singing import LSTM_MODE
-
     models = {}
     for mode in ("windowed", "stateful"):
         t0 = time.perf_counter()
@@ -320,7 +320,42 @@ def synthetic_figures(args) -> dict:
         out[f"train_stateful_over_windowed_{k}_ratio"] = round(out[f"train_stateful_held_out_{k}"]
                                                                 / out[f"train_windowed_held_out_{k}"], 3)
     out["train_stateful_over_seed_recipe_s_ratio"] = round(out["train_stateful_held_out_s"] / train_s, 3)
-    out["lstm_default_mode"] = LSTM_MODE
+    out.update(_inference_rows(models, take))
+    return out
+
+
+def _long_take(bars):
+    from kagura.nodes.face.singing import SingingTake
+    from kagura.nodes.face.synthetic import make_take
+
+    st = make_take("aiko", "song_a", bars=bars)
+    return SingingTake(name="aiko_long", audio=st.audio, sr=st.sr, fps=st.fps, channels=st.channels,
+                       capture=st.capture, song=st.score, singer="aiko")
+
+
+def inference_figures(args) -> dict:
+    """The offline and stream rows alone: a model of each mode trained `args.epochs` epochs by
+    held-out error on the benchmark's song, then :func:`_inference_rows`."""
+    import warnings
+
+    from kagura.nodes.face.singing import ShortTrainingWarning, train_singing
+
+    take = _long_take(args.bars)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ShortTrainingWarning)
+        models = {mode: train_singing([take], epochs=args.epochs, threads=args.threads, mode=mode)
+                  for mode in ("windowed", "stateful")}
+    return {"song_s": round(len(take.audio) / take.sr, 2), "frames": take.n_frames, "fps": take.fps,
+            "inference_models_epochs": args.epochs, **_inference_rows(models, take)}
+
+
+def _inference_rows(models, take) -> dict:
+    """Each mode's offline pass and stream (:func:`_run_figures`, keys suffixed by the mode), the
+    unsuffixed keys the default mode's, and the stateful / windowed ratios."""
+    from kagura.nodes.face.singing import LSTM_MODE
+
+    fps = take.fps
+    out = {"lstm_default_mode": LSTM_MODE}
     for mode, m in models.items():
         out.update({f"{k}_{mode}" if not k.startswith("stream_") else f"stream_{mode}_{k[7:]}": v
                     for k, v in _run_figures(m, take).items()})
