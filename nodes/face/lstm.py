@@ -134,9 +134,10 @@ def build_network(n_in: int, n_out: int, hidden: int = 64, layers: int = 3, drop
             y, _ = self.lstm(x)
             return torch.tanh(self.head(y[:, -1]))
 
-        def sequence(self, x, state=None):
-            """Outputs at every step [shape=(B, T, n_out)] and the final (h, c)."""
-            y, state = self.lstm(x, state)
+        def sequence(self, x, state=None, lstm_x=None):
+            """Outputs at every step [shape=(B, T, n_out)] and the final (h, c); `lstm_x`: other
+            inputs for the LSTM alone (training's noisy copy), the skip path reading `x`."""
+            y, state = self.lstm(x if lstm_x is None else lstm_x, state)
             if self.skip is not None:
                 return self.skip(x) + self.head(y), state
             return torch.tanh(self.head(y)), state
@@ -180,8 +181,8 @@ def _stateful_pieces(runs, length: int, offset: int, burn_in: int):
 def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers: int = 3,
                batch: int = 200, epochs: int = 200, lr: float = 1e-3, weight_decay: float = 0.0,
                dropout: float = 0.0, seed: int = 0, threads="auto", held_out=None, patience: int = 20,
-               mode: str = "windowed", skip_init=None, skip_lr: float = 0.1, monitor=None,
-               on_progress=None) -> tuple[dict, dict]:
+               mode: str = "windowed", skip_init=None, skip_lr: float = 0.1, input_noise: float = 0.0,
+               monitor=None, on_progress=None) -> tuple[dict, dict]:
     """Train the network on one or more takes.
 
     Parameters
@@ -227,6 +228,10 @@ def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers
         the skip path's learning rate as a fraction of `lr`: Adam moves every weight by about
         its learning rate per step whatever its gradient, and the skip path's D x K weights
         moving at the LSTM's rate undo the linear fit in a few steps (0 keeps it fixed).
+    input_noise : float
+        standard deviation of Gaussian noise added to the LSTM's inputs in each training chunk
+        (normalised units; the skip path reads them clean), drawn from the seeded generator.
+        Stateful mode only; 0: none.
     monitor : callable(net) -> float, or None
         evaluated (no gradients, eval mode) after each epoch, e.g. the loss on a test take, for
         learning curves; recorded in ``history["monitor"]``, it does not steer training.
@@ -275,7 +280,8 @@ def train_lstm(inputs, targets, *, look_back: int = 20, hidden: int = 64, layers
         if mode == "windowed":
             run_epoch, val_loss = _windowed_epoch(torch, net, opt, xs, ys, val, look_back, batch, gen)
         else:
-            run_epoch, val_loss = _stateful_epoch(torch, net, opt, xs, ys, masks, look_back, batch, gen)
+            run_epoch, val_loss = _stateful_epoch(torch, net, opt, xs, ys, masks, look_back, batch, gen,
+                                                  input_noise)
         losses, val_losses, monitored = [], [], []
         best, best_epoch = None, epochs
         t0 = time.perf_counter()
@@ -328,7 +334,7 @@ def _windowed_epoch(torch, net, opt, xs, ys, val, look_back, batch, gen):
     return run_epoch, lambda: float(torch.mean((net(Xv) - Yv) ** 2))
 
 
-def _stateful_epoch(torch, net, opt, xs, ys, masks, chunk, batch, gen):
+def _stateful_epoch(torch, net, opt, xs, ys, masks, chunk, batch, gen, input_noise=0.0):
     """A truncated-BPTT epoch over the takes (:func:`train_lstm`'s ``mode="stateful"``) and the
     held-out loss of the whole takes, as closures."""
     runs = [(i, r) for i, m in enumerate(masks) for r in training_runs(~m)]
@@ -360,7 +366,9 @@ def _stateful_epoch(torch, net, opt, xs, ys, masks, chunk, batch, gen):
         for s in range(0, P, chunk):
             w = W[:, s:s + chunk]
             n = float(w.sum())
-            out, state = net.sequence(X[:, s:s + chunk], state)
+            xc = X[:, s:s + chunk]
+            noisy = xc + input_noise * torch.randn(xc.shape, generator=gen) if input_noise else None
+            out, state = net.sequence(xc, state, noisy)
             state = tuple(v.detach() for v in state)
             if n == 0:
                 continue

@@ -198,7 +198,8 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
                   mouth_takes=None, base: str | None = None, base_offsets=BASE_OFFSETS,
                   base_alphas=BASE_ALPHAS, look_ahead_s: float | None = None, phrase_gap: float | None = PHRASE_GAP_S,
                   skip: bool | None = None, skip_lr: float = 0.0, stack_offsets="auto", fit: str = "backprop",
-                  fit_alphas=FIT_ALPHAS, refit: bool | None = None, augment_pitch=(), on_progress=None) -> dict:
+                  fit_alphas=FIT_ALPHAS, refit: bool | None = None, augment_pitch=(), input_noise: float = 0.0,
+                  on_progress=None) -> dict:
     """Train the singing-face model on one or more takes (seed section 4.3).
 
     Parameters
@@ -286,6 +287,9 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
     skip_lr : float
         the skip path's learning rate as a fraction of `lr`
         (:func:`kagura.nodes.face.lstm.train_lstm`).
+    input_noise : float
+        Gaussian noise (standard deviation, normalised input units) on the LSTM's inputs while
+        training (:func:`kagura.nodes.face.lstm.train_lstm`); 0: none.
     augment_pitch : sequence of float
         semitone shifts: each take is also trained on sung that much higher or lower
         (:func:`shift_take`: voice and score notes shifted, face unchanged). Empty: none.
@@ -394,6 +398,8 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         raise InputError(f"skip / stack_offsets need mode='stateful' (got mode={mode!r})")
     if skip and base:
         raise InputError("skip and base: choose one linear part (the skip path is trained with the network)")
+    if input_noise and mode != "stateful":
+        raise InputError(f"input_noise needs mode='stateful' (got mode={mode!r})")
     if stack and not all(-look_back < o <= 0 for o in stack):
         raise InputError(f"stack_offsets {stack}: each must be <= 0 and within the look-back ({look_back} frames)")
     X_net = X if not stack else [stack_context(x, stack) for x in X]
@@ -435,7 +441,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
                                        batch=batch, epochs=epochs, lr=lr, weight_decay=weight_decay,
                                        dropout=dropout, seed=seed, threads=threads, held_out=masks,
                                        patience=patience, mode=mode, skip_init=skip_init, skip_lr=skip_lr,
-                                       on_progress=on_progress)
+                                       input_noise=input_noise, on_progress=on_progress)
         if refit and masks is not None:
             # the epochs chosen on the held-out end, now on every frame (the end is the part of a
             # take nearest to what follows it); the skip path starts at the ridge fit of all frames
@@ -445,7 +451,8 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
             state, hist = _lstm.train_lstm(X_net, net_targets, look_back=look_back, hidden=hidden, layers=layers,
                                            batch=batch, epochs=int(first["best_epoch"]), lr=lr,
                                            weight_decay=weight_decay, dropout=dropout, seed=seed, threads=threads,
-                                           held_out=None, mode=mode, skip_init=skip_init, skip_lr=skip_lr)
+                                           held_out=None, mode=mode, skip_init=skip_init, skip_lr=skip_lr,
+                                           input_noise=input_noise)
             hist = {**first, "refit_epochs": len(hist["loss"]), "seconds": first["seconds"] + hist["seconds"]}
             masks = None
     arrays.update({f"lstm.{k}": v for k, v in state.items()})
@@ -460,6 +467,7 @@ def train_singing(takes, *, inputs=INPUT_GROUPS, nmf_k: int | None = 7, look_bac
         "lstm": {"look_back": look_back, "look_back_s": look_back / fps, "hidden": hidden, "layers": layers,
                  "batch": batch, "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "dropout": dropout,
                  "seed": seed, "mode": mode, "stack": stack, "skip": bool(skip), "fit": fit_how,
+                 **({"input_noise": float(input_noise)} if input_noise else {}),
                  "skip_alpha": (skip_alpha if fit_how == "reservoir" else float(skip_alpha)) if skip else None, "skip_lr": float(skip_lr) if skip else None},
         "train": {"takes": [tk.name for tk in takes], "frames": int(sum(lengths)), "seconds_of_data": total_s,
                   "mouth_takes": [tk.name for tk in mouth_takes], "recipe": recipe,
