@@ -913,12 +913,13 @@ def pool_operator(points, radius):
     base = np.floor(u).astype(np.int64)
     frac = u - base
     dims = base.max(axis=0) + 2
-    corners = np.array(list(itertools.product((0, 1), repeat=3)))          # (8, 3)
-    cells = np.stack([np.ravel_multi_index((base + c).T, dims) for c in corners], axis=1)   # (N, 8)
-    weights = np.empty((N, 8))
-    for i, c in enumerate(corners):                       # the product of the 3 axes' tent weights
-        t = np.where(c, frac, 1.0 - frac)
-        weights[:, i] = t[:, 0] * t[:, 1] * t[:, 2]
+    # a corner's cell is the base cell's flat index plus the corner's offset in the C-ordered grid
+    first = np.ravel_multi_index(base.T, dims)
+    tent = (1.0 - frac, frac)                             # each axis' weight toward its 0 / 1 side
+    cells, weights = np.empty((N, 8), dtype=np.int64), np.empty((N, 8))
+    for i, (a, b, c) in enumerate(itertools.product((0, 1), repeat=3)):
+        np.add(first, (a * dims[1] + b) * dims[2] + c, out=cells[:, i])
+        weights[:, i] = tent[a][:, 0] * tent[b][:, 1] * tent[c][:, 2]
     n = int(np.prod(dims))
     if n <= 64 * max(N, 1):                               # number the occupied cells without a sort
         used = np.zeros(n, dtype=bool)
