@@ -522,12 +522,15 @@ def _learn(rest, triangles, rough_offsets, rough_examples, artist_offsets, label
     parts = _polar_parts_soa(f) if blend == "polar" else None
     members = region_vertices(labels, tri, len(rest))
     R = len(members)
-    if weights is None:
-        with thin_blas():
-            weights = region_weights(rough_offsets, rough_ex, members, ridge=ridge, confidence=confidence)
     # a training expression as input: its own example, exactly (the bounded ridge fit gives
     # 1 - O(ridge)); solve_blended then puts the sculpt itself in the rig
     example_of = _example_of(rough_offsets, rough_ex)
+    if weights is None:                                   # each input's fit is its own: the held-out ones only
+        held = np.flatnonzero(example_of < 0)
+        weights = np.zeros((K, R, M))
+        with thin_blas():
+            weights[held] = region_weights(rough_offsets[held], rough_ex, members, ridge=ridge,
+                                           confidence=confidence)
     weights = np.array(weights, dtype=np.float64)
     for k in np.flatnonzero(example_of >= 0):
         if weights.shape[1:] == (R, M):
@@ -814,10 +817,12 @@ def _agreed(rough, a, b, pool=None):
     vertex map's radius; None: per vertex): where the gradient domain and the vertex maps move
     a part of the face different ways, neither is evidence enough and the result stays nearer DT."""
     da, db = a - rough, b - rough
-    stats = np.stack([np.einsum("vi,vi->v", x, y) for x, y in ((da, db), (da, da), (db, db))])
+    stats = np.empty((len(rough), 3))                     # as columns: what the pooling reads without a copy
+    for j, (x, y) in enumerate(((da, db), (da, da), (db, db))):
+        np.einsum("vi,vi->v", x, y, out=stats[:, j])
     if pool is not None:
-        stats = pool(stats)
-    cos = np.clip(stats[0] / np.sqrt(np.maximum(stats[1] * stats[2], 1e-300)), -1.0, 1.0)
+        stats = pool.columns(stats)
+    cos = np.clip(stats[:, 0] / np.sqrt(np.maximum(stats[:, 1] * stats[:, 2], 1e-300)), -1.0, 1.0)
     da += db
     da *= (0.25 * (1.0 + cos))[:, None]
     da += rough
