@@ -20,7 +20,7 @@ from .library import best_transition, clip_index, e_trans_block
 from .mixer import MasterClock, Mixer
 from .skeleton import clip_positions, floor_contact_height, foot_joints, pose_positions
 
-__all__ = ["beat_accuracy", "beat_sources", "transition_quality", "foot_sliding",
+__all__ = ["beat_accuracy", "beat_sources", "transition_quality", "transition_trials", "foot_sliding",
            "plot_weight_effort", "plot_beat_curve", "plot_pose_matrix", "plot_transition_matrix"]
 
 
@@ -147,7 +147,6 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
         ``contact_height``; ``trials`` (per trial numbers); the ranked methods also give
         ``wait_s_mean`` (how long deck A played on before the cut).
     """
-    rng = np.random.default_rng(seed)
     C = len(library.clips)
     if C < 2:
         raise InputError("transition quality needs at least two clips")
@@ -155,11 +154,7 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
     contact = floor_contact_height(library.clips, feet)
     fps = library.meta["fps"]
     nbeats = [len(b) for b in library.beat_times]
-    triples = []
-    for _ in range(n_trials):
-        a, b = rng.choice(C, 2, replace=False)
-        i = int(rng.integers(1, max(nbeats[a] - min_tail_beats - int(np.ceil(fade_beats)) - 1, 2)))
-        triples.append((int(a), int(b), i, int(rng.integers(0, 1 << 30))))
+    triples = transition_trials(library, n_trials, seed, fade_beats, min_tail_beats)
     methods = {m: w for m, w in {"e_trans": (w1, w2), "e_pose": (0.0, 1.0), "random": None}.items()
                if methods is None or m in methods}
     keys = ("pose_jump", "foot_slide", "stance_jump", "fade_speed_ratio", "fade_stretch", "wait_s")
@@ -191,6 +186,22 @@ def transition_quality(library, table, n_trials: int = 200, fade_beats: float = 
                         for m, v in out.items()},
             "source_foot_slide": float(np.mean(src)), "n_trials": n_trials, "fade_beats": fade_beats,
             "contact_height": contact, "trials": trials}
+
+
+def transition_trials(library, n_trials: int, seed: int = 0, fade_beats: float = 1.0,
+                      min_tail_beats: int = 4) -> list[tuple[int, int, int, int]]:
+    """The random transitions :func:`transition_quality` renders: ``(a, b, i, r)`` per trial,
+    source clip, target clip, source beat and the seed of the random cue's draw (its target
+    beat is ``default_rng(r).integers(0, max(len(beats_b) - min_tail_beats, 1))``)."""
+    rng = np.random.default_rng(seed)
+    C = len(library.clips)
+    nbeats = [len(b) for b in library.beat_times]
+    triples = []
+    for _ in range(n_trials):
+        a, b = rng.choice(C, 2, replace=False)
+        i = int(rng.integers(1, max(nbeats[a] - min_tail_beats - int(np.ceil(fade_beats)) - 1, 2)))
+        triples.append((int(a), int(b), i, int(rng.integers(0, 1 << 30))))
+    return triples
 
 
 def _render_transition(library, table, a, i, b, j, fade_beats, feet, contact, fps, foot_lock, paced=True) -> dict:

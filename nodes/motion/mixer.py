@@ -938,14 +938,6 @@ class Mixer:
             if s <= least or _max_step(pos, mix_prev) <= limit:
                 break
         self._lagging = s < 1.0
-        if self._held is not None and self._lagging:
-            # a held foot stays where the mix had it (the leg between two poses drifts), and
-            # the hold moves there, so the blend holds it where the mix does
-            for c, st in enumerate(self._held):
-                f = self.feet[c]
-                if st[0]:
-                    reach_foot(cand[1], pos, self._legs[c], mix_prev[f])
-                    self._held[c] = (True, tuple(pos[f].tolist()), st[2], st[3])
         return (*cand, pos)
 
     def _positions_of(self, blend) -> np.ndarray:

@@ -198,6 +198,86 @@ def ranking_bounds(lib, trials, min_tail_beats: int = 4, wait_beats: int = 0, fa
             "best_frame_over_random_pose_jump_ratio": round(float(np.mean(frame) / np.mean(rnd)), 3)}
 
 
+#: the velocity term's time scales tried (seconds: each joint's cloud point also where its
+#: velocity would carry it that much later), chosen by cross-validation on the first library
+VELOCITY_TAUS_S = (0.0, 0.02, 0.05, 0.1, 0.2)
+#: trials the velocity term's time scale is chosen on (never the benchmark's own, seed 0)
+CV_SEEDS = (1, 2)
+
+
+def _cut_clouds(pos, frames, tau, fps):
+    """Single-frame Kovar clouds at ``frames``: the pose, and with ``tau`` > 0 also each joint
+    moved on by its velocity (central differences) for ``tau`` seconds."""
+    f = np.clip(frames, 0, len(pos) - 1)
+    if tau > 0:
+        v = (pos[np.minimum(f + 1, len(pos) - 1)] - pos[np.maximum(f - 1, 0)]) * (fps / 2.0)
+        pts = np.concatenate([pos[f], pos[f] + tau * v], axis=1)
+    else:
+        pts = pos[f]
+    return analysis.pose_windows(pts, np.arange(len(f)), 1, 1)
+
+
+def ranking_at_once(lib, trials, taus=VELOCITY_TAUS_S, w1: float = 0.5, w2: float = 0.5,
+                    min_tail_beats: int = 4, sigma_beats: float = 0.1) -> dict:
+    """Ranked cues cutting at once (no wait), replayed offline: the cut's frame with a velocity
+    term, at B's cues and at a finer set of targets, beside the best any ranking could pick.
+
+    Per trial ``(a, b, i, r)`` of :func:`evaluate.transition_trials`, targets are scored by
+    ``w1 E_beat + w2 min(d / s, 1)`` with ``d`` the Kovar distance of the single-frame clouds
+    (:func:`_cut_clouds`: pose, plus velocity for ``tau`` > 0) and ``s`` its 95th percentile
+    over the library's cue pairs (as the table scales E_pose). The finer set: every frame within
+    ``sigma_beats`` of a cue on clips with a beat, E_beat priced by the Gaussian of that offset
+    (what g(t) gives between beats), and every frame on free clips (their cue points carry no
+    beat). The jump is the single-frame RMS distance after the floor alignment (the rendered
+    measure, the same to 0.4 % on these trials), over the random cues' of the same replay.
+
+    Returns
+    -------
+    ratios : dict
+        ``{(tau, "cues" | "fine"): ratio}`` and ``{("oracle", "cues" | "fine"): ratio}``.
+    """
+    fps = lib.meta["fps"]
+    C = len(lib.clips)
+    pos = [clip_positions(c) for c in lib.clips]
+    cues = [np.round(np.asarray(b) * fps).astype(int) for b in lib.beat_times]
+    g = [np.asarray(x, dtype=float) for x in lib.beat_goodness]
+    free = [f == "free" for f in (lib.meta.get("beat_fallback") or [None] * C)]
+    dist = {}
+    for tau in taus:
+        for a in range(C):
+            xa, ya, w = _cut_clouds(pos[a], cues[a], tau, fps)
+            for b in range(C):
+                xb, yb, _ = _cut_clouds(pos[b], np.arange(len(pos[b])), tau, fps)
+                dist[tau, a, b] = analysis.pose_distance(xa, ya, xb, yb, w, dtype=np.complex128)
+    scale = {tau: np.percentile(np.concatenate([dist[tau, a, b][:, cues[b]].ravel() for a in range(C)
+                                                for b in range(C) if a != b]), 95) for tau in taus}
+    jump = {k: [] for k in [(t, m) for t in (*taus, "oracle") for m in ("cues", "fine")]}
+    rnd = []
+    for a, b, i, r in trials:
+        nb = len(cues[b])
+        allowed = np.arange(max(nb - min_tail_beats, 1))
+        rnd.append(dist[0.0, a, b][i, cues[b][int(np.random.default_rng(r).integers(0, len(allowed)))]])
+        per = float(np.diff(cues[b]).mean())
+        tf = int(np.floor(per / 2.0)) if free[b] else int(round(sigma_beats * per))
+        off = np.arange(-tf, tf + 1)
+        frames = (cues[b][allowed][:, None] + off[None, :]).ravel()
+        of = np.tile(off, len(allowed)) / per
+        cue_of = np.repeat(allowed, len(off))
+        ok = (frames >= 0) & (frames < len(pos[b]))
+        frames, of, cue_of = frames[ok], of[ok], cue_of[ok]
+        gb = g[b][cue_of] * (1.0 if free[b] else np.exp(-0.5 * (of / sigma_beats) ** 2))
+        on_cue = of == 0
+        d0 = dist[0.0, a, b][i, frames]
+        for tau in taus:
+            e = w1 * (1.0 - g[a][i] * gb) + w2 * np.minimum(dist[tau, a, b][i, frames] / scale[tau], 1.0)
+            jump[tau, "fine"].append(d0[int(np.argmin(e))])
+            k = np.flatnonzero(on_cue)[int(np.argmin(e[on_cue]))]
+            jump[tau, "cues"].append(d0[k])
+        jump["oracle", "fine"].append(d0.min())
+        jump["oracle", "cues"].append(d0[on_cue].min())
+    return {k: round(float(np.mean(v) / np.mean(rnd)), 3) for k, v in jump.items()}
+
+
 def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
     """Issue 13's crossfade figures on the real clips of ../shared/data/bvh (none without it).
 
@@ -210,10 +290,11 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
     of the cut's frame alone (``..._cut_ranked_wait_bar_...``), beside the best any ranking could
     reach in that bar (``..._best_cue_wait_bar_...``). The headline keys are the CMU library's."""
     from kagura.nodes.motion.bvh import read_bvh
-    from kagura.nodes.motion.evaluate import transition_quality
+    from kagura.nodes.motion.evaluate import transition_quality, transition_trials
     from kagura.runner.errors import InputError
 
     out = {}
+    tau_cv = None   # the velocity term's time scale, chosen on the first library's held-out trials
     for lib_name, files in REAL_LIBRARIES.items():
         paths = [SHARED_BVH / f"{f}.bvh" for f in files]
         if not all(p.is_file() for p in paths):
@@ -251,6 +332,19 @@ def real_crossfade_figures(n_trials: int = 200, seed: int = 0) -> dict:
                            kw + "mean_wait_s": round(w["wait_s_mean"], 3)})
         waited.update({f"{k}best_cue_wait_bar_over_random_pose_jump_ratio": bounds_bar["best_cue_over_random_pose_jump_ratio"],
                        f"{k}best_frame_wait_bar_over_random_pose_jump_ratio": bounds_bar["best_frame_over_random_pose_jump_ratio"]})
+        # cutting at once: a velocity term (its time scale by cross-validation on the first
+        # library's other trials, then checked on the rest) and targets between cues
+        if tau_cv is None:
+            cv = [ranking_at_once(lib, transition_trials(lib, n_trials, s)) for s in CV_SEEDS]
+            tau_cv = min(VELOCITY_TAUS_S, key=lambda t: np.mean([c[t, "cues"] for c in cv]))
+            out["real_velocity_tau_by_cv_s"] = tau_cv
+            out["real_velocity_tau_cv_library"] = lib_name
+        once = ranking_at_once(lib, transition_trials(lib, n_trials, seed), taus=sorted({0.0, tau_cv}))
+        waited.update({f"{k}at_once_cut_ranked_over_random_pose_jump_ratio": once[0.0, "cues"],
+                       f"{k}at_once_velocity_ranked_over_random_pose_jump_ratio": once[tau_cv, "cues"],
+                       f"{k}at_once_fine_cut_ranked_over_random_pose_jump_ratio": once[0.0, "fine"],
+                       f"{k}at_once_best_cue_replay_over_random_pose_jump_ratio": once["oracle", "cues"],
+                       f"{k}at_once_best_fine_target_over_random_pose_jump_ratio": once["oracle", "fine"]})
         out.update({
             k + "transitions": n_trials,
             k + "ranked_pose_jump_cm": round(m["e_trans"]["pose_jump_mean"], 2),
