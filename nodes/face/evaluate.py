@@ -382,24 +382,26 @@ def evaluate_real_voice(takes_by_style: dict, *, train_fraction: float = 0.6, se
     Returns
     -------
     results : dict
-        ``rows`` {"full model", "ridge baseline", "mean pose"} -> {style -> errors},
+        ``rows`` {"full model", "ridge baseline", "mean pose", "seeds averaged"} -> {style -> errors}
+        ("seeds averaged": the mean of the seeds' predictions, an ensemble of ``len(seeds)``
+        members, scored once),
         errors being ``all`` and one entry per :data:`CHANNEL_GROUPS` group, frame-weighted
         over the test parts; ``overall`` {row -> the same, over every style}; ``models``.
     """
     train = dict(train or {})
-    rows = {"full model": {}, "ridge baseline": {}, "mean pose": {}}
+    rows = {"full model": {}, "ridge baseline": {}, "mean pose": {}, "seeds averaged": {}}
     frames = {}
     models = {}
     done = 0
     for style, takes in takes_by_style.items():
         parts = [split_take(tk, train_fraction) for tk in takes]
         tr, te = [p[0] for p in parts], [p[1] for p in parts]
-        per_seed = []
+        per_seed, preds = [], []
         for sd in seeds:
             m = train_singing(tr, seed=sd, **train)
             targets = m["config"]["targets"]
-            per_seed.append([face_mse(*predict_singing(m, tk.audio, tk.sr, tk.song, n_frames=tk.n_frames),
-                                      tk, targets) for tk in te])
+            preds.append([predict_singing(m, tk.audio, tk.sr, tk.song, n_frames=tk.n_frames) for tk in te])
+            per_seed.append([face_mse(*p, tk, targets) for p, tk in zip(preds[-1], te)])
             models.setdefault(style, m)
             done += 1
             if on_progress is not None:
@@ -410,6 +412,8 @@ def evaluate_real_voice(takes_by_style: dict, *, train_fraction: float = 0.6, se
         mean = np.concatenate([tk.capture[:, [tk.channels.index(c) for c in targets]] for tk in tr]).mean(axis=0)
         frames[style] = [tk.n_frames for tk in te]
         rows["full model"][style] = _pool([_mean_errors([e[i] for e in per_seed]) for i in range(len(te))], targets)
+        rows["seeds averaged"][style] = _pool([face_mse(preds[0][i][0], np.mean([p[i][1] for p in preds], axis=0),
+                                                        tk, targets) for i, tk in enumerate(te)], targets)
         rows["ridge baseline"][style] = _pool([face_mse(targets, predict_ridge(m, ridge, tk), tk, targets)
                                                for tk in te], targets)
         rows["mean pose"][style] = _pool([face_mse(targets, np.repeat(mean[None], tk.n_frames, 0), tk, targets)

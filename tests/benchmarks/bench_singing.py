@@ -238,6 +238,7 @@ def real_voice_figures(seeds, threads=1, train=None) -> dict:
         for label in ("full model", "ridge baseline", "mean pose"):
             out[f"real_voice_{st}_{label.replace(' ', '_')}_mse_all"] = round(res["rows"][label][st]["all"], 3)
     out["real_voice_full_over_ridge_mse_ratio"] = round(o["full model"]["all"] / o["ridge baseline"]["all"], 4)
+    out["real_voice_seeds_averaged_over_ridge_mse_ratio"] = round(o["seeds averaged"]["all"] / o["ridge baseline"]["all"], 4)
     ratios = {g: o["full model"][g] / o["mean pose"][g] for g in CHANNEL_GROUPS}
     out["real_voice_full_over_mean_pose_mse_ratio_max"] = round(max(ratios.values()), 4)
     out["real_voice_full_over_mean_pose_worst_group"] = max(ratios, key=ratios.get)
