@@ -17,3 +17,12 @@ def cache_dir(tmp_path):
     d = tmp_path / "cache"
     d.mkdir()
     return d
+
+
+@pytest.fixture(scope="session")
+def dance_live_cache(tmp_path_factory):
+    """A template cache holding graphs/dance_live.yaml's batch part (tests/support/warm.py),
+    computed once per session; a test copies it with ``warm_cache(dance_live_cache, dest)``."""
+    from tests.support.warm import build_dance_live_cache
+
+    return build_dance_live_cache(tmp_path_factory.mktemp("dance_live_warm"))

@@ -17,6 +17,7 @@ from kagura.runner.api import open_cache
 from kagura.runner.live import run_live
 from kagura.runner.spec import load_graph
 from tests.live.probe import dance_live_with, free_port
+from tests.support.warm import warm_cache
 
 REPO = Path(__file__).resolve().parents[2]
 GRAPH = REPO / "graphs" / "dance_live.yaml"
@@ -345,9 +346,9 @@ print(" ".join(repr(x) for x in sent))
 
 
 @pytest.fixture(scope="module")
-def cache_path(tmp_path_factory):
-    """One cache for this module's graph runs: the batch part is computed once."""
-    return tmp_path_factory.mktemp("clock_cache")
+def cache_path(tmp_path_factory, dance_live_cache):
+    """One cache for this module's graph runs: the batch part is computed once (the session's, copied)."""
+    return warm_cache(dance_live_cache, tmp_path_factory.mktemp("clock") / "cache")
 
 
 def test_the_demo_show_is_bit_identical_with_the_clock_node(tmp_path, cache_path):

@@ -14,6 +14,7 @@ from kagura.runner.api import open_cache
 from kagura.runner.live import run_live
 from kagura.runner.spec import load_graph
 from tests.live.probe import PROBE, dance_live_with, free_port
+from tests.support.warm import warm_cache
 
 REPO = Path(__file__).resolve().parents[2]
 GRAPH = REPO / "graphs" / "dance_live.yaml"
@@ -21,8 +22,11 @@ MAPPING = REPO / "graphs" / "controllers" / "ddj.yaml"
 
 
 @pytest.fixture(scope="module")
-def shared(tmp_path_factory):
-    return tmp_path_factory.mktemp("dance_live")
+def shared(tmp_path_factory, dance_live_cache):
+    """This module's folder; its cache holds the batch part already (the session's, copied)."""
+    d = tmp_path_factory.mktemp("dance_live")
+    warm_cache(dance_live_cache, d / "cache")
+    return d
 
 
 @pytest.fixture(scope="module")

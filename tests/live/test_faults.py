@@ -23,18 +23,16 @@ from kagura.runner.progress import Reporter
 from kagura.runner.spec import load_graph
 from tests.live.probe import DANCE_LIVE, free_port
 from tests.live.probe import cc as _cc
+from tests.support.warm import warm_cache
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
-def ready(tmp_path_factory):
-    """The batch part computed once (cached), so each show starts at once."""
+def ready(tmp_path_factory, dance_live_cache):
+    """The batch part computed once (the session's, copied), so each show starts at once."""
     d = tmp_path_factory.mktemp("faults")
-    cache = open_cache(d / "cache")
-    r = run_live(load_graph(DANCE_LIVE, {"view_port": 0}, out_dir=d / "warm"), cache, frames=1, realtime=False)
-    assert r.ok, r.error
-    return d, cache
+    return d, open_cache(warm_cache(dance_live_cache, d / "cache"))
 
 
 def _rss_mb() -> float:

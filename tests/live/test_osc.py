@@ -23,6 +23,7 @@ from kagura.nodes.live.osc import (UNITY_BONES, OscSender, frame_messages, local
 from kagura.nodes.motion.demo import _JOINTS
 from kagura.runner.errors import InputError
 from kagura.runner.spec import load_graph
+from tests.support.warm import warm_cache
 
 REPO = Path(__file__).resolve().parents[2]
 GRAPH = REPO / "graphs" / "dance_live.yaml"
@@ -104,9 +105,11 @@ def test_local_transforms_invert_forward_kinematics():
 
 
 @pytest.fixture(scope="module")
-def show(tmp_path_factory):
-    """`kagura live graphs/dance_live.yaml --fast --frames 120 --set osc=...` in its own process."""
+def show(tmp_path_factory, dance_live_cache):
+    """`kagura live graphs/dance_live.yaml --fast --frames 120 --set osc=...` in its own process
+    (its cache holds the batch part already: the session's, copied)."""
     tmp = tmp_path_factory.mktemp("osc")
+    warm_cache(dance_live_cache, tmp / "cache")
     rx = Receiver()
     try:
         cmd = [str(REPO / ".venv" / "bin" / "kagura"), "live", str(GRAPH), "--fast", "--frames", "120",

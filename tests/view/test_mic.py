@@ -158,7 +158,7 @@ def test_mic_input_resamples_a_page_at_its_own_rate():
     assert np.abs(got[mid] - ref[mid]).max() < 2e-3
 
 
-def test_without_a_page_the_show_runs_on_silence(model, tmp_path, cache_dir):
+def test_without_a_page_the_show_runs_on_silence(model, aiko_takes, tmp_path, cache_dir):
     """No browser at all (`kagura live --fast`): the microphone node fills silence on the
     loop's clock, the face is predicted from it, recorded, and the stage validates."""
     import soundfile as sf
@@ -166,12 +166,11 @@ def test_without_a_page_the_show_runs_on_silence(model, tmp_path, cache_dir):
     from kagura.runner.cache import Cache
     from kagura.runner.live import run_live
     from kagura.runner.spec import load_graph
-    from kagura.nodes.face.synthetic import demo_takes
     from tests.live.probe import free_port
 
     from . import livenodes  # noqa: F401  (registers test_view.demo_frames)
 
-    song = {t.meta["song"]: t for t in demo_takes(singers=["aiko"], tempo_test=False)}["song_b"].song
+    song = aiko_takes["song_b"].song
     graph = load_graph(mic_graph(tmp_path, free_port(), model, song), {}, out_dir=tmp_path / "out")
     r = run_live(graph, Cache(cache_dir), frames=120, realtime=False)
     assert r.ok, r.error
@@ -182,7 +181,7 @@ def test_without_a_page_the_show_runs_on_silence(model, tmp_path, cache_dir):
 
 # --------------------------------------------------------------------------- the page in Chromium
 @pytest.fixture(scope="module")
-def voice(tmp_path_factory):
+def voice(tmp_path_factory, aiko_takes):
     """(wav for the fake device, 48 kHz int16; the voice at 24 kHz; song info; name)."""
     import soundfile as sf
 
@@ -196,9 +195,7 @@ def voice(tmp_path_factory):
         y = y[:int(VOICE_S * SR)]
         song, name = song_from_audio(y, SR, name="vocadito_1"), "vocadito_1 (real voice)"
     else:
-        from kagura.nodes.face.synthetic import demo_takes
-
-        tk = {t.meta["song"]: t for t in demo_takes(singers=["aiko"], tempo_test=False)}["song_b"]
+        tk = aiko_takes["song_b"]
         y, _ = load_audio_array(tk.audio, tk.sr)
         y = y[:int(VOICE_S * SR)]
         song, name = tk.song, "demo take aiko song_b"
@@ -214,12 +211,10 @@ def load_audio_array(y, sr, to=SR):
 
 
 @pytest.fixture(scope="module")
-def model():
+def model(aiko_takes):
     from kagura.nodes.face.singing import train_singing
-    from kagura.nodes.face.synthetic import demo_takes
 
-    takes = {t.meta["song"]: t for t in demo_takes(singers=["aiko"], tempo_test=False)}
-    return train_singing([takes["song_a"]], epochs=2, hidden=16, layers=2, threads=1)
+    return train_singing([aiko_takes["song_a"]], epochs=2, hidden=16, layers=2, threads=1)
 
 
 @pytest.fixture(scope="module")
@@ -485,7 +480,7 @@ def heard_runs(take: np.ndarray, sr: int, *, min_s: float = 2.0, gap_s: float = 
     return [(int(a), int(b)) for a, b in runs if b - a >= min_s * sr]
 
 
-def test_the_face_leaves_as_its_audio_arrives_not_at_the_next_frame(voice, tmp_path, cache_dir):
+def test_the_face_leaves_as_its_audio_arrives_not_at_the_next_frame(voice, causal_model, tmp_path, cache_dir):
     """A page (a Python client) sings 3 s into a show whose loop ticks at only 4 fps, with the
     causal model: with the predictor at once (view.microphone's default) every face frame (30 a
     second) comes back about the model's half window plus a block after its audio, not at the
@@ -500,11 +495,9 @@ def test_the_face_leaves_as_its_audio_arrives_not_at_the_next_frame(voice, tmp_p
 
     from . import livenodes
 
-    from kagura.nodes.face.singing import StreamingSingingPredictor, train_singing
-    from kagura.nodes.face.synthetic import demo_takes
+    from kagura.nodes.face.singing import StreamingSingingPredictor
 
-    takes = {t.meta["song"]: t for t in demo_takes(singers=["aiko"], tempo_test=False)}
-    model = train_singing([takes["song_a"]], epochs=2, hidden=16, layers=2, threads=1, look_ahead_s=0)
+    model = causal_model
     _, y, song, _ = voice
     window_ms = StreamingSingingPredictor(model, song).latency_s * 1000     # 21.3
     got = {}

@@ -6,24 +6,21 @@ stages validating. tests/view/test_mic.py drives the microphone from a real brow
 from pathlib import Path
 
 from kagura.nodes.face.modelio import save_model
-from kagura.nodes.face.singing import train_singing
-from kagura.nodes.face.synthetic import demo_takes
 from kagura.nodes.usd.stage import validate_stage
 from kagura.runner.cache import Cache
 from kagura.runner.live import run_live
 from kagura.runner.spec import load_graph
+from tests.support.warm import warm_cache
 
 GRAPH = Path(__file__).resolve().parents[2] / "graphs" / "show_live.yaml"
 
 
-def test_the_show_with_a_silent_microphone_records_both_stages(tmp_path, cache_dir):
-    takes = {t.meta["song"]: t for t in demo_takes(singers=["aiko"], tempo_test=False)}
-    # plumbing, not accuracy: a short training of the causal model kind the live graphs use
-    model = train_singing([takes["song_a"]], epochs=2, hidden=16, layers=2, threads=1, look_ahead_s=0.0)
-    save_model(model, tmp_path / "model.npz")
+def test_the_show_with_a_silent_microphone_records_both_stages(tmp_path, dance_live_cache, causal_model):
+    save_model(causal_model, tmp_path / "model.npz")
     out = tmp_path / "out"
     g = load_graph(GRAPH, {"model": str(tmp_path / "model.npz"), "view_port": 0}, out_dir=out)
-    r = run_live(g, Cache(cache_dir), frames=180, realtime=False)
+    # dance_live's batch part is show_live's too: the session's, copied
+    r = run_live(g, Cache(warm_cache(dance_live_cache, tmp_path / "cache")), frames=180, realtime=False)
     assert r.ok, r.error
     assert r.frames == 180
     for name in ("live_set.usda", "face.usda"):

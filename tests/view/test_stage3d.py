@@ -265,7 +265,7 @@ class Until:
         return self.n
 
 
-def test_a_midi_crossfader_move_changes_the_centre_view(browser, tmp_path):
+def test_a_midi_crossfader_move_changes_the_centre_view(browser, tmp_path, dance_live_cache):
     """dance_live.yaml in real time, MIDI over a socket: deck B loaded with another dance, both
     decks paused, the crossfader (CC 31, channel 7) from A to B turns the mix into B's pose."""
     import mido
@@ -274,18 +274,19 @@ def test_a_midi_crossfader_move_changes_the_centre_view(browser, tmp_path):
     from kagura.runner.live import run_live
     from kagura.runner.spec import load_graph
     from tests.live.probe import cc, dance_live_with, free_port, press
+    from tests.support.warm import warm_cache
 
     midi_port, view_port = free_port(), free_port()
     g = load_graph(dance_live_with("{type: test_stage3d.until, inputs: {frame: mixer.frame}}", tmp_path / "g.yaml"),
                    {"midi": f"socket:127.0.0.1:{midi_port}", "mapping": str(MAPPING), "view_port": view_port},
                    out_dir=tmp_path / "out")
+    cache = open_cache(warm_cache(dance_live_cache, tmp_path / "cache"))  # the session's batch part, copied
     STOP.clear()
     result = {}
-    th = threading.Thread(target=lambda: result.setdefault("r", run_live(g, open_cache(tmp_path / "cache"),
-                                                                        duration=300.0, realtime=True)))
+    th = threading.Thread(target=lambda: result.setdefault("r", run_live(g, cache, duration=300.0, realtime=True)))
     th.start()
     try:
-        deadline = time.time() + 240  # the batch part (demo dances, beats, table) runs first
+        deadline = time.time() + 240  # the rest of the batch part (the set's music and its grid) runs first
         while True:
             try:
                 ctl = mido.sockets.connect("127.0.0.1", midi_port)
