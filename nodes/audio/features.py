@@ -142,11 +142,19 @@ def base_features(padded: np.ndarray, offsets: np.ndarray, cfg: FeatureConfig) -
     return out
 
 
+@functools.lru_cache(maxsize=1)
+def _fft():
+    """scipy.fft's rfft and dct, imported once (an import statement in a per-frame function costs
+    as much as the frame's DCT)."""
+    from scipy.fft import dct, rfft
+
+    return rfft, dct
+
+
 def _one_base(padded: np.ndarray, offset: int, cfg: FeatureConfig) -> np.ndarray:
     """:func:`base_features` of the one frame starting at `offset` [shape=(1, n_mfcc + 1)], the
     same operations on a slice (a stream's frame; the batch path's bookkeeping is most of its cost)."""
-    from scipy.fft import dct, rfft
-
+    rfft, dct = _fft()
     n_fft = cfg["n_fft"]
     mel_t, window = _bases(cfg["sr"], n_fft, cfg["n_mels"], cfg["fmin"], cfg["fmax"])
     frame = padded[None, offset:offset + n_fft]
