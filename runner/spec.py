@@ -32,13 +32,12 @@ resolve under the output folder; input files must exist and be regular files or 
 """
 from __future__ import annotations
 
+import heapq
 import os
 import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import networkx as nx
 
 from . import nodes as N
 from . import types as T
@@ -119,14 +118,54 @@ class Graph:
     params: dict
     nodes: dict
     outputs: dict
-    dag: nx.DiGraph
+    #: the DAG's edges, (upstream node, downstream node), in the order the loader met them
+    edges: list
     description: str = ""
     #: the folder relative output paths resolved under (the run's --out); None for a graph
     #: not made by :func:`load_graph`, whose outputs are then checked only for overwrites
     out_dir: Path | None = None
 
     def order(self) -> list[str]:
-        return list(nx.lexicographical_topological_sort(self.dag))
+        return topological_order(self.nodes, self.edges)
+
+    @property
+    def dag(self):
+        """The DAG as a ``networkx.DiGraph``."""
+        return _digraph(self.nodes, self.edges)
+
+
+def _digraph(nodes, edges):
+    """A ``networkx.DiGraph`` of `nodes` and `edges`, in their order (networkx is imported
+    here, by what asks for one: a drawing, a cycle's report)."""
+    import networkx as nx
+
+    dag = nx.DiGraph()
+    dag.add_nodes_from(nodes)
+    dag.add_edges_from(edges)
+    return dag
+
+
+def topological_order(nodes, edges) -> list[str]:
+    """`nodes` in topological order over `edges` ((upstream, downstream) pairs), the smallest
+    name first among those ready: networkx's lexicographical_topological_sort, without
+    importing networkx (a third of kagura's start-up, which every command pays). The nodes on
+    a cycle, and those after them, are left out."""
+    downstream = {n: [] for n in nodes}
+    waiting = dict.fromkeys(nodes, 0)
+    for up, down in dict.fromkeys(edges):   # an input taken twice from one node is one edge
+        downstream[up].append(down)
+        waiting[down] += 1
+    ready = [n for n, k in waiting.items() if k == 0]
+    heapq.heapify(ready)
+    out = []
+    while ready:
+        n = heapq.heappop(ready)
+        out.append(n)
+        for d in downstream[n]:
+            waiting[d] -= 1
+            if waiting[d] == 0:
+                heapq.heappush(ready, d)
+    return out
 
 
 def parse_value(text: str, where: str = "<value>"):
@@ -629,15 +668,11 @@ def load_graph(path, params: dict | None = None, *, out_dir="out", cwd=None) -> 
         for k, tp in input_types.items():
             loader.errors.append(Diagnostic(f"graph input {k!r} is not connected: this graph is meant to be used as a subgraph",
                                             file=str(path)))
-    dag = nx.DiGraph()
-    for name, inst in flat.items():
-        dag.add_node(name)
-    for name, inst in flat.items():
-        for up in inst.upstream():
-            if up in flat:
-                dag.add_edge(up, name)
-    if not nx.is_directed_acyclic_graph(dag):
-        cycle = nx.find_cycle(dag)
+    edges = [(up, name) for name, inst in flat.items() for up in inst.upstream() if up in flat]
+    if len(topological_order(flat, edges)) < len(flat):
+        import networkx as nx
+
+        cycle = nx.find_cycle(_digraph(flat, edges))
         names = [a for a, _ in cycle] + [cycle[0][0]]
         first = flat[names[0]]
         where = ", ".join(f"{n} ({flat[n].loc.file}:{flat[n].loc.line})" for n in names[:-1])
@@ -647,5 +682,5 @@ def load_graph(path, params: dict | None = None, *, out_dir="out", cwd=None) -> 
         raise GraphError(loader.errors)
     meta = loader.last_meta
     return Graph(name=meta["name"], file=str(path), params=meta["params"], nodes=flat,
-                 outputs={k: r for k, (r, _) in outputs.items()}, dag=dag, description=meta["description"],
+                 outputs={k: r for k, (r, _) in outputs.items()}, edges=edges, description=meta["description"],
                  out_dir=out_dir)
