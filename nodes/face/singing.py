@@ -793,7 +793,8 @@ class StreamingSingingPredictor:
     threads : int
         torch threads for a windowed model's per-block network pass (1 keeps a live loop's
         other work going); a stateful model steps a numpy cell instead
-        (:class:`kagura.nodes.face.lstm.CellRunner`), one LSTM step per layer and frame.
+        (:class:`kagura.nodes.face.lstm.CellRunner`), one LSTM step per layer and frame, and
+        without a ridge base goes frame by frame through preallocated buffers (``_CellFrames``).
     """
 
     def __init__(self, model, song: SongInfo, *, start: float = 0.0, threads: int = 1):
@@ -809,8 +810,6 @@ class StreamingSingingPredictor:
         n_out = len(activation_channels(self.config))
         # a stateful model's frame is one numpy LSTM step per layer, its state carried (a call
         # into torch costs more than the step); the window of the ridge base is still kept
-        self._cell_only = (_lstm_mode(self.config) == "stateful" and not self.config.get("base")
-                           and not L.get("stack"))
         if _lstm_mode(self.config) == "stateful":
             self._net = _lstm.CellRunner(_lstm_state(self.arrays), layers=L["layers"])
         else:
@@ -881,14 +880,11 @@ class StreamingSingingPredictor:
         if "mouth" in groups:
             parts.append(mouth)
         x_new = apply_minmax(np.concatenate(parts, axis=1), self.arrays["in_lo"], self.arrays["in_hi"])
-        if self._cell_only:
-            win = x_new[:, None, :]
-        else:
-            self._x = np.concatenate([self._x, x_new])
-            # windows ending at first..upto-1; before frame 0 the first frame repeats
-            L = self._look_back
-            need = np.arange(first, upto)[:, None] + np.arange(-L + 1, 1)[None, :]
-            win = self._x[np.clip(need, 0, None) - self._x_start]
+        self._x = np.concatenate([self._x, x_new])
+        # windows ending at first..upto-1; before frame 0 the first frame repeats
+        L = self._look_back
+        need = np.arange(first, upto)[:, None] + np.arange(-L + 1, 1)[None, :]
+        win = self._x[np.clip(need, 0, None) - self._x_start]
         y = network_outputs(self.config, self.arrays, self._net, win)
         values = np.concatenate([mouth, _decode(self.config, self.arrays, y)], axis=1)
         self._n_out = upto
