@@ -967,10 +967,12 @@ class Mixer:
             root = root + delta
             pos = pos + delta
             offset = offset + delta
+        # (the root-shift lock compares the blend's foot before the legs' IK with the last one's)
+        at = None if foot is None else pos[foot].copy()
         held = None
         if self._legs:
             rot, pos, held = self._hold_feet(x, rot, pos)
-        return root, rot, pos, (offset, foot, None if foot is None else pos[foot].copy(), held)
+        return root, rot, pos, (offset, foot, at, held)
 
     def _deck_contacts(self, deck):
         """A deck's feet now, from its clip's data: heights and planted [shape=(F,) each]."""
