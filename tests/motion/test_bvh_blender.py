@@ -7,7 +7,7 @@ from kagura.nodes.core.types import MotionClip
 from kagura.nodes.motion.bvh import read_bvh, write_bvh
 from kagura.nodes.motion.skeleton import clip_positions
 
-from .blender_bvh import blender_bvh_positions
+from .blender_bvh import blender_bvh_positions, blender_bvh_positions_of
 from .conftest import shared_bvh
 
 FILES = ["cmu_005_02.bvh", "bandai/dataset-1_walk_musical_001.bvh"]
@@ -19,26 +19,43 @@ def _frames(clip, n=6):
 
 
 def _compare(path, clip, frames):
-    names, theirs = blender_bvh_positions(path, frames)
+    return _error(clip, frames, *blender_bvh_positions(path, frames))
+
+
+def _error(clip, frames, names, theirs):
+    """The largest distance (cm) of kagura's FK of `clip` at `frames` from Blender's joints."""
     assert sorted(names) == sorted(clip.joint_names)
     ours = clip_positions(clip, frames)[:, [clip.joint_names.index(n) for n in names]]
     return float(np.linalg.norm(ours - theirs, axis=-1).max())
 
 
+@pytest.fixture(scope="module")
+def imported(tmp_path_factory):
+    """{(file name, "source" | "written"): (clip, frames, Blender's bone names, Blender's joint
+    positions)}: each of FILES and kagura's writing of it, imported by one Blender process."""
+    d = tmp_path_factory.mktemp("bvh_blender")
+    jobs, keys = [], []
+    for i, name in enumerate(FILES):
+        path = shared_bvh(name)
+        clip = MotionClip(**read_bvh(path))
+        written = d / f"written{i}.bvh"
+        write_bvh(clip, written)
+        for kind, p in (("source", path), ("written", written)):
+            jobs.append((p, _frames(clip)))
+            keys.append((name, kind, clip))
+    return {(name, kind): (clip, frames, *ans)
+            for (name, kind, clip), (_, frames), ans in zip(keys, jobs, blender_bvh_positions_of(jobs))}
+
+
 @pytest.mark.parametrize("name", FILES)
-def test_fk_equals_blender_import(name):
-    path = shared_bvh(name)
-    clip = MotionClip(**read_bvh(path))
-    err = _compare(path, clip, _frames(clip))
+def test_fk_equals_blender_import(imported, name):
+    err = _error(*imported[name, "source"])
     assert err < TOL_CM, f"{name}: kagura's FK is {err:.2e} cm from Blender's import"
 
 
 @pytest.mark.parametrize("name", FILES)
-def test_written_file_imports_as_the_source(tmp_path, name):
-    clip = MotionClip(**read_bvh(shared_bvh(name)))
-    out = tmp_path / "written.bvh"
-    write_bvh(clip, out)
-    err = _compare(out, clip, _frames(clip))
+def test_written_file_imports_as_the_source(imported, name):
+    err = _error(*imported[name, "written"])
     assert err < TOL_CM, f"{name}: Blender's import of the written file is {err:.2e} cm from the source's FK"
 
 
