@@ -26,3 +26,21 @@ def dance_live_cache(tmp_path_factory):
     from tests.support.warm import build_dance_live_cache
 
     return build_dance_live_cache(tmp_path_factory.mktemp("dance_live_warm"))
+
+
+@pytest.fixture(scope="session")
+def aiko_takes():
+    """{song: take} of aiko singing song_a (train) and song_b, from the seeded demo generator
+    (several seconds to make): shared by the tests that only read them (tests/face has its own)."""
+    from kagura.nodes.face.synthetic import demo_takes
+
+    return {t.meta["song"]: t for t in demo_takes(singers=["aiko"], tempo_test=False)}
+
+
+@pytest.fixture(scope="session")
+def causal_model(aiko_takes):
+    """Plumbing, not accuracy: a short training on song_a of the causal model kind the live
+    graphs use (no look-ahead); the tests only read it."""
+    from kagura.nodes.face.singing import train_singing
+
+    return train_singing([aiko_takes["song_a"]], epochs=2, hidden=16, layers=2, threads=1, look_ahead_s=0.0)
