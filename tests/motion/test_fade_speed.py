@@ -195,8 +195,8 @@ def test_paced_fades_on_real_cmu_clips_are_slower_to_outrun_the_decks():
     # (200 transitions in bench_dance: linear 13.5, paced 1.50)
     assert paced["fade_speed_ratio_max"] <= 1.5 < 2.0 < linear["fade_speed_ratio_max"]
     # no worse than the clips themselves (issue 13). Since both feet are held in fades (round 6)
-    # paced and linear fades slide alike, 1.97 and 1.57 cm/s here against the clips' 14.4 (over
-    # bench_dance's 200: 2.90 and 3.42), so which of the two is lower is noise at this count
+    # paced and linear fades slide alike, 1.03 and 1.57 cm/s here against the clips' 14.4 (over
+    # bench_dance's 200: 1.89 and 2.40), so which of the two is lower is noise at this count
     assert paced["foot_slide_mean"] <= 0.25 * got[True]["source_foot_slide"]
     assert linear["foot_slide_mean"] <= 0.25 * got[True]["source_foot_slide"]
     assert 1.0 <= paced["fade_stretch_mean"] and paced["fade_stretch_max"] <= 4.0 + 1e-9
