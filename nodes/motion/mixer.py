@@ -452,6 +452,7 @@ class Mixer:
         self._fk = _Kinematics(self.parents)
         self.offsets = np.asarray(skeleton.offsets, dtype=float)
         self.foot_lock = bool(foot_lock)
+        self._legs = None
         if self.foot_lock:
             self.feet = list(feet) if feet is not None else foot_joints(
                 skeleton.joint_names, (library.meta.get("feet") if library is not None else None))
