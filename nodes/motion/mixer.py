@@ -924,7 +924,8 @@ class Mixer:
         either deck moves anything. Following it at the cap bounds every frame by
         construction; the lag is taken up as soon as the blend moves slower than the cap, and
         the fade does not end before it is. ``s`` is found on the line between the last mix and
-        the candidate (:func:`fade_step`), up to four times: the joints move on arcs."""
+        the candidate (:func:`fade_step`), up to eight times: the joints move on arcs (four left a
+        CMU knee at 1.505x the cap where a foot was being let go)."""
         if limit is None or _max_step(pos, self._pace_prev[0]) <= limit:
             self._lagging = False
             return root, rot, tr, pos
@@ -932,7 +933,7 @@ class Mixer:
         q = _same_side(rot, q0)
         zero = np.zeros_like(pos)
         s = 1.0
-        for _ in range(4):
+        for _ in range(8):
             s = max(s * fade_step(zero, pos - mix_prev, limit * 0.995), least)
             cand = (r0 + s * (root - r0), slerp_along(q0, q, s), t0 + s * (tr - t0))
             pos = self._fk.positions(cand[2], cand[0], cand[1])
