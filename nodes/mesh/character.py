@@ -50,7 +50,6 @@ Decisions where the seed is silent
 from __future__ import annotations
 
 import itertools
-import os
 
 import numpy as np
 import scipy.sparse as sp
@@ -62,7 +61,7 @@ from .blending import (blend_linear, blend_polar_soa, det3, from_soa, gram3, inv
                        sym_full, to_soa)
 from .gradient import triangle_frames_soa
 from .segmentation import region_vertices
-from .solver import GradientSolver, thin_blas
+from .solver import GradientSolver, for_each_shape, shape_threads, thin_blas
 
 #: region weights below this are zero: they would change a mapping by less than 0.1% of its
 #: rotation and stretch, and skipping them skips the blending of those triangles
@@ -723,11 +722,6 @@ def _solve_all(solver, rough_offsets, blended, *, local, examples, example_of, o
     return out
 
 
-#: :func:`character_transfer` computes shapes on several threads from this many triangles on
-#: (a shape then takes 50 ms or more; below, the threads' overhead eats the gain)
-THREADED_TRIANGLES = 50_000
-
-
 def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, labels, *,
                        blend="polar", ridge=1e-4, confidence="explained", weights=None, local=True,
                        guard=False, vertex="agree", on_progress=None, threads=None):
@@ -755,12 +749,8 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
     on_progress : callable or None
         Called with the number of shapes done, in order.
     threads : int or None
-        Shapes computed at once. The shapes are independent and SuperLU's solve and numpy's
-        large array operations release the GIL, so two threads take a 100K-vertex face's
-        shapes 1.36x faster on two cores, with the same numbers to the bit; a small mesh's
-        shape (5K vertices: 10 ms) gains nothing over the threads' overhead. None: one thread
-        under :data:`THREADED_TRIANGLES` triangles or with a CHOLMOD factor, else up to 4 (the
-        machine's cores).
+        Shapes computed at once (:func:`kagura.nodes.mesh.solver.shape_threads`; None: by the
+        mesh's size), the same numbers to the bit.
 
     Returns
     -------
@@ -820,24 +810,7 @@ def character_transfer(solver, rough_offsets, rough_examples, artist_offsets, la
             else:
                 out[k] = 0.5 * (out[k] + by_vertex)
 
-    if threads is None:
-        # CHOLMOD's factor solves through one shared workspace: threads only with SuperLU's
-        small = len(solver.triangles) < THREADED_TRIANGLES or solver.backend != "splu"
-        threads = 1 if small else min(4, os.cpu_count() or 1)
-    if int(threads) < 1:
-        raise InputError(f"threads must be at least 1, got {threads}")
-    if threads == 1 or len(weights) < 2:
-        for k in range(len(weights)):
-            shape(k)
-            if on_progress is not None:
-                on_progress(k + 1)
-    else:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(int(threads), thread_name_prefix="kagura-ct") as ex:
-            for k, _ in enumerate(ex.map(shape, range(len(weights)))):
-                if on_progress is not None:
-                    on_progress(k + 1)
+    for_each_shape(len(weights), shape, threads=shape_threads(solver, threads), on_progress=on_progress)
     info["inverted_mappings"] = inverted
     return out, info
 

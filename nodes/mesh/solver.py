@@ -9,6 +9,8 @@ example and every Character Transfer output is two triangular solves
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
@@ -18,7 +20,8 @@ from kagura.runner.errors import InputError
 
 from .gradient import degenerate_triangles, gradient_operator, tangent_projectors
 
-__all__ = ["GradientSolver", "connected_components", "default_pins", "factorize", "thin_blas"]
+__all__ = ["GradientSolver", "THREADED_TRIANGLES", "connected_components", "default_pins", "factorize", "for_each_shape",
+           "shape_threads", "thin_blas"]
 
 
 def thin_blas():
@@ -39,6 +42,44 @@ def thin_blas():
 
 
 _CONTROLLER = None
+
+
+#: shapes are solved on several threads from this many triangles on (a shape then takes 50 ms
+#: or more; below, the threads' overhead eats the gain)
+THREADED_TRIANGLES = 50_000
+
+
+def shape_threads(solver, threads=None) -> int:
+    """How many shapes to solve at once on `solver`: `threads`, or for None one thread under
+    :data:`THREADED_TRIANGLES` triangles or with a CHOLMOD factor (it solves through one shared
+    workspace), else up to 4 (the machine's cores).
+
+    Shapes are independent, and SuperLU's solve and numpy's large array operations release the
+    GIL: two threads take a 100K-vertex face's Character Transfer 1.31x faster on two cores,
+    with the same numbers to the bit (docs/character_transfer.md)."""
+    if threads is None:
+        small = solver.n_triangles < THREADED_TRIANGLES or solver.backend != "splu"
+        return 1 if small else min(4, os.cpu_count() or 1)
+    if int(threads) < 1:
+        raise InputError(f"threads must be at least 1, got {threads}")
+    return int(threads)
+
+
+def for_each_shape(n: int, shape, *, threads: int = 1, on_progress=None) -> None:
+    """``shape(k)`` for ``k`` in ``range(n)`` on `threads` threads (each call writes its own
+    shape's results), ``on_progress(k + 1)`` in order as they finish."""
+    if threads == 1 or n < 2:
+        for k in range(n):
+            shape(k)
+            if on_progress is not None:
+                on_progress(k + 1)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(threads, thread_name_prefix="kagura-shapes") as ex:
+        for k, _ in enumerate(ex.map(shape, range(n))):
+            if on_progress is not None:
+                on_progress(k + 1)
 
 
 def connected_components(n_vertices, triangles):

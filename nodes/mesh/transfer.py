@@ -24,7 +24,7 @@ import scipy.sparse as sp
 from kagura.runner.errors import InputError
 
 from .gradient import deformation_gradients, triangle_frames
-from .solver import GradientSolver
+from .solver import GradientSolver, for_each_shape, shape_threads
 
 __all__ = [
     "correspondence_matrix",
@@ -136,7 +136,7 @@ def pin_scores(target_triangles, n_target_vertices, source_neutral, source_offse
 
 
 def deformation_transfer(source_neutral, source_offsets, source_triangles, solver, pairs, *,
-                         on_progress=None):
+                         on_progress=None, threads=None):
     """Transfer every source blendshape onto the target (Sumner & Popovic 2004).
 
     Parameters
@@ -150,7 +150,10 @@ def deformation_transfer(source_neutral, source_offsets, source_triangles, solve
     pairs : np.ndarray [shape=(P, 2), int]
         ``(target_triangle, source_triangle)`` correspondence.
     on_progress : callable or None
-        Called with the number of shapes done.
+        Called with the number of shapes done, in order.
+    threads : int or None
+        Shapes solved at once (:func:`kagura.nodes.mesh.solver.shape_threads`; None: by the
+        mesh's size), the same numbers to the bit.
 
     Returns
     -------
@@ -167,9 +170,10 @@ def deformation_transfer(source_neutral, source_offsets, source_triangles, solve
     M, matched = correspondence_matrix(pairs, solver.n_triangles, len(tri))
     rest_inv = np.linalg.inv(triangle_frames(src, tri))
     out = np.empty((len(source_offsets),) + solver.rest.shape)
-    for k, off in enumerate(source_offsets):
-        J = deformation_gradients(src, src + off, tri, rest_inverse=rest_inv)
+
+    def shape(k):
+        J = deformation_gradients(src, src + source_offsets[k], tri, rest_inverse=rest_inv)
         out[k] = solver.solve(transfer_gradients(J, M, matched)) - solver.rest
-        if on_progress is not None:
-            on_progress(k + 1)
+
+    for_each_shape(len(source_offsets), shape, threads=shape_threads(solver, threads), on_progress=on_progress)
     return out

@@ -1,4 +1,4 @@
-"""Character Transfer's shapes on several threads (character_transfer(threads=...)): the same
+"""Character Transfer's and Deformation Transfer's shapes on several threads (threads=...): the same
 numbers to the bit as one thread, progress reported in order, a bad count refused."""
 from __future__ import annotations
 
@@ -42,3 +42,18 @@ def test_a_thread_count_below_one_is_refused(case):
 
     with pytest.raises(InputError, match="threads must be at least 1, got 0"):
         character_transfer(*case, threads=0)
+
+
+def test_deformation_transfer_on_threads_is_the_same_to_the_bit():
+    from kagura.nodes.mesh import demo
+    from kagura.nodes.mesh.solver import GradientSolver
+    from kagura.nodes.mesh.transfer import deformation_transfer
+
+    d = demo.make_demo(seed=1)
+    tp, tt = d["target_points"], d["target_triangles"]
+    solver = GradientSolver(tp, tt)
+    pairs = np.stack([np.arange(len(tt))] * 2, axis=1)
+    done = []
+    one = deformation_transfer(tp, d["artist_offsets"], tt, solver, pairs, threads=1)
+    two = deformation_transfer(tp, d["artist_offsets"], tt, solver, pairs, threads=2, on_progress=done.append)
+    assert np.array_equal(one, two) and done == list(range(1, len(one) + 1))
