@@ -118,10 +118,7 @@ def base_features(padded: np.ndarray, offsets: np.ndarray, cfg: FeatureConfig) -
     The spectra are computed in float32 (as librosa does for float32 audio); the log-mel
     values agree with a float64 computation to about 1e-4 dB.
     """
-    from scipy.fft import dct, rfft
-
     n_fft = cfg["n_fft"]
-    mel_t, window = _bases(cfg["sr"], n_fft, cfg["n_mels"], cfg["fmin"], cfg["fmax"])
     out = np.empty((len(offsets), cfg["n_mfcc"] + 1))
     padded = np.asarray(padded, dtype=np.float32)
     offsets = np.asarray(offsets)
@@ -134,11 +131,19 @@ def base_features(padded: np.ndarray, offsets: np.ndarray, cfg: FeatureConfig) -
     idx = np.arange(n_fft)
     for s in range(0, len(offsets), 2048):  # bounded memory on long songs
         frames = view[s:s + 2048] if view is not None else padded[offsets[s:s + 2048, None] + idx]
-        X = rfft(frames * window, axis=1)
-        spec = X.real ** 2 + X.imag ** 2
-        logmel = 10.0 * np.log10(np.maximum(spec @ mel_t, cfg["amin"]))
-        out[s:s + 2048, :-1] = dct(logmel, type=2, norm="ortho", axis=1)[:, :cfg["n_mfcc"]]
-        out[s:s + 2048, -1] = 10.0 * np.log10(np.mean(np.square(frames, dtype=np.float64), axis=1) + cfg["amin"])
+        _base_rows(frames, cfg, out[s:s + 2048])
+    return out
+
+
+def _base_rows(frames: np.ndarray, cfg: FeatureConfig, out: np.ndarray) -> np.ndarray:
+    """:func:`base_features`' arithmetic: frames [shape=(N, n_fft), float32] -> `out` [shape=(N,
+    n_mfcc + 1)], written in place (MFCCs of the windowed frame's log-mel power, then log power)."""
+    rfft, dct = _fft()
+    mel_t, window = _bases(cfg["sr"], cfg["n_fft"], cfg["n_mels"], cfg["fmin"], cfg["fmax"])
+    X = rfft(frames * window, axis=1)
+    logmel = 10.0 * np.log10(np.maximum((X.real ** 2 + X.imag ** 2) @ mel_t, cfg["amin"]))
+    out[:, :-1] = dct(logmel, type=2, norm="ortho", axis=1)[:, :cfg["n_mfcc"]]
+    out[:, -1] = 10.0 * np.log10(np.mean(np.square(frames, dtype=np.float64), axis=1) + cfg["amin"])
     return out
 
 
@@ -152,19 +157,10 @@ def _fft():
 
 
 def _one_base(padded: np.ndarray, offset: int, cfg: FeatureConfig) -> np.ndarray:
-    """:func:`base_features` of the one frame starting at `offset` [shape=(1, n_mfcc + 1)], the
-    same operations on a slice (a stream's frame; the batch path's bookkeeping is most of its cost)."""
-    rfft, dct = _fft()
-    n_fft = cfg["n_fft"]
-    mel_t, window = _bases(cfg["sr"], n_fft, cfg["n_mels"], cfg["fmin"], cfg["fmax"])
-    frame = padded[None, offset:offset + n_fft]
-    X = rfft(frame * window, axis=1)
-    logmel = 10.0 * np.log10(np.maximum((X.real ** 2 + X.imag ** 2) @ mel_t, cfg["amin"]))
-    out = np.empty((1, cfg["n_mfcc"] + 1))
-    out[:, :-1] = dct(logmel, type=2, norm="ortho", axis=1)[:, :cfg["n_mfcc"]]
-    f = frame[0].astype(np.float64)
-    out[0, -1] = 10.0 * np.log10(f @ f / n_fft + cfg["amin"])
-    return out
+    """:func:`base_features` of the one frame starting at `offset` [shape=(1, n_mfcc + 1)], on a
+    slice (a stream's frame; the batch path's bookkeeping is most of its cost)."""
+    frame = np.asarray(padded[None, offset:offset + cfg["n_fft"]], dtype=np.float32)
+    return _base_rows(frame, cfg, np.empty((1, cfg["n_mfcc"] + 1)))
 
 
 @functools.lru_cache(maxsize=8)
