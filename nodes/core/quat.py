@@ -20,6 +20,8 @@ that implements it.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -45,6 +47,13 @@ __all__ = [
     "make_continuous",
     "twist",
     "yaw",
+    "mul_t",
+    "conj_t",
+    "rotate_t",
+    "from_axis_angle_t",
+    "arc_t",
+    "cross_t",
+    "dot_t",
 ]
 
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -652,3 +661,59 @@ def yaw(q: np.ndarray, up: int = 1) -> np.ndarray:
     axis[up] = 1.0
     t = canonical(twist(q, axis))
     return 2.0 * np.arctan2(t[..., 1 + up], t[..., 0])
+
+
+# ------------------------------------------------------------------ one rotation as a tuple
+# The same operations on one quaternion (a 4-tuple of floats) and one vector (a 3-tuple): a
+# few dozen of them, as Python floats, cost a fraction of numpy's per-call overhead (a leg's
+# IK in the mixer's frame, kagura.nodes.motion.skeleton.reach_foot).
+
+def mul_t(a, b):
+    """:func:`mul` of two 4-tuples (``b`` first, then ``a``)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+def conj_t(q):
+    """:func:`conj` of a 4-tuple."""
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def cross_t(u, v):
+    """The cross product of two 3-tuples."""
+    return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+
+
+def dot_t(u, v):
+    """The dot product of two 3-tuples."""
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
+def rotate_t(q, v):
+    """:func:`rotate` of a 3-tuple by a unit 4-tuple."""
+    w, x, y, z = q
+    t = cross_t((x, y, z), v)
+    t = (2.0 * t[0], 2.0 * t[1], 2.0 * t[2])
+    c = cross_t((x, y, z), t)
+    return (v[0] + w * t[0] + c[0], v[1] + w * t[1] + c[1], v[2] + w * t[2] + c[2])
+
+
+def from_axis_angle_t(n, angle):
+    """:func:`from_axis_angle` of a 3-tuple axis (any length) and an angle in radians."""
+    s = math.sin(0.5 * angle) / math.sqrt(dot_t(n, n))
+    return (math.cos(0.5 * angle), n[0] * s, n[1] * s, n[2] * s)
+
+
+def arc_t(u, v):
+    """The shortest rotation taking direction ``u`` to ``v`` (3-tuples), a unit 4-tuple."""
+    nu, nv = math.sqrt(dot_t(u, u)), math.sqrt(dot_t(v, v))
+    c = dot_t(u, v) / (nu * nv)
+    if c < -1.0 + 1e-9:
+        # opposite: half a turn about any axis across u
+        return from_axis_angle_t(cross_t(u, (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 * nu else (0.0, 1.0, 0.0)), math.pi)
+    x = cross_t(u, v)
+    q = (1.0 + c, x[0] / (nu * nv), x[1] / (nu * nv), x[2] / (nu * nv))
+    n = math.sqrt(dot_t(q[1:], q[1:]) + q[0] * q[0])
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)

@@ -426,53 +426,6 @@ def leg_chain(parents, foot: int) -> tuple:
     return (anc[::-1], hip, knee, foot, under_h, under_k, under_f)
 
 
-# One leg's IK is a few dozen products of 3- and 4-vectors: as Python floats they cost a
-# fraction of numpy's per-call overhead (the mixer solves two legs a frame).
-def _qmul(a, b):
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
-
-
-def _qconj(q):
-    return (q[0], -q[1], -q[2], -q[3])
-
-
-def _cross(u, v):
-    return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
-
-
-def _dot(u, v):
-    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-
-
-def _qrot(q, v):
-    w, x, y, z = q
-    t = _cross((x, y, z), v)
-    t = (2.0 * t[0], 2.0 * t[1], 2.0 * t[2])
-    c = _cross((x, y, z), t)
-    return (v[0] + w * t[0] + c[0], v[1] + w * t[1] + c[1], v[2] + w * t[2] + c[2])
-
-
-def _axis_angle(n, angle):
-    s = math.sin(0.5 * angle) / math.sqrt(_dot(n, n))
-    return (math.cos(0.5 * angle), n[0] * s, n[1] * s, n[2] * s)
-
-
-def _arc(u, v):
-    """The shortest rotation taking direction ``u`` to ``v`` (3-tuples)."""
-    nu, nv = math.sqrt(_dot(u, u)), math.sqrt(_dot(v, v))
-    c = _dot(u, v) / (nu * nv)
-    if c < -1.0 + 1e-9:
-        # opposite: half a turn about any axis across u
-        return _axis_angle(_cross(u, (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 * nu else (0.0, 1.0, 0.0)), math.pi)
-    x = _cross(u, v)
-    q = (1.0 + c, x[0] / (nu * nv), x[1] / (nu * nv), x[2] / (nu * nv))
-    n = math.sqrt(_dot(q[1:], q[1:]) + q[0] * q[0])
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-
-
 def reach_foot(rotations: np.ndarray, positions: np.ndarray, chain: tuple, target: np.ndarray) -> bool:
     """Two-bone IK: bend the knee and swing the thigh so the foot is at ``target``.
 
@@ -496,51 +449,53 @@ def reach_foot(rotations: np.ndarray, positions: np.ndarray, chain: tuple, targe
     -----
     The knee's angle is set by the law of cosines in the plane the leg bends in now, then the
     whole leg turns about the hip onto the target. The foot keeps its world orientation, so a
-    planted foot's toes stay on the floor.
+    planted foot's toes stay on the floor. A leg's IK is a few dozen products of 3- and
+    4-vectors: it runs on :mod:`kagura.nodes.core.quat`'s tuple functions, whose Python floats
+    cost a fraction of numpy's per-call overhead (the mixer solves two legs a frame).
     """
     anc, h, k, f, under_h, under_k, under_f = chain
     H, K, F = (tuple(positions[j].tolist()) for j in (h, k, f))
     T = tuple(np.asarray(target, dtype=float).tolist())
     u = (H[0] - K[0], H[1] - K[1], H[2] - K[2])
     w = (F[0] - K[0], F[1] - K[1], F[2] - K[2])
-    a, b = math.sqrt(_dot(u, u)), math.sqrt(_dot(w, w))
+    a, b = math.sqrt(quat.dot_t(u, u)), math.sqrt(quat.dot_t(w, w))
     th = (T[0] - H[0], T[1] - H[1], T[2] - H[2])
-    dist = math.sqrt(_dot(th, th))
+    dist = math.sqrt(quat.dot_t(th, th))
     d = min(max(dist, abs(a - b) + 1e-6), (a + b) * (1.0 - 1e-9))
     wp = (1.0, 0.0, 0.0, 0.0)
     for j in anc:
-        wp = _qmul(wp, tuple(rotations[j].tolist()))
-    wh = _qmul(wp, tuple(rotations[h].tolist()))
-    wk = _qmul(wh, tuple(rotations[k].tolist()))
-    wf = _qmul(wk, tuple(rotations[f].tolist()))
-    n = _cross(u, w)
-    if math.sqrt(_dot(n, n)) > 1e-9 * a * b:
-        now = math.acos(min(max(_dot(u, w) / (a * b), -1.0), 1.0))
+        wp = quat.mul_t(wp, tuple(rotations[j].tolist()))
+    wh = quat.mul_t(wp, tuple(rotations[h].tolist()))
+    wk = quat.mul_t(wh, tuple(rotations[k].tolist()))
+    wf = quat.mul_t(wk, tuple(rotations[f].tolist()))
+    n = quat.cross_t(u, w)
+    if math.sqrt(quat.dot_t(n, n)) > 1e-9 * a * b:
+        now = math.acos(min(max(quat.dot_t(u, w) / (a * b), -1.0), 1.0))
         want = math.acos(min(max((a * a + b * b - d * d) / (2.0 * a * b), -1.0), 1.0))
-        d2 = _axis_angle(n, want - now)
+        d2 = quat.from_axis_angle_t(n, want - now)
     else:
         d2 = (1.0, 0.0, 0.0, 0.0)   # a straight leg has no plane to bend in: it only turns
-    w1 = _qrot(d2, w)
+    w1 = quat.rotate_t(d2, w)
     f1h = (K[0] + w1[0] - H[0], K[1] + w1[1] - H[1], K[2] + w1[2] - H[2])
-    d1 = _arc(f1h, th)
-    d12 = _qmul(d1, d2)
-    rotations[h] = _qmul(_qconj(wp), _qmul(d1, wh))
-    rotations[k] = _qmul(_qconj(wh), _qmul(d2, wk))
-    rotations[f] = _qmul(_qconj(_qmul(d12, wk)), wf)
-    f2 = _qrot(d1, f1h)
+    d1 = quat.arc_t(f1h, th)
+    d12 = quat.mul_t(d1, d2)
+    rotations[h] = quat.mul_t(quat.conj_t(wp), quat.mul_t(d1, wh))
+    rotations[k] = quat.mul_t(quat.conj_t(wh), quat.mul_t(d2, wk))
+    rotations[f] = quat.mul_t(quat.conj_t(quat.mul_t(d12, wk)), wf)
+    f2 = quat.rotate_t(d1, f1h)
     shift = (H[0] + f2[0] - F[0], H[1] + f2[1] - F[1], H[2] + f2[2] - F[2])
     for j in under_f:
         p = positions[j]
         positions[j] = (p[0] + shift[0], p[1] + shift[1], p[2] + shift[2])
     # about the hip: the thigh's joints by d1, the shin's by d1 d2 about the knee (moved by d1)
-    k1 = _qrot(d1, (-u[0], -u[1], -u[2]))
+    k1 = quat.rotate_t(d1, (-u[0], -u[1], -u[2]))
     for j in under_k:
         p = positions[j].tolist()
-        r = _qrot(d12, (p[0] - K[0], p[1] - K[1], p[2] - K[2]))
+        r = quat.rotate_t(d12, (p[0] - K[0], p[1] - K[1], p[2] - K[2]))
         positions[j] = (H[0] + k1[0] + r[0], H[1] + k1[1] + r[1], H[2] + k1[2] + r[2])
     for j in under_h:
         p = positions[j].tolist()
-        r = _qrot(d1, (p[0] - H[0], p[1] - H[1], p[2] - H[2]))
+        r = quat.rotate_t(d1, (p[0] - H[0], p[1] - H[1], p[2] - H[2]))
         positions[j] = (H[0] + r[0], H[1] + r[1], H[2] + r[2])
     return d == dist
 

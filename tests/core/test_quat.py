@@ -113,3 +113,21 @@ def test_small_and_large_array_paths_agree():
     np.testing.assert_allclose(big_mul, small_mul, atol=1e-14)
     np.testing.assert_allclose(big_rot, small_rot, atol=1e-13)
     np.testing.assert_allclose(big_rot, np.einsum("nij,nj->ni", Q.to_matrix(a), v), atol=1e-12)
+
+
+def test_the_tuple_forms_equal_the_array_functions():
+    # one rotation as 4-tuples of floats (reach_foot's IK) must be the same rotation as the arrays'
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        a, b = (Q.normalize(rng.normal(size=4)) for _ in range(2))
+        v, u = rng.normal(size=3), rng.normal(size=3)
+        ang = float(rng.uniform(-3, 3))
+        assert np.allclose(Q.mul_t(tuple(a), tuple(b)), Q.mul(a, b), atol=1e-14)
+        assert np.allclose(Q.conj_t(tuple(a)), Q.conj(a), atol=0)
+        assert np.allclose(Q.rotate_t(tuple(a), tuple(v)), Q.rotate(a, v), atol=1e-12)
+        assert np.allclose(Q.from_axis_angle_t(tuple(u), ang), Q.from_axis_angle(u / np.linalg.norm(u), ang), atol=1e-14)
+        r = Q.arc_t(tuple(u), tuple(v))
+        assert np.allclose(Q.rotate(np.array(r), u / np.linalg.norm(u)), v / np.linalg.norm(v), atol=1e-12)
+    # opposite directions: half a turn that still takes u onto v
+    r = Q.arc_t((0.0, 1.0, 0.0), (0.0, -2.0, 0.0))
+    assert np.allclose(Q.rotate(np.array(r), np.array([0.0, 1.0, 0.0])), [0.0, -1.0, 0.0], atol=1e-12)
